@@ -88,6 +88,12 @@ def test_candidates_are_feasible_and_deterministic():
     np.testing.assert_allclose(cross, 0.0, atol=1e-9)
     with pytest.raises(EmptySceneError):
         sample_candidates(jax.random.key(0), boxes, np.array([], int), obstacles, 4)
+    flat = [box_object([0.0, 0.0, 0.002], [0.03, 0.03, 0.002])]  # 4 mm tall: 40 % of it would scrape the table
+    low = sample_candidates(jax.random.key(0), flat, np.array([0]), flat[0].vertices_table, 4, cfg)
+    np.testing.assert_allclose(low.height, cfg.min_height)
+    top = [dataclasses.replace(boxes[0], base=0.03)]  # seen from 3 cm up: it stands on something
+    high = sample_candidates(jax.random.key(0), top, np.array([0]), np.zeros((0, 3)), 4, cfg)
+    np.testing.assert_allclose(high.height, 0.03 + cfg.height_fraction * 0.03)
 
 
 def test_plain_array_core_and_random_baseline(scene):
