@@ -166,7 +166,8 @@ def from_segmentation(result: SegmentationHypotheses, rgb: np.ndarray, depth: np
                       config: BeliefConfig = BeliefConfig(), table: TablePlane | None = None) -> FactoredBelief:
     """The initial belief from UncOS's result: every distinct mask becomes one object (confident masks first,
     then the regions' masks in order), lifted to table-frame points; wholeness starts at p0; hypothesis weights
-    are the bootstrap weights. ``rgb``/``depth``/``K`` follow the conventions (validated; rgb is not stored).
+    are the bootstrap weights. ``rgb``/``depth``/``K`` follow the conventions (validated); the belief keeps the
+    frame (``belief.rgb``, ``belief.depth``) for the next update to track from.
     ``table``: the fitted plane; default ``result.table`` if the result carries one, else :func:`fit_table`.
     Raises :class:`CapacityError` (naming the capacity to raise) before any lifting work."""
     rgb, depth, K = validate_rgbd(rgb, depth, K)
@@ -191,11 +192,12 @@ def from_segmentation(result: SegmentationHypotheses, rgb: np.ndarray, depth: np
     for p in range(n_conf):
         confident[index[p]] = True
     points = [_table_points(depth, K, m, T) for m in unique]
-    return make_belief(
+    belief = make_belief(
         config, points=points, masks=np.stack(unique) if unique else np.zeros((0, *depth.shape), bool),
         confident=confident, hypotheses=hypotheses, weights=[list(r.weights) for r in result.regions],
         intrinsics=K, table_from_camera=T, region_area=[r.area for r in result.regions],
     )
+    return belief.replace(rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
 
 
 __all__ = ["from_segmentation", "make_belief", "lift_object", "subsample_points", "check_capacity"]

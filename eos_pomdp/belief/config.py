@@ -39,8 +39,10 @@ class BeliefConfig:
       counts as much as the prior, so pushes that barely move it barely change its score.
 
     ``selection`` chooses the most likely hypothesis of a region: ``"score"`` (paper) takes argmax S(h), ties
-    broken by the higher weight; ``"posterior"`` takes argmax S(h) + ``weight_coef``·log w(h), so the Bayesian
-    weights from :func:`~eos_pomdp.belief.reweight` count too (beyond the paper).
+    broken by the higher weight; ``"posterior"`` (the default) takes argmax S(h) + ``weight_coef``·log w(h), so
+    UncOS's weights and the Bayesian updates of :func:`~eos_pomdp.belief.reweight` count too (beyond the paper:
+    before any push every wholeness is p0, and "score" then picks the coarsest hypothesis of every region whatever
+    the weights say — on 10 simulated scenes F_n 46 against UncOS's 66).
     ``dedup_iou``: two masks with at least this IoU are one object (1.0 = identical masks only).
     """
 
@@ -54,7 +56,7 @@ class BeliefConfig:
     delta: float = 0.3
     p0: float = 0.5
     prior_weight: float = 0.01
-    selection: str = "score"
+    selection: str = "posterior"
     weight_coef: float = 1.0
     dedup_iou: float = 1.0
 

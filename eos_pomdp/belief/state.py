@@ -25,7 +25,7 @@ from eos_pomdp.errors import InputError
 
 #: Fields of image size. No scoring or reweighting math reads them, so the compiled operations receive the belief
 #: without them (see :mod:`eos_pomdp.belief`); XLA would otherwise copy them into every belief it returns.
-IMAGE_FIELDS = ("masks", "region_area")
+IMAGE_FIELDS = ("masks", "region_area", "rgb", "depth")
 
 
 @jax.tree_util.register_dataclass
@@ -49,6 +49,8 @@ class FactoredBelief:
       valid hypotheses, -inf elsewhere.
     Camera: ``table_from_camera`` [4,4] float32; ``intrinsics`` [4] float32 (fx, fy, cx, cy).
     Static: ``config`` (capacities, λ, δ, p0, selection rule).
+    Frame: ``rgb`` [H,W,3] uint8 and ``depth`` [H,W] float32 metres, the image the belief describes now (what the
+    next update tracks from; ``None`` for a belief built without one).
     """
 
     points: jax.Array
@@ -70,6 +72,8 @@ class FactoredBelief:
     table_from_camera: jax.Array
     intrinsics: jax.Array
     config: BeliefConfig = dataclasses.field(metadata=dict(static=True))
+    rgb: jax.Array | None = None
+    depth: jax.Array | None = None
 
     def replace(self, **changes) -> "FactoredBelief":
         """A copy with some fields replaced (functional update)."""
@@ -138,10 +142,11 @@ class FactoredBelief:
 
     # -- persistence ---------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        """Save as a compressed ``.npz``: every array field plus the config as JSON."""
-        if any(getattr(self, name) is None for name in IMAGE_FIELDS):
+        """Save as a compressed ``.npz``: every array field (the frame when it has one) plus the config as JSON."""
+        if any(getattr(self, name) is None for name in ("masks", "region_area")):
             raise InputError("this belief has no image fields (a compiled operation's view); save the full belief")
-        arrays = {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "config"}
+        arrays = {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)
+                  if f.name != "config" and getattr(self, f.name) is not None}
         np.savez_compressed(path, config=np.array(json.dumps(self.config.to_dict())), **arrays)
 
     @classmethod
@@ -150,11 +155,12 @@ class FactoredBelief:
 
         with np.load(path) as z:
             names = [f.name for f in dataclasses.fields(cls) if f.name != "config"]
-            missing = [n for n in names + ["config"] if n not in z.files]
+            optional = ("rgb", "depth")
+            missing = [n for n in names + ["config"] if n not in z.files and n not in optional]
             if missing:
                 raise InputError(f"{path} is not a saved FactoredBelief: missing {missing}")
             config = BeliefConfig.from_dict(json.loads(str(z["config"])))
-            return cls(**{n: jnp.asarray(z[n]) for n in names}, config=config)
+            return cls(**{n: jnp.asarray(z[n]) for n in names if n in z.files}, config=config)
 
 
 __all__ = ["FactoredBelief", "IMAGE_FIELDS"]

@@ -205,5 +205,46 @@ def add_region(belief: FactoredBelief, hypotheses: Sequence[Sequence[int]], weig
     ), r
 
 
+def refresh_region_areas(belief: FactoredBelief) -> FactoredBelief:
+    """A belief whose region areas are the unions of their hypotheses' current masks (after objects moved)."""
+    members = np.asarray(belief.members)
+    masks = np.asarray(belief.masks)
+    area = np.array(belief.region_area)
+    for r in np.flatnonzero(np.asarray(belief.region_valid)):
+        objs = members[r][np.asarray(belief.hyp_valid[r])]
+        area[r] = masks[np.unique(objs[objs >= 0])].any(axis=0)
+    return belief.replace(region_area=jnp.asarray(area))
+
+
+def remove(belief: FactoredBelief, *, objects: Sequence[int] = (), regions: Sequence[int] = ()) -> FactoredBelief:
+    """A belief without ``regions`` (with every object only they held) and without ``objects`` (confident objects,
+    or objects of removed regions): their slots become free. E.g. when tracking lost what a region described, so
+    that a fresh segmentation can take its place. Raises :class:`InputError` for an object that a region kept
+    still holds."""
+    c = belief.config
+    regions = sorted({int(r) for r in regions})
+    if any(not (0 <= r < c.max_regions and bool(belief.region_valid[r])) for r in regions):
+        raise InputError(f"regions {regions} are not all valid regions of the belief")
+    members = np.asarray(belief.members)
+    region_valid = np.asarray(belief.region_valid).copy()
+    region_valid[regions] = False
+    kept = members[region_valid] if region_valid.any() else members[:0]
+    still = set(np.unique(kept[kept >= 0]).tolist())
+    freed = set(np.unique(members[regions][members[regions] >= 0]).tolist()) - still
+    explicit = {int(i) for i in objects}
+    if explicit & still:
+        raise InputError(f"objects {sorted(explicit & still)} are still members of a kept region")
+    gone = np.array(sorted(freed | explicit), np.int64)
+    r = np.array(regions, np.int64)
+    return belief.replace(
+        object_valid=belief.object_valid.at[gone].set(False), confident=belief.confident.at[gone].set(False),
+        point_valid=belief.point_valid.at[gone].set(False), masks=belief.masks.at[gone].set(False),
+        region_valid=jnp.asarray(region_valid), members=belief.members.at[r].set(-1),
+        hyp_valid=belief.hyp_valid.at[r].set(False), log_weight=belief.log_weight.at[r].set(-jnp.inf),
+        region_area=belief.region_area.at[r].set(False),
+    )
+
+
 __all__ = ["WholenessInfo", "ReweightInfo", "update_wholeness", "reweight", "replace_object", "add_objects",
-           "add_hypothesis", "add_region"]
+           "add_hypothesis", "add_region", "remove",
+           "refresh_region_areas"]

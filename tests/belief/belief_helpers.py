@@ -9,7 +9,8 @@ import numpy as np
 from eos_pomdp.belief import BeliefConfig, make_belief
 from eos_pomdp.camera import Intrinsics
 
-SMALL = BeliefConfig(max_objects=12, max_regions=4, max_hypotheses=4, max_parts=3, points_per_object=16, history=4)
+SMALL = BeliefConfig(max_objects=12, max_regions=4, max_hypotheses=4, max_parts=3, points_per_object=16, history=4,
+                     selection="score")  # the paper's rule, which most tests check
 
 
 def box(shape, y0, y1, x0, x1):

@@ -152,3 +152,21 @@ def test_split_by_motion_hooks(two_boxes):
         B.add_objects(b, [np.zeros((2, 3))] * 5, np.zeros((5, 24, 32), bool))
     with pytest.raises(CapacityError, match="max_parts"):
         B.add_hypothesis(b, 0, [1, 2, 3, 4], 0.1)
+
+
+def test_remove_frees_a_region_and_a_confident_object(two_boxes):
+    """What tracking lost leaves the belief: a region with every object only it held, a confident object; the
+    freed slots take new objects."""
+    b = B.remove(two_boxes, regions=[0])
+    assert b.num_regions == 0 and np.asarray(b.object_valid).sum() == 1 and bool(b.object_valid[0])
+    assert not np.asarray(b.masks)[1:4].any() and not np.asarray(b.point_valid)[1:4].any()
+    assert np.isneginf(np.asarray(b.log_weight[0])).all() and not np.asarray(b.region_area[0]).any()
+    assert np.isneginf(np.asarray(B.hypothesis_scores(b))[0]).all()
+    b2, idx = B.add_objects(b, [np.zeros((4, 3))], np.asarray(two_boxes.masks[1:2]))
+    assert idx.tolist() == [1]
+    empty = B.remove(b, objects=[0])
+    assert empty.num_objects == 0 and not bool(empty.confident[0])
+    with pytest.raises(InputError, match="still members"):
+        B.remove(two_boxes, objects=[2])  # region 0 still holds it
+    with pytest.raises(InputError):
+        B.remove(two_boxes, regions=[3])  # not a valid region
