@@ -38,6 +38,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "EOS": ("eos_pomdp.embodied", "EOS"),
     "run_episode": ("eos_pomdp.embodied", "run_episode"),
+    "update": ("eos_pomdp.embodied", "update"),
     "UncOS": ("eos_pomdp.perception", "UncOS"),
     "UncOSConfig": ("eos_pomdp.perception", "UncOSConfig"),
     "SegmentationHypotheses": ("eos_pomdp.perception", "SegmentationHypotheses"),

@@ -29,17 +29,16 @@ def main() -> None:
         camera, execute = robot.observe, robot.push  # the robot's camera and arm
 
         # --- the robot program: ten lines ---------------------------------------------------------------------
-        loop = eos.EOS(seed=args.seed)
         frame = camera()
-        loop.observe(frame.rgb, frame.depth, frame.K)
+        segmentation = eos.UncOS()(frame.rgb, frame.depth, frame.K, seed=args.seed)  # weight-free default
+        belief = eos.belief_from(segmentation, frame.rgb, frame.depth, frame.K)      # carries the frame
         for step in range(args.steps):
-            result = loop.plan(jax.random.key(step))
-            push = result.push_camera  # start, direction (camera frame, metres), distance, height above the table
+            push = eos.plan(belief, jax.random.key(step)).push_camera  # also .push: the table frame
             print(f"push {step}: start {push.start.round(3)} direction {push.direction.round(2)} "
                   f"{push.distance * 100:.1f} cm, {push.height * 100:.1f} cm high")
-            frame = execute(push)
-            loop.update(push, frame.rgb, frame.depth)
-        labels = loop.most_likely()  # H×W int32 instance labels
+            frame = execute(push)                                      # the arm moves the stick
+            belief = eos.update(belief, push, frame.rgb, frame.depth)  # track, register, score, reweight
+        labels = eos.most_likely(belief)  # H×W int32 instance labels
         # -------------------------------------------------------------------------------------------------------
 
         score = eos.segmentation_metrics(labels, frame.label)  # ground truth only for this printout

@@ -1,15 +1,18 @@
 """eos_pomdp.embodied — the embodied loop: the belief update after each push (a chain of named steps), the loop
 (:class:`EOS`, :func:`run_episode`), its policies, and the embodied benchmark (the paper's Table II)."""
 
-from eos_pomdp.embodied.loop import EOS, POLICIES, Episode, Policy, get_policy, run_episode
+from eos_pomdp.embodied.loop import (EOS, POLICIES, Episode, Policy, default_chain, get_policy, run_episode, update,
+                                     update_context)
 from eos_pomdp.embodied.predict import WorldPrediction, hypothesis_log_likelihoods, predict_push
 from eos_pomdp.embodied.update import (OBSERVATIONS, UpdateChain, UpdateConfig, UpdateContext, UpdateStep, chain,
-                                       fuse_step, likelihood_step, make_update, register_step, reveal_step,
-                                       split_step, track_step, wholeness_step)
+                                       coherence_step, forget_step, fuse_step, likelihood_step, make_update,
+                                       perceive_step, refresh_step, register_step, reveal_step, split_step,
+                                       track_step, wholeness_step)
 
 __all__ = [
-    "EOS", "POLICIES", "Episode", "Policy", "get_policy", "run_episode",
+    "EOS", "POLICIES", "Episode", "Policy", "get_policy", "run_episode", "update", "update_context", "default_chain",
     "WorldPrediction", "hypothesis_log_likelihoods", "predict_push",
     "OBSERVATIONS", "UpdateChain", "UpdateConfig", "UpdateContext", "UpdateStep", "chain", "make_update",
-    "track_step", "register_step", "split_step", "wholeness_step", "fuse_step", "likelihood_step", "reveal_step",
+    "track_step", "register_step", "split_step", "wholeness_step", "coherence_step", "fuse_step", "likelihood_step",
+    "perceive_step", "refresh_step", "forget_step", "reveal_step",
 ]

@@ -18,14 +18,16 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp import belief as B
 from eos_pomdp.camera import validate_rgbd
-from eos_pomdp.embodied.update import UpdateConfig, UpdateContext, make_update
+from eos_pomdp.embodied.update import UpdateChain, UpdateConfig, UpdateContext, make_update
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.perception import UncOS, UncOSConfig
 from eos_pomdp.planner import PlannerConfig, PlanResult, plan, random_push
@@ -36,28 +38,26 @@ from eos_pomdp.tracking import FlowTracker
 class EOS:
     """Embodied uncertainty-aware segmentation: a belief over segmentations, updated after each push.
 
-    ``belief``: capacities and scores. The default selection is ``"posterior"`` (argmax S(h) + log w(h)): before
-    any push every wholeness is p0, and the paper's ``"score"`` rule (argmax S) then picks the coarsest hypothesis
-    of every region whatever UncOS's weights say (on 10 simulated scenes: F_n 46 against UncOS's 66 at step 0).
+    ``belief``: capacities and scores (selection ``"posterior"`` by default, see :class:`~eos_pomdp.belief.BeliefConfig`).
     With an ``update.observation`` that uses the likelihood, ``"score"`` is turned into ``"posterior"`` (the
     Bayesian weights must count, or the likelihood would only break ties).
     ``uncos``/``segmenter``/``topdown``: perception; ``planner``: push selection
     and the world models of the likelihood; ``update``: the update chain; ``tracker``: a mask tracker (default the
-    flow tracker); ``seed``: UncOS's seed.
+    flow tracker); ``seed``: UncOS's seed, on the first frame and every later one (it replaces ``update.seed``).
     """
 
-    def __init__(self, *, belief: B.BeliefConfig = B.BeliefConfig(selection="posterior"),
+    def __init__(self, *, belief: B.BeliefConfig = B.BeliefConfig(),
                  uncos: UncOSConfig = UncOSConfig(),
                  planner: PlannerConfig = PlannerConfig(), update: UpdateConfig = UpdateConfig(),
                  segmenter="embedded", topdown="embedded", tracker=None, seed: int = 0):
         if update.uses_likelihood and belief.selection == "score":
             belief = dataclasses.replace(belief, selection="posterior")
+        self.seed = int(seed)
+        update = dataclasses.replace(update, seed=self.seed)
         self.belief_config, self.planner_config, self.update_config = belief, planner, update
         self.uncos = UncOS(uncos, segmenter=segmenter, topdown=topdown)
-        self.seed = int(seed)
         self.chain = make_update(update, segment=self.uncos, tracker=tracker or FlowTracker(), planner=planner)
         self._belief: B.FactoredBelief | None = None
-        self._frame = None  # (rgb, depth, K) of the belief's current step
         self.last_update: UpdateContext | None = None
 
     @property
@@ -68,21 +68,20 @@ class EOS:
 
     @property
     def frame(self):
-        """(rgb, depth, K) of the current step."""
-        self.belief  # noqa: B018 — raises before the first frame
-        return self._frame
+        """(rgb, depth, K) of the current step (the belief carries them)."""
+        b = self.belief
+        return np.asarray(b.rgb), np.asarray(b.depth), b.camera()
 
     def observe(self, rgb, depth, K) -> B.FactoredBelief:
         """Start from the first frame (rgb H×W×3 uint8, depth H×W float32 m, K intrinsics): UncOS → belief."""
         rgb, depth, K = validate_rgbd(rgb, depth, K)
         seg = self.uncos(rgb, depth, K, seed=self.seed)
         self._belief = B.from_segmentation(seg, rgb, depth, K, self.belief_config)
-        self._frame = (rgb, depth, K)
         return self._belief
 
     def plan(self, key: jax.Array) -> PlanResult:
         """The planner's push for the current belief (``.push`` table frame, ``.push_camera`` camera frame)."""
-        return plan(self.belief, key, self.planner_config, depth=self._frame[1])
+        return plan(self.belief, key, self.planner_config)
 
     def random_push(self, key: jax.Array) -> PlanResult:
         """The baseline: a random feasible push on the most uncertain region's objects."""
@@ -91,25 +90,47 @@ class EOS:
     def update(self, push: Push | None, rgb, depth) -> UpdateContext:
         """Update the belief after ``push`` (frame "table" or "camera"; None if unknown) from the new frame (same
         camera as the first). Returns the chain's final context (diagnostics of every step)."""
-        b = self.belief
-        prev_rgb, prev_depth, K = self._frame
-        rgb, depth, _ = validate_rgbd(rgb, depth, K)
-        if rgb.shape[:2] != prev_rgb.shape[:2]:
-            raise InputError(f"the new frame is {rgb.shape[1]}x{rgb.shape[0]}, the first was "
-                             f"{prev_rgb.shape[1]}x{prev_rgb.shape[0]}")
-        if push is not None:
-            if push.frame == "camera":
-                push = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
-            elif push.frame != "table":
-                raise InputError(f"EOS.update takes a push in frame 'table' or 'camera', got {push.frame!r}")
-        ctx = UpdateContext(b, b, prev_rgb, prev_depth, rgb, depth, K, push)
-        ctx = self.chain(ctx)
-        self._belief, self._frame, self.last_update = ctx.belief, (rgb, depth, K), ctx
+        ctx = update_context(self.belief, push, rgb, depth, self.chain)
+        self._belief, self.last_update = ctx.belief, ctx
         return ctx
 
     def most_likely(self) -> np.ndarray:
         """H×W int32 labels of the most likely segmentation (label i+1 = object i of the belief, 0 = background)."""
         return B.label_image(self.belief, B.most_likely(self.belief).active)
+
+
+# -- the functional form: belief in, belief out -------------------------------------------------------------------
+def update_context(belief: B.FactoredBelief, push: Push | None, rgb, depth, chain: UpdateChain) -> UpdateContext:
+    """Run ``chain`` from the frame ``belief`` carries to the new one; the chain's final context."""
+    if belief.rgb is None or belief.depth is None:
+        raise InputError("the belief carries no frame to track from: build it with belief_from(seg, rgb, depth, K)")
+    prev_rgb, prev_depth, K = np.asarray(belief.rgb), np.asarray(belief.depth), belief.camera()
+    rgb, depth, _ = validate_rgbd(rgb, depth, K)
+    if rgb.shape[:2] != prev_rgb.shape[:2]:
+        raise InputError(f"the new frame is {rgb.shape[1]}x{rgb.shape[0]}, the belief's is "
+                         f"{prev_rgb.shape[1]}x{prev_rgb.shape[0]}")
+    if push is not None:
+        if push.frame == "camera":
+            push = push.transformed(np.asarray(belief.table_from_camera, np.float64), "table")
+        elif push.frame != "table":
+            raise InputError(f"an update takes a push in frame 'table' or 'camera', got {push.frame!r}")
+    ctx = chain(UpdateContext(belief, belief, prev_rgb, prev_depth, rgb, depth, K, push))
+    return ctx.replace(belief=ctx.belief.replace(rgb=jnp.asarray(rgb), depth=jnp.asarray(depth)))
+
+
+@functools.lru_cache(maxsize=8)
+def default_chain(config: UpdateConfig = UpdateConfig()) -> UpdateChain:
+    """The update chain with the weight-free perception and tracker (built once per config)."""
+    return make_update(config, segment=UncOS(), tracker=FlowTracker())
+
+
+def update(belief: B.FactoredBelief, push: Push | None, rgb, depth, *, chain: UpdateChain | None = None
+           ) -> B.FactoredBelief:
+    """The belief after ``push`` (the executed push, frame "camera" or "table"; None if unknown), given the new
+    frame (rgb H×W×3 uint8, depth H×W float32 metres, the belief's camera). ``chain``: the update chain (default
+    :func:`default_chain`: weight-free UncOS and the flow tracker). Pure in the belief: the input is not changed;
+    the result carries the new frame, ready for the next push."""
+    return update_context(belief, push, rgb, depth, chain or default_chain()).belief
 
 
 # -- policies ---------------------------------------------------------------------------------------------------
@@ -159,7 +180,9 @@ def _answer(eos: EOS, policy: Policy) -> np.ndarray:
     if policy.answer == "belief":
         return eos.most_likely()
     rgb, depth, K = eos.frame
-    return eos.uncos(rgb, depth, K, seed=eos.seed).most_likely().astype(np.int32)
+    fresh = eos.last_update.fresh if eos.last_update is not None else None  # UncOS on this frame, if run
+    seg = fresh if fresh is not None else eos.uncos(rgb, depth, K, seed=eos.seed)
+    return seg.most_likely().astype(np.int32)
 
 
 def _choose(eos: EOS, policy: Policy, key: jax.Array) -> Push | None:
@@ -210,4 +233,5 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     return episodes if answers else episodes[policy.answer]
 
 
-__all__ = ["EOS", "Policy", "POLICIES", "get_policy", "Episode", "run_episode"]
+__all__ = ["EOS", "Policy", "POLICIES", "get_policy", "Episode", "run_episode", "update", "update_context",
+           "default_chain"]

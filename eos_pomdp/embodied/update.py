@@ -15,13 +15,30 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    object opens a region ``[[whole], [part_a, part_b]]``); the parts get their own step scores, and the whole
    becomes the union of the parts at t (what its hypotheses claim is one object);
 4. ``wholeness`` — :func:`eos_pomdp.belief.update_wholeness` with the step scores and displacement weights;
-5. ``fuse`` — η^t = T·η^{t−1} ∪ new points (new points only for an object that did not move rigidly), masks moved;
-6. ``likelihood`` (``observation`` "likelihood" or "both") — every top world of the belief at t−1 simulates the
+5. ``fuse`` — η^t = T·η^{t−1} ∪ new points (new points only for an object that did not move rigidly), masks moved,
+   region areas with them;
+6. ``coherence`` (beyond the paper) — the same motion read as evidence between a region's hypotheses: the paper's
+   score averages each object's rigidity, which barely moves a hypothesis against UncOS's weights. A hypothesis is
+   as likely as its moved objects are rigid, log L(h) = ``rigid_gain``·Σ_o a_o·log s_o (a_o: the object's share of
+   the hypothesis' pixels — the parts of a split cover what the whole covered); two of its touching objects that
+   moved as one rigid body (each ``comotion_min_move`` or more, their motions ``comotion_tolerance`` apart or
+   less) cost it ``comotion_cost`` nats, since separate objects seldom move as one. Fed to
+   :func:`~eos_pomdp.belief.reweight`;
+7. ``likelihood`` (``observation`` "likelihood" or "both") — every top world of the belief at t−1 simulates the
    executed push; the tempered robust likelihood of the observed depth reweights the hypotheses (Bayes);
-7. ``reveal`` — foreground at t that no tracked object explains is segmented with UncOS and added.
+8. ``perceive`` — UncOS on the frame at t (one call, shared by the next steps and by the loop's ``final_frame``
+   answer);
+9. ``refresh`` — a tracked mask drifts and frays over pushes (flow at boundaries, self-occlusion); each object's
+   mask is replaced by the fresh UncOS mask (confident or of any hypothesis) that matches it best, when their IoU
+   is at least ``refresh_iou`` (> 0.5: two disjoint objects never take the same fresh mask). The belief keeps
+   which pixels form one object; the image at t says where exactly they are;
+10. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
+    register rigidly — step score below ``lost_score`` — and matches no fresh mask; e.g. a stack that toppled),
+    the region holding it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
+11. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added.
 
-``observation="rigidity"`` drops step 6, ``"likelihood"`` drops step 4 (scores stay at p0: the weights decide),
-``"both"`` keeps all. Frames: belief points in the table frame; transforms camera frame at t−1 → t.
+``observation="rigidity"`` drops step 7; ``"likelihood"`` drops steps 4 and 6 (scores stay at p0: the weights
+decide); ``"both"`` keeps all. Frames: belief points in the table frame; transforms camera frame at t−1 → t.
 """
 
 from __future__ import annotations
@@ -38,6 +55,7 @@ from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.embodied.predict import WorldPrediction, hypothesis_log_likelihoods, predict_push
 from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
 from eos_pomdp.perception.hypotheses import SegmentationHypotheses
+from eos_pomdp.perception.masks import areas, intersections, iou_matrix
 from eos_pomdp.planner import PlannerConfig
 from eos_pomdp.push import Push
 from eos_pomdp.tracking import (FlowTracker, LikelihoodConfig, MotionSplitConfig, RegistrationConfig, TrackResult,
@@ -69,7 +87,11 @@ class UpdateConfig:
     ``reveal_margin_px``: tracked masks are dilated by this before looking for unexplained foreground;
     ``reveal_min_area``: the smallest unexplained part (fraction of the image) worth segmenting;
     ``reveal_overlap``: an UncOS mask joins the belief when at most this fraction of it lies on tracked objects.
-    ``seed``: fusion subsampling and UncOS on revealed parts.
+    ``rigid_gain``, ``comotion_min_move`` (m), ``comotion_tolerance`` (m), ``comotion_cost`` (nats): the
+    ``coherence`` step (``rigid_gain`` 0 and ``comotion_cost`` 0 turn it off).
+    ``lost_score``: the ``forget`` step's threshold (``None``: nothing is forgotten).
+    ``refresh_iou``: the IoU at which a fresh UncOS mask replaces a tracked one (``None``: masks are not refreshed).
+    ``seed``: fusion subsampling and UncOS at t.
     """
 
     observation: str = "rigidity"
@@ -87,6 +109,12 @@ class UpdateConfig:
     reveal_margin_px: int = 3
     reveal_min_area: float = 0.002
     reveal_overlap: float = 0.3
+    rigid_gain: float = 4.0
+    comotion_min_move: float = 0.01
+    comotion_tolerance: float = 0.005
+    comotion_cost: float = 1.0
+    refresh_iou: float | None = 0.6
+    lost_score: float | None = 0.5
     seed: int = 0
 
     def __post_init__(self):
@@ -96,9 +124,15 @@ class UpdateConfig:
             raise ConfigError(f"UpdateConfig.split_weight must lie in (0, 1), got {self.split_weight}")
         if not 0 <= self.split_below <= 1 or not 0 <= self.reveal_overlap <= 1:
             raise ConfigError("UpdateConfig.split_below and reveal_overlap must lie in [0, 1]")
-        for name in ("min_displacement", "fuse_voxel", "reveal_height", "likelihood_change"):
+        for name in ("min_displacement", "fuse_voxel", "reveal_height", "likelihood_change", "comotion_tolerance"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"UpdateConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.rigid_gain < 0 or self.comotion_cost < 0 or self.comotion_min_move < 0:
+            raise ConfigError("UpdateConfig.rigid_gain, comotion_cost and comotion_min_move must be >= 0")
+        if self.lost_score is not None and not 0 < self.lost_score <= 1:
+            raise ConfigError(f"UpdateConfig.lost_score must lie in (0, 1] or be None, got {self.lost_score}")
+        if self.refresh_iou is not None and not 0.5 < self.refresh_iou <= 1:
+            raise ConfigError(f"UpdateConfig.refresh_iou must lie in (0.5, 1] or be None, got {self.refresh_iou}")
         if self.likelihood_pool not in ("median", "min"):
             raise ConfigError(f"UpdateConfig.likelihood_pool must be 'median' or 'min', got {self.likelihood_pool!r}")
 
@@ -121,8 +155,11 @@ class UpdateContext:
     Filled by the steps: ``track`` (the tracker's result over ``tracked`` — the object indices it tracked);
     ``transforms`` (O, 4, 4) camera-frame motion t−1 → t; ``scores`` (O,) step scores in [0, 1]; ``weights`` (O,)
     displacements (m, 0 = unmoved); ``splits``: (object, part_a, part_b) triples added; ``wholeness`` and
-    ``reweight``: the belief operations' diagnostics; ``log_likelihood`` (R, Hmax) or None; ``revealed``: indices
-    of objects added from unexplained foreground."""
+    ``reweight``: the belief operations' diagnostics (``reweight`` of the last step that reweighted);
+    ``coherence``: (R, Hmax) log-likelihoods of the motion evidence, or None; ``log_likelihood`` (R, Hmax) or
+    None; ``fresh``: UncOS on the frame at t; ``refreshed``: indices of objects whose mask a fresh one replaced;
+    ``forgotten``: (objects, regions) removed by ``forget``; ``revealed``: indices of objects added from
+    unexplained foreground."""
 
     belief: B.FactoredBelief
     prior: B.FactoredBelief
@@ -140,7 +177,11 @@ class UpdateContext:
     splits: tuple[tuple[int, int, int], ...] = ()
     wholeness: B.WholenessInfo | None = None
     reweight: B.ReweightInfo | None = None
+    coherence: np.ndarray | None = None
     log_likelihood: np.ndarray | None = None
+    fresh: SegmentationHypotheses | None = None
+    refreshed: tuple[int, ...] = ()
+    forgotten: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
     revealed: tuple[int, ...] = ()
 
     def replace(self, **changes) -> "UpdateContext":
@@ -359,6 +400,65 @@ def wholeness_step() -> UpdateStep:
     return UpdateStep("wholeness", fn)
 
 
+def _touching(masks: np.ndarray, px: int = 2) -> np.ndarray:
+    """(N, N) bool: masks within ``px`` pixels of each other (diagonal False)."""
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1,) * 2)
+    grown = np.stack([cv2.dilate(m.astype(np.uint8), k) > 0 for m in masks]) if len(masks) else masks
+    near = intersections(grown, masks) > 0
+    near = near | near.T
+    np.fill_diagonal(near, False)
+    return near
+
+
+def coherence_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
+    """(R, Hmax) log-likelihood of the observed motion under each hypothesis (see the module docstring, step 4)."""
+    b = ctx.belief
+    R, Hm = np.asarray(b.hyp_valid).shape
+    table = np.zeros((R, Hm))
+    masks = np.asarray(b.masks)
+    moved = ctx.weights > 0
+    size = np.maximum(areas(masks), 1).astype(np.float64)
+    for r in np.flatnonzero(np.asarray(b.region_valid)):
+        for j, objs in zip(np.flatnonzero(np.asarray(b.hyp_valid[r])), b.region_hypotheses(int(r))):
+            objs = np.asarray(objs, np.int64)
+            if not moved[objs].any():
+                continue
+            share = size[objs] / size[objs].sum()
+            log_s = np.log(np.clip(ctx.scores[objs], 1e-3, 1.0))
+            ll = config.rigid_gain * float(np.sum(np.where(moved[objs], share * log_s, 0.0)))
+            far = ctx.weights[objs] >= config.comotion_min_move
+            if config.comotion_cost > 0 and far.sum() >= 2:
+                touching = _touching(masks[objs])
+                for a, c in zip(*np.nonzero(np.triu(touching, 1))):
+                    if far[a] and far[c] and _motion_gap(ctx, objs[a], objs[c]) <= config.comotion_tolerance:
+                        ll -= config.comotion_cost
+            table[r, j] = ll
+    return table
+
+
+def _motion_gap(ctx: UpdateContext, a: int, c: int) -> float:
+    """Mean distance (m) between where the motions of objects ``a`` and ``c`` put their points (at t, camera frame):
+    0 when one rigid motion moved both."""
+    pts = np.concatenate([_camera_points(ctx.belief, a), _camera_points(ctx.belief, c)])
+    if not len(pts):
+        return np.inf
+    relative = ctx.transforms[a] @ np.linalg.inv(ctx.transforms[c])
+    return float(np.linalg.norm(apply_transform(relative, pts) - pts, axis=1).mean())
+
+
+def coherence_step(config: UpdateConfig) -> UpdateStep:
+    """Reweight the hypotheses by :func:`coherence_log_likelihoods` (after ``fuse``: objects' points at t)."""
+
+    def fn(ctx: UpdateContext) -> UpdateContext:
+        if not ctx.belief.num_regions or not (ctx.weights > 0).any():
+            return ctx
+        table = coherence_log_likelihoods(ctx, config)
+        b, info = B.reweight(ctx.belief, table)
+        return ctx.replace(belief=b, reweight=info, coherence=table)
+
+    return UpdateStep("coherence", fn)
+
+
 def fuse_step(config: UpdateConfig) -> UpdateStep:
     """η^t = T·η^{t−1} ∪ points under the tracked mask, and the tracked masks, for every tracked object."""
 
@@ -380,8 +480,8 @@ def fuse_step(config: UpdateConfig) -> UpdateStep:
                 fused = new
             points[i], pvalid[i] = B.subsample_points(_to_table(b, fused), P)
             masks[i] = mask
-        return ctx.replace(belief=b.replace(points=jnp.asarray(points), point_valid=jnp.asarray(pvalid),
-                                            masks=jnp.asarray(masks)))
+        return ctx.replace(belief=B.refresh_region_areas(
+            b.replace(points=jnp.asarray(points), point_valid=jnp.asarray(pvalid), masks=jnp.asarray(masks))))
 
     return UpdateStep("fuse", fn)
 
@@ -429,15 +529,72 @@ def _unexplained(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
     return np.isin(labels, big[big > 0])
 
 
-def reveal_step(config: UpdateConfig, segment: Callable[..., SegmentationHypotheses]) -> UpdateStep:
-    """Segment foreground no tracked object explains with ``segment(rgb, depth, K, seed)`` (UncOS) and add what
-    lies there: confident masks as confident objects, its regions as new regions."""
+def perceive_step(config: UpdateConfig, segment: Callable[..., SegmentationHypotheses]) -> UpdateStep:
+    """UncOS on the frame at t: ``segment(rgb, depth, K, seed=)`` → ``ctx.fresh``."""
+
+    def fn(ctx: UpdateContext) -> UpdateContext:
+        return ctx.replace(fresh=segment(ctx.rgb, ctx.depth, ctx.K, seed=config.seed))
+
+    return UpdateStep("perceive", fn)
+
+
+def _fresh_masks(seg: SegmentationHypotheses) -> np.ndarray:
+    """Every mask of a segmentation result (confident ones and those of every hypothesis), N×H×W bool."""
+    masks = list(seg.confident) + [m for region in seg.regions for h in region.hypotheses for m in h.masks]
+    return np.stack(masks).astype(bool) if masks else np.zeros((0,) + tuple(seg.shape), bool)
+
+
+def refresh_step(config: UpdateConfig) -> UpdateStep:
+    """Replace each valid object's mask by the fresh mask (``ctx.fresh``) it overlaps with IoU >= ``refresh_iou``,
+    the best such one."""
+
+    def fn(ctx: UpdateContext) -> UpdateContext:
+        fresh = _fresh_masks(ctx.fresh)
+        b = ctx.belief
+        objects = np.flatnonzero(np.asarray(b.object_valid))
+        if not len(fresh) or not len(objects):
+            return ctx
+        masks = np.array(b.masks)
+        iou = iou_matrix(masks[objects], fresh)
+        best = iou.argmax(axis=1)
+        take = iou[np.arange(len(objects)), best] >= config.refresh_iou
+        masks[objects[take]] = fresh[best[take]]
+        return ctx.replace(belief=B.refresh_region_areas(b.replace(masks=jnp.asarray(masks))),
+                           refreshed=tuple(int(i) for i in objects[take]))
+
+    return UpdateStep("refresh", fn)
+
+
+def forget_step(config: UpdateConfig) -> UpdateStep:
+    """Remove what tracking lost (see the module docstring, step 9): the regions holding a lost object of the
+    most likely world, and lost confident objects."""
+
+    def fn(ctx: UpdateContext) -> UpdateContext:
+        b = ctx.belief
+        active = np.asarray(B.most_likely(b).active)
+        exempt = set(ctx.refreshed) | {whole for whole, _, _ in ctx.splits}
+        lost = [int(o) for o in np.flatnonzero(active & (ctx.weights > 0) & (ctx.scores < config.lost_score))
+                if int(o) not in exempt]
+        if not lost:
+            return ctx
+        confident = np.asarray(b.confident)
+        objects = tuple(o for o in lost if confident[o])
+        members = np.asarray(b.members)
+        regions = tuple(int(r) for r in np.flatnonzero(np.asarray(b.region_valid)) if np.isin(lost, members[r]).any())
+        return ctx.replace(belief=B.remove(b, objects=objects, regions=regions), forgotten=(objects, regions))
+
+    return UpdateStep("forget", fn)
+
+
+def reveal_step(config: UpdateConfig) -> UpdateStep:
+    """Add what UncOS at t (``ctx.fresh``) finds on foreground no tracked object explains: confident masks as
+    confident objects, its regions as new regions."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
         area = _unexplained(ctx, config)
         if not area.any():
             return ctx
-        seg = segment(ctx.rgb, ctx.depth, ctx.K, seed=config.seed)
+        seg = ctx.fresh
         b = ctx.belief
         known = np.asarray(b.masks)[np.asarray(b.object_valid)].any(axis=0)
 
@@ -479,12 +636,20 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
     if config.uses_rigidity:
         steps.append(wholeness_step())
     steps.append(fuse_step(config))
+    if config.uses_rigidity and (config.rigid_gain > 0 or config.comotion_cost > 0):
+        steps.append(coherence_step(config))
     if config.uses_likelihood:
         steps.append(likelihood_step(config, planner))
-    steps.append(reveal_step(config, segment))
+    steps.append(perceive_step(config, segment))
+    if config.refresh_iou is not None:
+        steps.append(refresh_step(config))
+    if config.lost_score is not None:
+        steps.append(forget_step(config))
+    steps.append(reveal_step(config))
     return chain(*steps)
 
 
 __all__ = ["OBSERVATIONS", "UpdateConfig", "UpdateContext", "UpdateStep", "UpdateChain", "chain", "make_update",
-           "track_layers", "track_step", "register_step", "split_step", "wholeness_step", "fuse_step", "likelihood_step",
-           "reveal_step"]
+           "track_layers", "track_step", "register_step", "split_step", "wholeness_step", "coherence_step",
+           "coherence_log_likelihoods", "fuse_step", "likelihood_step",
+           "perceive_step", "refresh_step", "forget_step", "reveal_step"]

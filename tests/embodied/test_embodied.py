@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from embodied_helpers import toy_belief
+
 from eos_pomdp import belief as B
 from eos_pomdp.camera import backproject
 from eos_pomdp.embodied import EOS, UpdateConfig, UpdateContext, run_episode
@@ -94,7 +96,8 @@ def test_chain_equals_its_steps_one_by_one_and_is_deterministic(flush):
     b = eos.belief
     push_table = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
     ctx0 = UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K, push_table)
-    assert eos.chain.names == ("track", "register", "split", "wholeness", "fuse", "likelihood", "reveal")
+    assert eos.chain.names == ("track", "register", "split", "wholeness", "fuse", "coherence", "likelihood", "perceive",
+                               "refresh", "forget", "reveal")
     by_chain = eos.chain(ctx0)
     by_hand = ctx0
     for step in eos.chain.steps:
@@ -105,6 +108,87 @@ def test_chain_equals_its_steps_one_by_one_and_is_deterministic(flush):
         np.testing.assert_array_equal(a[name], h[name], err_msg=name)
     np.testing.assert_array_equal(by_chain.scores, by_hand.scores)
     assert by_chain.splits == by_hand.splits
+
+
+def _iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+def test_refresh_puts_a_drifted_mask_back_on_the_fresh_one(single):
+    from eos_pomdp.embodied import refresh_step
+
+    _, _, ctx = _update(single)
+    gt = single[1].label == 1
+    assert ctx.fresh is not None and 0 in ctx.refreshed
+    assert _iou(np.asarray(ctx.belief.masks[0]), gt) > 0.85
+    mask = np.asarray(ctx.belief.masks[0])
+    drifted = np.roll(mask, 3, axis=1) & np.roll(mask, -2, axis=0)  # a tracked mask that slid and frayed
+    masks = np.asarray(ctx.belief.masks).copy()
+    masks[0] = drifted
+    out = refresh_step(RIGIDITY)(ctx.replace(belief=ctx.belief.replace(masks=masks), refreshed=()))
+    assert out.refreshed == (0,) and _iou(np.asarray(out.belief.masks[0]), gt) > _iou(drifted, gt) + 0.05
+
+
+def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
+    from eos_pomdp.embodied import forget_step, reveal_step
+
+    _, _, ctx = _update(single)
+    assert ctx.forgotten == ((), ()) and ctx.weights[0] > 0  # tracked well: nothing forgotten
+    lost = ctx.replace(scores=np.zeros_like(ctx.scores), refreshed=())  # as if it had not registered, nor matched
+    out = forget_step(RIGIDITY)(lost)
+    assert out.forgotten == ((0,), ()) and out.belief.num_objects == 0
+    out = reveal_step(RIGIDITY)(out)
+    gt = single[1].label == 1
+    assert out.belief.num_objects == 1 and _iou(np.asarray(out.belief.masks[out.revealed[0]]), gt) > 0.85
+
+
+def _moved(b, scores, shifts):
+    """A context on ``b`` where object i moved by ``shifts[i]`` (m, along x) with step score ``scores[i]``."""
+    O = b.config.max_objects
+    T = np.tile(np.eye(4), (O, 1, 1))
+    T[: len(shifts), 0, 3] = shifts
+    weights = np.zeros(O)
+    weights[: len(shifts)] = np.abs(shifts)
+    sc = np.zeros(O)
+    sc[: len(scores)] = scores
+    img, depth = np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.float32)
+    return UpdateContext(b, b, img, depth, img, depth, b.camera(), transforms=T, scores=sc, weights=weights)
+
+
+def test_coherence_favours_the_parts_that_moved_apart_and_the_whole_that_moved_as_one():
+    from eos_pomdp.embodied import coherence_step
+
+    b = toy_belief()
+    step = coherence_step(RIGIDITY)
+    apart = step(_moved(b, [0.3, 0.95, 0.9], [0.02, 0.02, 0.0]))  # part 1 moved, part 2 stayed: no rigid whole
+    assert apart.coherence[0, 1] > apart.coherence[0, 0] + 1.0
+    assert float(apart.belief.log_weight[0, 1]) > np.log(0.5) + 0.5
+    together = step(_moved(b, [0.95, 0.95, 0.95], [0.02, 0.02, 0.02]))  # one rigid motion moved both parts
+    assert together.coherence[0, 0] > together.coherence[0, 1]
+    assert float(together.belief.log_weight[0, 0]) > np.log(0.5)
+    assert (together.coherence[1] == 0).all()  # no second region
+
+
+def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
+    import eos_pomdp as eos
+    from eos_pomdp.embodied import make_update
+    from eos_pomdp.perception import UncOS
+    from eos_pomdp.tracking import FlowTracker
+
+    before, after, push, _ = single
+    seg = eos.UncOS()(before.rgb, before.depth, before.K, seed=0)
+    belief = eos.belief_from(seg, before.rgb, before.depth, before.K)
+    np.testing.assert_array_equal(np.asarray(belief.depth), before.depth)
+    chain = make_update(dataclasses.replace(RIGIDITY, seed=0), segment=UncOS(), tracker=FlowTracker())
+    new = eos.update(belief, push, after.rgb, after.depth, chain=chain)
+    np.testing.assert_array_equal(np.asarray(belief.depth), before.depth)  # the input is unchanged
+    np.testing.assert_array_equal(np.asarray(new.depth), after.depth)  # the result carries the new frame
+    loop, _, _ = _update(single)
+    a, h = _belief_arrays(new), _belief_arrays(loop.belief)
+    for name in a:
+        np.testing.assert_array_equal(a[name], h[name], err_msg=name)
+    with pytest.raises(InputError, match="carries no frame"):
+        eos.update(belief.replace(rgb=None), push, after.rgb, after.depth, chain=chain)
 
 
 def test_update_rejects_bad_input(single):
@@ -134,31 +218,17 @@ def test_random_episode_is_deterministic():
         np.testing.assert_array_equal(la, lb)
 
 
-def _toy_belief():
-    """Objects 0 (a whole) and 1, 2 (its parts) in one region [[0], [1, 2]], plus confident object 3."""
-    from eos_pomdp.camera import Intrinsics
-
-    masks = np.zeros((4, 12, 16), bool)
-    masks[0, 2:8, 2:10] = masks[1, 2:8, 2:6] = masks[2, 2:8, 6:10] = masks[3, 2:8, 12:15] = True
-    rng = np.random.default_rng(0)
-    points = [rng.normal(size=(20, 3)) * 0.01 for _ in range(4)]
-    return B.make_belief(B.BeliefConfig(max_objects=8, max_regions=2, max_hypotheses=4, max_parts=4,
-                                        points_per_object=16),
-                         points=points, masks=masks, confident=[False, False, False, True],
-                         hypotheses=[[[0], [1, 2]]], weights=[[0.5, 0.5]], intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
-
-
 def test_track_layers_keep_alternative_hypotheses_apart():
     from eos_pomdp.embodied.update import track_layers
 
-    layers = track_layers(_toy_belief())
+    layers = track_layers(toy_belief())
     assert [layer.tolist() for layer in layers] == [[0, 3], [1, 2]]
 
 
 def test_hypothesis_likelihoods_are_max_marginals_and_reweight_towards_the_better_world():
     from eos_pomdp.embodied import WorldPrediction, hypothesis_log_likelihoods
 
-    b = _toy_belief()
+    b = toy_belief()
     choice = np.array([[0, -1], [1, -1]], np.int32)
     pred = WorldPrediction(choice, np.zeros((2, 8), bool), np.log([0.5, 0.5]), np.zeros((2, 3, 4)),
                            np.zeros((2, 3, 4)))
