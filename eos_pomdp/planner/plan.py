@@ -231,12 +231,14 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
          candidates: Candidates | None = None, keep_depth: bool = False) -> PlanResult:
     """The push that best tells the belief's likely worlds apart (paper's greedy selection).
 
-    ``belief``: a :class:`~eos_pomdp.belief.FactoredBelief`; ``key``: a ``jax.random`` key; ``depth``: optionally
-    the observed depth image (H×W metres, the belief's camera) so that reconstruction removes completions in seen
-    free space; ``candidates``/``keep_depth`` as in :func:`plan_on_models`. Raises :class:`EmptySceneError` when
+    ``belief``: a :class:`~eos_pomdp.belief.FactoredBelief`; ``key``: a ``jax.random`` key; ``depth``: the
+    observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so that
+    reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in :func:`plan_on_models`. Raises :class:`EmptySceneError` when
     nothing can be pushed.
     """
     t0 = time.perf_counter()
+    if depth is None and belief.depth is not None:
+        depth = np.asarray(belief.depth)
     objects, worlds, targets, obstacles, used, region = _belief_inputs(belief, config, depth)
     t1 = time.perf_counter()
     res = plan_on_models(key, objects, worlds, targets, obstacles, belief.camera_from_table, belief.camera(), config,
