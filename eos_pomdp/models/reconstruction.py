@@ -77,8 +77,7 @@ class ObjectModel:
     ``position``: (3,) table-frame origin of the body frame (centroid of the completed points), metres.
     ``parts``: convex parts, each a (V_i, 3) array of hull vertices in the body frame, V_i <= max_vertices.
     ``planes``: per part, (F_i, 4) face planes ``n·x + b <= 0`` (unit outward ``n``) in the body frame.
-    ``volume`` (m³) and ``mass`` (kg) sum over the parts. ``base``: the lowest observed point above the table (m;
-    the completion reaches the table, but an object on another one is seen from ``base`` up — where a push hits it).
+    ``volume`` (m³) and ``mass`` (kg) sum over the parts.
     """
 
     position: np.ndarray
@@ -86,7 +85,6 @@ class ObjectModel:
     planes: tuple[np.ndarray, ...]
     volume: float
     mass: float
-    base: float = 0.0
 
     @property
     def height(self) -> float:
@@ -217,8 +215,7 @@ def reconstruct_object(points_table: np.ndarray, observation: Observation | None
         free = _in_free_space(completed[n:], observation, config.free_space_margin)
         completed = np.concatenate([completed[:n], completed[n:][~free]])
     rng = np.random.default_rng(config.seed)
-    model = object_from_parts(_parts(completed, observation, config, config.max_parts, rng), config.density)
-    return dataclasses.replace(model, base=max(float(pts[:, 2].min()), 0.0))
+    return object_from_parts(_parts(completed, observation, config, config.max_parts, rng), config.density)
 
 
 def object_from_parts(parts_table: list[np.ndarray], density: float) -> ObjectModel:

@@ -3,7 +3,7 @@
 A candidate picks an object among all hypotheses of the target region, a direction in the table plane, and a
 line through that object's centroid. The pusher starts on that line outside the object (``clearance`` from its
 footprint), moves towards the centroid and pushes ``min_push``–``max_push`` past first contact, its tip at
-``height_fraction`` of the object's seen height. A start is feasible when the stick, lowered there, clears every
+``height_fraction`` of the object's height. A start is feasible when the stick, lowered there, clears every
 object's footprint and every observed point above its tip; an infeasible start is moved back along the line in
 ``clearance`` steps a few times before the candidate is dropped.
 
@@ -25,9 +25,8 @@ from eos_pomdp.models.reconstruction import ObjectModel
 @dataclasses.dataclass(frozen=True)
 class CandidateConfig:
     """``min_push``/``max_push``: travel after contact (m, the paper's 2–5 cm). ``height_fraction``: tip height as a
-    fraction of the pushed object's seen height (from its lowest observed point, so that a push on the top of a
-    stack hits the top), and at least ``min_height`` (m: a stick lower than that would scrape the table; a robot's
-    and the simulator's pusher refuse it). ``pusher_radius``: stick radius (m). ``clearance``: gap between the
+    fraction of the pushed object's height above the table, and at least ``min_height`` (m: a stick lower than that
+    would scrape the table; a robot's and the simulator's pusher refuse it). ``pusher_radius``: stick radius (m). ``clearance``: gap between the
     stick and the footprint at the start (m), also the step when the start is moved back. ``retries``: moves back.
     ``oversample``: candidates drawn per wanted one, before the infeasible are dropped."""
 
@@ -115,8 +114,7 @@ def sample_candidates(key: jax.Array, objects: list[ObjectModel], targets: np.nd
         eq = feet[o].equations
         back = eq[:, :2] @ -d  # the ray c − s·d leaves the footprint through the edges it faces
         exit_s = np.min(-(eq[back > 0, :2] @ c + eq[back > 0, 2]) / back[back > 0])
-        base = objects[o].base
-        height = max(base + config.height_fraction * (objects[o].height - base), config.min_height)
+        height = max(config.height_fraction * objects[o].height, config.min_height)
         for retry in range(config.retries + 1):
             s = exit_s + config.pusher_radius + config.clearance * (retry + 1)
             xy = c - s * d

@@ -1,8 +1,6 @@
 """The planner on "one box" versus "two flush boxes along x": discrepancy of x and y pushes, the chosen push,
 feasibility of candidates, the random baseline, no recompilation between calls."""
 
-import dataclasses
-
 import jax
 import numpy as np
 import pytest
@@ -91,9 +89,6 @@ def test_candidates_are_feasible_and_deterministic():
     flat = [box_object([0.0, 0.0, 0.002], [0.03, 0.03, 0.002])]  # 4 mm tall: 40 % of it would scrape the table
     low = sample_candidates(jax.random.key(0), flat, np.array([0]), flat[0].vertices_table, 4, cfg)
     np.testing.assert_allclose(low.height, cfg.min_height)
-    top = [dataclasses.replace(boxes[0], base=0.03)]  # seen from 3 cm up: it stands on something
-    high = sample_candidates(jax.random.key(0), top, np.array([0]), np.zeros((0, 3)), 4, cfg)
-    np.testing.assert_allclose(high.height, 0.03 + cfg.height_fraction * 0.03)
 
 
 def test_plain_array_core_and_random_baseline(scene):
