@@ -1,6 +1,8 @@
 """The planner on "one box" versus "two flush boxes along x": discrepancy of x and y pushes, the chosen push,
 feasibility of candidates, the random baseline, no recompilation between calls."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
