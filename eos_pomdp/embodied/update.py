@@ -70,9 +70,9 @@ OBSERVATIONS = ("rigidity", "likelihood", "both")
 class UpdateConfig:
     """Thresholds of the update chain (metres, pixels of the input image, fractions).
 
-    ``observation``: "rigidity" (paper: wholeness from registration; the default, since on 10 simulated ambiguous
-    scenes the likelihood made the answer worse: ΔF_n of eos −1 to −8 with rigidity, −16 with likelihood or both —
-    the simulated outcomes are not yet accurate enough to be trusted, see the report), "likelihood" (Bayesian
+    ``observation``: "rigidity" (paper: wholeness from registration, plus the ``coherence`` step; the default, since
+    on the 40 scenes of ``bench embodied`` eos's ΔF_n was +2.6 with rigidity, −3.5 with likelihood and +1.7 with
+    both — the simulated outcomes are not accurate enough to be trusted alone), "likelihood" (Bayesian
     reweighting from simulated depth), or "both". ``registration``: the rigid registration of η^{t−1}. ``min_displacement``: an object
     whose flow correspondences moved less on average (m) is unmoved (step weight 0; 3 mm is above the sensor's
     noise at 0.5–1 m). ``split_below``: an object that moved with a flow rigidity below this is split by motion
