@@ -47,7 +47,7 @@ class EOS:
     """
 
     def __init__(self, *, belief: B.BeliefConfig = B.BeliefConfig(),
-                 uncos: UncOSConfig = UncOSConfig(),
+                 uncos: UncOSConfig = UncOSConfig(part_doubt=0.2),
                  planner: PlannerConfig = PlannerConfig(), update: UpdateConfig = UpdateConfig(),
                  segmenter="embedded", topdown="embedded", tracker=None, seed: int = 0):
         if update.uses_likelihood and belief.selection == "score":

@@ -59,6 +59,10 @@ class UncOSConfig:
     equivalence test (0.8). ``sample_granularity``: draw a prompt's answer in proportion to its score raised to
     ``granularity_power`` (True) or take the best (False). ``raise_on_empty``: raise :class:`EmptySceneError`
     when nothing stands on the table, instead of returning an empty result (logged).
+    ``part_doubt`` (beyond the paper; ``None`` = off): a confident mask whose finer answer at its innermost pixel
+    cuts it into two solid pieces (each at least ``part_min_share`` of it, neither flat) becomes a region with
+    both readings, the split weighted ``part_doubt`` — the doubt a seam leaves that the prompts never voiced, for
+    the embodied loop to test with a push; the most likely reading stays the whole (``part_doubt`` < 0.5).
     """
 
     work_max_side: int = 320
@@ -77,6 +81,8 @@ class UncOSConfig:
     sample_granularity: bool = True
     granularity_power: float = 2.0
     raise_on_empty: bool = False
+    part_doubt: float | None = None
+    part_min_share: float = 0.15
     table: TableConfig = TableConfig()
 
     def __post_init__(self):
@@ -93,6 +99,10 @@ class UncOSConfig:
                 raise ConfigError(f"UncOSConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.granularity_power < 0:
             raise ConfigError(f"UncOSConfig.granularity_power must be >= 0, got {self.granularity_power}")
+        if self.part_doubt is not None and not 0 < self.part_doubt < 0.5:
+            raise ConfigError(f"UncOSConfig.part_doubt must lie in (0, 0.5) or be None, got {self.part_doubt}")
+        if not 0 < self.part_min_share < 0.5:
+            raise ConfigError(f"UncOSConfig.part_min_share must lie in (0, 0.5), got {self.part_min_share}")
         if self.min_thickness < 0 or self.min_points < 0:
             raise ConfigError("UncOSConfig.min_thickness and min_points must be >= 0")
 
@@ -220,8 +230,39 @@ class UncOS:
                 hyps.append(Hypothesis(trace.upsample(masks), len(members) / len(samples),
                                        float(np.mean([m[1] for m in members]))))
             regions.append(Region(trace.upsample(area[None])[0], tuple(hyps)))
+        if self.config.part_doubt is not None:
+            confident, doubted = self._doubt_parts(trace, confident, flat_filter)
+            regions.extend(doubted)
         conf = np.stack(confident) if confident else np.zeros((0, *trace.shape), bool)
         return SegmentationHypotheses(trace.upsample(conf), tuple(regions), trace.full_shape, table=trace.table)
+
+    def _doubt_parts(self, trace, confident, flat_filter) -> tuple[list[np.ndarray], list[Region]]:
+        """Confident masks that stay confident, and regions [[whole], [part, rest]] for those a finer answer cuts
+        in two (see ``UncOSConfig.part_doubt``)."""
+        cfg = self.config
+        kept, regions = [], []
+        for mask in confident:
+            inner = distance_transform_edt(mask)
+            v, u = np.unravel_index(int(np.argmax(inner)), mask.shape)
+            answers, _ = self.segmenter.predict_point((u, v))
+            split = None
+            n = mask.sum()
+            for a in answers & trace.foreground[None]:
+                part = a & mask
+                rest = mask & ~part
+                if (a.sum() - part.sum() > 0.1 * a.sum() or min(part.sum(), rest.sum()) < cfg.part_min_share * n
+                        or (flat_filter and (self._flat(part, trace.depth, trace.K)
+                                             or self._flat(rest, trace.depth, trace.K)))):
+                    continue
+                split = np.stack([part, rest])
+                break
+            if split is None:
+                kept.append(mask)
+                continue
+            w = cfg.part_doubt
+            regions.append(Region(trace.upsample(mask[None])[0], (
+                Hypothesis(trace.upsample(mask[None]), 1 - w, 1.0), Hypothesis(trace.upsample(split), w, 1.0))))
+        return kept, regions
 
     def partition(self, trace: UncOSTrace, dense: np.ndarray, scores: np.ndarray, rng: np.random.Generator,
                   flat_filter: bool = True) -> tuple[list[np.ndarray], list[np.ndarray]]:
