@@ -131,3 +131,29 @@ def test_empty_table_gives_empty_result_or_raises_when_asked(uncos):
     assert len(res.confident) == 0 and res.num_regions == 0 and res.most_likely().max() == 0
     with pytest.raises(EmptySceneError):
         UncOS(UncOSConfig(raise_on_empty=True))(rgb, depth, K)
+
+
+def test_part_doubt_voices_a_seam_without_changing_the_answer():
+    """Scene 3 of the generator (a stack beside isolated objects): with ``part_doubt`` some confident masks that a
+    finer answer cuts in two become regions [[whole], [part, rest]]; the most likely answer stays the same."""
+    from eos_pomdp.eval.metrics import segmentation_metrics
+    from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim, generate_scene
+
+    camera = CameraConfig(320, 240)
+    with TabletopSim(generate_scene(3, camera=camera), camera=camera, noise=NoiseConfig(), seed=3) as sim:
+        obs = sim.observe()
+    plain = UncOS()(obs.rgb, obs.depth, obs.K, seed=3)
+    doubt = UncOS(UncOSConfig(part_doubt=0.2))(obs.rgb, obs.depth, obs.K, seed=3)
+    new = doubt.regions[plain.num_regions:]
+    assert len(new) >= 1 and len(doubt.confident) == len(plain.confident) - len(new)
+    for region in new:
+        whole, split = region.hypotheses
+        assert whole.num_objects == 1 and split.num_objects == 2
+        np.testing.assert_allclose(region.weights, [0.8, 0.2])
+        assert not (split.masks[0] & split.masks[1]).any()
+        np.testing.assert_array_equal(split.masks.any(axis=0), whole.masks[0])
+    np.testing.assert_array_equal(doubt.most_likely() > 0, plain.most_likely() > 0)
+    assert segmentation_metrics(doubt.most_likely(), obs.label).F_n == pytest.approx(
+        segmentation_metrics(plain.most_likely(), obs.label).F_n)
+    with pytest.raises(ConfigError):
+        UncOSConfig(part_doubt=0.6)
