@@ -35,19 +35,24 @@ from eos_pomdp.push import Push
 from eos_pomdp.tracking import FlowTracker
 
 
+#: UncOS as the embodied loop runs it: with ``part_doubt``, so that pushes can test seams the prompts never voiced
+#: (embodied benchmark, 40 scenes: eos ΔF_n +2.6 without, +4.5 with).
+EMBODIED_UNCOS = UncOSConfig(part_doubt=0.2)
+
+
 class EOS:
     """Embodied uncertainty-aware segmentation: a belief over segmentations, updated after each push.
 
     ``belief``: capacities and scores (selection ``"posterior"`` by default, see :class:`~eos_pomdp.belief.BeliefConfig`).
     With an ``update.observation`` that uses the likelihood, ``"score"`` is turned into ``"posterior"`` (the
     Bayesian weights must count, or the likelihood would only break ties).
-    ``uncos``/``segmenter``/``topdown``: perception; ``planner``: push selection
+    ``uncos``/``segmenter``/``topdown``: perception (default :data:`EMBODIED_UNCOS`); ``planner``: push selection
     and the world models of the likelihood; ``update``: the update chain; ``tracker``: a mask tracker (default the
     flow tracker); ``seed``: UncOS's seed, on the first frame and every later one (it replaces ``update.seed``).
     """
 
     def __init__(self, *, belief: B.BeliefConfig = B.BeliefConfig(),
-                 uncos: UncOSConfig = UncOSConfig(part_doubt=0.2),
+                 uncos: UncOSConfig = EMBODIED_UNCOS,
                  planner: PlannerConfig = PlannerConfig(), update: UpdateConfig = UpdateConfig(),
                  segmenter="embedded", topdown="embedded", tracker=None, seed: int = 0):
         if update.uses_likelihood and belief.selection == "score":
@@ -120,8 +125,9 @@ def update_context(belief: B.FactoredBelief, push: Push | None, rgb, depth, chai
 
 @functools.lru_cache(maxsize=8)
 def default_chain(config: UpdateConfig = UpdateConfig()) -> UpdateChain:
-    """The update chain with the weight-free perception and tracker (built once per config)."""
-    return make_update(config, segment=UncOS(), tracker=FlowTracker())
+    """The update chain with the weight-free perception (:data:`EMBODIED_UNCOS`) and tracker (built once per
+    config)."""
+    return make_update(config, segment=UncOS(EMBODIED_UNCOS), tracker=FlowTracker())
 
 
 def update(belief: B.FactoredBelief, push: Push | None, rgb, depth, *, chain: UpdateChain | None = None
@@ -233,5 +239,5 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     return episodes if answers else episodes[policy.answer]
 
 
-__all__ = ["EOS", "Policy", "POLICIES", "get_policy", "Episode", "run_episode", "update", "update_context",
+__all__ = ["EMBODIED_UNCOS", "EOS", "Policy", "POLICIES", "get_policy", "Episode", "run_episode", "update", "update_context",
            "default_chain"]

@@ -172,14 +172,14 @@ def test_coherence_favours_the_parts_that_moved_apart_and_the_whole_that_moved_a
 def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
     import eos_pomdp as eos
     from eos_pomdp.embodied import make_update
-    from eos_pomdp.perception import UncOS
+    from eos_pomdp.embodied.loop import EMBODIED_UNCOS
     from eos_pomdp.tracking import FlowTracker
 
     before, after, push, _ = single
-    seg = eos.UncOS()(before.rgb, before.depth, before.K, seed=0)
-    belief = eos.belief_from(seg, before.rgb, before.depth, before.K)
+    uncos = eos.UncOS(EMBODIED_UNCOS)  # as EOS runs it
+    belief = eos.belief_from(uncos(before.rgb, before.depth, before.K, seed=0), before.rgb, before.depth, before.K)
     np.testing.assert_array_equal(np.asarray(belief.depth), before.depth)
-    chain = make_update(dataclasses.replace(RIGIDITY, seed=0), segment=UncOS(), tracker=FlowTracker())
+    chain = make_update(dataclasses.replace(RIGIDITY, seed=0), segment=uncos, tracker=FlowTracker())
     new = eos.update(belief, push, after.rgb, after.depth, chain=chain)
     np.testing.assert_array_equal(np.asarray(belief.depth), before.depth)  # the input is unchanged
     np.testing.assert_array_equal(np.asarray(new.depth), after.depth)  # the result carries the new frame
