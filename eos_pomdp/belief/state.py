@@ -23,9 +23,11 @@ from eos_pomdp.belief.config import BeliefConfig
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
 
+#: The frame a belief describes (optional: ``None`` for a belief built without one).
+FRAME_FIELDS = ("rgb", "depth")
 #: Fields of image size. No scoring or reweighting math reads them, so the compiled operations receive the belief
 #: without them (see :mod:`eos_pomdp.belief`); XLA would otherwise copy them into every belief it returns.
-IMAGE_FIELDS = ("masks", "region_area", "rgb", "depth")
+IMAGE_FIELDS = ("masks", "region_area") + FRAME_FIELDS
 
 
 @jax.tree_util.register_dataclass
@@ -143,7 +145,7 @@ class FactoredBelief:
     # -- persistence ---------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
         """Save as a compressed ``.npz``: every array field (the frame when it has one) plus the config as JSON."""
-        if any(getattr(self, name) is None for name in ("masks", "region_area")):
+        if any(getattr(self, name) is None for name in IMAGE_FIELDS if name not in FRAME_FIELDS):
             raise InputError("this belief has no image fields (a compiled operation's view); save the full belief")
         arrays = {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)
                   if f.name != "config" and getattr(self, f.name) is not None}
@@ -155,12 +157,11 @@ class FactoredBelief:
 
         with np.load(path) as z:
             names = [f.name for f in dataclasses.fields(cls) if f.name != "config"]
-            optional = ("rgb", "depth")
-            missing = [n for n in names + ["config"] if n not in z.files and n not in optional]
+            missing = [n for n in names + ["config"] if n not in z.files and n not in FRAME_FIELDS]
             if missing:
                 raise InputError(f"{path} is not a saved FactoredBelief: missing {missing}")
             config = BeliefConfig.from_dict(json.loads(str(z["config"])))
             return cls(**{n: jnp.asarray(z[n]) for n in names if n in z.files}, config=config)
 
 
-__all__ = ["FactoredBelief", "IMAGE_FIELDS"]
+__all__ = ["FactoredBelief", "IMAGE_FIELDS", "FRAME_FIELDS"]

@@ -85,9 +85,9 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     """Run the benchmark on ``scenes`` ambiguous scenes (``seed``: the first scene's generator seed and every
     episode's seed offset) at ``width``×``height`` with depth noise on; ``observation``: the update's observation
     model ("rigidity", "likelihood", "both"); ``update``: the whole update config instead (its ``observation``
-    wins); ``belief``: the belief config (default :class:`EOS`'s). Prints the table; writes ``json_out``; saves per-step PNG panels of
-    the first ``panels`` scenes under ``panels_dir``. Returns ``{"scenes", "steps", "observation", "image",
-    "skipped", "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean", "dF_n_se"
+    wins); ``belief``: the belief config (default :class:`EOS`'s). Prints the table; writes ``json_out``; saves
+    per-step PNG panels of the first ``panels`` scenes under ``panels_dir``. Returns ``{"scenes", "steps",
+    "observation", "image", "skipped", "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean", "dF_n_se"
     (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes"}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
     from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim

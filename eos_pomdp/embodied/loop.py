@@ -43,7 +43,8 @@ EMBODIED_UNCOS = UncOSConfig(part_doubt=0.2)
 class EOS:
     """Embodied uncertainty-aware segmentation: a belief over segmentations, updated after each push.
 
-    ``belief``: capacities and scores (selection ``"posterior"`` by default, see :class:`~eos_pomdp.belief.BeliefConfig`).
+    ``belief``: capacities and scores (selection ``"posterior"`` by default, see
+    :class:`~eos_pomdp.belief.BeliefConfig`).
     With an ``update.observation`` that uses the likelihood, ``"score"`` is turned into ``"posterior"`` (the
     Bayesian weights must count, or the likelihood would only break ties).
     ``uncos``/``segmenter``/``topdown``: perception (default :data:`EMBODIED_UNCOS`); ``planner``: push selection
@@ -101,7 +102,7 @@ class EOS:
 
     def most_likely(self) -> np.ndarray:
         """H×W int32 labels of the most likely segmentation (label i+1 = object i of the belief, 0 = background)."""
-        return B.label_image(self.belief, B.most_likely(self.belief).active)
+        return B.most_likely_labels(self.belief)
 
 
 # -- the functional form: belief in, belief out -------------------------------------------------------------------
@@ -239,5 +240,5 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     return episodes if answers else episodes[policy.answer]
 
 
-__all__ = ["EMBODIED_UNCOS", "EOS", "Policy", "POLICIES", "get_policy", "Episode", "run_episode", "update", "update_context",
-           "default_chain"]
+__all__ = ["EMBODIED_UNCOS", "EOS", "Policy", "POLICIES", "get_policy", "Episode", "run_episode", "update",
+           "update_context", "default_chain"]

@@ -73,9 +73,9 @@ class UpdateConfig:
     ``observation``: "rigidity" (paper: wholeness from registration, plus the ``coherence`` step; the default, since
     on the 40 scenes of ``bench embodied`` eos's ΔF_n was +2.6 with rigidity, −3.5 with likelihood and +1.7 with
     both — the simulated outcomes are not accurate enough to be trusted alone), "likelihood" (Bayesian
-    reweighting from simulated depth), or "both". ``registration``: the rigid registration of η^{t−1}. ``min_displacement``: an object
-    whose flow correspondences moved less on average (m) is unmoved (step weight 0; 3 mm is above the sensor's
-    noise at 0.5–1 m). ``split_below``: an object that moved with a flow rigidity below this is split by motion
+    reweighting from simulated depth), or "both". ``registration``: the rigid registration of η^{t−1}.
+    ``min_displacement``: an object whose flow correspondences moved less on average (m) is unmoved (step weight 0;
+    3 mm is above the sensor's noise at 0.5–1 m). ``split_below``: an object that moved with a flow rigidity below this is split by motion
     (``motion``: the split's settings); ``split_weight``: the split's probability when it opens a region (a
     confident object split; inside a region a split is as probable as the hypothesis it refines);
     ``split_known_iou``: a split whose parts each match a tracked object this well is already in the belief.
@@ -411,7 +411,7 @@ def _touching(masks: np.ndarray, px: int = 2) -> np.ndarray:
 
 
 def coherence_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
-    """(R, Hmax) log-likelihood of the observed motion under each hypothesis (see the module docstring, step 4)."""
+    """(R, Hmax) log-likelihood of the observed motion under each hypothesis (the module docstring, step 6)."""
     b = ctx.belief
     R, Hm = np.asarray(b.hyp_valid).shape
     table = np.zeros((R, Hm))
@@ -566,7 +566,7 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
 
 
 def forget_step(config: UpdateConfig) -> UpdateStep:
-    """Remove what tracking lost (see the module docstring, step 9): the regions holding a lost object of the
+    """Remove what tracking lost (the module docstring, step 10): the regions holding a lost object of the
     most likely world, and lost confident objects."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:

@@ -26,8 +26,9 @@ from eos_pomdp.models.reconstruction import ObjectModel
 class CandidateConfig:
     """``min_push``/``max_push``: travel after contact (m, the paper's 2–5 cm). ``height_fraction``: tip height as a
     fraction of the pushed object's height above the table, and at least ``min_height`` (m: a stick lower than that
-    would scrape the table; a robot's and the simulator's pusher refuse it). ``pusher_radius``: stick radius (m). ``clearance``: gap between the
-    stick and the footprint at the start (m), also the step when the start is moved back. ``retries``: moves back.
+    would scrape the table; a robot's and the simulator's pusher refuse it). ``pusher_radius``: stick radius (m).
+    ``clearance``: gap between the stick and the footprint at the start (m), also the step when the start is moved
+    back. ``retries``: moves back.
     ``oversample``: candidates drawn per wanted one, before the infeasible are dropped."""
 
     min_push: float = 0.02

@@ -233,8 +233,8 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
 
     ``belief``: a :class:`~eos_pomdp.belief.FactoredBelief`; ``key``: a ``jax.random`` key; ``depth``: the
     observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so that
-    reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in :func:`plan_on_models`. Raises :class:`EmptySceneError` when
-    nothing can be pushed.
+    reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in
+    :func:`plan_on_models`. Raises :class:`EmptySceneError` when nothing can be pushed.
     """
     t0 = time.perf_counter()
     if depth is None and belief.depth is not None:
