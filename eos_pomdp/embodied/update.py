@@ -241,11 +241,12 @@ def _flow_displacement(mask, prev_depth, depth, K, flow) -> float:
 
 
 def _score(prev_pts, next_pts, T, flow_inliers: float, config: UpdateConfig) -> tuple[np.ndarray, float]:
-    """(refined transform, step score) of one object, moved from ``T``."""
+    """(refined transform, step score) of one object, moved from ``T``: the registration's inlier fraction, capped
+    by the flow's rigidity where the flow explained the motion (``flow_inliers`` NaN: it did not)."""
     if len(prev_pts) < 3 or len(next_pts) < 3:
         return T, 0.0
     reg = register(prev_pts, next_pts, init=T, config=config.registration)
-    return reg.transform, min(reg.inlier_fraction, flow_inliers)
+    return reg.transform, reg.inlier_fraction if np.isnan(flow_inliers) else min(reg.inlier_fraction, flow_inliers)
 
 
 # -- the steps --------------------------------------------------------------------------------------------------
@@ -357,7 +358,7 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
         for k, i in enumerate(ctx.tracked):
             # The trigger is the flow's rigidity (the share of the object's correspondences one rigid motion
             # explains): the registration's inlier fraction also drops with self-occlusion of a rigid object.
-            if weights[i] <= 0 or tr.inlier_fraction[k] >= config.split_below:
+            if weights[i] <= 0 or not tr.inlier_fraction[k] < config.split_below:  # NaN: the flow failed, no trigger
                 continue
             split = split_mask_by_motion(prev_masks[i], ctx.prev_depth, ctx.depth, ctx.K, tr.flow, tr.transforms[k],
                                          config=config.motion)

@@ -41,7 +41,8 @@ class TrackResult:
     ``masks_next`` (N×H×W bool). ``transforms`` (N×4×4): camera-frame rigid motion prev → next (identity for an
     object that did not move or could not be fitted). ``moved`` (N,) bool: the motion exceeds the tracker's
     threshold. ``tracked`` (N,) bool: enough correspondences for a fit. ``inlier_fraction`` (N,): the fraction of
-    the object's flow correspondences that the transform explains (low when its parts moved differently).
+    the object's flow correspondences that the transform explains (low when its parts moved differently); NaN
+    when the flow could not explain the motion and the tracker's search found it (the flow's rigidity is unknown).
     ``num_correspondences`` (N,) int. ``flow`` (H×W×2 float32 pixels, prev → next) when the tracker computes one,
     for :func:`~eos_pomdp.tracking.motion.split_mask_by_motion`; None otherwise. ``agreement`` (N,), where the
     tracker measures it: the fraction of the object's points at t−1 that the transform puts where the next depth
@@ -264,7 +265,8 @@ class FlowTracker:
             target = self._target(mask, f)  # without the guess's surroundings: coarse ICP would grab the table
             found = self._search(points, target, mask, f) if len(target) >= 3 else None
             if found is not None and (a := self._agreement(probe, found, f)) > agreement + c.search_margin:
-                best, agreement = found, a
+                # The flow failed (a long push): its correspondences say nothing of the object's rigidity.
+                return found, tracked, float("nan"), len(src), a
         if not tracked:
             return best, False, 0.0, len(src), agreement
         inliers = np.linalg.norm(apply_transform(best, src) - dst, axis=1) < c.ransac_distance
