@@ -28,7 +28,9 @@ class PhysicsEngine(Protocol):
     """Batched rollouts on one scene.
 
     ``rollout(qpos (B, nq), qvel (B, nv), path (B, T, 3)) -> (qpos, qvel)`` after T steps, where ``path`` holds
-    the pusher's mocap position at each step (table frame, metres). Arrays are numpy (native) or JAX (mjx).
+    the pusher's mocap position at each step (table frame, metres). Arrays are numpy (native) or JAX (mjx). A row
+    whose simulation went unstable (MuJoCo's "Nan, Inf or huge value in QACC", e.g. interpenetrating objects)
+    comes back as NaN, so that no caller mistakes its reset or diverged state for an outcome.
     """
 
     name: str
@@ -66,7 +68,11 @@ class NativeEngine:
         state, _ = self._pool.rollout(m, self._datas, state0, path, control_spec=mujoco.mjtState.mjSTATE_MOCAP_POS,
                                       skip_checks=False)
         last = state[:, -1]
-        return last[:, self._q0:self._q0 + m.nq].copy(), last[:, self._v0:self._v0 + m.nv].copy()
+        qpos, qvel = last[:, self._q0:self._q0 + m.nq].copy(), last[:, self._v0:self._v0 + m.nv].copy()
+        # MuJoCo resets an unstable row to the model's qpos0 and time 0 and goes on: its clock falls behind.
+        reset = last[:, 0] < (path.shape[1] - 0.5) * m.opt.timestep
+        qpos[reset], qvel[reset] = np.nan, np.nan
+        return qpos, qvel
 
     def close(self) -> None:
         self._pool.close()

@@ -129,12 +129,33 @@ def hull_planes(vertices: np.ndarray, tol: float = 1e-6) -> np.ndarray:
     return np.array(keep)
 
 
-def _complete(points: np.ndarray, min_thickness: float) -> np.ndarray:
-    floor = points.copy()
-    floor[:, 2] = 0.0
+def support_floor(points: np.ndarray, supports: tuple[ObjectModel, ...] | list[ObjectModel],
+                  tolerance: float = 0.01) -> np.ndarray:
+    """(N,) the height (table frame, m) each point drops to: the top of the highest support part under it that
+    it lies on (the point is above that top, or less than ``tolerance`` below it, noise), else the table (0).
+
+    A support part is under a point when the vertical line through the point crosses the part (its vertical
+    faces hold the point's x, y); the part's top there is the lowest of its upward faces."""
+    floor = np.zeros(len(points))
+    for model in supports:
+        for planes in model.planes:
+            xy, n = points[:, :2] - model.position[:2], planes[:, :3]
+            up, down, side = n[:, 2] > 1e-6, n[:, 2] < -1e-6, np.abs(n[:, 2]) <= 1e-6
+            lin = -(xy @ n[:, :2].T + planes[:, 3])  # inside the part: n_z·z <= lin (z in the body frame)
+            top = np.min(np.where(up, lin / np.where(up, n[:, 2], 1.0), np.inf), axis=1) + model.position[2]
+            bottom = np.max(np.where(down, lin / np.where(down, n[:, 2], 1.0), -np.inf), axis=1) + model.position[2]
+            inside = (np.where(side, -lin, -np.inf).max(axis=1) <= 0) & (top >= bottom) & np.isfinite(top)
+            on = inside & (points[:, 2] > top - tolerance)
+            floor = np.where(on, np.maximum(floor, np.minimum(top, points[:, 2])), floor)
+    return floor
+
+
+def _complete(points: np.ndarray, min_thickness: float, floor: np.ndarray | None = None) -> np.ndarray:
+    dropped = points.copy()
+    dropped[:, 2] = 0.0 if floor is None else floor
     top = points.copy()
-    top[:, 2] = np.maximum(top[:, 2], min_thickness)
-    return np.concatenate([top, floor])
+    top[:, 2] = np.maximum(top[:, 2], dropped[:, 2] + min_thickness)
+    return np.concatenate([top, dropped])
 
 
 def _in_free_space(points: np.ndarray, obs: Observation, margin: float) -> np.ndarray:
@@ -199,17 +220,20 @@ def _parts(points: np.ndarray, obs: Observation | None, config: ReconstructionCo
 
 
 def reconstruct_object(points_table: np.ndarray, observation: Observation | None = None,
-                       config: ReconstructionConfig = ReconstructionConfig()) -> ObjectModel:
+                       config: ReconstructionConfig = ReconstructionConfig(), *,
+                       supports: tuple[ObjectModel, ...] | list[ObjectModel] = ()) -> ObjectModel:
     """Reconstruct one object from its observed points (N×3, table frame, metres).
 
     ``observation`` (optional) is the full depth image the points came from; with it, completions in seen free
-    space are removed and hulls that hide observed points are split into convex parts.
+    space are removed and hulls that hide observed points are split into convex parts. ``supports``: objects
+    it may rest on (e.g. the lower box of a stack); its points drop onto them (:func:`support_floor`) rather
+    than through them to the table.
     Raises :class:`InputError` for fewer than 4 points or a degenerate (collinear) cloud.
     """
     pts = np.asarray(points_table, np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 4 or not np.isfinite(pts).all():
         raise InputError(f"object points must be a finite N×3 array with N >= 4, got shape {pts.shape}")
-    completed = _complete(pts, config.min_thickness)
+    completed = _complete(pts, config.min_thickness, support_floor(pts, supports) if len(supports) else None)
     if observation is not None:
         n = len(pts)
         free = _in_free_space(completed[n:], observation, config.free_space_margin)
@@ -234,4 +258,4 @@ def box_object(centre, half_size, density: float = ReconstructionConfig.density)
 
 
 __all__ = ["ObjectModel", "Observation", "ReconstructionConfig", "box_object", "hull_planes", "hull_vertices",
-           "object_from_parts", "reconstruct_object"]
+           "object_from_parts", "reconstruct_object", "support_floor"]

@@ -13,6 +13,7 @@ is the target, the top-K worlds by joint score are the worlds. :func:`random_pus
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 
 import jax
@@ -22,11 +23,14 @@ from scipy.spatial import ConvexHull
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
-from eos_pomdp.models.reconstruction import ObjectModel, Observation, ReconstructionConfig, reconstruct_object
+from eos_pomdp.models.reconstruction import (ObjectModel, Observation, ReconstructionConfig, reconstruct_object,
+                                             support_floor)
 from eos_pomdp.models.scene import BatchedScene, SimConfig
 from eos_pomdp.models.simulate import PushBatch, PushSimulator, WorldState
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
 from eos_pomdp.push import Push
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,7 +84,9 @@ class PlanResult:
     :func:`random_push`; ``moves_all`` (K,) bool, predicted to move an object in every world. ``worlds`` (W, n) bool
     membership over ``objects`` (n,), indices of the simulated objects (into the belief's objects, or the caller's
     list); ``region``: the target region (-1 if none). ``depth`` (W, K, H, W) float32 predicted depth, or ``None``.
-    ``simulated_rows``: physics rollouts run (fewer than W·K when rows share a simulation).
+    ``simulated_rows``: physics rollouts run (fewer than W·K when rows share a simulation). ``unstable`` (K,) bool:
+    the push's simulation went unstable in some world (never chosen while another is stable), ``None`` for
+    :func:`random_push`.
     """
 
     push: Push
@@ -95,6 +101,7 @@ class PlanResult:
     timings: PlanTimings
     depth: np.ndarray | None = None
     simulated_rows: int = 0
+    unstable: np.ndarray | None = None
 
 
 @jax.jit
@@ -166,17 +173,28 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
     else:
         state, simulated = _advance_shared(sim, state0, batch, cand, rows_push, objects, config)
     t3 = time.perf_counter()
+    # A row whose physics went unstable (the engines return NaN) predicts nothing: it is rendered at rest, and a
+    # push unstable in any world is not chosen while a stable one exists.
+    unstable_row = ~np.isfinite(state.qpos).all(axis=1)
+    if unstable_row.any():
+        state = WorldState(np.where(unstable_row[:, None], state0.qpos, state.qpos),
+                           np.where(unstable_row[:, None], state0.qvel, state.qvel), state.active)
+    unstable = unstable_row.reshape(Wn, Kn).any(axis=0)
+    if unstable.any():
+        log.info("plan: %d of %d candidate pushes went unstable in some world and are set aside", unstable.sum(), Kn)
     depth = sim.render(state).reshape(Wn, Kn, config.height, config.width)
     objective = np.asarray(depth_discrepancy(depth))
     shift = np.linalg.norm(scene.object_poses(state.qpos)[..., :3] - scene.object_poses(state0.qpos)[..., :3], axis=-1)
     moved = (np.where(full, shift, 0.0).max(axis=1) > config.min_motion).reshape(Wn, Kn)
-    moves_all = moved.all(axis=0)
-    index = int(np.argmax(objective + moves_all))  # lexicographic: moving in every world first (objective << 1 m)
+    moves_all = moved.all(axis=0) & ~unstable
+    # lexicographic: stable first, then moving in every world, then the objective (objective << 1 m)
+    index = int(np.argmax(objective + moves_all - 2.0 * unstable))
     t4 = time.perf_counter()
     sim.engine.close()
     timings = PlanTimings(0.0, t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0)
     return PlanResult(_push(cand, index), None, index, cand, objective, moves_all, worlds,
-                      np.arange(len(objects)), -1, timings, np.asarray(depth) if keep_depth else None, simulated)
+                      np.arange(len(objects)), -1, timings, np.asarray(depth) if keep_depth else None, simulated,
+                      unstable)
 
 
 def _advance_shared(sim: PushSimulator, state0: WorldState, batch: PushBatch, cand: Candidates,
@@ -200,6 +218,20 @@ def _advance_shared(sim: PushSimulator, state0: WorldState, batch: PushBatch, ca
     return WorldState(qpos, qvel, full), len(first)
 
 
+def _reconstruct_on_supports(points: list[np.ndarray], worlds: np.ndarray, obs: Observation | None,
+                             config: ReconstructionConfig) -> list[ObjectModel]:
+    """Reconstruct each object, then again on the objects it shares a world with and lies on (the top box of a
+    stack rests on the lower box instead of reaching through it to the table, which made the two overlap)."""
+    plain = [reconstruct_object(p, obs, config) for p in points]
+    together = (worlds.T.astype(np.int32) @ worlds.astype(np.int32)) > 0  # (n, n): in one world somewhere
+    out = []
+    for i, p in enumerate(points):
+        below = [plain[j] for j in np.flatnonzero(together[i]) if j != i and plain[j].height < p[:, 2].max()]
+        out.append(reconstruct_object(p, obs, config, supports=below)
+                   if below and support_floor(p, below).any() else plain[i])
+    return out
+
+
 def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
     """Objects, worlds, targets and obstacles of a belief, reconstructed (host side)."""
     from eos_pomdp import belief as B
@@ -220,7 +252,8 @@ def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
     obs = None
     if depth is not None:
         obs = Observation(np.asarray(depth, np.float32), belief.camera(), belief.camera_from_table)
-    objects = [reconstruct_object(points[o][pvalid[o]], obs, config.reconstruction) for o in used]
+    objects = _reconstruct_on_supports([points[o][pvalid[o]] for o in used], active[:, used], obs,
+                                       config.reconstruction)
     local = {int(o): i for i, o in enumerate(used)}
     targets = np.array([local[o] for o in targets_b if o in local], np.int64)
     obstacles = points[np.asarray(belief.object_valid)][pvalid[np.asarray(belief.object_valid)]]

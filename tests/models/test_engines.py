@@ -76,3 +76,15 @@ def test_native_and_mjx_agree_on_two_boxes():
     moved = np.linalg.norm(pos["native"] - scene.object_poses(qpos)[..., :3], axis=-1)
     assert moved.max() > 0.015
     np.testing.assert_allclose(pos["mjx"], pos["native"], atol=0.005)
+
+
+def test_native_row_that_goes_unstable_comes_back_nan():
+    scene = BatchedScene([LEFT, RIGHT], np.array([[1, 1]], bool))
+    rows = pushes(ALONG_X, ALONG_X)
+    path = scene.pusher_path(rows.start, rows.direction, rows.distance, rows.height)
+    qpos = scene.world_qpos(np.ones((2, 2), bool))
+    qvel = np.zeros((2, scene.mj_model.nv))
+    qvel[1, scene.object_qvel[0] + 3] = 1e12  # MuJoCo resets this row ("huge value in QVEL") and goes on
+    q, v = make_engine("native", scene).rollout(qpos, qvel, path)
+    assert np.isfinite(q[0]).all() and np.isfinite(v[0]).all()
+    assert np.isnan(q[1]).all() and np.isnan(v[1]).all()

@@ -1,4 +1,5 @@
-"""Reconstruction: a box seen from one side, completion towards the table, free-space carving into parts."""
+"""Reconstruction: a box seen from one side, completion towards the table or onto a support, free-space carving into
+parts."""
 
 import jax
 import jax.numpy as jnp
@@ -8,7 +9,7 @@ import pytest
 from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.models import (Observation, PartGeometry, ReconstructionConfig, box_object, camera_arrays, hull_vertices,
-                              look_at, reconstruct_object, render_depth, table_depth, tile_size)
+                              look_at, reconstruct_object, render_depth, support_floor, table_depth, tile_size)
 
 render = jax.jit(render_depth, static_argnames=("width", "height", "tile"))
 
@@ -43,6 +44,22 @@ def test_box_seen_from_one_side_has_the_true_volume():
     assert len(model.parts) == 1 and all(len(p) <= ReconstructionConfig().max_vertices for p in model.parts)
     assert model.mass == pytest.approx(model.volume * ReconstructionConfig().density)
     assert model.height == pytest.approx(0.07, abs=0.003)
+
+
+def test_top_box_of_a_stack_rests_on_the_lower_box():
+    low, top = box_object([0.0, 0.0, 0.02], [0.05, 0.04, 0.02]), box_object([0.0, 0.0, 0.055], [0.025, 0.02, 0.015])
+    depth, (low_pts, top_pts) = observe([low, top])
+    obs = Observation(depth, K, CAMERA)
+    base = reconstruct_object(low_pts, obs)
+    through = reconstruct_object(top_pts, obs)
+    rests = reconstruct_object(top_pts, obs, supports=[base])
+    assert through.vertices_table[:, 2].min() < 0.005  # completed down to the table, through the lower box
+    assert rests.vertices_table[:, 2].min() == pytest.approx(0.04, abs=0.004)  # on the lower box's top
+    assert abs(rests.volume - top.volume) / top.volume < 0.3
+    # A support beside the object (no part under its points) changes nothing; points far below a top stay put.
+    aside = box_object([0.3, 0.0, 0.02], [0.05, 0.04, 0.02])
+    assert not support_floor(top_pts, [aside]).any()
+    assert support_floor(np.array([[0.0, 0.0, 0.01], [0.0, 0.0, 0.038]]), [low]).tolist() == pytest.approx([0, 0.038])
 
 
 def test_hull_bridging_a_seen_gap_is_split_into_parts():

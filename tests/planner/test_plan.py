@@ -115,3 +115,40 @@ def test_rows_out_of_reach_share_simulations_without_changing_the_choice():
     assert len(shared.worlds) == 4 and shared.simulated_rows <= 2 * 6 < full.simulated_rows == 4 * 6
     np.testing.assert_allclose(shared.objective, full.objective, rtol=0.1, atol=2e-5)
     assert shared.index == full.index
+
+
+def test_a_push_that_goes_unstable_in_a_world_is_set_aside(scene, monkeypatch):
+    """The engine contract: an unstable row comes back NaN (tests/models/test_engines.py); here the y push's rows
+    are made to, and the planner must take the x push however large the y push's predicted discrepancy."""
+    from eos_pomdp.models import ENGINES, NativeEngine
+
+    class UnstableY(NativeEngine):
+        def rollout(self, qpos, qvel, path):
+            q, v = super().rollout(qpos, qvel, path)
+            ry = np.abs(path[:, -1, 1] - path[:, 0, 1]) > 0.01  # rows whose pusher travels along y
+            q[ry], v[ry] = np.nan, np.nan
+            return q, v
+
+    monkeypatch.setitem(ENGINES, "unstable_y", UnstableY)
+    belief, _, centres = scene
+    x0, y0 = centres[0, :2]
+    lines = [((centres[:, 0].min() - 0.05, y0), (1.0, 0.0)), ((x0, y0 - 0.05), (0.0, 1.0))]
+    res = plan(belief, jax.random.key(0), dataclasses.replace(CONFIG, engine="unstable_y"),
+               candidates=fixed_candidates(lines))
+    assert res.unstable.tolist() == [False, True] and res.index == 0 and not res.moves_all[1]
+    assert np.isfinite(res.objective).all()
+
+
+def test_worlds_models_rest_on_objects_of_the_same_world_only():
+    """A stack: "one object" (world 0) or "low box + top box" (world 1). The top box rests on the low box; the
+    one-object reading, which never shares a world with the low box, still reaches the table."""
+    from eos_pomdp.planner.plan import _reconstruct_on_supports
+
+    rng = np.random.default_rng(0)
+    low = rng.uniform([-0.05, -0.04, 0.0], [0.05, 0.04, 0.04], (400, 3))
+    top = rng.uniform([-0.025, -0.02, 0.045], [0.025, 0.02, 0.07], (200, 3))
+    models = _reconstruct_on_supports([np.concatenate([low, top]), low, top], np.array([[1, 0, 0], [0, 1, 1]], bool),
+                                      None, CONFIG.reconstruction)
+    lowest = [m.vertices_table[:, 2].min() for m in models]
+    assert lowest[0] == pytest.approx(0.0, abs=1e-6) and lowest[1] == pytest.approx(0.0, abs=1e-6)
+    assert lowest[2] > 0.035  # on the low box's top (0.04), not through it
