@@ -50,7 +50,7 @@ def _summary(rows: list[dict], steps: int) -> dict:
     return {"F": F.mean(axis=0).round(2).tolist(), "F_n": Fn.mean(axis=0).round(2).tolist(),
             "dF_mean": float(dF.mean()), "dF_se": se(dF), "dF_n_mean": float(dFn.mean()), "dF_n_se": se(dFn),
             "seconds_per_step": float(np.mean([s for r in rows for s in r["seconds"]])) if steps else 0.0,
-            "scenes": n}
+            "scenes": n, "scene_ids": [r["scene"] for r in rows], "F_n_per_scene": Fn.round(2).tolist()}
 
 
 def format_table(result: dict) -> str:
@@ -88,7 +88,8 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     wins); ``belief``: the belief config (default :class:`EOS`'s). Prints the table; writes ``json_out``; saves
     per-step PNG panels of the first ``panels`` scenes under ``panels_dir``. Returns ``{"scenes", "steps",
     "observation", "image", "skipped", "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean", "dF_n_se"
-    (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes"}}}``."""
+    (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
+    "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
     from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim
 
@@ -130,7 +131,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
             continue
         for m, ep in results.items():
             f = [segmentation_metrics(p, g) for p, g in zip(ep.labels, ep.gt)]
-            rows[m].append({"F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)})
+            rows[m].append({"scene": j, "F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)})
             if panels_dir is not None and n < panels:
                 _save_panels(ep, j, m, panels_dir)
         if json_out is not None:  # after every scene, so an interrupted run keeps what it measured

@@ -267,4 +267,5 @@ def test_bench_writes_the_table_json(tmp_path):
         row = r["methods"][m]
         assert len(row["F"]) == len(row["F_n"]) == 2 and all(0 <= v <= 100 for v in row["F"] + row["F_n"])
         assert row["dF_n_mean"] == pytest.approx(row["F_n"][1] - row["F_n"][0], abs=0.02)
+        assert len(row["scene_ids"]) == 1 and row["F_n_per_scene"][0] == pytest.approx(row["F_n"], abs=0.01)
     assert len(list((tmp_path / "panels").glob("*.png"))) == 4
