@@ -7,9 +7,14 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
 
 1. ``track`` — every valid object's mask, confident ones too, from t−1 to t (:class:`~eos_pomdp.tracking.FlowTracker`);
 2. ``register`` — η^{t−1} (the object's points) onto the points under its tracked mask (RANSAC + ICP, started
-   from the tracker's motion): step score s^t = min(registration inlier fraction, fraction of the object's flow
-   correspondences one rigid motion explains), weight = the object's observed displacement (m; below
-   ``min_displacement`` it is 0: a push that did not move an object tells nothing about it);
+   from the tracker's motion): step score s^t = how well the depth at t confirms η^{t−1} moved by that motion
+   (:func:`~eos_pomdp.tracking.seen_agreement`: of the points the camera could see, the share it sees where they
+   should be; hidden points count for nothing, so a rigid object that turns a face away keeps s^t ≈ 1, while a
+   "whole" whose parts moved apart puts points where the camera sees through), weight = the object's observed
+   displacement (m; below ``min_displacement`` it is 0: a push that did not move an object tells nothing about
+   it). On 15 benchmark episodes this separated ground-truth-pure objects (median s^t 1.00, 10th percentile 0.93)
+   from masks holding two objects that moved apart (median 0.86) better than the registration's inlier fraction
+   or the flow's (ROC AUC 0.82 against 0.77 and 0.76), which both drop with self-occlusion and flow failures;
 3. ``split`` — an object whose flow one rigid motion does not explain was probably two: split its t−1 mask by
    motion, track the two parts, add them as objects and add the split as a hypothesis of its region (a confident
    object opens a region ``[[whole], [part_a, part_b]]``); the parts get their own step scores, and the whole
@@ -60,7 +65,7 @@ from eos_pomdp.planner import PlannerConfig
 from eos_pomdp.push import Push
 from eos_pomdp.tracking import (FlowTracker, LikelihoodConfig, MotionSplitConfig, RegistrationConfig, TrackResult,
                                 apply_transform, downsample_depth, flow_correspondences, fuse_points, register,
-                                split_mask_by_motion, world_log_likelihoods)
+                                seen_agreement, split_mask_by_motion, world_log_likelihoods)
 
 #: The observation models of the update (see :class:`UpdateConfig`).
 OBSERVATIONS = ("rigidity", "likelihood", "both")
@@ -74,6 +79,7 @@ class UpdateConfig:
     on the 40 scenes of ``bench embodied`` eos's ΔF_n was +2.6 with rigidity, −3.5 with likelihood and +1.7 with
     both — the simulated outcomes are not accurate enough to be trusted alone), "likelihood" (Bayesian
     reweighting from simulated depth), or "both". ``registration``: the rigid registration of η^{t−1}.
+    ``seen_tolerance``: the step score's depth tolerance (m, :func:`~eos_pomdp.tracking.seen_agreement`).
     ``min_displacement``: an object whose flow correspondences moved less on average (m) is unmoved (step weight 0;
     3 mm is above the sensor's noise at 0.5–1 m). ``split_below``: an object that moved with a flow rigidity below this is split by motion
     (``motion``: the split's settings); ``split_weight``: the split's probability when it opens a region (a
@@ -96,6 +102,7 @@ class UpdateConfig:
 
     observation: str = "rigidity"
     registration: RegistrationConfig = RegistrationConfig(voxel_size=0.003, max_points=1500, icp_distance=0.008)
+    seen_tolerance: float = 0.006
     min_displacement: float = 0.003
     split_below: float = 0.7
     split_weight: float = 0.5
@@ -124,7 +131,8 @@ class UpdateConfig:
             raise ConfigError(f"UpdateConfig.split_weight must lie in (0, 1), got {self.split_weight}")
         if not 0 <= self.split_below <= 1 or not 0 <= self.reveal_overlap <= 1:
             raise ConfigError("UpdateConfig.split_below and reveal_overlap must lie in [0, 1]")
-        for name in ("min_displacement", "fuse_voxel", "reveal_height", "likelihood_change", "comotion_tolerance"):
+        for name in ("seen_tolerance", "min_displacement", "fuse_voxel", "reveal_height", "likelihood_change",
+                     "comotion_tolerance"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"UpdateConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.rigid_gain < 0 or self.comotion_cost < 0 or self.comotion_min_move < 0:
@@ -240,13 +248,13 @@ def _flow_displacement(mask, prev_depth, depth, K, flow) -> float:
     return float(np.linalg.norm(dst - src, axis=1).mean()) if len(src) else 0.0
 
 
-def _score(prev_pts, next_pts, T, flow_inliers: float, config: UpdateConfig) -> tuple[np.ndarray, float]:
-    """(refined transform, step score) of one object, moved from ``T``: the registration's inlier fraction, capped
-    by the flow's rigidity where the flow explained the motion (``flow_inliers`` NaN: it did not)."""
+def _score(prev_pts, next_pts, T, depth: np.ndarray, K: Intrinsics, config: UpdateConfig) -> tuple[np.ndarray, float]:
+    """(refined transform, step score) of one object moved from ``T``: registered, then checked against the depth
+    at t (module docstring, step 2)."""
     if len(prev_pts) < 3 or len(next_pts) < 3:
         return T, 0.0
-    reg = register(prev_pts, next_pts, init=T, config=config.registration)
-    return reg.transform, reg.inlier_fraction if np.isnan(flow_inliers) else min(reg.inlier_fraction, flow_inliers)
+    T = register(prev_pts, next_pts, init=T, config=config.registration).transform
+    return T, seen_agreement(prev_pts, T, depth, K, config.seen_tolerance)
 
 
 # -- the steps --------------------------------------------------------------------------------------------------
@@ -310,7 +318,7 @@ def register_step(config: UpdateConfig) -> UpdateStep:
                 continue  # no information: score 0 with weight 0
             prev_pts = _camera_points(ctx.belief, i)
             next_pts = backproject(ctx.depth, ctx.K, tr.masks_next[k])
-            transforms[i], scores[i] = _score(prev_pts, next_pts, tr.transforms[k], tr.inlier_fraction[k], config)
+            transforms[i], scores[i] = _score(prev_pts, next_pts, tr.transforms[k], ctx.depth, ctx.K, config)
             weights[i] = max(moved, float(np.linalg.norm(apply_transform(transforms[i], prev_pts) - prev_pts,
                                                          axis=1).mean()) if len(prev_pts) else 0.0)
         return ctx.replace(transforms=transforms, scores=scores, weights=weights)
@@ -378,12 +386,13 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
             # The whole, as its hypotheses claim it, is both parts where they are now.
             pts, pvalid = B.subsample_points(_to_table(b, np.concatenate(next_pts)), b.config.points_per_object)
             b = B.replace_object(b, int(i), points=pts, point_valid=pvalid, mask=pt.masks_next.any(axis=0))
-            for j, m_prev, m_next, T, inl in zip(idx, parts_prev, pt.masks_next, pt.transforms, pt.inlier_fraction):
+            for j, m_prev, m_next, T in zip(idx, parts_prev, pt.masks_next, pt.transforms):
                 moved = _flow_displacement(m_prev, ctx.prev_depth, ctx.depth, ctx.K, tr.flow)
                 if moved < config.min_displacement:
                     continue
                 prev_pts = backproject(ctx.prev_depth, ctx.K, m_prev)
-                transforms[j], scores[j] = _score(prev_pts, backproject(ctx.depth, ctx.K, m_next), T, inl, config)
+                transforms[j], scores[j] = _score(prev_pts, backproject(ctx.depth, ctx.K, m_next), T, ctx.depth, ctx.K,
+                                                  config)
                 weights[j] = moved
             splits.append((int(i), int(idx[0]), int(idx[1])))
         return ctx.replace(belief=b, scores=scores, weights=weights, transforms=transforms, splits=tuple(splits))

@@ -94,3 +94,26 @@ def projective_residual(points: np.ndarray, transform: np.ndarray, depth: np.nda
     v, u, inside = nearest_pixels(q, K, depth.shape)
     obs = np.where(inside, depth[v, u], 0.0)
     return np.where(obs > 0, np.abs(obs - q[:, 2]), np.inf)
+
+
+def seen_agreement(points: np.ndarray, transform: np.ndarray, depth: np.ndarray, K: Intrinsics,
+                   tolerance: float) -> float:
+    """How well the next depth image confirms ``points`` (P×3, camera frame at t−1) moved by ``transform``: of the
+    points it could have seen, the fraction it sees where they should be (0 when it could see none).
+
+    At each point's nearest pixel the 3×3 neighbourhood gives the nearest and farthest observed depth. A point
+    more than ``tolerance`` (m) in front of the nearest lies in seen free space (the camera looks through where
+    it should be: evidence against the motion); one more than ``tolerance`` behind the farthest is hidden (no
+    evidence, which is why a rigid object that turns a face away loses nothing); the rest are confirmed. Points
+    that leave the image or meet missing depth count as neither."""
+    q = points @ transform[:3, :3].T + transform[:3, 3]
+    v, u, inside = nearest_pixels(q, K, depth.shape)
+    d = np.asarray(depth, np.float32)
+    kernel = np.ones((3, 3), np.uint8)
+    near = cv2.erode(np.where(d > 0, d, np.inf).astype(np.float32), kernel)[v, u]
+    far = cv2.dilate(np.where(d > 0, d, 0.0).astype(np.float32), kernel)[v, u]
+    seen = inside & (far > 0)
+    free = seen & (q[:, 2] < near - tolerance)
+    confirmed = seen & ~free & (q[:, 2] <= far + tolerance)
+    n = int(free.sum() + confirmed.sum())
+    return float(confirmed.sum() / n) if n else 0.0

@@ -6,8 +6,8 @@ import pytest
 from eos_pomdp.camera import backproject
 from eos_pomdp.errors import InputError
 from eos_pomdp.tracking import (
-    FlowTracker, RegistrationConfig, apply_transform, fuse_points, kabsch, ransac_rigid, register, split_by_motion,
-    split_mask_by_motion,
+    FlowTracker, RegistrationConfig, apply_transform, fuse_points, kabsch, ransac_rigid, register, seen_agreement,
+    split_by_motion, split_mask_by_motion,
 )
 
 from tracking_scenes import box_surface_points, iou, moved, rigid, transform_error
@@ -130,3 +130,19 @@ def test_register_is_deterministic_and_validates():
         register(prev, nxt, init=np.eye(3))
     with pytest.raises(ValueError):
         RegistrationConfig(inlier_distance=-1.0)
+
+
+def test_seen_agreement_confirms_a_rigid_motion_and_contradicts_a_whole_whose_parts_moved_apart(flush_pair):
+    s = flush_pair
+    poses = list(s.rest_poses)
+    poses[1] = moved(poses[1], dx=0.03, yaw_deg=15.0)  # the small box pushed away and turned; the large one stays
+    _, d0, m0 = s.render()
+    _, d1, _ = s.render(poses)
+    big, small = backproject(d0, s.K, m0[0]), backproject(d0, s.K, m0[1])
+    T_small = s.camera_motion(s.rest_poses[1], poses[1])
+    assert seen_agreement(big, np.eye(4), d1, s.K, 0.006) > 0.95
+    assert seen_agreement(small, T_small, d1, s.K, 0.006) > 0.95  # its turned-away face is hidden, not wrong
+    whole = np.concatenate([big, small])
+    for T in (np.eye(4), T_small):  # one rigid motion for both: the camera sees through where one part should be
+        assert seen_agreement(whole, T, d1, s.K, 0.006) < 0.85
+    assert seen_agreement(small, np.eye(4), np.zeros_like(d1), s.K, 0.006) == 0.0  # nothing seen, no evidence
