@@ -11,7 +11,7 @@
     labels = eos.most_likely()                    # H×W int32 instance labels
 
 :func:`run_episode` runs that loop against the simulator with a policy from :data:`POLICIES`: ``eos`` (the planner),
-``random`` (the same belief and updates, a random feasible push on the most uncertain region's objects) and
+``random`` (the same belief and updates, a random feasible push on a random object of the belief) and
 ``final_frame`` (random pushes; the answer is UncOS's most likely hypothesis on the latest image alone).
 """
 
@@ -90,7 +90,7 @@ class EOS:
         return plan(self.belief, key, self.planner_config)
 
     def random_push(self, key: jax.Array) -> PlanResult:
-        """The baseline: a random feasible push on the most uncertain region's objects."""
+        """The baseline: a random feasible push on a random object of the belief (not only the uncertain region)."""
         return random_push(self.belief, key, self.planner_config)
 
     def update(self, push: Push | None, rgb, depth) -> UpdateContext:

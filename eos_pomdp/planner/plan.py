@@ -7,7 +7,8 @@ the push whose predicted outcomes differ most across the worlds. Pushes predicte
 
 :func:`plan_on_models` is the core on plain arrays (reconstructed objects, a world membership matrix, target objects,
 obstacle points); :func:`plan` adapts a :class:`~eos_pomdp.belief.FactoredBelief` to it: the most uncertain region
-is the target, the top-K worlds by joint score are the worlds. :func:`random_push` is the baseline.
+is the target, the top-K worlds by joint score are the worlds. :func:`random_push` is the baseline (a random push
+on a random object of the belief).
 """
 
 from __future__ import annotations
@@ -283,15 +284,17 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
 
 
 def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig()) -> PlanResult:
-    """Baseline: one feasible candidate push on the most uncertain region, drawn at random, not simulated."""
+    """Baseline: one feasible candidate push on a random object the belief holds (any hypothesis of any region, or
+    a confident object), drawn at random, not simulated: neither EOS's choice of region nor its choice of push.
+    ``region`` is -1 (none targeted)."""
     t0 = time.perf_counter()
-    objects, worlds, targets, obstacles, used, region = _belief_inputs(belief, config, None)
+    objects, worlds, _, obstacles, used, _ = _belief_inputs(belief, config, None)
     t1 = time.perf_counter()
-    cand = sample_candidates(key, objects, targets, obstacles, 1, config.candidates)
+    cand = sample_candidates(key, objects, np.arange(len(objects)), obstacles, 1, config.candidates)
     t2 = time.perf_counter()
     push = _push(cand, 0)
     return PlanResult(push, push.transformed(belief.camera_from_table, "camera"), 0, cand, None, None, worlds, used,
-                      region, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
+                      -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
 
 
 __all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "interaction_sets", "plan",

@@ -107,6 +107,16 @@ def test_plain_array_core_and_random_baseline(scene):
         PlannerConfig(candidates=CandidateConfig(max_push=0.2))
 
 
+def test_random_baseline_pushes_objects_of_every_region():
+    """The baseline takes no part of EOS's choice: its pushes fall on a random object of the belief, not only on the
+    most uncertain region's."""
+    belief, _, _ = flush_boxes_belief(2)  # objects 0–2: region 0, 3–5: region 1
+    results = [random_push(belief, jax.random.key(k)) for k in range(12)]
+    pushed = [int(r.objects[r.candidates.object[0]]) for r in results]
+    assert {o // 3 for o in pushed} == {0, 1}
+    assert all(r.region == -1 for r in results)
+
+
 def test_rows_out_of_reach_share_simulations_without_changing_the_choice():
     belief, _, _ = flush_boxes_belief(2)  # 4 worlds: two regions far apart
     config = PlannerConfig(worlds=4, actions=6, engine="native")
