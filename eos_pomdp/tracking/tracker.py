@@ -233,9 +233,10 @@ class FlowTracker:
     def _fit(self, mask: np.ndarray, f: _Frames):
         """(transform, tracked, inlier fraction, correspondences, agreement) of one object.
 
-        The flow fit (RANSAC over flow correspondences, ICP-refined) is kept when it puts at least
-        ``accept_agreement`` of the object's points on surfaces seen at their depth; otherwise the identity and
-        the search compete with it (the search must win by ``search_margin``)."""
+        The flow fit (RANSAC over flow correspondences, ICP-refined) and the identity compete on depth agreement
+        (the share of the object's points put on surfaces seen at their depth) plus the share of the flow
+        correspondences each explains. When the winner's agreement is below ``accept_agreement``, the search
+        competes too (on depth agreement; it must win by ``search_margin``)."""
         c = self.config
         eroded = cv2.erode(mask.astype(np.uint8), _kernel(c.erode_px)).astype(bool) if c.erode_px else mask
         if (eroded & (f.prev_depth > 0)).sum() < c.min_correspondences:
@@ -258,9 +259,11 @@ class FlowTracker:
                 if len(target) >= 3:
                     T = register(points, target, init=T, config=c.registration).transform
             candidates.insert(0, T)
-        scores = [self._agreement(probe, T, f) for T in candidates]
-        k = int(np.argmax(scores))  # the first of equal scores: the flow fit, then the identity
-        best, agreement = candidates[k], scores[k]
+        # Depth agreement cannot see a box slide over its own top face; the flow can: both vote.
+        agreements = [self._agreement(probe, T, f) for T in candidates]
+        flow_votes = [self._flow_inliers(T, src, dst) if tracked else 0.0 for T in candidates]
+        k = int(np.argmax(np.add(agreements, flow_votes)))  # the first of equal scores: the flow fit, then identity
+        best, agreement = candidates[k], agreements[k]
         if agreement < c.accept_agreement and c.search_candidates > 0:
             target = self._target(mask, f)  # without the guess's surroundings: coarse ICP would grab the table
             found = self._search(points, target, mask, f) if len(target) >= 3 else None
@@ -269,8 +272,11 @@ class FlowTracker:
                 return found, tracked, float("nan"), len(src), a
         if not tracked:
             return best, False, 0.0, len(src), agreement
-        inliers = np.linalg.norm(apply_transform(best, src) - dst, axis=1) < c.ransac_distance
-        return best, True, float(inliers.mean()), len(src), agreement
+        return best, True, flow_votes[k], len(src), agreement
+
+    def _flow_inliers(self, T: np.ndarray, src: np.ndarray, dst: np.ndarray) -> float:
+        """The fraction of flow correspondences ``src`` → ``dst`` that ``T`` explains (within ``ransac_distance``)."""
+        return float(np.mean(np.linalg.norm(apply_transform(T, src) - dst, axis=1) < self.config.ransac_distance))
 
     def track(
         self, prev_rgb: np.ndarray, prev_depth: np.ndarray, next_rgb: np.ndarray, next_depth: np.ndarray,
