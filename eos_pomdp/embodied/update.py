@@ -94,7 +94,9 @@ class UpdateConfig:
     ``reveal_min_area``: the smallest unexplained part (fraction of the image) worth segmenting;
     ``reveal_overlap``: an UncOS mask joins the belief when at most this fraction of it lies on tracked objects.
     ``rigid_gain``, ``comotion_min_move`` (m), ``comotion_tolerance`` (m), ``comotion_cost`` (nats): the
-    ``coherence`` step (``rigid_gain`` 0 and ``comotion_cost`` 0 turn it off).
+    ``coherence`` step (``rigid_gain`` 0 and ``comotion_cost`` 0 turn it off). ``rigid_gain`` 8: replaying 39
+    recorded eos episodes (seed 500, same frames and pushes) through the update gave ΔF_n +3.1 at 8, +2.3 at 4,
+    +3.1 at 16 and −0.9 with the step off.
     ``lost_score``: the ``forget`` step's threshold (``None``: nothing is forgotten).
     ``refresh_iou``: the IoU at which a fresh UncOS mask replaces a tracked one (``None``: masks are not refreshed).
     ``seed``: fusion subsampling and UncOS at t.
@@ -116,7 +118,7 @@ class UpdateConfig:
     reveal_margin_px: int = 3
     reveal_min_area: float = 0.002
     reveal_overlap: float = 0.3
-    rigid_gain: float = 4.0
+    rigid_gain: float = 8.0
     comotion_min_move: float = 0.01
     comotion_tolerance: float = 0.005
     comotion_cost: float = 1.0
