@@ -132,7 +132,39 @@ def _bench_embodied(args) -> None:
 
     run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
                        json_out=args.json, observation=args.observation, panels_dir=args.panels,
-                       progress=not args.quiet, width=args.width, height=args.height)
+                       progress=not args.quiet, width=args.width, height=args.height, record_dir=args.record)
+
+
+def _update_setting(text: str) -> tuple[str, object]:
+    """``FIELD=VALUE`` for an :class:`UpdateConfig` field; VALUE parsed as JSON (numbers, null, strings)."""
+    import dataclasses
+    import json
+
+    from eos_pomdp.embodied import UpdateConfig
+
+    field, sep, value = text.partition("=")
+    names = [f.name for f in dataclasses.fields(UpdateConfig)]
+    if not sep or field not in names:
+        raise argparse.ArgumentTypeError(f"want FIELD=VALUE with FIELD one of {','.join(names)}, got {text!r}")
+    try:
+        return field, json.loads(value)
+    except json.JSONDecodeError:
+        return field, value
+
+
+def _bench_replay(args) -> None:
+    from eos_pomdp.embodied import UpdateConfig
+    from eos_pomdp.embodied.bench import replay_episodes
+
+    replay_episodes(args.frames, update=UpdateConfig(**dict(args.set)), json_out=args.json, progress=not args.quiet)
+
+
+def _add_bench_replay(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--frames", required=True, metavar="DIR", help="episodes recorded by bench embodied --record DIR")
+    p.add_argument("--set", type=_update_setting, action="append", default=[], metavar="FIELD=VALUE",
+                   help="an UpdateConfig field for the replay (repeatable), e.g. rigid_gain=4 or lost_score=null")
+    p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
@@ -147,6 +179,8 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
                    help="what the update reads after a push: rigidity scores (default), the depth likelihood, "
                         "or both")
     p.add_argument("--panels", default=None, metavar="DIR", help="save per-step PNG panels of a few scenes in DIR")
+    p.add_argument("--record", default=None, metavar="DIR",
+                   help="save every episode of the first method in DIR (frames, pushes) for bench replay")
     p.add_argument("--width", type=int, default=320, help="image width (default 320)")
     p.add_argument("--height", type=int, default=240, help="image height (default 240)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
@@ -173,6 +207,8 @@ BENCHES = {
                  _add_bench_embodied, _bench_embodied),
     "planner": ("time of one plan: every candidate push simulated in every world", _add_bench_planner,
                 _bench_planner),
+    "replay": ("recorded embodied episodes replayed through an update configuration, push for push",
+               _add_bench_replay, _bench_replay),
 }
 
 

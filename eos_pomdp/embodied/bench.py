@@ -3,7 +3,8 @@ simulated scenes that contain ambiguity, with depth noise on.
 
 Every method runs on the same scene with the same seed (a fresh simulator per method); ground truth at each step
 comes from the simulator after the push (read for scoring only). ``random`` and ``final_frame`` push alike (the
-same random policy and key), so they share one run and differ only in the answer.
+same random policy and key), so they share one run and differ only in the answer. Episodes can be recorded
+(``record_dir``) and replayed through another update configuration (:func:`replay_episodes`), push for push.
 """
 
 from __future__ import annotations
@@ -77,16 +78,70 @@ def _save_panels(episode, scene: int, method: str, panels_dir: Path) -> None:
         save_png(panels_dir / f"scene{scene:03d}_{method}_t{t}.png", img)
 
 
+def save_episode(episode, path: str | Path, seed: int) -> None:
+    """Write an episode's frames (rgb, depth, ground truth at t = 0..steps), intrinsics, pushes and seed to ``path``
+    (.npz), for :func:`replay_episodes`."""
+    b = episode.beliefs
+    pushes = [p.to_dict() if p is not None else None for p in episode.pushes]
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, rgb=np.stack([np.asarray(x.rgb) for x in b]),
+                        depth=np.stack([np.asarray(x.depth) for x in b]), label=np.stack(episode.gt), K=np.array(json.dumps(b[0].camera().to_dict())),
+                        pushes=np.array(json.dumps(pushes)), seed=np.array(seed))
+
+
+def replay_episodes(frames_dir: str | Path, *, update: UpdateConfig | None = None, belief: BeliefConfig | None = None,
+                    json_out: str | Path | None = None, progress: bool = True) -> dict:
+    """Replay recorded episodes (:func:`save_episode`, ``bench embodied --record DIR``) through the update alone: the
+    same frames and pushes, the belief's answer scored at every step. A closed-loop comparison of two update
+    configurations is noisy (a different belief chooses a different push and the episode goes elsewhere); this one
+    is paired push for push. Returns ``{"episodes", "F_n" (per step, %), "dF_n_mean", "dF_n_se", "scene_ids",
+    "F_n_per_scene"}`` and writes it to ``json_out``."""
+    from tqdm import tqdm
+
+    from eos_pomdp.camera import Intrinsics
+    from eos_pomdp.push import Push
+
+    files = sorted(Path(frames_dir).glob("*.npz"))
+    if not files:
+        raise InputError(f"no recorded episodes (*.npz) in {frames_dir}")
+    kwargs = {"update": update or UpdateConfig()} | ({"belief": belief} if belief is not None else {})
+    rows, ids = [], []
+    for f in tqdm(files, desc="replay", unit="episode", disable=not progress):
+        z = np.load(f)
+        K = Intrinsics.from_dict(json.loads(str(z["K"])))
+        pushes = [Push.from_dict(p) if p is not None else None for p in json.loads(str(z["pushes"]))]
+        eos = EOS(seed=int(z["seed"]), **kwargs)
+        eos.observe(z["rgb"][0], z["depth"][0], K)
+        F_n = [segmentation_metrics(eos.most_likely(), z["label"][0]).F_n]
+        for t, push in enumerate(pushes):
+            eos.update(push, z["rgb"][t + 1], z["depth"][t + 1])
+            F_n.append(segmentation_metrics(eos.most_likely(), z["label"][t + 1]).F_n)
+        rows.append(F_n)
+        ids.append(f.stem)
+    Fn = np.array(rows) * 100
+    d = Fn[:, -1] - Fn[:, 0]
+    result = {"episodes": len(rows), "F_n": Fn.mean(axis=0).round(2).tolist(), "dF_n_mean": float(d.mean()),
+              "dF_n_se": float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0, "scene_ids": ids,
+              "F_n_per_scene": Fn.round(2).tolist()}
+    print(f"replay of {len(rows)} episodes: F_n {' '.join(f'{v:.1f}' for v in result['F_n'])}, "
+          f"ΔF_n {result['dF_n_mean']:+.1f}±{result['dF_n_se']:.1f}")
+    if json_out is not None:
+        _write(json_out, result)
+    return result
+
+
 def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
                        methods: tuple[str, ...] = ("eos", "random", "final_frame"), json_out: str | Path | None = None,
                        observation: str = "rigidity", panels_dir: str | Path | None = None, panels: int = 3,
                        progress: bool = True, width: int = 320, height: int = 240,
-                       update: UpdateConfig | None = None, belief: BeliefConfig | None = None) -> dict:
+                       update: UpdateConfig | None = None, belief: BeliefConfig | None = None,
+                       record_dir: str | Path | None = None) -> dict:
     """Run the benchmark on ``scenes`` ambiguous scenes (``seed``: the first scene's generator seed and every
     episode's seed offset) at ``width``×``height`` with depth noise on; ``observation``: the update's observation
     model ("rigidity", "likelihood", "both"); ``update``: the whole update config instead (its ``observation``
     wins); ``belief``: the belief config (default :class:`EOS`'s). Prints the table; writes ``json_out``; saves
-    per-step PNG panels of the first ``panels`` scenes under ``panels_dir``. Returns ``{"scenes", "steps",
+    per-step PNG panels of the first ``panels`` scenes under ``panels_dir``; ``record_dir``: every episode of the first
+    method is saved there (:func:`save_episode`, for :func:`replay_episodes`). Returns ``{"scenes", "steps",
     "observation", "image", "skipped", "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean", "dF_n_se"
     (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
     "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
@@ -124,6 +179,8 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
                                       answers=answers)
                 for m in group:
                     results[m] = eps[get_policy(m).answer]
+                if record_dir is not None and group[0] == methods[0]:
+                    save_episode(results[group[0]], Path(record_dir) / f"scene{j:03d}.npz", seed + j)
                 if bar is not None:
                     bar.update(1)
         except (CapacityError, EmptySceneError, InputError) as err:
@@ -156,4 +213,5 @@ def _write(path, result: dict) -> None:
     Path(path).write_text(json.dumps(result, indent=2))
 
 
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "format_table", "run_bench_embodied"]
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "format_table", "replay_episodes", "run_bench_embodied",
+           "save_episode"]
