@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -85,8 +86,32 @@ def save_episode(episode, path: str | Path, seed: int) -> None:
     pushes = [p.to_dict() if p is not None else None for p in episode.pushes]
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, rgb=np.stack([np.asarray(x.rgb) for x in b]),
-                        depth=np.stack([np.asarray(x.depth) for x in b]), label=np.stack(episode.gt), K=np.array(json.dumps(b[0].camera().to_dict())),
-                        pushes=np.array(json.dumps(pushes)), seed=np.array(seed))
+                        depth=np.stack([np.asarray(x.depth) for x in b]), label=np.stack(episode.gt),
+                        K=np.array(json.dumps(b[0].camera().to_dict())), pushes=np.array(json.dumps(pushes)),
+                        seed=np.array(seed))
+
+
+class _RecordedEpisode:
+    """A saved episode as an environment for :func:`~eos_pomdp.embodied.run_episode`: the first ``observe()`` gives
+    frame 0, every later call (``push`` or ``observe``) the next recorded frame — the push was made when recording."""
+
+    def __init__(self, path: Path):
+        from eos_pomdp.camera import Intrinsics
+        from eos_pomdp.push import Push
+
+        with np.load(path) as z:
+            self.rgb, self.depth, self.label = z["rgb"], z["depth"], z["label"]
+            self.K = Intrinsics.from_dict(json.loads(str(z["K"])))
+            self.pushes = tuple(Push.from_dict(p) if p is not None else None for p in json.loads(str(z["pushes"])))
+            self.seed = int(z["seed"])
+        self._next = 0
+
+    def observe(self) -> SimpleNamespace:
+        t, self._next = self._next, self._next + 1
+        return SimpleNamespace(rgb=self.rgb[t], depth=self.depth[t], K=self.K, label=self.label[t])
+
+    def push(self, push) -> SimpleNamespace:
+        return self.observe()
 
 
 def replay_episodes(frames_dir: str | Path, *, update: UpdateConfig | None = None, belief: BeliefConfig | None = None,
@@ -98,31 +123,20 @@ def replay_episodes(frames_dir: str | Path, *, update: UpdateConfig | None = Non
     "F_n_per_scene"}`` and writes it to ``json_out``."""
     from tqdm import tqdm
 
-    from eos_pomdp.camera import Intrinsics
-    from eos_pomdp.push import Push
-
     files = sorted(Path(frames_dir).glob("*.npz"))
     if not files:
         raise InputError(f"no recorded episodes (*.npz) in {frames_dir}")
     kwargs = {"update": update or UpdateConfig()} | ({"belief": belief} if belief is not None else {})
-    rows, ids = [], []
+    rows = []
     for f in tqdm(files, desc="replay", unit="episode", disable=not progress):
-        z = np.load(f)
-        K = Intrinsics.from_dict(json.loads(str(z["K"])))
-        pushes = [Push.from_dict(p) if p is not None else None for p in json.loads(str(z["pushes"]))]
-        eos = EOS(seed=int(z["seed"]), **kwargs)
-        eos.observe(z["rgb"][0], z["depth"][0], K)
-        F_n = [segmentation_metrics(eos.most_likely(), z["label"][0]).F_n]
-        for t, push in enumerate(pushes):
-            eos.update(push, z["rgb"][t + 1], z["depth"][t + 1])
-            F_n.append(segmentation_metrics(eos.most_likely(), z["label"][t + 1]).F_n)
-        rows.append(F_n)
-        ids.append(f.stem)
+        env = _RecordedEpisode(f)
+        ep = run_episode(env, "eos", seed=env.seed, eos=EOS(seed=env.seed, **kwargs), pushes=env.pushes)
+        rows.append([segmentation_metrics(p, g).F_n for p, g in zip(ep.labels, ep.gt)])
     Fn = np.array(rows) * 100
     d = Fn[:, -1] - Fn[:, 0]
     result = {"episodes": len(rows), "F_n": Fn.mean(axis=0).round(2).tolist(), "dF_n_mean": float(d.mean()),
-              "dF_n_se": float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0, "scene_ids": ids,
-              "F_n_per_scene": Fn.round(2).tolist()}
+              "dF_n_se": float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0,
+              "scene_ids": [f.stem for f in files], "F_n_per_scene": Fn.round(2).tolist()}
     print(f"replay of {len(rows)} episodes: F_n {' '.join(f'{v:.1f}' for v in result['F_n'])}, "
           f"ΔF_n {result['dF_n_mean']:+.1f}±{result['dF_n_se']:.1f}")
     if json_out is not None:
@@ -140,10 +154,10 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     episode's seed offset) at ``width``×``height`` with depth noise on; ``observation``: the update's observation
     model ("rigidity", "likelihood", "both"); ``update``: the whole update config instead (its ``observation``
     wins); ``belief``: the belief config (default :class:`EOS`'s). Prints the table; writes ``json_out``; saves
-    per-step PNG panels of the first ``panels`` scenes under ``panels_dir``; ``record_dir``: every episode of the first
-    method is saved there (:func:`save_episode`, for :func:`replay_episodes`). Returns ``{"scenes", "steps",
-    "observation", "image", "skipped", "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean", "dF_n_se"
-    (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
+    per-step PNG panels of the first ``panels`` scenes under ``panels_dir``; ``record_dir``: every episode of the
+    first method is saved there (:func:`save_episode`, for :func:`replay_episodes`). Returns ``{"scenes", "steps",
+    "observation", "image", "skipped", "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
+    "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
     "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
     from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim

@@ -203,14 +203,17 @@ def _choose(eos: EOS, policy: Policy, key: jax.Array) -> Push | None:
 
 
 def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos: EOS | None = None,
-                answers: tuple[str, ...] = ()) -> Episode | dict[str, Episode]:
+                answers: tuple[str, ...] = (), pushes: tuple[Push | None, ...] | None = None
+                ) -> Episode | dict[str, Episode]:
     """Run ``steps`` pushes in ``env`` (a :class:`~eos_pomdp.sim.TabletopSim`, or anything with ``observe()`` and
     ``push(Push in frame "camera")`` returning frames with rgb, depth, K and label) under ``policy``.
 
     ``eos``: the loop to use (default ``EOS(seed=seed)``). The jax key of step t is ``fold_in(key(seed), t)``, so
     the same seed gives the same pushes. ``answers``: more answer kinds ("belief", "final_frame") scored on the
     same pushes; then a dict answer name → :class:`Episode` is returned (the benchmark's ``random`` and
-    ``final_frame`` share one run). One step's ``seconds`` times choosing the push and updating the belief.
+    ``final_frame`` share one run). ``pushes``: make these (camera frame, None = no push) instead of choosing
+    them — a recorded episode played back; ``steps`` is then their number. One step's ``seconds`` times choosing
+    the push and updating the belief.
     """
     policy = get_policy(policy)
     kinds = (policy.answer,) + tuple(a for a in answers if a != policy.answer)
@@ -218,24 +221,24 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     obs = env.observe()
     eos.observe(obs.rgb, obs.depth, obs.K)
     labels = {a: [_answer(eos, dataclasses.replace(policy, answer=a))] for a in kinds}
-    gt, pushes, seconds, rgbs, beliefs = [obs.label.astype(np.int32)], [], [], [obs.rgb], [eos.belief]
+    gt, made, seconds, rgbs, beliefs = [obs.label.astype(np.int32)], [], [], [obs.rgb], [eos.belief]
     root = jax.random.key(seed)
-    for t in range(steps):
+    for t in range(steps if pushes is None else len(pushes)):
         t0 = time.perf_counter()
-        push = _choose(eos, policy, jax.random.fold_in(root, t))
+        push = _choose(eos, policy, jax.random.fold_in(root, t)) if pushes is None else pushes[t]
         t_plan = time.perf_counter() - t0
         obs = env.push(push) if push is not None else env.observe()
         t1 = time.perf_counter()
         eos.update(push, obs.rgb, obs.depth)
         seconds.append(t_plan + time.perf_counter() - t1)
-        pushes.append(push)
+        made.append(push)
         for a in kinds:
             labels[a].append(_answer(eos, dataclasses.replace(policy, answer=a)))
         gt.append(obs.label.astype(np.int32))
         rgbs.append(obs.rgb)
         beliefs.append(eos.belief)
     name = {policy.answer: policy.name}
-    episodes = {a: Episode(name.get(a, f"{policy.name}+{a}"), tuple(labels[a]), tuple(gt), tuple(pushes),
+    episodes = {a: Episode(name.get(a, f"{policy.name}+{a}"), tuple(labels[a]), tuple(gt), tuple(made),
                            tuple(seconds), tuple(rgbs), tuple(beliefs)) for a in kinds}
     return episodes if answers else episodes[policy.answer]
 

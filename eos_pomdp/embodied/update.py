@@ -78,10 +78,11 @@ class UpdateConfig:
     ``observation``: "rigidity" (paper: wholeness from registration, plus the ``coherence`` step; the default, since
     on the 40 scenes of ``bench embodied --seed 0`` eos's ΔF_n was +1.4 with rigidity, +0.5 with likelihood and
     −0.4 with both — within one standard error, ~3 points, of each other; rigidity is the cheapest: it simulates
-    nothing), "likelihood" (Bayesian reweighting from simulated depth), or "both". ``registration``: the rigid registration of η^{t−1}.
-    ``seen_tolerance``: the step score's depth tolerance (m, :func:`~eos_pomdp.tracking.seen_agreement`).
-    ``min_displacement``: an object whose flow correspondences moved less on average (m) is unmoved (step weight 0;
-    3 mm is above the sensor's noise at 0.5–1 m). ``split_below``: an object that moved with a flow rigidity below this is split by motion
+    nothing), "likelihood" (Bayesian reweighting from simulated depth), or "both". ``registration``: the rigid
+    registration of η^{t−1}. ``seen_tolerance``: the step score's depth tolerance (m,
+    :func:`~eos_pomdp.tracking.seen_agreement`). ``min_displacement``: an object whose flow correspondences moved
+    less on average (m) is unmoved (step weight 0; 3 mm is above the sensor's noise at 0.5–1 m). ``split_below``:
+    an object that moved with a flow rigidity below this is split by motion
     (``motion``: the split's settings); ``split_weight``: the split's probability when it opens a region (a
     confident object split; inside a region a split is as probable as the hypothesis it refines);
     ``split_known_iou``: a split whose parts each match a tracked object this well is already in the belief.

@@ -187,7 +187,7 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
     objective = np.asarray(depth_discrepancy(depth))
     shift = np.linalg.norm(scene.object_poses(state.qpos)[..., :3] - scene.object_poses(state0.qpos)[..., :3], axis=-1)
     moved = (np.where(full, shift, 0.0).max(axis=1) > config.min_motion).reshape(Wn, Kn)
-    moves_all = moved.all(axis=0) & ~unstable
+    moves_all = moved.all(axis=0)  # an unstable push, rendered at rest in its unstable world, never moves all
     # lexicographic: stable first, then moving in every world, then the objective (objective << 1 m)
     index = int(np.argmax(objective + moves_all - 2.0 * unstable))
     t4 = time.perf_counter()
