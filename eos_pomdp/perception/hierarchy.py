@@ -5,7 +5,8 @@ Stages (all vectorised over pixels; only the merge loop runs per region):
 1. geometry: camera-frame points and surface normals (central differences of the back-projected depth);
 2. over-segmentation: SLIC superpixels on lightness and chromaticity, normals and depth, restricted to the foreground;
 3. boundary evidence per pair of adjacent superpixels, each in [0, 1]:
-   - depth *step* across the shared boundary (point-to-tangent-plane distance, so oblique surfaces do not count),
+   - depth *step* across the shared boundary (the distance of one side's boundary pixels from the other side's
+     tangent plane, the plane of its superpixel, so oblique surfaces do not count),
    - normal *crease* between the two superpixels, full strength when concave (object against object or table),
      damped when convex (by default ignored: the edge of a box, and a convex fold is one body's, not a seam);
    - *colour* difference of the two superpixels' mean Lab colours, and the image *edge* (gradient magnitude)
@@ -49,21 +50,26 @@ class HierarchyConfig:
     ``normal_median_px``: median filter (3 or 5 px; 0 or 1 = none) of the depth that normals are computed from.
     ``root_margin``: a root lives until its weakest boundary to another root, at most ``max_merge + root_margin``.
     ``small_px``: regions of about this many pixels or fewer merge early (their boundary evidence is discounted).
+
+    The defaults were chosen on a development set (``sim-dataset --seed 3000``, disjoint from the benchmark's seed
+    1000) by the F_n of UncOS: a concave crease is the strongest cue that two surfaces belong to different objects
+    (a stack, a taller box beside a shorter one), so it counts fully from 30°; colour counts less, since one rigid
+    object often has two colours (a lid, a cap, a label) while two touching objects differ in shape.
     """
 
-    superpixel_px: int = 30
+    superpixel_px: int = 25
     compactness: float = 8.0
     normal_weight: float = 12.0
     depth_weight: float = 400.0
     step_tol: float = 0.003
     step_scale: float = 0.010
-    crease_deg: float = 50.0
+    crease_deg: float = 30.0
     convex_factor: float = 0.0
     colour_scale: float = 30.0
     edge_scale: float = 25.0
     w_step: float = 1.0
-    w_crease: float = 0.8
-    w_colour: float = 0.7
+    w_crease: float = 1.0
+    w_colour: float = 0.4
     w_edge: float = 0.6
     max_merge: float = 0.85
     small_px: int = 100
@@ -197,10 +203,10 @@ def _region_means(sp: np.ndarray, values: np.ndarray, n: int, weights: np.ndarra
     return out / np.maximum(cnt, 1e-9)[:, None]
 
 
-def boundary_strengths(lab, points, normals, sp: np.ndarray, n: int, config: HierarchyConfig):
+def boundary_cues(lab, points, normals, sp: np.ndarray, n: int, config: HierarchyConfig) -> dict[str, np.ndarray]:
     """Edges between adjacent superpixels from H×W×3 Lab colour, camera-frame points and normals and the superpixel
-    labels ``sp`` (S = ``n``): ``ij`` (E, 2) superpixel ids, ``length`` (E,) boundary pixel pairs, ``strength`` (E,)
-    in [0, 1] (see the module docstring)."""
+    labels ``sp`` (S = ``n``): ``ij`` (E, 2) superpixel ids, ``length`` (E,) boundary pixel pairs, and the four cues
+    ``step``, ``crease``, ``colour``, ``edge`` (E,) in [0, 1] (see the module docstring)."""
     valid = points[..., 2] > 0
     grad_l, grad_ab = _gradients(lab)
 
@@ -212,20 +218,21 @@ def boundary_strengths(lab, points, normals, sp: np.ndarray, n: int, config: Hie
     length = np.bincount(inv).astype(float)
     ij = np.stack([ukey // n, ukey % n], 1)
 
-    P, N = points.reshape(-1, 3), normals.reshape(-1, 3)
+    has_n = (np.abs(normals).sum(-1) > 0)
+    mean_n = _region_means(sp, normals, n, has_n)
+    mean_n /= np.maximum(np.linalg.norm(mean_n, axis=1, keepdims=True), 1e-9)
+
+    # The step between two boundary pixels is measured against each side's *superpixel* normal: a per-pixel normal
+    # at a depth discontinuity straddles it, turns perpendicular to the jump and would hide it.
+    P = points.reshape(-1, 3)
     diff = P[b] - P[a]
-    n_avg = N[a] + N[b]
-    n_avg /= np.maximum(np.linalg.norm(n_avg, axis=1, keepdims=True), 1e-9)
-    off_plane = np.abs((diff * n_avg).sum(1))
+    off_plane = np.minimum(np.abs((diff * mean_n[la]).sum(1)), np.abs((diff * mean_n[lb]).sum(1)))
     step_px = np.clip((off_plane - config.step_tol) / config.step_scale, 0, 1)
     step_px[~(valid.ravel()[a] & valid.ravel()[b])] = 0.0  # no depth on one side: no evidence either way
     step = np.bincount(inv, step_px) / length
     edge_l = np.bincount(inv, np.maximum(grad_l.ravel()[a], grad_l.ravel()[b])) / length
     edge_ab = np.bincount(inv, np.maximum(grad_ab.ravel()[a], grad_ab.ravel()[b])) / length
 
-    has_n = (np.abs(normals).sum(-1) > 0)
-    mean_n = _region_means(sp, normals, n, has_n)
-    mean_n /= np.maximum(np.linalg.norm(mean_n, axis=1, keepdims=True), 1e-9)
     centre = _region_means(sp, points, n, valid)
     colour = _region_means(sp, lab, n)
     ni, nj = mean_n[ij[:, 0]], mean_n[ij[:, 1]]
@@ -240,9 +247,15 @@ def boundary_strengths(lab, points, normals, sp: np.ndarray, n: int, config: Hie
     dcol = np.clip(dcol / config.colour_scale, 0, 1)
     edge = np.clip(np.maximum(edge_l * (1 - bend), edge_ab) / config.edge_scale, 0, 1)
 
-    strength = 1 - ((1 - config.w_step * step) * (1 - config.w_crease * crease)
-                    * (1 - config.w_colour * dcol) * (1 - config.w_edge * edge))
-    return ij, length, strength
+    return dict(ij=ij, length=length, step=step, crease=crease, colour=dcol, edge=edge)
+
+
+def boundary_strengths(lab, points, normals, sp: np.ndarray, n: int, config: HierarchyConfig):
+    """``(ij, length, strength)``: the edges of :func:`boundary_cues` and their cues' noisy-or, in [0, 1]."""
+    cues = boundary_cues(lab, points, normals, sp, n, config)
+    strength = 1 - ((1 - config.w_step * cues["step"]) * (1 - config.w_crease * cues["crease"])
+                    * (1 - config.w_colour * cues["colour"]) * (1 - config.w_edge * cues["edge"]))
+    return cues["ij"], cues["length"], strength
 
 
 def superpixels(lab, normals, depth, foreground: np.ndarray, config: HierarchyConfig) -> np.ndarray:
@@ -340,4 +353,4 @@ def _agglomerate(sp, n, area_sp, ij, length, strength, config: HierarchyConfig) 
                            np.array(area), np.maximum(life, 0.0), tuple(leaves), isolation)
 
 
-__all__ = ["HierarchyConfig", "RegionHierarchy", "build_hierarchy", "boundary_strengths", "surface_normals"]
+__all__ = ["HierarchyConfig", "RegionHierarchy", "build_hierarchy", "boundary_cues", "boundary_strengths", "surface_normals"]

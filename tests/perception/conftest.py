@@ -23,8 +23,9 @@ def separate_boxes():
 
 @pytest.fixture(scope="session")
 def flush_boxes():
-    # A 3 mm hair-line seam between two equal red boxes, at the benchmark's resolution.
-    return observe(sim.two_flush_boxes(gap=0.003, shade=0.0), 640, 480)
+    # A 2 mm hair-line seam between two equal red boxes, at the benchmark's resolution (a 3 mm seam reads as two
+    # objects, a 1 mm one as one: the doubt lies in between).
+    return observe(sim.two_flush_boxes(gap=0.002, shade=0.0), 640, 480)
 
 
 @pytest.fixture(scope="session")

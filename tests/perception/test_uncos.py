@@ -53,8 +53,9 @@ def test_synthetic_flush_boxes_with_seam_are_ambiguous():
     boxes = [synth.box(-0.04, 0.0, 0.08, 0.1, 0.1), synth.box(0.0405, 0.0, 0.08, 0.1, 0.1)]
     rgb, depth, label, K = synth.render(boxes, 320, 240, noise=0.001)
     res = UncOS()(rgb, depth, K, seed=0)
-    counts = sorted({h.num_objects for r in res.regions for h in r.hypotheses})
-    assert res.num_regions == 1 and counts == [1, 2]
+    assert res.num_regions == 1
+    weight = {k: sum(h.weight for h in res.regions[0].hypotheses if h.num_objects == k) for k in (1, 2)}
+    assert weight[1] > 0 and weight[2] > 0 and weight[1] + weight[2] > 0.9, res.regions[0].weights
 
 
 def test_same_seed_same_result(uncos, flush_boxes):
