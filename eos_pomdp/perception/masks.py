@@ -74,6 +74,21 @@ def smallest_extent(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, max_poin
     return float(hi - lo), n
 
 
+def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table, drop: float, ring_px: int = 4,
+                 share: float = 0.6) -> bool:
+    """Whether ``mask`` is the top of something standing up, seen without its sides: at least ``share`` of the
+    ring of ``ring_px`` pixels around it (with depth) lies more than ``drop`` metres lower above the ``table``
+    (a :class:`~eos_pomdp.perception.table.TablePlane`) than the mask's lowest points (5% quantile). A label lies on
+    a surface as high as itself and a box's face reaches down to the table; neither stands clear."""
+    size = 2 * ring_px + 1
+    ring = cv2.dilate(mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool) & ~mask & (depth > 0)
+    inside = table.height(backproject(depth, K, mask))
+    around = table.height(backproject(depth, K, ring))
+    if len(inside) == 0 or len(around) == 0:
+        return False
+    return bool(np.mean(around < np.quantile(inside, 0.05) - drop) >= share)
+
+
 def label_image(masks, shape: tuple[int, int], order=None) -> np.ndarray:
     """H×W int32 labels 1..M of masks painted in ``order`` (default as given); a pixel keeps its first label."""
     label = np.zeros(shape, np.int32)

@@ -39,7 +39,8 @@ from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.perception.base import make_detector, make_segmenter
 from eos_pomdp.perception.embedded import EmbeddedSegmenter, EmbeddedTopDown
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
-from eos_pomdp.perception.masks import areas, iom_matrix, iou_matrix, resize_masks, resize_rgbd, smallest_extent
+from eos_pomdp.perception.masks import (areas, iom_matrix, iou_matrix, resize_masks, resize_rgbd, smallest_extent,
+                                         stands_clear)
 from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table, object_mask
 
 log = logging.getLogger(__name__)
@@ -184,11 +185,11 @@ class UncOS:
         dense = dense & fg[None]
         keep = areas(dense) >= min_px
         dense, scores = dense[keep], np.asarray(scores)[keep]
-        flat = np.array([self._flat(m, depth_w, K_w) for m in dense], bool)
+        flat = np.array([self._flat(m, depth_w, K_w, table) for m in dense], bool)
         if self.topdown is not None:
             td, td_scores = self.topdown.detect(rgb_w, depth_w, K_w, table=table)
             td = td & fg[None]
-            ok = np.array([m.sum() >= min_px and not self._flat(m, depth_w, K_w) for m in td], bool)
+            ok = np.array([m.sum() >= min_px and not self._flat(m, depth_w, K_w, table) for m in td], bool)
             td, td_scores = td[ok] if len(td) else empty, np.asarray(td_scores)[ok] if len(td) else np.zeros(0)
         else:
             td, td_scores = empty, np.zeros(0)
@@ -197,14 +198,18 @@ class UncOS:
     def _min_px(self, shape) -> int:
         return max(1, int(self.config.min_area * shape[0] * shape[1]))
 
-    def _flat(self, mask: np.ndarray, depth: np.ndarray, K: Intrinsics) -> bool:
-        """The flat-mask test; memoised per image (prompts return the same masks again and again)."""
+    def _flat(self, mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane) -> bool:
+        """The flat-mask test; memoised per image (prompts return the same masks again and again). A thin mask that
+        stands clear of everything around it (:func:`~eos_pomdp.perception.masks.stands_clear`) is the top of an
+        object whose sides the camera does not see, not a label: it passes."""
         key = hashlib.blake2b(np.packbits(mask).tobytes(), digest_size=16).digest()
         if self._flat_memo.get("depth") is not depth:
             self._flat_memo = {"depth": depth}
         if key not in self._flat_memo:
+            cfg = self.config
             thickness, n = smallest_extent(mask, depth, K)
-            self._flat_memo[key] = n < self.config.min_points or thickness < self.config.min_thickness
+            self._flat_memo[key] = n < cfg.min_points or (
+                thickness < cfg.min_thickness and not stands_clear(mask, depth, K, table, cfg.min_thickness))
         return self._flat_memo[key]
 
     # -- stages 2-4 ----------------------------------------------------------------------------------------------
@@ -251,8 +256,8 @@ class UncOS:
                 part = a & mask
                 rest = mask & ~part
                 if (a.sum() - part.sum() > 0.1 * a.sum() or min(part.sum(), rest.sum()) < cfg.part_min_share * n
-                        or (flat_filter and (self._flat(part, trace.depth, trace.K)
-                                             or self._flat(rest, trace.depth, trace.K)))):
+                        or (flat_filter and (self._flat(part, trace.depth, trace.K, trace.table)
+                                             or self._flat(rest, trace.depth, trace.K, trace.table)))):
                     continue
                 split = np.stack([part, rest])
                 break
@@ -308,7 +313,7 @@ class UncOS:
             masks, scores = self.segmenter.predict_point((u[k], v[k]))
             masks = masks & trace.foreground[None]
             ok = [i for i in np.argsort(-scores) if masks[i].sum() >= self._min_px(trace.shape)
-                  and not (flat_filter and self._flat(masks[i], trace.depth, trace.K))]
+                  and not (flat_filter and self._flat(masks[i], trace.depth, trace.K, trace.table))]
             if ok:
                 a = masks[ok[0]]
                 out.append((float(iou_matrix(a[None], mask[None])[0, 0]), a))
@@ -344,7 +349,7 @@ class UncOS:
                 n_new = new.sum()
                 if n_new < min_px or n_new < cfg.min_new_fraction * m.sum():
                     continue
-                if flat_filter and self._flat(new, trace.depth, trace.K):
+                if flat_filter and self._flat(new, trace.depth, trace.K, trace.table):
                     continue
                 cands.append((new, float(s)))
             if not cands:
@@ -374,7 +379,7 @@ class UncOS:
         parts = [p.copy() for p in parts]
         for c in range(1, n):
             piece = comp == c
-            if piece.sum() < self._min_px(trace.shape) or self._flat(piece, trace.depth, trace.K):
+            if piece.sum() < self._min_px(trace.shape) or self._flat(piece, trace.depth, trace.K, trace.table):
                 for i in np.unique(nearest[piece]):
                     parts[i - 1] |= piece & (nearest == i)
         return parts

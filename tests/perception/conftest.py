@@ -9,11 +9,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the synth helper mod
 
 from eos_pomdp import sim  # noqa: E402
 from eos_pomdp.perception.uncos import UncOS  # noqa: E402
-
-
-def observe(spec, width=320, height=240):
-    with sim.TabletopSim(spec, camera=sim.CameraConfig(width=width, height=height), seed=0) as s:
-        return s.observe()
+from perception_helpers import observe  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -2,6 +2,14 @@
 
 import numpy as np
 
+from eos_pomdp import sim
+
+
+def observe(spec, width=320, height=240):
+    """One simulated observation of ``spec`` (seeded)."""
+    with sim.TabletopSim(spec, camera=sim.CameraConfig(width=width, height=height), seed=0) as s:
+        return s.observe()
+
 
 def best_iou(mask: np.ndarray, label: np.ndarray) -> tuple[int, float]:
     """The ground-truth id whose mask overlaps ``mask`` best, and that IoU."""

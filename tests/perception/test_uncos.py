@@ -3,11 +3,13 @@
 import numpy as np
 import pytest
 import synth
-from perception_helpers import best_iou
+from perception_helpers import best_iou, observe
 
 from eos_pomdp.errors import (ConfigError, DepthUnitsError, EmptyDepthError, EmptySceneError, InputError,
                               NoTablePlaneError)
+from eos_pomdp import sim
 from eos_pomdp.perception import SegmentationHypotheses, UncOS, UncOSConfig
+from eos_pomdp.perception.masks import smallest_extent
 
 
 def test_two_separate_boxes_are_two_confident_objects(uncos, separate_boxes):
@@ -47,6 +49,14 @@ def test_flat_label_on_a_box_is_not_an_object(uncos, labelled_box):
     for region in res.regions:  # no alternative either holds the sticker alone
         for h in region.hypotheses:
             assert h.num_objects == 1
+
+
+def test_box_seen_from_above_is_an_object_not_a_flat_label():
+    # From straight above a box shows its top only: a thin mask, but one that stands clear of the table around it.
+    obs = observe(sim.single_box(half=(0.05, 0.04, 0.03), camera=sim.CameraPose(elevation_deg=89.0)))
+    assert smallest_extent(obs.label == 1, obs.depth, obs.K)[0] < UncOSConfig().min_thickness
+    label = UncOS()(obs.rgb, obs.depth, obs.K, seed=0).most_likely()
+    assert label.max() == 1 and best_iou(label == 1, obs.label)[1] > 0.9
 
 
 def test_synthetic_flush_boxes_with_seam_are_ambiguous():
