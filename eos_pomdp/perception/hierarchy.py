@@ -353,4 +353,5 @@ def _agglomerate(sp, n, area_sp, ij, length, strength, config: HierarchyConfig) 
                            np.array(area), np.maximum(life, 0.0), tuple(leaves), isolation)
 
 
-__all__ = ["HierarchyConfig", "RegionHierarchy", "build_hierarchy", "boundary_cues", "boundary_strengths", "surface_normals"]
+__all__ = ["HierarchyConfig", "RegionHierarchy", "build_hierarchy", "boundary_cues", "boundary_strengths",
+           "surface_normals"]

@@ -4,7 +4,8 @@ After the paper's Algorithms 1–3 (Fang, Kaelbling, Lozano-Pérez, IROS 2024), 
 
 1. **dense masks** — the segmenter's automatic masks, restricted to the foreground above the fitted table;
    flat masks (thinner than ``min_thickness`` along their least principal 3-D axis, or with fewer than
-   ``min_points`` depth points) are dropped as not objects (a label, one face of a box);
+   ``min_points`` depth points) are dropped as not objects (a label, one face of a box) — unless a thin mask
+   stands clear of everything around it: then it is the top of an object whose sides the camera does not see;
 2. **partition** (Alg. 1) — masks are nodes of a graph with an edge where their intersection over the smaller
    (IoM) exceeds ``iom_threshold``; a component of several masks is an *uncertain region* (their union). A lone mask
    is *verified* by re-prompting at ``verify_points`` random pixels inside it: if an answer's IoU with the mask
