@@ -36,7 +36,8 @@ from eos_pomdp.tracking import FlowTracker
 
 
 #: UncOS as the embodied loop runs it: with ``part_doubt``, so that pushes can test seams the prompts never voiced
-#: (embodied benchmark, 40 scenes: eos ΔF_n +2.6 without, +4.5 with).
+#: (embodied benchmark, 40 scenes of seed 0, measured with an earlier segmenter and update: eos ΔF_n +2.6 without,
+#: +4.5 with; not remeasured since).
 EMBODIED_UNCOS = UncOSConfig(part_doubt=0.2)
 
 
