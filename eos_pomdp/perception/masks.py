@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics, backproject
+from eos_pomdp.perception.table import TablePlane
 
 
 def _flat(masks: np.ndarray) -> np.ndarray:
@@ -74,12 +75,12 @@ def smallest_extent(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, max_poin
     return float(hi - lo), n
 
 
-def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table, drop: float, ring_px: int = 4,
-                 share: float = 0.6) -> bool:
+def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane, drop: float,
+                 ring_px: int = 4, share: float = 0.6) -> bool:
     """Whether ``mask`` is the top of something standing up, seen without its sides: at least ``share`` of the
-    ring of ``ring_px`` pixels around it (with depth) lies more than ``drop`` metres lower above the ``table``
-    (a :class:`~eos_pomdp.perception.table.TablePlane`) than the mask's lowest points (5% quantile). A label lies on
-    a surface as high as itself and a box's face reaches down to the table; neither stands clear."""
+    ring of ``ring_px`` pixels around it (with depth) lies more than ``drop`` metres lower above the ``table`` than
+    the mask's lowest points (5% quantile). A label lies on a surface as high as itself and a box's face reaches down
+    to the table; neither stands clear."""
     size = 2 * ring_px + 1
     ring = cv2.dilate(mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool) & ~mask & (depth > 0)
     inside = table.height(backproject(depth, K, mask))
@@ -87,6 +88,15 @@ def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table, drop
     if len(inside) == 0 or len(around) == 0:
         return False
     return bool(np.mean(around < np.quantile(inside, 0.05) - drop) >= share)
+
+
+def is_flat(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane, min_thickness: float,
+            min_points: int) -> bool:
+    """The flat-mask test: fewer than ``min_points`` depth points, or thinner than ``min_thickness`` (metres,
+    :func:`smallest_extent`) without standing clear of its surroundings (:func:`stands_clear`) — a label, one face
+    of a box, not an object. A thin mask that stands clear is the top of an object whose sides are hidden."""
+    thickness, n = smallest_extent(mask, depth, K)
+    return n < min_points or (thickness < min_thickness and not stands_clear(mask, depth, K, table, min_thickness))
 
 
 def label_image(masks, shape: tuple[int, int], order=None) -> np.ndarray:
@@ -122,5 +132,5 @@ def resize_rgbd(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, max_side: int
     return rgb_s, depth_s, K.scaled(nw, nh)
 
 
-__all__ = ["intersections", "iou_matrix", "iom_matrix", "nms", "smallest_extent", "label_image", "resize_masks",
-           "resize_rgbd"]
+__all__ = ["intersections", "iou_matrix", "iom_matrix", "nms", "smallest_extent", "stands_clear", "is_flat",
+           "label_image", "resize_masks", "resize_rgbd"]

@@ -40,8 +40,7 @@ from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.perception.base import make_detector, make_segmenter
 from eos_pomdp.perception.embedded import EmbeddedSegmenter, EmbeddedTopDown
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
-from eos_pomdp.perception.masks import (areas, iom_matrix, iou_matrix, resize_masks, resize_rgbd, smallest_extent,
-                                         stands_clear)
+from eos_pomdp.perception.masks import areas, iom_matrix, iou_matrix, is_flat, resize_masks, resize_rgbd
 from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table, object_mask
 
 log = logging.getLogger(__name__)
@@ -200,17 +199,13 @@ class UncOS:
         return max(1, int(self.config.min_area * shape[0] * shape[1]))
 
     def _flat(self, mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane) -> bool:
-        """The flat-mask test; memoised per image (prompts return the same masks again and again). A thin mask that
-        stands clear of everything around it (:func:`~eos_pomdp.perception.masks.stands_clear`) is the top of an
-        object whose sides the camera does not see, not a label: it passes."""
+        """The flat-mask test (:func:`~eos_pomdp.perception.masks.is_flat`), memoised per image (prompts return the
+        same masks again and again)."""
         key = hashlib.blake2b(np.packbits(mask).tobytes(), digest_size=16).digest()
         if self._flat_memo.get("depth") is not depth:
             self._flat_memo = {"depth": depth}
         if key not in self._flat_memo:
-            cfg = self.config
-            thickness, n = smallest_extent(mask, depth, K)
-            self._flat_memo[key] = n < cfg.min_points or (
-                thickness < cfg.min_thickness and not stands_clear(mask, depth, K, table, cfg.min_thickness))
+            self._flat_memo[key] = is_flat(mask, depth, K, table, self.config.min_thickness, self.config.min_points)
         return self._flat_memo[key]
 
     # -- stages 2-4 ----------------------------------------------------------------------------------------------

@@ -5,9 +5,9 @@ import pytest
 import synth
 from perception_helpers import best_iou, observe
 
+from eos_pomdp import sim
 from eos_pomdp.errors import (ConfigError, DepthUnitsError, EmptyDepthError, EmptySceneError, InputError,
                               NoTablePlaneError)
-from eos_pomdp import sim
 from eos_pomdp.perception import SegmentationHypotheses, UncOS, UncOSConfig
 from eos_pomdp.perception.masks import smallest_extent
 
