@@ -18,7 +18,9 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
 3. ``split`` — an object whose flow one rigid motion does not explain was probably two: split its t−1 mask by
    motion, track the two parts, add them as objects and add the split as a hypothesis of its region (a confident
    object opens a region ``[[whole], [part_a, part_b]]``); the parts get their own step scores, and the whole
-   becomes the union of the parts at t (what its hypotheses claim is one object);
+   becomes the union of the parts at t (what its hypotheses claim is one object). Two parts always fit at least
+   as well as their whole, so a split is kept only when one part's own motion explains it clearly better (step
+   score ``split_gain`` higher) than the whole's motion does; otherwise it would win by overfitting noisy flow;
 4. ``wholeness`` — :func:`eos_pomdp.belief.update_wholeness` with the step scores and displacement weights;
 5. ``fuse`` — η^t = T·η^{t−1} ∪ new points (new points only for an object that did not move rigidly), masks moved,
    region areas with them;
@@ -35,8 +37,10 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    answer);
 9. ``refresh`` — a tracked mask drifts and frays over pushes (flow at boundaries, self-occlusion); each object's
    mask is replaced by the fresh UncOS mask (confident or of any hypothesis) that matches it best, when their IoU
-   is at least ``refresh_iou`` (> 0.5: two disjoint objects never take the same fresh mask). The belief keeps
-   which pixels form one object; the image at t says where exactly they are;
+   is at least ``refresh_iou`` (> 0.5: two disjoint objects never take the same fresh mask) and it covers no more
+   than ``refresh_overlap`` of another object that can be in the same world (a fresh mask that merges an object
+   with its neighbour must not hand the neighbour's pixels to it). The belief keeps which pixels form one object;
+   the image at t says where exactly they are;
 10. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
     register rigidly — step score below ``lost_score`` — and matches no fresh mask; e.g. a stack that toppled),
     the region holding it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
@@ -85,7 +89,9 @@ class UpdateConfig:
     an object that moved with a flow rigidity below this is split by motion
     (``motion``: the split's settings); ``split_weight``: the split's probability when it opens a region (a
     confident object split; inside a region a split is as probable as the hypothesis it refines);
-    ``split_known_iou``: a split whose parts each match a tracked object this well is already in the belief.
+    ``split_known_iou``: a split whose parts each match a tracked object this well is already in the belief;
+    ``split_gain``: a split is kept when one moved part's step score under its own motion beats its score under
+    the whole's motion by this much.
     ``fuse_voxel``: voxel size (m) of the fused point cloud. ``likelihood``: the robust depth model;
     ``likelihood_pool``: "median" or "min" pooling of the observed depth to the render size;
     ``likelihood_change``: a world predicts a change at a pixel where its push moves the rendered depth this much
@@ -99,7 +105,9 @@ class UpdateConfig:
     recorded eos episodes (seed 500, same frames and pushes) through the update gave ΔF_n +3.1 at 8, +2.3 at 4,
     +3.1 at 16 and −0.9 with the step off.
     ``lost_score``: the ``forget`` step's threshold (``None``: nothing is forgotten).
-    ``refresh_iou``: the IoU at which a fresh UncOS mask replaces a tracked one (``None``: masks are not refreshed).
+    ``refresh_iou``: the IoU at which a fresh UncOS mask replaces a tracked one (``None``: masks are not refreshed);
+    ``refresh_overlap``: the largest share of another object, one that can be in the same world, that the fresh
+    mask may cover.
     ``seed``: fusion subsampling and UncOS at t.
     """
 
@@ -110,6 +118,7 @@ class UpdateConfig:
     split_below: float = 0.7
     split_weight: float = 0.5
     split_known_iou: float = 0.7
+    split_gain: float = 0.1
     motion: MotionSplitConfig = MotionSplitConfig()
     fuse_voxel: float = 0.003
     likelihood: LikelihoodConfig = LikelihoodConfig()
@@ -124,6 +133,7 @@ class UpdateConfig:
     comotion_tolerance: float = 0.005
     comotion_cost: float = 1.0
     refresh_iou: float | None = 0.6
+    refresh_overlap: float = 0.3
     lost_score: float | None = 0.5
     seed: int = 0
 
@@ -132,8 +142,10 @@ class UpdateConfig:
             raise ConfigError(f"UpdateConfig.observation must be one of {OBSERVATIONS}, got {self.observation!r}")
         if not 0 < self.split_weight < 1:
             raise ConfigError(f"UpdateConfig.split_weight must lie in (0, 1), got {self.split_weight}")
-        if not 0 <= self.split_below <= 1 or not 0 <= self.reveal_overlap <= 1:
-            raise ConfigError("UpdateConfig.split_below and reveal_overlap must lie in [0, 1]")
+        if not -1 <= self.split_gain <= 1:
+            raise ConfigError(f"UpdateConfig.split_gain must lie in [-1, 1] (-1: every split kept), got {self.split_gain}")
+        if not 0 <= self.split_below <= 1 or not 0 <= self.reveal_overlap <= 1 or not 0 <= self.refresh_overlap <= 1:
+            raise ConfigError("UpdateConfig.split_below, reveal_overlap and refresh_overlap must lie in [0, 1]")
         for name in ("seen_tolerance", "min_displacement", "fuse_voxel", "reveal_height", "likelihood_change",
                      "comotion_tolerance"):
             if not getattr(self, name) > 0:
@@ -381,6 +393,22 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
             if any(len(p) < config.motion.min_points for p in next_pts) or _known(pt.masks_next, tr.masks_next,
                                                                                   config.split_known_iou):
                 continue
+            part_scores = []  # (transform, step score, displacement) of each part; displacement 0: unmoved
+            for m_prev, m_next, T in zip(parts_prev, pt.masks_next, pt.transforms):
+                moved = _flow_displacement(m_prev, ctx.prev_depth, ctx.depth, ctx.K, tr.flow)
+                if moved < config.min_displacement:
+                    part_scores.append((np.eye(4), 0.0, 0.0))
+                    continue
+                T, s = _score(backproject(ctx.prev_depth, ctx.K, m_prev), backproject(ctx.depth, ctx.K, m_next), T,
+                              ctx.depth, ctx.K, config)
+                part_scores.append((T, s, moved))
+            # Two parts always fit at least as well as their whole: the split must explain some part clearly
+            # better than the whole's motion does.
+            gains = [s - seen_agreement(backproject(ctx.prev_depth, ctx.K, m_prev), transforms[i], ctx.depth, ctx.K,
+                                        config.seen_tolerance)
+                     for m_prev, (_, s, moved) in zip(parts_prev, part_scores) if moved > 0]
+            if max(gains, default=0.0) < config.split_gain:
+                continue
             try:
                 b, idx = B.add_objects(b, [_to_table(b, p) for p in next_pts], pt.masks_next)
                 b = _add_split(b, int(i), [int(j) for j in idx], config.split_weight)
@@ -389,14 +417,8 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
             # The whole, as its hypotheses claim it, is both parts where they are now.
             pts, pvalid = B.subsample_points(_to_table(b, np.concatenate(next_pts)), b.config.points_per_object)
             b = B.replace_object(b, int(i), points=pts, point_valid=pvalid, mask=pt.masks_next.any(axis=0))
-            for j, m_prev, m_next, T in zip(idx, parts_prev, pt.masks_next, pt.transforms):
-                moved = _flow_displacement(m_prev, ctx.prev_depth, ctx.depth, ctx.K, tr.flow)
-                if moved < config.min_displacement:
-                    continue
-                prev_pts = backproject(ctx.prev_depth, ctx.K, m_prev)
-                transforms[j], scores[j] = _score(prev_pts, backproject(ctx.depth, ctx.K, m_next), T, ctx.depth, ctx.K,
-                                                  config)
-                weights[j] = moved
+            for j, (T, s, moved) in zip(idx, part_scores):
+                transforms[j], scores[j], weights[j] = T, s, moved
             splits.append((int(i), int(idx[0]), int(idx[1])))
         return ctx.replace(belief=b, scores=scores, weights=weights, transforms=transforms, splits=tuple(splits))
 
@@ -557,9 +579,26 @@ def _fresh_masks(seg: SegmentationHypotheses) -> np.ndarray:
     return np.stack(masks).astype(bool) if masks else np.zeros((0,) + tuple(seg.shape), bool)
 
 
+def copresent(belief: B.FactoredBelief, objects: np.ndarray) -> np.ndarray:
+    """(N, N) bool over ``objects``: the two can be objects of one world — either is confident, they lie in
+    different regions, or one hypothesis holds both (diagonal False)."""
+    confident = np.asarray(belief.confident)[objects]
+    region = np.full(len(objects), -1)
+    together = np.zeros((len(objects), len(objects)), bool)
+    where = {int(o): k for k, o in enumerate(objects)}
+    for r in np.flatnonzero(np.asarray(belief.region_valid)):
+        for objs in belief.region_hypotheses(int(r)):
+            idx = [where[o] for o in objs if o in where]
+            region[idx] = r
+            together[np.ix_(idx, idx)] = True
+    out = confident[:, None] | confident[None] | (region[:, None] != region[None]) | together
+    np.fill_diagonal(out, False)
+    return out
+
+
 def refresh_step(config: UpdateConfig) -> UpdateStep:
     """Replace each valid object's mask by the fresh mask (``ctx.fresh``) it overlaps with IoU >= ``refresh_iou``,
-    the best such one."""
+    the best such one that covers at most ``refresh_overlap`` of any object that can be in its world."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
         fresh = _fresh_masks(ctx.fresh)
@@ -569,6 +608,12 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
             return ctx
         masks = np.array(b.masks)
         iou = iou_matrix(masks[objects], fresh)
+        # share of each object (rows) that each fresh mask (columns) covers; a fresh mask that takes over too much
+        # of an object that can share a world with object k is not object k
+        covered = intersections(masks[objects], fresh) / np.maximum(areas(masks[objects]), 1)[:, None]
+        neighbour = copresent(b, objects)
+        takes = (neighbour[:, :, None] & (covered[None] > config.refresh_overlap)).any(axis=1)
+        iou = np.where(takes, 0.0, iou)
         best = iou.argmax(axis=1)
         take = iou[np.arange(len(objects)), best] >= config.refresh_iou
         masks[objects[take]] = fresh[best[take]]
@@ -665,4 +710,4 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
 __all__ = ["OBSERVATIONS", "UpdateConfig", "UpdateContext", "UpdateStep", "UpdateChain", "chain", "make_update",
            "track_layers", "track_step", "register_step", "split_step", "wholeness_step", "coherence_step",
            "coherence_log_likelihoods", "fuse_step", "likelihood_step",
-           "perceive_step", "refresh_step", "forget_step", "reveal_step"]
+           "perceive_step", "copresent", "refresh_step", "forget_step", "reveal_step"]

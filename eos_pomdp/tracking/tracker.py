@@ -5,9 +5,10 @@ The default :class:`FlowTracker` (the paper used XMem; a SAM2 video-predictor ad
 1. dense optical flow between the two grey images (OpenCV DIS, at reduced resolution);
 2. per mask, the flow and both depth images give 3-D correspondences; a seeded RANSAC + Kabsch fit gives the
    object's rigid motion, refined by point-to-plane ICP (Open3D) against the next frame's points near where the
-   fit puts the object; a fit that puts too few of the object's points on surfaces seen at their depth (flow
-   fails on large motions of plain objects and confuses look-alike neighbours) competes with the identity and
-   with a search: ICP from the object shifted onto each region where the depth came nearer;
+   fit puts the object; a fit that puts too few of the object's points on surfaces seen at their depth and in
+   their colour (flow fails on large motions of plain objects and confuses look-alike neighbours; depth alone
+   cannot tell a box from its neighbour of the same height) competes with the identity and with a search: ICP
+   from the object shifted onto each region where the depth came nearer;
 3. the mask moves by projecting its transformed points into the next image, closed by morphology (OpenCV);
 4. overlaps are resolved by depth: a pixel whose observed depth disagrees with an object's predicted depth is
    dropped from it (it is occluded, or the object is not there), and of the objects that agree the nearer wins;
@@ -28,7 +29,8 @@ from scipy.spatial import cKDTree
 
 from eos_pomdp.camera import Intrinsics, backproject, validate_rgbd
 from eos_pomdp.errors import ConfigError, InputError
-from eos_pomdp.tracking.flow import DIS_PRESETS, compute_flow, flow_correspondences, projective_residual
+from eos_pomdp.tracking.flow import (DIS_PRESETS, compute_flow, flow_correspondences, nearest_pixels,
+                                     projective_residual)
 from eos_pomdp.tracking.registration import (
     RegistrationConfig, apply_transform, mean_displacement, ransac_rigid, register,
 )
@@ -80,7 +82,10 @@ class FlowTrackerConfig:
     be: within ``search_radius`` of its mask, on pixels that came nearer by ``depth_tolerance``, that the mask
     covered, or that lie near where the flow fit puts it (both within ``icp_margin_px``).
     Agreement: the fraction of the object's points that a transform puts where the next depth sees a surface
-    within ``depth_tolerance``. A flow fit below ``accept_agreement`` competes with the identity and with a
+    within ``depth_tolerance`` and the next image sees their colour within ``colour_tolerance`` (CIELAB distance
+    with lightness halved, since shading changes as a face turns; None: depth alone). Around simulated pushes
+    (25 pushes, 320×240, true motions) 99% of an object's visible points keep their colour within 11, while the
+    median colours of two different objects lie more than 11 apart in nine pairs of ten. A flow fit below ``accept_agreement`` competes with the identity and with a
     search (the object shifted onto each of the ``search_candidates`` largest regions that came nearer, ICP at
     ``search_icp_distance`` then fine), which must beat both by ``search_margin``.
     ``moved_distance``: mean point displacement below which the object did not move.
@@ -107,6 +112,7 @@ class FlowTrackerConfig:
     registration: RegistrationConfig = RegistrationConfig(voxel_size=0.003, max_points=2000, icp_distance=0.008)
     moved_distance: float = 0.003
     depth_tolerance: float = 0.015
+    colour_tolerance: float | None = 10.0
     close_px: int = 2
     open_px: int = 1
     min_area_fraction: float = 1e-4
@@ -123,6 +129,8 @@ class FlowTrackerConfig:
         for name in ("erode_px", "icp_margin_px", "close_px", "open_px", "flow_width"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"FlowTrackerConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.colour_tolerance is not None and not self.colour_tolerance > 0:
+            raise ConfigError(f"FlowTrackerConfig.colour_tolerance must be > 0 or None, got {self.colour_tolerance}")
         if not 0 <= self.accept_agreement <= 1 or self.search_candidates < 0:
             raise ConfigError("FlowTrackerConfig needs 0 <= accept_agreement <= 1 and search_candidates >= 0")
         if self.min_correspondences < 3 or self.max_correspondences < self.min_correspondences:
@@ -162,15 +170,25 @@ def _project(points: np.ndarray, K: Intrinsics, shape, close_px: int) -> tuple[n
     return closed & np.isfinite(depth), depth
 
 
+def _lab(rgb: np.ndarray) -> np.ndarray:
+    """H×W×3 float32 CIELAB of an RGB uint8 image, lightness halved (see ``FlowTrackerConfig.colour_tolerance``)."""
+    lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+    lab[..., 0] *= 0.5
+    return lab
+
+
 @dataclasses.dataclass(frozen=True)
 class _Frames:
-    """What every object's fit shares: both depth images, K, the flow, and where the scene came nearer."""
+    """What every object's fit shares: both depth images, K, the flow, where the scene came nearer, and both
+    images in CIELAB (lightness halved; None when colour is not used)."""
 
     prev_depth: np.ndarray
     next_depth: np.ndarray
     K: Intrinsics
     flow: np.ndarray
     nearer: np.ndarray  # H×W bool: at t something stands in front of what was there at t−1 (or depth appeared)
+    prev_lab: np.ndarray | None = None
+    next_lab: np.ndarray | None = None
 
 
 class FlowTracker:
@@ -182,8 +200,15 @@ class FlowTracker:
         self.config = config
 
     def _agreement(self, points: np.ndarray, T: np.ndarray, f: _Frames) -> float:
-        """The fraction of ``points`` that ``T`` puts where the next depth image sees a surface at their depth."""
-        return float(np.mean(projective_residual(points, T, f.next_depth, f.K) < self.config.depth_tolerance))
+        """The fraction of ``points`` (camera frame at t−1) that ``T`` puts where the next frame sees a surface at
+        their depth and, when colour is used, in their colour."""
+        agree = projective_residual(points, T, f.next_depth, f.K) < self.config.depth_tolerance
+        if f.prev_lab is not None:
+            v0, u0, _ = nearest_pixels(points, f.K, f.prev_depth.shape)
+            v1, u1, _ = nearest_pixels(apply_transform(T, points), f.K, f.next_depth.shape)
+            change = np.linalg.norm(f.next_lab[v1, u1] - f.prev_lab[v0, u0], axis=1)
+            agree &= change < self.config.colour_tolerance
+        return float(np.mean(agree))
 
     def _target(self, mask: np.ndarray, f: _Frames, points: np.ndarray | None = None,
                 T: np.ndarray | None = None) -> np.ndarray:
@@ -291,7 +316,9 @@ class FlowTracker:
         n, shape = len(masks_prev), prev_depth.shape
         flow = compute_flow(prev_rgb, next_rgb, width=c.flow_width, preset=c.flow_preset)
         nearer = (next_depth > 0) & ((prev_depth == 0) | (next_depth < prev_depth - c.depth_tolerance))
-        frames = _Frames(prev_depth, next_depth, K, flow, nearer)
+        colour = c.colour_tolerance is not None
+        frames = _Frames(prev_depth, next_depth, K, flow, nearer, _lab(prev_rgb) if colour else None,
+                         _lab(next_rgb) if colour else None)
         transforms = np.tile(np.eye(4), (n, 1, 1))
         moved, tracked = np.zeros(n, bool), np.zeros(n, bool)
         inlier_fraction, counts, agreement = np.zeros(n), np.zeros(n, np.int64), np.zeros(n)

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from embodied_helpers import toy_belief
 
 from eos_pomdp import belief as B
-from eos_pomdp.camera import backproject
+from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.embodied import EOS, UpdateConfig, UpdateContext, run_episode
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.push import Push
@@ -74,6 +74,19 @@ def test_push_of_a_single_box_keeps_one_object(single):
     assert float(eos.belief.wholeness[0]) > float(prior.wholeness[0]) + 0.2  # a rigid move confirms wholeness
 
 
+def test_a_split_of_a_box_that_moved_as_one_body_is_dropped(single):
+    """A hair-trigger split (every moved object tried, 2 mm flow residuals count as another motion) proposes
+    parts of the pushed box; their own motions fit them no better than the box's, so the split is dropped —
+    unless the gain it must show is turned off (split_gain -1)."""
+    from eos_pomdp.tracking import MotionSplitConfig
+
+    hair = dataclasses.replace(RIGIDITY, split_below=1.0, motion=MotionSplitConfig(residual_distance=0.002))
+    _, _, kept = _update(single, dataclasses.replace(hair, split_gain=-1.0))
+    assert len(kept.splits) == 1  # the trigger does propose a split of the box
+    eos, _, ctx = _update(single, hair)
+    assert ctx.splits == () and eos.belief.num_objects == 1
+
+
 def test_tracked_transform_matches_the_simulator(single):
     before, after, push, truth = single
     _, _, ctx = _update(single)
@@ -127,6 +140,36 @@ def test_refresh_puts_a_drifted_mask_back_on_the_fresh_one(single):
     masks[0] = drifted
     out = refresh_step(RIGIDITY)(ctx.replace(belief=ctx.belief.replace(masks=masks), refreshed=()))
     assert out.refreshed == (0,) and _iou(np.asarray(out.belief.masks[0]), gt) > _iou(drifted, gt) + 0.05
+
+
+def test_refresh_does_not_hand_a_neighbour_to_an_object():
+    """A fresh mask that merges object A with its neighbour B matches A well (IoU 0.73) but would give it B's
+    pixels: A takes the fresh mask of itself alone instead, and B keeps its own."""
+    from eos_pomdp.embodied import copresent, refresh_step
+    from eos_pomdp.perception.hypotheses import SegmentationHypotheses
+
+    masks = np.zeros((2, 12, 16), bool)
+    masks[0, 2:8, 2:10] = masks[1, 2:8, 10:13] = True  # A (48 px) and its neighbour B (18 px), both confident
+    rng = np.random.default_rng(0)
+    b = B.make_belief(B.BeliefConfig(max_objects=4, max_regions=1, max_hypotheses=2, max_parts=2, points_per_object=8),
+                      points=[rng.normal(size=(10, 3)) * 0.01 for _ in range(2)], masks=masks, confident=[True, True],
+                      hypotheses=[], weights=[], intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
+    merged, alone = np.zeros((12, 16), bool), np.zeros((12, 16), bool)
+    merged[2:8, 2:13] = True
+    alone[2:8, 3:10] = True  # A less a column (IoU 0.875)
+    img, depth = np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.float32)
+    ctx = UpdateContext(b, b, img, depth, img, depth, b.camera(),
+                        fresh=SegmentationHypotheses(np.stack([merged, alone]), (), (12, 16)))
+    out = refresh_step(RIGIDITY)(ctx)
+    assert np.array_equal(np.asarray(out.belief.masks[0]), alone)
+    assert np.array_equal(np.asarray(out.belief.masks[1]), masks[1])
+    only_merged = refresh_step(RIGIDITY)(ctx.replace(fresh=SegmentationHypotheses(merged[None], (), (12, 16))))
+    assert only_merged.refreshed == () and np.array_equal(np.asarray(only_merged.belief.masks)[:2], masks)
+    # in the toy belief, the whole (0) and its parts (1, 2) are alternatives; the parts share a world, and the
+    # confident object 3 shares every world
+    together = copresent(toy_belief(), np.arange(4))
+    assert together.tolist() == [[False, False, False, True], [False, False, True, True],
+                                 [False, True, False, True], [True, True, True, False]]
 
 
 def test_a_lost_object_is_forgotten_and_segmented_afresh(single):

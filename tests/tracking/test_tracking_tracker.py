@@ -114,3 +114,24 @@ def test_empty_mask_is_carried_untracked(three_boxes):
     r = FlowTracker().track(rgb, d, rgb, d, s.K, masks)
     assert not r.tracked[3] and not r.moved[3] and not r.masks_next[3].any()
     assert r.tracked[:3].all()
+
+
+def test_a_look_alike_in_depth_of_another_colour_does_not_confirm_an_object():
+    """Two boxes of one shape trade places: the depth images are identical, so depth alone would confirm each box
+    where it stood; their colours say that neither is there any more."""
+    from tracking_scenes import BoxSpec, TabletopRenderer
+
+    scene = TabletopRenderer([BoxSpec((0.03, 0.03, 0.03), (0.0, 0.0), 0.0, (0.8, 0.3, 0.2), (0.4, 0.2, 0.1)),
+                              BoxSpec((0.03, 0.03, 0.03), (-0.065, 0.0), 0.0, (0.2, 0.3, 0.8), (0.1, 0.1, 0.4))])
+    try:
+        rgb0, d0, m0 = scene.render()
+        rgb1, d1, _ = scene.render([scene.rest_poses[1], scene.rest_poses[0]])
+    finally:
+        scene.close()
+    assert np.array_equal(d0, d1)
+    depth_only = FlowTracker(FlowTrackerConfig(colour_tolerance=None)).track(rgb0, d0, rgb1, d1, scene.K, m0)
+    assert (depth_only.agreement > 0.9).all()
+    r = FlowTracker().track(rgb0, d0, rgb1, d1, scene.K, m0)
+    assert (r.agreement < 0.3).all(), r.agreement
+    with pytest.raises(ConfigError):
+        FlowTrackerConfig(colour_tolerance=0.0)
