@@ -79,10 +79,11 @@ OBSERVATIONS = ("rigidity", "likelihood", "both")
 class UpdateConfig:
     """Thresholds of the update chain (metres, pixels of the input image, fractions).
 
-    ``observation``: "rigidity" (paper: wholeness from registration, plus the ``coherence`` step; the default, since
-    on the 40 scenes of ``bench embodied --seed 0`` eos's ΔF_n was +1.4 with rigidity, +0.5 with likelihood and
-    −0.4 with both — within one standard error, ~3 points, of each other; rigidity is the cheapest: it simulates
-    nothing), "likelihood" (Bayesian reweighting from simulated depth), or "both". ``registration``: the rigid
+    ``observation``: "rigidity" (paper: wholeness from registration, plus the ``coherence`` step; the default: the
+    40 recorded eos episodes of ``bench embodied --seed 0`` replayed push for push through each model gave ΔF_n
+    +5.5 with rigidity, +3.0 with likelihood and +3.0 with both (paired, likelihood − rigidity −2.5 ± 1.6), and
+    rigidity is the cheapest: it simulates nothing), "likelihood" (Bayesian reweighting from simulated depth), or
+    "both". ``registration``: the rigid
     registration of η^{t−1}. ``seen_tolerance``: the step score's depth tolerance (m,
     :func:`~eos_pomdp.tracking.seen_agreement`). ``min_displacement``: an object whose flow correspondences moved
     less on average (m) is unmoved (step weight 0; 3 mm is above the sensor's noise at 0.5–1 m). ``split_below``:
