@@ -83,11 +83,10 @@ class UpdateConfig:
     40 recorded eos episodes of ``bench embodied --seed 0`` replayed push for push through each model gave ΔF_n
     +5.5 with rigidity, +3.0 with likelihood and +3.0 with both (paired, likelihood − rigidity −2.5 ± 1.6), and
     rigidity is the cheapest: it simulates nothing), "likelihood" (Bayesian reweighting from simulated depth), or
-    "both". ``registration``: the rigid
-    registration of η^{t−1}. ``seen_tolerance``: the step score's depth tolerance (m,
-    :func:`~eos_pomdp.tracking.seen_agreement`). ``min_displacement``: an object whose flow correspondences moved
-    less on average (m) is unmoved (step weight 0; 3 mm is above the sensor's noise at 0.5–1 m). ``split_below``:
-    an object that moved with a flow rigidity below this is split by motion
+    "both". ``registration``: the rigid registration of η^{t−1}. ``seen_tolerance``: the step score's depth
+    tolerance (m, :func:`~eos_pomdp.tracking.seen_agreement`). ``min_displacement``: an object whose flow
+    correspondences moved less on average (m) is unmoved (step weight 0; 3 mm is above the sensor's noise at
+    0.5–1 m). ``split_below``: an object that moved with a flow rigidity below this is split by motion
     (``motion``: the split's settings); ``split_weight``: the split's probability when it opens a region (a
     confident object split; inside a region a split is as probable as the hypothesis it refines);
     ``split_known_iou``: a split whose parts each match a tracked object this well is already in the belief;
@@ -144,7 +143,8 @@ class UpdateConfig:
         if not 0 < self.split_weight < 1:
             raise ConfigError(f"UpdateConfig.split_weight must lie in (0, 1), got {self.split_weight}")
         if not -1 <= self.split_gain <= 1:
-            raise ConfigError(f"UpdateConfig.split_gain must lie in [-1, 1] (-1: every split kept), got {self.split_gain}")
+            raise ConfigError(f"UpdateConfig.split_gain must lie in [-1, 1] (-1 keeps every split), got "
+                              f"{self.split_gain}")
         if not 0 <= self.split_below <= 1 or not 0 <= self.reveal_overlap <= 1 or not 0 <= self.refresh_overlap <= 1:
             raise ConfigError("UpdateConfig.split_below, reveal_overlap and refresh_overlap must lie in [0, 1]")
         for name in ("seen_tolerance", "min_displacement", "fuse_voxel", "reveal_height", "likelihood_change",

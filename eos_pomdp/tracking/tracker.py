@@ -83,11 +83,12 @@ class FlowTrackerConfig:
     covered, or that lie near where the flow fit puts it (both within ``icp_margin_px``).
     Agreement: the fraction of the object's points that a transform puts where the next depth sees a surface
     within ``depth_tolerance`` and the next image sees their colour within ``colour_tolerance`` (CIELAB distance
-    with lightness halved, since shading changes as a face turns; None: depth alone). Around simulated pushes
-    (25 pushes, 320×240, true motions) 99% of an object's visible points keep their colour within 11, while the
-    median colours of two different objects lie more than 11 apart in nine pairs of ten. A flow fit below ``accept_agreement`` competes with the identity and with a
-    search (the object shifted onto each of the ``search_candidates`` largest regions that came nearer, ICP at
-    ``search_icp_distance`` then fine), which must beat both by ``search_margin``.
+    with lightness halved, since shading changes as a face turns; None: depth alone). Around 25 simulated pushes
+    (320×240, true motions), 99% of an object's visible points changed chroma by less than 11 and lightness by less
+    than 12, while the median chromas of two different objects lay more than 11 apart in nine pairs of ten.
+    A flow fit below ``accept_agreement`` competes with the identity and with a search (the object shifted onto
+    each of the ``search_candidates`` largest regions that came nearer, ICP at ``search_icp_distance`` then fine),
+    which must beat both by ``search_margin``.
     ``moved_distance``: mean point displacement below which the object did not move.
     Masks: ``depth_tolerance`` (observed vs predicted depth), ``close_px`` (closing of the projected mask),
     ``open_px`` (opening of a moved mask), ``min_area_fraction`` (connected parts smaller than this fraction of
