@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
     """``worlds``: top-K worlds simulated (8: on ``bench embodied --scenes 40 --methods eos``, 8 worlds against 16
-    gave ΔF_n +8.4 against +8.4 on seed 0 and +6.1 against +4.5 on seed 500, at about two thirds of the step time);
+    gave ΔF_n +8.4 against +8.4 on seed 0 and +6.1 against +4.5 on seed 500, and 4.5 s per step against 7.6 s);
     ``actions``: candidate pushes; ``width``×``height``: render resolution
     (pixels); ``min_motion``: displacement (m) that counts as moving an object; ``engine``: physics engine name
     (``None``: by hardware); ``parts_multiple``: the per-world part capacity is rounded up to this multiple (fewer
