@@ -395,19 +395,18 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
                                                                                   config.split_known_iou):
                 continue
             part_scores = []  # (transform, step score, displacement) of each part; displacement 0: unmoved
-            for m_prev, m_next, T in zip(parts_prev, pt.masks_next, pt.transforms):
+            gains = []  # of each moved part: its step score under its own motion less that under the whole's
+            for m_prev, p_next, T in zip(parts_prev, next_pts, pt.transforms):
                 moved = _flow_displacement(m_prev, ctx.prev_depth, ctx.depth, ctx.K, tr.flow)
                 if moved < config.min_displacement:
                     part_scores.append((np.eye(4), 0.0, 0.0))
                     continue
-                T, s = _score(backproject(ctx.prev_depth, ctx.K, m_prev), backproject(ctx.depth, ctx.K, m_next), T,
-                              ctx.depth, ctx.K, config)
+                p_prev = backproject(ctx.prev_depth, ctx.K, m_prev)
+                T, s = _score(p_prev, p_next, T, ctx.depth, ctx.K, config)
                 part_scores.append((T, s, moved))
+                gains.append(s - seen_agreement(p_prev, transforms[i], ctx.depth, ctx.K, config.seen_tolerance))
             # Two parts always fit at least as well as their whole: the split must explain some part clearly
             # better than the whole's motion does.
-            gains = [s - seen_agreement(backproject(ctx.prev_depth, ctx.K, m_prev), transforms[i], ctx.depth, ctx.K,
-                                        config.seen_tolerance)
-                     for m_prev, (_, s, moved) in zip(parts_prev, part_scores) if moved > 0]
             if max(gains, default=0.0) < config.split_gain:
                 continue
             try:
