@@ -37,10 +37,11 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    answer);
 9. ``refresh`` — a tracked mask drifts and frays over pushes (flow at boundaries, self-occlusion); each object's
    mask is replaced by the fresh UncOS mask (confident or of any hypothesis) that matches it best, when their IoU
-   is at least ``refresh_iou`` (> 0.5: two disjoint objects never take the same fresh mask) and it covers no more
-   than ``refresh_overlap`` of another object that can be in the same world (a fresh mask that merges an object
-   with its neighbour must not hand the neighbour's pixels to it). The belief keeps which pixels form one object;
-   the image at t says where exactly they are;
+   is at least ``refresh_iou`` (> 0.5: two disjoint objects never take the same fresh mask) or the fresh mask
+   covers ``refresh_cover`` of it (a fragment that tracking kept of an object grows back to the whole), and it
+   covers no more than ``refresh_overlap`` of another object that can be in the same world (a fresh mask that
+   merges an object with its neighbour must not hand the neighbour's pixels to it). The belief keeps which pixels
+   form one object; the image at t says where exactly they are;
 10. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
     register rigidly — step score below ``lost_score`` — and matches no fresh mask; e.g. a stack that toppled),
     the region holding it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
@@ -107,7 +108,9 @@ class UpdateConfig:
     ``lost_score``: the ``forget`` step's threshold (``None``: nothing is forgotten).
     ``refresh_iou``: the IoU at which a fresh UncOS mask replaces a tracked one (``None``: masks are not refreshed);
     ``refresh_overlap``: the largest share of another object, one that can be in the same world, that the fresh
-    mask may cover.
+    mask may cover; ``refresh_cover``: a fresh mask that covers this share of an object may replace it whatever
+    their IoU (``None``: IoU only; 0.8: replaying the 40 recorded eos episodes of ``bench embodied --seed 1500``
+    gave ΔF_n +6.3 against +5.6 without, paired +0.8 ± 0.5, and 0.95 gave +6.3).
     ``seed``: fusion subsampling and UncOS at t.
     """
 
@@ -134,6 +137,7 @@ class UpdateConfig:
     comotion_cost: float = 1.0
     refresh_iou: float | None = 0.6
     refresh_overlap: float = 0.3
+    refresh_cover: float | None = 0.8
     lost_score: float | None = 0.5
     seed: int = 0
 
@@ -157,6 +161,8 @@ class UpdateConfig:
             raise ConfigError(f"UpdateConfig.lost_score must lie in (0, 1] or be None, got {self.lost_score}")
         if self.refresh_iou is not None and not 0.5 < self.refresh_iou <= 1:
             raise ConfigError(f"UpdateConfig.refresh_iou must lie in (0.5, 1] or be None, got {self.refresh_iou}")
+        if self.refresh_cover is not None and not 0 < self.refresh_cover <= 1:
+            raise ConfigError(f"UpdateConfig.refresh_cover must lie in (0, 1] or be None, got {self.refresh_cover}")
         if self.likelihood_pool not in ("median", "min"):
             raise ConfigError(f"UpdateConfig.likelihood_pool must be 'median' or 'min', got {self.likelihood_pool!r}")
 
@@ -597,8 +603,9 @@ def copresent(belief: B.FactoredBelief, objects: np.ndarray) -> np.ndarray:
 
 
 def refresh_step(config: UpdateConfig) -> UpdateStep:
-    """Replace each valid object's mask by the fresh mask (``ctx.fresh``) it overlaps with IoU >= ``refresh_iou``,
-    the best such one that covers at most ``refresh_overlap`` of any object that can be in its world."""
+    """Replace each valid object's mask by the fresh mask (``ctx.fresh``) it overlaps with IoU >= ``refresh_iou``
+    or that covers ``refresh_cover`` of it, the best such one by IoU that covers at most ``refresh_overlap`` of any
+    object that can be in its world."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
         fresh = _fresh_masks(ctx.fresh)
@@ -613,9 +620,12 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
         covered = intersections(masks[objects], fresh) / np.maximum(areas(masks[objects]), 1)[:, None]
         neighbour = copresent(b, objects)
         takes = (neighbour[:, :, None] & (covered[None] > config.refresh_overlap)).any(axis=1)
-        iou = np.where(takes, 0.0, iou)
+        ok = iou >= config.refresh_iou
+        if config.refresh_cover is not None:
+            ok |= covered >= config.refresh_cover
+        iou = np.where(takes | ~ok, -1.0, iou)
         best = iou.argmax(axis=1)
-        take = iou[np.arange(len(objects)), best] >= config.refresh_iou
+        take = iou[np.arange(len(objects)), best] >= 0
         masks[objects[take]] = fresh[best[take]]
         return ctx.replace(belief=B.refresh_region_areas(b.replace(masks=jnp.asarray(masks))),
                            refreshed=tuple(int(i) for i in objects[take]))

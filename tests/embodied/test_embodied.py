@@ -142,34 +142,61 @@ def test_refresh_puts_a_drifted_mask_back_on_the_fresh_one(single):
     assert out.refreshed == (0,) and _iou(np.asarray(out.belief.masks[0]), gt) > _iou(drifted, gt) + 0.05
 
 
-def test_refresh_does_not_hand_a_neighbour_to_an_object():
-    """A fresh mask that merges object A with its neighbour B matches A well (IoU 0.73) but would give it B's
-    pixels: A takes the fresh mask of itself alone instead, and B keeps its own."""
-    from eos_pomdp.embodied import copresent, refresh_step
+def _confident_pair():
+    """A belief of two confident objects, A (48 px) and its neighbour B (18 px), and a context maker: the update's
+    context on it with ``fresh`` masks from UncOS at t."""
     from eos_pomdp.perception.hypotheses import SegmentationHypotheses
 
     masks = np.zeros((2, 12, 16), bool)
-    masks[0, 2:8, 2:10] = masks[1, 2:8, 10:13] = True  # A (48 px) and its neighbour B (18 px), both confident
+    masks[0, 2:8, 2:10] = masks[1, 2:8, 10:13] = True
     rng = np.random.default_rng(0)
     b = B.make_belief(B.BeliefConfig(max_objects=4, max_regions=1, max_hypotheses=2, max_parts=2, points_per_object=8),
                       points=[rng.normal(size=(10, 3)) * 0.01 for _ in range(2)], masks=masks, confident=[True, True],
                       hypotheses=[], weights=[], intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
+    img, depth = np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.float32)
+
+    def context(fresh, belief=b):
+        return UpdateContext(belief, belief, img, depth, img, depth, b.camera(),
+                             fresh=SegmentationHypotheses(np.stack(fresh), (), (12, 16)))
+
+    return b, masks, context
+
+
+def test_refresh_does_not_hand_a_neighbour_to_an_object():
+    """A fresh mask that merges object A with its neighbour B matches A well (IoU 0.73) but would give it B's
+    pixels: A takes the fresh mask of itself alone instead, and B keeps its own."""
+    from eos_pomdp.embodied import copresent, refresh_step
+
+    b, masks, context = _confident_pair()
     merged, alone = np.zeros((12, 16), bool), np.zeros((12, 16), bool)
     merged[2:8, 2:13] = True
     alone[2:8, 3:10] = True  # A less a column (IoU 0.875)
-    img, depth = np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.float32)
-    ctx = UpdateContext(b, b, img, depth, img, depth, b.camera(),
-                        fresh=SegmentationHypotheses(np.stack([merged, alone]), (), (12, 16)))
-    out = refresh_step(RIGIDITY)(ctx)
+    out = refresh_step(RIGIDITY)(context([merged, alone]))
     assert np.array_equal(np.asarray(out.belief.masks[0]), alone)
     assert np.array_equal(np.asarray(out.belief.masks[1]), masks[1])
-    only_merged = refresh_step(RIGIDITY)(ctx.replace(fresh=SegmentationHypotheses(merged[None], (), (12, 16))))
+    only_merged = refresh_step(RIGIDITY)(context([merged]))
     assert only_merged.refreshed == () and np.array_equal(np.asarray(only_merged.belief.masks)[:2], masks)
     # in the toy belief, the whole (0) and its parts (1, 2) are alternatives; the parts share a world, and the
     # confident object 3 shares every world
     together = copresent(toy_belief(), np.arange(4))
     assert together.tolist() == [[False, False, False, True], [False, False, True, True],
                                  [False, True, False, True], [True, True, True, False]]
+
+
+def test_refresh_grows_a_fragment_into_the_fresh_mask_that_holds_it():
+    """Tracking kept only A's left half (IoU 0.5 with the fresh mask of A, below ``refresh_iou``): the fresh mask
+    covers all of it and takes nothing from B, so A takes it (``refresh_cover``); without that rule A stays a
+    fragment, and B's fresh mask never goes to A."""
+    from eos_pomdp.embodied import refresh_step
+
+    b, masks, context = _confident_pair()
+    fragment = masks.copy()
+    fragment[0, :, 6:] = False
+    ctx = context([masks[0], masks[1]], belief=b.replace(masks=fragment))
+    out = refresh_step(RIGIDITY)(ctx)
+    assert out.refreshed == (0, 1) and np.array_equal(np.asarray(out.belief.masks)[:2], masks)
+    kept = refresh_step(dataclasses.replace(RIGIDITY, refresh_cover=None))(ctx)
+    assert kept.refreshed == (1,) and np.array_equal(np.asarray(kept.belief.masks[0]), fragment[0])
 
 
 def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
@@ -244,8 +271,9 @@ def test_update_rejects_bad_input(single):
         eos.update(Push(push.start, push.direction, 0.05, 0.02, frame="world"), after.rgb, after.depth)
     with pytest.raises(InputError):
         eos.update(push, after.rgb[:100], after.depth[:100])
-    with pytest.raises(ConfigError):
-        UpdateConfig(observation="magic")
+    for bad in ({"observation": "magic"}, {"refresh_cover": 0.0}, {"refresh_cover": 1.5}):
+        with pytest.raises(ConfigError):
+            UpdateConfig(**bad)
 
 
 @pytest.mark.slow
