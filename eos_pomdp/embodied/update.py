@@ -43,8 +43,10 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    merges an object with its neighbour must not hand the neighbour's pixels to it). The belief keeps which pixels
    form one object; the image at t says where exactly they are;
 10. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
-    register rigidly — step score below ``lost_score`` — and matches no fresh mask; e.g. a stack that toppled),
-    the region holding it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
+    register rigidly — step score below ``lost_score`` — and matches no fresh mask, e.g. a stack that toppled; or
+    its mask at t lies less than ``lost_foreground`` on foreground: the object left it, e.g. the tracker held it
+    still while the object moved), the region holding it, or the confident object, is removed, and ``reveal``
+    puts the fresh segmentation there;
 11. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added.
 
 ``observation="rigidity"`` drops step 7; ``"likelihood"`` drops steps 4 and 6 (scores stay at p0: the weights
@@ -105,12 +107,17 @@ class UpdateConfig:
     ``coherence`` step (``rigid_gain`` 0 and ``comotion_cost`` 0 turn it off). ``rigid_gain`` 8: replaying 39
     recorded eos episodes (seed 500, same frames and pushes) through the update gave ΔF_n +3.1 at 8, +2.3 at 4,
     +3.1 at 16 and −0.9 with the step off.
-    ``lost_score``: the ``forget`` step's threshold (``None``: nothing is forgotten).
+    ``lost_score``: the ``forget`` step's threshold (``None``: nothing is forgotten); ``lost_foreground``: an
+    object of the most likely world whose mask at t has less than this share on foreground (``reveal_height``
+    above the table) is lost too (``None``: off; 0.5: the seed-1500 replay gave ΔF_n +7.7 against +6.4 without,
+    paired +1.3 ± 0.9).
     ``refresh_iou``: the IoU at which a fresh UncOS mask replaces a tracked one (``None``: masks are not refreshed);
     ``refresh_overlap``: the largest share of another object, one that can be in the same world, that the fresh
     mask may cover; ``refresh_cover``: a fresh mask that covers this share of an object may replace it whatever
-    their IoU (``None``: IoU only; 0.8: replaying the 40 recorded eos episodes of ``bench embodied --seed 1500``
-    gave ΔF_n +6.3 against +5.6 without, paired +0.8 ± 0.5, and 0.95 gave +6.3).
+    their IoU, and none may leave out more than the rest of the object's own foreground (its pixels above the
+    table that no object of its worlds claims: a part of a merged reading is not that reading) (``None``: IoU
+    only; 0.8: replaying the 40 recorded eos episodes of ``bench embodied --seed 1500`` gave ΔF_n +6.3 against
+    +5.6 with IoU only, paired +0.8 ± 0.5 — 0.95 gave +6.3 — and the own-foreground rule +0.1 ± 0.2 more).
     ``seed``: fusion subsampling and UncOS at t.
     """
 
@@ -139,6 +146,7 @@ class UpdateConfig:
     refresh_overlap: float = 0.3
     refresh_cover: float | None = 0.8
     lost_score: float | None = 0.5
+    lost_foreground: float | None = 0.5
     seed: int = 0
 
     def __post_init__(self):
@@ -161,6 +169,9 @@ class UpdateConfig:
             raise ConfigError(f"UpdateConfig.lost_score must lie in (0, 1] or be None, got {self.lost_score}")
         if self.refresh_iou is not None and not 0.5 < self.refresh_iou <= 1:
             raise ConfigError(f"UpdateConfig.refresh_iou must lie in (0.5, 1] or be None, got {self.refresh_iou}")
+        if self.lost_foreground is not None and not 0 < self.lost_foreground <= 1:
+            raise ConfigError(f"UpdateConfig.lost_foreground must lie in (0, 1] or be None, got "
+                              f"{self.lost_foreground}")
         if self.refresh_cover is not None and not 0 < self.refresh_cover <= 1:
             raise ConfigError(f"UpdateConfig.refresh_cover must lie in (0, 1] or be None, got {self.refresh_cover}")
         if self.likelihood_pool not in ("median", "min"):
@@ -549,16 +560,21 @@ def likelihood_step(config: UpdateConfig, planner: PlannerConfig = PlannerConfig
     return UpdateStep("likelihood", fn)
 
 
+def _foreground(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
+    """H×W bool: the pixels at t whose point lies more than ``reveal_height`` above the table."""
+    v, u = np.nonzero(ctx.depth > 0)
+    z = ctx.depth[v, u].astype(np.float64)
+    pts = np.stack([(u - ctx.K.cx) * z / ctx.K.fx, (v - ctx.K.cy) * z / ctx.K.fy, z], axis=1)
+    fg = np.zeros(ctx.depth.shape, bool)
+    fg[v, u] = _to_table(ctx.belief, pts)[:, 2] > config.reveal_height
+    return fg
+
+
 def _unexplained(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
     """H×W bool: foreground at t (points above the table) that no dilated tracked mask covers."""
     b = ctx.belief
     H, W = ctx.depth.shape
-    v, u = np.nonzero(ctx.depth > 0)
-    z = ctx.depth[v, u].astype(np.float64)
-    pts = np.stack([(u - ctx.K.cx) * z / ctx.K.fx, (v - ctx.K.cy) * z / ctx.K.fy, z], axis=1)
-    height = _to_table(b, pts)[:, 2]
-    fg = np.zeros((H, W), bool)
-    fg[v, u] = height > config.reveal_height
+    fg = _foreground(ctx, config)
     known = np.asarray(b.masks)[np.asarray(b.object_valid)].any(axis=0)
     r = config.reveal_margin_px
     if r:
@@ -622,7 +638,13 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
         takes = (neighbour[:, :, None] & (covered[None] > config.refresh_overlap)).any(axis=1)
         ok = iou >= config.refresh_iou
         if config.refresh_cover is not None:
-            ok |= covered >= config.refresh_cover
+            # an object's own foreground: its pixels above the table that no object of its worlds claims; a fresh
+            # mask that leaves out more of it than 1 − refresh_cover is a part of the object, not the object
+            flat = masks[objects].reshape(len(objects), -1)
+            claimed = (neighbour.astype(np.float32) @ flat.astype(np.float32) > 0).reshape(masks[objects].shape)
+            own = masks[objects] & _foreground(ctx, config)[None] & ~claimed
+            dropped = (areas(own)[:, None] - intersections(own, fresh)) / np.maximum(areas(masks[objects]), 1)[:, None]
+            ok = (ok | (covered >= config.refresh_cover)) & (dropped <= 1 - config.refresh_cover)
         iou = np.where(takes | ~ok, -1.0, iou)
         best = iou.argmax(axis=1)
         take = iou[np.arange(len(objects)), best] >= 0
@@ -641,8 +663,12 @@ def forget_step(config: UpdateConfig) -> UpdateStep:
         b = ctx.belief
         active = np.asarray(B.most_likely(b).active)
         exempt = set(ctx.refreshed) | {whole for whole, _, _ in ctx.splits}
-        lost = [int(o) for o in np.flatnonzero(active & (ctx.weights > 0) & (ctx.scores < config.lost_score))
-                if int(o) not in exempt]
+        unregistered = (ctx.weights > 0) & (ctx.scores < config.lost_score)
+        if config.lost_foreground is not None:
+            masks = np.asarray(b.masks)
+            held = intersections(masks, _foreground(ctx, config)[None])[:, 0] / np.maximum(areas(masks), 1)
+            unregistered |= held < config.lost_foreground
+        lost = [int(o) for o in np.flatnonzero(active & unregistered) if int(o) not in exempt]
         if not lost:
             return ctx
         confident = np.asarray(b.confident)

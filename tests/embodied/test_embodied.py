@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -199,6 +200,31 @@ def test_refresh_grows_a_fragment_into_the_fresh_mask_that_holds_it():
     assert kept.refreshed == (1,) and np.array_equal(np.asarray(kept.belief.masks[0]), fragment[0])
 
 
+def test_refresh_keeps_a_merged_reading_whole():
+    """The whole of the toy region (48 px) overlaps a fresh mask of its first part with IoU 0.625, above
+    ``refresh_iou``; taking it would turn the reading "one object" into "the first part, the rest background". The
+    pixels it would drop lie above the table and no object of its worlds claims them, so it keeps its mask while the
+    part takes the fresh one; on a frame where nothing stands above the table the rule has nothing to protect."""
+    from eos_pomdp.embodied import refresh_step
+    from eos_pomdp.perception.hypotheses import SegmentationHypotheses
+
+    b = toy_belief()
+    masks = np.asarray(b.masks)
+    part = np.zeros((12, 16), bool)
+    part[2:8, 2:7] = True
+    img = np.zeros((12, 16, 3), np.uint8)
+    depth = np.where(masks[:3].any(axis=0), 0.5, 0.0).astype(np.float32)  # the region's pixels stand 0.5 m up
+
+    def refreshed(depth):
+        ctx = UpdateContext(b, b, img, depth, img, depth, b.camera(),
+                            fresh=SegmentationHypotheses(part[None], (), (12, 16)))
+        return np.asarray(refresh_step(RIGIDITY)(ctx).belief.masks)
+
+    out = refreshed(depth)
+    assert np.array_equal(out[0], masks[0]) and np.array_equal(out[1], part)
+    assert np.array_equal(refreshed(np.zeros_like(depth))[0], part)
+
+
 def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     from eos_pomdp.embodied import forget_step, reveal_step
 
@@ -210,6 +236,13 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     out = reveal_step(RIGIDITY)(out)
     gt = single[1].label == 1
     assert out.belief.num_objects == 1 and _iou(np.asarray(out.belief.masks[out.revealed[0]]), gt) > 0.85
+    # a mask that tracking left on bare table holds no object, however well the object registered
+    # (``lost_foreground``): it is forgotten, and with the rule off it stays
+    masks = np.asarray(ctx.belief.masks).copy()
+    masks[0] = np.roll(gt, gt.shape[1] // 3, axis=1) & (single[1].label == 0)
+    left = ctx.replace(belief=ctx.belief.replace(masks=jnp.asarray(masks)), refreshed=())
+    assert forget_step(RIGIDITY)(left).forgotten == ((0,), ())
+    assert forget_step(dataclasses.replace(RIGIDITY, lost_foreground=None))(left).forgotten == ((), ())
 
 
 def _moved(b, scores, shifts):
