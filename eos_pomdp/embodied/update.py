@@ -198,9 +198,9 @@ class UpdateContext:
     displacements (m, 0 = unmoved); ``splits``: (object, part_a, part_b) triples added; ``wholeness`` and
     ``reweight``: the belief operations' diagnostics (``reweight`` of the last step that reweighted);
     ``coherence``: (R, Hmax) log-likelihoods of the motion evidence, or None; ``log_likelihood`` (R, Hmax) or
-    None; ``fresh``: UncOS on the frame at t; ``refreshed``: indices of objects whose mask a fresh one replaced;
-    ``forgotten``: (objects, regions) removed by ``forget``; ``revealed``: indices of objects added from
-    unexplained foreground."""
+    None; ``fresh``: UncOS on the frame at t; ``foreground``: H×W bool, the pixels at t above the table;
+    ``refreshed``: indices of objects whose mask a fresh one replaced; ``forgotten``: (objects, regions) removed by
+    ``forget``; ``revealed``: indices of objects added from unexplained foreground."""
 
     belief: B.FactoredBelief
     prior: B.FactoredBelief
@@ -221,6 +221,7 @@ class UpdateContext:
     coherence: np.ndarray | None = None
     log_likelihood: np.ndarray | None = None
     fresh: SegmentationHypotheses | None = None
+    foreground: np.ndarray | None = None
     refreshed: tuple[int, ...] = ()
     forgotten: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
     revealed: tuple[int, ...] = ()
@@ -561,7 +562,10 @@ def likelihood_step(config: UpdateConfig, planner: PlannerConfig = PlannerConfig
 
 
 def _foreground(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
-    """H×W bool: the pixels at t whose point lies more than ``reveal_height`` above the table."""
+    """H×W bool: the pixels at t whose point lies more than ``reveal_height`` above the table (``ctx.foreground``
+    when ``perceive`` has set it)."""
+    if ctx.foreground is not None:
+        return ctx.foreground
     v, u = np.nonzero(ctx.depth > 0)
     z = ctx.depth[v, u].astype(np.float64)
     pts = np.stack([(u - ctx.K.cx) * z / ctx.K.fx, (v - ctx.K.cy) * z / ctx.K.fy, z], axis=1)
@@ -587,10 +591,12 @@ def _unexplained(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
 
 
 def perceive_step(config: UpdateConfig, segment: Callable[..., SegmentationHypotheses]) -> UpdateStep:
-    """UncOS on the frame at t: ``segment(rgb, depth, K, seed=)`` → ``ctx.fresh``."""
+    """UncOS on the frame at t: ``segment(rgb, depth, K, seed=)`` → ``ctx.fresh``; its foreground (points above the
+    table) → ``ctx.foreground``."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
-        return ctx.replace(fresh=segment(ctx.rgb, ctx.depth, ctx.K, seed=config.seed))
+        return ctx.replace(fresh=segment(ctx.rgb, ctx.depth, ctx.K, seed=config.seed),
+                           foreground=_foreground(ctx, config))
 
     return UpdateStep("perceive", fn)
 
@@ -663,12 +669,12 @@ def forget_step(config: UpdateConfig) -> UpdateStep:
         b = ctx.belief
         active = np.asarray(B.most_likely(b).active)
         exempt = set(ctx.refreshed) | {whole for whole, _, _ in ctx.splits}
-        unregistered = (ctx.weights > 0) & (ctx.scores < config.lost_score)
+        gone = (ctx.weights > 0) & (ctx.scores < config.lost_score)
         if config.lost_foreground is not None:
             masks = np.asarray(b.masks)
             held = intersections(masks, _foreground(ctx, config)[None])[:, 0] / np.maximum(areas(masks), 1)
-            unregistered |= held < config.lost_foreground
-        lost = [int(o) for o in np.flatnonzero(active & unregistered) if int(o) not in exempt]
+            gone |= held < config.lost_foreground
+        lost = [int(o) for o in np.flatnonzero(active & gone) if int(o) not in exempt]
         if not lost:
             return ctx
         confident = np.asarray(b.confident)
