@@ -101,7 +101,9 @@ def hull_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
     """Vertices (V, 3) of the convex hull of ``points`` (N×3), at most ``max_vertices`` of them.
 
     Larger hulls keep a farthest-point subset of their vertices (starting from the one farthest from the centroid),
-    which keeps the extreme corners and so loses the least volume. Raises :class:`InputError` when degenerate.
+    which keeps the extreme corners and so loses the least volume; when those corners lie in one plane (a thin
+    object seen mostly from its base), the last gives way to the vertex farthest from that plane. Raises
+    :class:`InputError` when degenerate.
     """
     try:
         hull = ConvexHull(points)
@@ -116,7 +118,17 @@ def hull_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
         chosen.append(int(np.argmax(dist)))
         dist = np.minimum(dist, np.linalg.norm(v - v[chosen[-1]], axis=1))
     v = v[chosen]
-    return v[ConvexHull(v).vertices]
+    try:
+        return v[ConvexHull(v).vertices]
+    except QhullError:  # the extreme corners lie in one plane: trade the last for the vertex farthest from it
+        centre = v.mean(0)
+        normal = np.linalg.svd(v - centre)[2][-1]
+        all_v = points[hull.vertices]
+        v = np.vstack([v[:-1], all_v[np.argmax(np.abs((all_v - centre) @ normal))]])
+    try:
+        return v[ConvexHull(v).vertices]
+    except QhullError:
+        raise InputError("points are nearly coplanar: no hull of at most max_vertices vertices") from None
 
 
 def hull_planes(vertices: np.ndarray, tol: float = 1e-6) -> np.ndarray:

@@ -84,3 +84,9 @@ def test_hull_vertex_budget_and_bad_input():
         hull_vertices(np.c_[rng.normal(size=(50, 2)), np.zeros(50)], 16)  # coplanar
     with pytest.raises(ConfigError):
         ReconstructionConfig(max_vertices=65)
+    # a thin plate seen from its base: its extreme corners (the first picked) lie in one plane, which has no hull;
+    # the budget still gives a solid one that reaches the plate's top
+    grid = np.stack(np.meshgrid(np.linspace(0, 0.06, 13), np.linspace(0, 0.04, 9)), -1).reshape(-1, 2)
+    plate = np.r_[np.c_[grid, np.zeros(len(grid))], [[0.03, 0.02, 0.004]]]
+    v = hull_vertices(plate, 4)
+    assert len(v) == 4 and v[:, 2].max() == pytest.approx(0.004)
