@@ -566,11 +566,8 @@ def _foreground(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
     when ``perceive`` has set it)."""
     if ctx.foreground is not None:
         return ctx.foreground
-    v, u = np.nonzero(ctx.depth > 0)
-    z = ctx.depth[v, u].astype(np.float64)
-    pts = np.stack([(u - ctx.K.cx) * z / ctx.K.fx, (v - ctx.K.cy) * z / ctx.K.fy, z], axis=1)
-    fg = np.zeros(ctx.depth.shape, bool)
-    fg[v, u] = _to_table(ctx.belief, pts)[:, 2] > config.reveal_height
+    fg = ctx.depth > 0
+    fg[fg] = _to_table(ctx.belief, backproject(ctx.depth, ctx.K))[:, 2] > config.reveal_height  # same pixel order
     return fg
 
 
@@ -636,20 +633,22 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
         if not len(fresh) or not len(objects):
             return ctx
         masks = np.array(b.masks)
-        iou = iou_matrix(masks[objects], fresh)
+        mine = masks[objects]
+        size = np.maximum(areas(mine), 1)[:, None]
+        iou = iou_matrix(mine, fresh)
         # share of each object (rows) that each fresh mask (columns) covers; a fresh mask that takes over too much
         # of an object that can share a world with object k is not object k
-        covered = intersections(masks[objects], fresh) / np.maximum(areas(masks[objects]), 1)[:, None]
+        covered = intersections(mine, fresh) / size
         neighbour = copresent(b, objects)
         takes = (neighbour[:, :, None] & (covered[None] > config.refresh_overlap)).any(axis=1)
         ok = iou >= config.refresh_iou
         if config.refresh_cover is not None:
             # an object's own foreground: its pixels above the table that no object of its worlds claims; a fresh
             # mask that leaves out more of it than 1 − refresh_cover is a part of the object, not the object
-            flat = masks[objects].reshape(len(objects), -1)
-            claimed = (neighbour.astype(np.float32) @ flat.astype(np.float32) > 0).reshape(masks[objects].shape)
-            own = masks[objects] & _foreground(ctx, config)[None] & ~claimed
-            dropped = (areas(own)[:, None] - intersections(own, fresh)) / np.maximum(areas(masks[objects]), 1)[:, None]
+            flat = mine.reshape(len(objects), -1).astype(np.float32)
+            claimed = (neighbour.astype(np.float32) @ flat > 0).reshape(mine.shape)
+            own = mine & _foreground(ctx, config)[None] & ~claimed
+            dropped = (areas(own)[:, None] - intersections(own, fresh)) / size
             ok = (ok | (covered >= config.refresh_cover)) & (dropped <= 1 - config.refresh_cover)
         iou = np.where(takes | ~ok, -1.0, iou)
         best = iou.argmax(axis=1)
