@@ -18,9 +18,12 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
 3. ``split`` — an object whose flow one rigid motion does not explain was probably two: split its t−1 mask by
    motion, track the two parts, add them as objects and add the split as a hypothesis of its region (a confident
    object opens a region ``[[whole], [part_a, part_b]]``); the parts get their own step scores, and the whole
-   becomes the union of the parts at t (what its hypotheses claim is one object). Two parts always fit at least
-   as well as their whole, so a split is kept only when one part's own motion explains it clearly better (step
-   score ``split_gain`` higher) than the whole's motion does; otherwise it would win by overfitting noisy flow;
+   becomes the union of the parts at t (what its hypotheses claim is one object). The whole is first registered
+   again from each part's motion (its own registration started from flow that one rigid motion did not explain)
+   and moves by the best fit, so that a rigid whole is not split for its own poor registration.
+   Two parts always fit at least as well as their whole, so a split is kept only when one part's own motion
+   explains it clearly better (step score ``split_gain`` higher) than the whole's motion does; otherwise it would
+   win by overfitting noisy flow;
 4. ``wholeness`` — :func:`eos_pomdp.belief.update_wholeness` with the step scores and displacement weights;
 5. ``fuse`` — η^t = T·η^{t−1} ∪ new points (new points only for an object that did not move rigidly), masks moved,
    region areas with them;
@@ -413,7 +416,7 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
                                                                                   config.split_known_iou):
                 continue
             part_scores = []  # (transform, step score, displacement) of each part; displacement 0: unmoved
-            gains = []  # of each moved part: its step score under its own motion less that under the whole's
+            moved_parts = []  # (points at t−1, transform, step score) of each moved part
             for m_prev, p_next, T in zip(parts_prev, next_pts, pt.transforms):
                 moved = _flow_displacement(m_prev, ctx.prev_depth, ctx.depth, ctx.K, tr.flow)
                 if moved < config.min_displacement:
@@ -422,7 +425,17 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
                 p_prev = backproject(ctx.prev_depth, ctx.K, m_prev)
                 T, s = _score(p_prev, p_next, T, ctx.depth, ctx.K, config)
                 part_scores.append((T, s, moved))
-                gains.append(s - seen_agreement(p_prev, transforms[i], ctx.depth, ctx.K, config.seen_tolerance))
+                moved_parts.append((p_prev, T, s))
+            # The whole's registration started from flow that one rigid motion did not explain; started from a
+            # part's motion it may find a better one: the whole moved by the best of them.
+            whole_prev, whole_next = _camera_points(b, int(i)), backproject(ctx.depth, ctx.K, tr.masks_next[k])
+            for _, T, _ in moved_parts:
+                T, s = _score(whole_prev, whole_next, T, ctx.depth, ctx.K, config)
+                if s > scores[i]:
+                    transforms[i], scores[i] = T, s
+            # Of each moved part: its step score under its own motion less that under the whole's.
+            gains = [s - seen_agreement(p, transforms[i], ctx.depth, ctx.K, config.seen_tolerance)
+                     for p, _, s in moved_parts]
             # Two parts always fit at least as well as their whole: the split must explain some part clearly
             # better than the whole's motion does.
             if max(gains, default=0.0) < config.split_gain:

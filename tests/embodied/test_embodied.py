@@ -88,6 +88,34 @@ def test_a_split_of_a_box_that_moved_as_one_body_is_dropped(single):
     assert ctx.splits == () and eos.belief.num_objects == 1
 
 
+def test_a_whole_that_registered_badly_takes_its_parts_motion_and_stays_whole(single):
+    """The box's registration is spoilt (it 'stayed put', step score of that): the hair-trigger split's parts then
+    fit far better than the whole. Registered again from a part's motion, the whole fits as well, so the split is
+    dropped and the whole keeps the true motion."""
+    from eos_pomdp.embodied import register_step, split_step, track_step
+    from eos_pomdp.tracking import MotionSplitConfig, seen_agreement
+
+    before, after, push, truth = single
+    hair = dataclasses.replace(RIGIDITY, split_below=1.0, motion=MotionSplitConfig(residual_distance=0.002))
+    eos = EOS(update=hair, seed=0)
+    eos.observe(before.rgb, before.depth, before.K)
+    b = eos.belief
+    ctx = register_step(hair)(track_step()(UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth,
+                                                         before.K)))
+    pts = backproject(before.depth, before.K, before.label == 1)
+    spoilt = ctx.transforms.copy()
+    spoilt[0] = np.eye(4)
+    scores = ctx.scores.copy()
+    scores[0] = seen_agreement(pts, spoilt[0], after.depth, after.K, hair.seen_tolerance)
+    assert scores[0] < 0.5  # the box did move: standing still explains little
+    out = split_step(hair)(ctx.replace(transforms=spoilt, scores=scores))
+    assert out.splits == ()
+    assert out.scores[0] > 0.9
+    T, true = out.transforms[0], truth[1]
+    err = np.linalg.norm(pts @ T[:3, :3].T + T[:3, 3] - (pts @ true[:3, :3].T + true[:3, 3]), axis=1).mean()
+    assert err < 0.005
+
+
 def test_tracked_transform_matches_the_simulator(single):
     before, after, push, truth = single
     _, _, ctx = _update(single)
