@@ -300,6 +300,34 @@ def test_coherence_favours_the_parts_that_moved_apart_and_the_whole_that_moved_a
     assert (together.coherence[1] == 0).all()  # no second region
 
 
+def _two_readings(case, first, second):
+    """Update a belief of one region read as one object or as two (``first``, ``second``), 0.5 each (built by hand
+    from the first frame's labels: a test of the update, not of perception), after the case's push."""
+    from eos_pomdp.embodied.loop import update_context
+    from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
+
+    before, after, push, _ = case
+    seg = SegmentationHypotheses(np.zeros((0,) + first.shape, bool), [Region(first | second, (
+        Hypothesis((first | second)[None], 0.5), Hypothesis(np.stack([first, second]), 0.5)))], first.shape)
+    belief = B.from_segmentation(seg, before.rgb, before.depth, before.K)
+    return update_context(belief, push, after.rgb, after.depth, EOS(update=RIGIDITY, seed=0).chain)
+
+
+def test_coherence_reads_boxes_pushed_apart_and_a_box_cut_in_two(flush, single):
+    """Pushed at one of two flush boxes, they part: 'two objects' wins. A single box read as two halves slides as
+    one body, which one rigid registration of both halves confirms as well as each half's own: 'two objects' pays
+    ``comotion_cost`` and 'one object' wins."""
+    label = flush[0].label
+    apart = _two_readings(flush, label == 1, label == 2)
+    assert apart.coherence[0, 1] > apart.coherence[0, 0] + 1.0
+    box = single[0].label == 1
+    left = box & (np.arange(box.shape[1]) < np.median(np.nonzero(box)[1]))[None, :]
+    cut = _two_readings(single, left, box & ~left)
+    assert (cut.weights[:3] >= RIGIDITY.comotion_min_move).all()  # the whole and both halves moved
+    assert cut.coherence[0, 0] > cut.coherence[0, 1] + 0.5
+    assert float(cut.belief.log_weight[0, 0]) > np.log(0.5) + 0.2
+
+
 def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
     import eos_pomdp as eos
     from eos_pomdp.embodied import make_update
