@@ -43,8 +43,10 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    is at least ``refresh_iou`` (> 0.5: two disjoint objects never take the same fresh mask) or the fresh mask
    covers ``refresh_cover`` of it (a fragment that tracking kept of an object grows back to the whole), and it
    covers no more than ``refresh_overlap`` of another object that can be in the same world (a fresh mask that
-   merges an object with its neighbour must not hand the neighbour's pixels to it). The belief keeps which pixels
-   form one object; the image at t says where exactly they are;
+   merges an object with its neighbour must not hand the neighbour's pixels to it) — pixels the two objects both
+   hold do not count (two objects of one world overlap where a tracked mask drifted onto the other, and the fresh
+   mask may settle whose they are). The belief keeps which pixels form one object; the image at t says where
+   exactly they are;
 10. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
     register rigidly — step score below ``lost_score`` — and matches no fresh mask, e.g. a stack that toppled; or
     its mask at t lies less than ``lost_foreground`` on foreground: the object left it, e.g. the tracker held it
@@ -441,10 +443,13 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
             if max(gains, default=0.0) < config.split_gain:
                 continue
             try:
-                b, idx = B.add_objects(b, [_to_table(b, p) for p in next_pts], pt.masks_next)
-                b = _add_split(b, int(i), [int(j) for j in idx], config.split_weight)
+                added, idx = B.add_objects(b, [_to_table(b, p) for p in next_pts], pt.masks_next)
+                added = _add_split(added, int(i), [int(j) for j in idx], config.split_weight)
             except CapacityError:
                 continue
+            if not np.isin(idx, np.asarray(added.members)).all():
+                continue  # no hypothesis had room for the parts: objects of no world would only hide foreground
+            b = added
             # The whole, as its hypotheses claim it, is both parts where they are now.
             pts, pvalid = B.subsample_points(_to_table(b, np.concatenate(next_pts)), b.config.points_per_object)
             b = B.replace_object(b, int(i), points=pts, point_valid=pvalid, mask=pt.masks_next.any(axis=0))
@@ -637,7 +642,7 @@ def copresent(belief: B.FactoredBelief, objects: np.ndarray) -> np.ndarray:
 def refresh_step(config: UpdateConfig) -> UpdateStep:
     """Replace each valid object's mask by the fresh mask (``ctx.fresh``) it overlaps with IoU >= ``refresh_iou``
     or that covers ``refresh_cover`` of it, the best such one by IoU that covers at most ``refresh_overlap`` of any
-    object that can be in its world."""
+    object that can be in its world (of the pixels that object does not share with this one)."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
         fresh = _fresh_masks(ctx.fresh)
@@ -653,7 +658,12 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
         # of an object that can share a world with object k is not object k
         covered = intersections(mine, fresh) / size
         neighbour = copresent(b, objects)
-        takes = (neighbour[:, :, None] & (covered[None] > config.refresh_overlap)).any(axis=1)
+        # ... counting only the neighbour's pixels that object k does not hold too: where two objects of one world
+        # overlap, one tracked mask drifted onto the other, and the fresh mask may settle whose the pixels are
+        taken = np.broadcast_to(covered[None], (len(objects),) + covered.shape).copy()  # [k, neighbour, fresh]
+        for k, n in zip(*np.nonzero(neighbour & (intersections(mine, mine) > 0))):
+            taken[k, n] -= intersections((mine[k] & mine[n])[None], fresh)[0] / size[n]
+        takes = (neighbour[:, :, None] & (taken > config.refresh_overlap)).any(axis=1)
         ok = iou >= config.refresh_iou
         if config.refresh_cover is not None:
             # an object's own foreground: its pixels above the table that no object of its worlds claims; a fresh

@@ -212,6 +212,17 @@ def test_refresh_does_not_hand_a_neighbour_to_an_object():
                                  [False, True, False, True], [True, True, True, False]]
 
 
+def test_refresh_settles_pixels_a_drifted_neighbour_shares():
+    """B's tracked mask drifted two columns onto A. The fresh mask of A covers 40% of B, but only pixels that A
+    holds too, so it hands A nothing of B's: A and B both take their fresh masks."""
+    from eos_pomdp.embodied import refresh_step
+
+    b, masks, context = _confident_pair()
+    drifted = masks.copy()
+    drifted[1, 2:8, 8:10] = True
+    out = refresh_step(RIGIDITY)(context([masks[0], masks[1]], belief=b.replace(masks=drifted)))
+    assert out.refreshed == (0, 1) and np.array_equal(np.asarray(out.belief.masks)[:2], masks)
+
 def test_refresh_grows_a_fragment_into_the_fresh_mask_that_holds_it():
     """Tracking kept only A's left half (IoU 0.5 with the fresh mask of A, below ``refresh_iou``): the fresh mask
     covers all of it and takes nothing from B, so A takes it (``refresh_cover``); without that rule A stays a
@@ -300,7 +311,7 @@ def test_coherence_favours_the_parts_that_moved_apart_and_the_whole_that_moved_a
     assert (together.coherence[1] == 0).all()  # no second region
 
 
-def _two_readings(case, first, second):
+def _two_readings(case, first, second, config=B.BeliefConfig()):
     """Update a belief of one region read as one object or as two (``first``, ``second``), 0.5 each (built by hand
     from the first frame's labels: a test of the update, not of perception), after the case's push."""
     from eos_pomdp.embodied.loop import update_context
@@ -309,7 +320,7 @@ def _two_readings(case, first, second):
     before, after, push, _ = case
     seg = SegmentationHypotheses(np.zeros((0,) + first.shape, bool), [Region(first | second, (
         Hypothesis((first | second)[None], 0.5), Hypothesis(np.stack([first, second]), 0.5)))], first.shape)
-    belief = B.from_segmentation(seg, before.rgb, before.depth, before.K)
+    belief = B.from_segmentation(seg, before.rgb, before.depth, before.K, config)
     return update_context(belief, push, after.rgb, after.depth, EOS(update=RIGIDITY, seed=0).chain)
 
 
@@ -327,6 +338,18 @@ def test_coherence_reads_boxes_pushed_apart_and_a_box_cut_in_two(flush, single):
     assert cut.coherence[0, 0] > cut.coherence[0, 1] + 0.5
     assert float(cut.belief.log_weight[0, 0]) > np.log(0.5) + 0.2
 
+
+def test_a_split_that_no_hypothesis_has_room_for_adds_no_objects(flush):
+    """Pushed apart, the 'one object' reading of the flush boxes (the other reading cuts them into top and bottom) is
+    split by motion; when the region has no room for another hypothesis the parts are not kept as objects of no
+    world (they would hide foreground from reveal)."""
+    boxes = flush[0].label > 0
+    top = boxes & (np.arange(boxes.shape[0]) < np.median(np.nonzero(boxes)[0]))[:, None]  # a wrong second reading
+    roomy = _two_readings(flush, top, boxes & ~top)
+    assert 0 in [whole for whole, _, _ in roomy.splits]  # the trigger proposes splitting the one-object reading
+    full = _two_readings(flush, top, boxes & ~top, B.BeliefConfig(max_hypotheses=2)).belief
+    held = np.isin(np.arange(full.config.max_objects), np.asarray(full.members)[np.asarray(full.region_valid)])
+    assert not (np.asarray(full.object_valid) & ~held & ~np.asarray(full.confident)).any()
 
 def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
     import eos_pomdp as eos
