@@ -49,9 +49,10 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    exactly they are;
 10. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
     register rigidly — step score below ``lost_score`` — and matches no fresh mask, e.g. a stack that toppled; or
-    its mask at t lies less than ``lost_foreground`` on foreground: the object left it, e.g. the tracker held it
-    still while the object moved), the region holding it, or the confident object, is removed, and ``reveal``
-    puts the fresh segmentation there;
+    its mask at t lies less than ``lost_foreground`` on foreground that no other object of that world claims: the
+    object left it, e.g. the tracker held it still while the object moved, or its mask slid onto the neighbour that
+    took its place), the region holding it, or the confident object, is removed, and ``reveal`` puts the fresh
+    segmentation there;
 11. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added.
 
 ``observation="rigidity"`` drops step 7; ``"likelihood"`` drops steps 4 and 6 (scores stay at p0: the weights
@@ -114,8 +115,8 @@ class UpdateConfig:
     +3.1 at 16 and −0.9 with the step off.
     ``lost_score``: the ``forget`` step's threshold (``None``: nothing is forgotten); ``lost_foreground``: an
     object of the most likely world whose mask at t has less than this share on foreground (``reveal_height``
-    above the table) is lost too (``None``: off; 0.5: the seed-1500 replay gave ΔF_n +7.7 against +6.4 without,
-    paired +1.3 ± 0.9).
+    above the table) that no other object of that world claims is lost too (``None``: off; 0.5: the seed-1500
+    replay gave ΔF_n +7.7 against +6.4 without, paired +1.3 ± 0.9, with foreground alone).
     ``refresh_iou``: the IoU at which a fresh UncOS mask replaces a tracked one (``None``: masks are not refreshed);
     ``refresh_overlap``: the largest share of another object, one that can be in the same world, that the fresh
     mask may cover; ``refresh_cover``: a fresh mask that covers this share of an object may replace it whatever
@@ -693,8 +694,10 @@ def forget_step(config: UpdateConfig) -> UpdateStep:
         exempt = set(ctx.refreshed) | {whole for whole, _, _ in ctx.splits}
         gone = (ctx.weights > 0) & (ctx.scores < config.lost_score)
         if config.lost_foreground is not None:
+            # the share of each mask on foreground that no other object of the most likely world claims
             masks = np.asarray(b.masks)
-            held = intersections(masks, _foreground(ctx, config)[None])[:, 0] / np.maximum(areas(masks), 1)
+            others = masks[active].sum(axis=0)[None] - (masks & active[:, None, None])
+            held = areas(masks & _foreground(ctx, config)[None] & (others == 0)) / np.maximum(areas(masks), 1)
             gone |= held < config.lost_foreground
         lost = [int(o) for o in np.flatnonzero(active & gone) if int(o) not in exempt]
         if not lost:

@@ -282,6 +282,13 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     left = ctx.replace(belief=ctx.belief.replace(masks=jnp.asarray(masks)), refreshed=())
     assert forget_step(RIGIDITY)(left).forgotten == ((0,), ())
     assert forget_step(dataclasses.replace(RIGIDITY, lost_foreground=None))(left).forgotten == ((), ())
+    # a mask that slid onto a neighbour of its world (a confident object on the box's left third) lies on
+    # foreground, but on foreground the box claims: it is forgotten, and the box, which keeps 70% to itself, stays
+    slid = gt & (np.arange(gt.shape[1]) < np.percentile(np.nonzero(gt)[1], 30))[None, :]
+    points = np.asarray(ctx.belief.points[0])[np.asarray(ctx.belief.point_valid[0])]
+    b, idx = B.add_objects(ctx.belief, [points], slid[None])
+    onto = ctx.replace(belief=b.replace(confident=b.confident.at[idx].set(True)), refreshed=())
+    assert forget_step(RIGIDITY)(onto).forgotten == ((int(idx[0]),), ())
 
 
 def _moved(b, scores, shifts):
