@@ -694,10 +694,11 @@ def forget_step(config: UpdateConfig) -> UpdateStep:
         exempt = set(ctx.refreshed) | {whole for whole, _, _ in ctx.splits}
         gone = (ctx.weights > 0) & (ctx.scores < config.lost_score)
         if config.lost_foreground is not None:
-            # the share of each mask on foreground that no other object of the most likely world claims
+            # the share of each mask on foreground that no other object of the most likely world claims (an
+            # object of that world claims its own pixels: once is alone)
             masks = np.asarray(b.masks)
-            others = masks[active].sum(axis=0)[None] - (masks & active[:, None, None])
-            held = areas(masks & _foreground(ctx, config)[None] & (others == 0)) / np.maximum(areas(masks), 1)
+            alone = _foreground(ctx, config) & (masks[active].sum(axis=0) <= 1)
+            held = intersections(masks, alone[None])[:, 0] / np.maximum(areas(masks), 1)
             gone |= held < config.lost_foreground
         lost = [int(o) for o in np.flatnonzero(active & gone) if int(o) not in exempt]
         if not lost:

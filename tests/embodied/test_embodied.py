@@ -223,6 +223,7 @@ def test_refresh_settles_pixels_a_drifted_neighbour_shares():
     out = refresh_step(RIGIDITY)(context([masks[0], masks[1]], belief=b.replace(masks=drifted)))
     assert out.refreshed == (0, 1) and np.array_equal(np.asarray(out.belief.masks)[:2], masks)
 
+
 def test_refresh_grows_a_fragment_into_the_fresh_mask_that_holds_it():
     """Tracking kept only A's left half (IoU 0.5 with the fresh mask of A, below ``refresh_iou``): the fresh mask
     covers all of it and takes nothing from B, so A takes it (``refresh_cover``); without that rule A stays a
@@ -333,8 +334,8 @@ def _two_readings(case, first, second, config=B.BeliefConfig()):
 
 def test_coherence_reads_boxes_pushed_apart_and_a_box_cut_in_two(flush, single):
     """Pushed at one of two flush boxes, they part: 'two objects' wins. A single box read as two halves slides as
-    one body, which one rigid registration of both halves confirms as well as each half's own: 'two objects' pays
-    ``comotion_cost`` and 'one object' wins."""
+    one body (the halves' motions agree within ``comotion_tolerance``): 'two objects' pays ``comotion_cost`` and
+    'one object' wins."""
     label = flush[0].label
     apart = _two_readings(flush, label == 1, label == 2)
     assert apart.coherence[0, 1] > apart.coherence[0, 0] + 1.0
@@ -357,6 +358,7 @@ def test_a_split_that_no_hypothesis_has_room_for_adds_no_objects(flush):
     full = _two_readings(flush, top, boxes & ~top, B.BeliefConfig(max_hypotheses=2)).belief
     held = np.isin(np.arange(full.config.max_objects), np.asarray(full.members)[np.asarray(full.region_valid)])
     assert not (np.asarray(full.object_valid) & ~held & ~np.asarray(full.confident)).any()
+
 
 def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
     import eos_pomdp as eos
