@@ -369,9 +369,11 @@ def register_step(config: UpdateConfig) -> UpdateStep:
 def _add_split(belief: B.FactoredBelief, whole: int, parts: list[int], weight: float) -> B.FactoredBelief:
     """Add hypothesis 'whole → parts' beside every hypothesis holding ``whole``, as probable as its parent (the
     evidence for the split is in the scores, not in the weights); a confident ``whole`` opens a region
-    ``[[whole], parts]`` with weights (1 − ``weight``, ``weight``)."""
+    ``[[whole], parts]`` with weights (1 − ``weight``, ``weight``). Raises :class:`CapacityError` when no
+    hypothesis had room (the parts would be objects of no world)."""
     if bool(belief.confident[whole]):
         return B.add_region(belief, [[whole], parts], [1 - weight, weight])[0]
+    proposed = False
     for r in np.flatnonzero(np.asarray(belief.region_valid)):
         for j, objs in zip(np.flatnonzero(np.asarray(belief.hyp_valid[r])), belief.region_hypotheses(int(r))):
             if whole in objs:
@@ -379,8 +381,11 @@ def _add_split(belief: B.FactoredBelief, whole: int, parts: list[int], weight: f
                 new = [o for o in objs if o != whole] + parts
                 try:
                     belief = B.add_hypothesis(belief, int(r), new, min(max(w / (1 + w), 1e-6), 1 - 1e-6))
+                    proposed = True
                 except CapacityError:
                     pass  # the region is full: this split stays unproposed there
+    if not proposed:
+        raise CapacityError(f"no region holding object {whole} has room for its split")
     return belief
 
 
@@ -418,43 +423,38 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
             if any(len(p) < config.motion.min_points for p in next_pts) or _known(pt.masks_next, tr.masks_next,
                                                                                   config.split_known_iou):
                 continue
-            part_scores = []  # (transform, step score, displacement) of each part; displacement 0: unmoved
-            moved_parts = []  # (points at t−1, transform, step score) of each moved part
+            parts = []  # (points at t−1, transform, step score, displacement) of each part; displacement 0: unmoved
             for m_prev, p_next, T in zip(parts_prev, next_pts, pt.transforms):
                 moved = _flow_displacement(m_prev, ctx.prev_depth, ctx.depth, ctx.K, tr.flow)
                 if moved < config.min_displacement:
-                    part_scores.append((np.eye(4), 0.0, 0.0))
+                    parts.append((None, np.eye(4), 0.0, 0.0))
                     continue
                 p_prev = backproject(ctx.prev_depth, ctx.K, m_prev)
-                T, s = _score(p_prev, p_next, T, ctx.depth, ctx.K, config)
-                part_scores.append((T, s, moved))
-                moved_parts.append((p_prev, T, s))
+                parts.append((p_prev, *_score(p_prev, p_next, T, ctx.depth, ctx.K, config), moved))
+            moved_parts = [part for part in parts if part[3] > 0]
             # The whole's registration started from flow that one rigid motion did not explain; started from a
             # part's motion it may find a better one: the whole moved by the best of them.
             whole_prev, whole_next = _camera_points(b, int(i)), backproject(ctx.depth, ctx.K, tr.masks_next[k])
-            for _, T, _ in moved_parts:
+            for _, T, _, _ in moved_parts:
                 T, s = _score(whole_prev, whole_next, T, ctx.depth, ctx.K, config)
                 if s > scores[i]:
                     transforms[i], scores[i] = T, s
             # Of each moved part: its step score under its own motion less that under the whole's.
             gains = [s - seen_agreement(p, transforms[i], ctx.depth, ctx.K, config.seen_tolerance)
-                     for p, _, s in moved_parts]
+                     for p, _, s, _ in moved_parts]
             # Two parts always fit at least as well as their whole: the split must explain some part clearly
             # better than the whole's motion does.
             if max(gains, default=0.0) < config.split_gain:
                 continue
             try:
                 added, idx = B.add_objects(b, [_to_table(b, p) for p in next_pts], pt.masks_next)
-                added = _add_split(added, int(i), [int(j) for j in idx], config.split_weight)
+                b = _add_split(added, int(i), [int(j) for j in idx], config.split_weight)
             except CapacityError:
-                continue
-            if not np.isin(idx, np.asarray(added.members)).all():
-                continue  # no hypothesis had room for the parts: objects of no world would only hide foreground
-            b = added
+                continue  # no room: the parts are not added (objects of no world would only hide foreground)
             # The whole, as its hypotheses claim it, is both parts where they are now.
             pts, pvalid = B.subsample_points(_to_table(b, np.concatenate(next_pts)), b.config.points_per_object)
             b = B.replace_object(b, int(i), points=pts, point_valid=pvalid, mask=pt.masks_next.any(axis=0))
-            for j, (T, s, moved) in zip(idx, part_scores):
+            for j, (_, T, s, moved) in zip(idx, parts):
                 transforms[j], scores[j], weights[j] = T, s, moved
             splits.append((int(i), int(idx[0]), int(idx[1])))
         return ctx.replace(belief=b, scores=scores, weights=weights, transforms=transforms, splits=tuple(splits))
@@ -662,8 +662,9 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
         # ... counting only the neighbour's pixels that object k does not hold too: where two objects of one world
         # overlap, one tracked mask drifted onto the other, and the fresh mask may settle whose the pixels are
         taken = np.broadcast_to(covered[None], (len(objects),) + covered.shape).copy()  # [k, neighbour, fresh]
-        for k, n in zip(*np.nonzero(neighbour & (intersections(mine, mine) > 0))):
-            taken[k, n] -= intersections((mine[k] & mine[n])[None], fresh)[0] / size[n]
+        k, n = np.nonzero(neighbour & (intersections(mine, mine) > 0))
+        if len(k):
+            taken[k, n] -= intersections(mine[k] & mine[n], fresh) / size[n]
         takes = (neighbour[:, :, None] & (taken > config.refresh_overlap)).any(axis=1)
         ok = iou >= config.refresh_iou
         if config.refresh_cover is not None:
