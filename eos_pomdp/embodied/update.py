@@ -53,7 +53,9 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
     object left it, e.g. the tracker held it still while the object moved, or its mask slid onto the neighbour that
     took its place), the region holding it, or the confident object, is removed, and ``reveal`` puts the fresh
     segmentation there;
-11. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added.
+11. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
+    so is a confident UncOS object that no tracked object touches, however low it stands (a thin object below
+    ``reveal_height`` leaves no unexplained foreground, and the first frame may have missed it).
 
 ``observation="rigidity"`` drops step 7; ``"likelihood"`` drops steps 4 and 6 (scores stay at p0: the weights
 decide); ``"both"`` keeps all. Frames: belief points in the table frame; transforms camera frame at t−1 → t.
@@ -715,15 +717,15 @@ def forget_step(config: UpdateConfig) -> UpdateStep:
 
 def reveal_step(config: UpdateConfig) -> UpdateStep:
     """Add what UncOS at t (``ctx.fresh``) finds on foreground no tracked object explains: confident masks as
-    confident objects, its regions as new regions."""
+    confident objects, its regions as new regions; and its confident masks that touch no tracked object."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
         area = _unexplained(ctx, config)
-        if not area.any():
-            return ctx
         seg = ctx.fresh
         b = ctx.belief
         known = np.asarray(b.masks)[np.asarray(b.object_valid)].any(axis=0)
+        if not area.any() and not any(m.any() and not (m & known).any() for m in seg.confident):
+            return ctx
 
         def fits(m):
             n = m.sum()
@@ -731,7 +733,7 @@ def reveal_step(config: UpdateConfig) -> UpdateStep:
 
         added = []
         try:
-            conf = [m for m in seg.confident if fits(m)]
+            conf = [m for m in seg.confident if fits(m) or (m.any() and not (m & known).any())]
             if conf:
                 b, idx = B.add_objects(b, [_to_table(b, backproject(ctx.depth, ctx.K, m)) for m in conf], np.stack(conf))
                 b = b.replace(confident=b.confident.at[idx].set(True))

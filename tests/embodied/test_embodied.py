@@ -292,6 +292,29 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     assert forget_step(RIGIDITY)(onto).forgotten == ((int(idx[0]),), ())
 
 
+def test_reveal_adds_a_confident_object_no_tracked_object_touches_however_low_it_stands():
+    """UncOS at t is sure of C, which no tracked object touches, but C stands lower than ``reveal_height`` (a thin
+    object: no unexplained foreground): it joins the belief as a confident object. A confident fresh mask of A
+    (tracked) and one that touches B add nothing."""
+    from eos_pomdp.embodied import reveal_step
+    from eos_pomdp.perception.hypotheses import SegmentationHypotheses
+
+    b, masks, _ = _confident_pair()
+    img, low = np.zeros((12, 16, 3), np.uint8), np.full((12, 16), 0.005, np.float32)  # 5 mm above the table
+
+    def revealed(*fresh):
+        seg = SegmentationHypotheses(np.stack(fresh), (), (12, 16))
+        return reveal_step(RIGIDITY)(UpdateContext(b, b, img, low, img, low, b.camera(), fresh=seg))
+
+    thin, touching = np.zeros((12, 16), bool), np.zeros((12, 16), bool)
+    thin[9:11, 3:8] = True
+    touching[2:8, 13:15] = touching[2:8, 12] = True  # overlaps B's last column
+    out = revealed(masks[0], thin)
+    assert len(out.revealed) == 1 and bool(out.belief.confident[out.revealed[0]])
+    assert np.array_equal(np.asarray(out.belief.masks[out.revealed[0]]), thin)
+    assert revealed(masks[0], touching).revealed == ()
+
+
 def _moved(b, scores, shifts):
     """A context on ``b`` where object i moved by ``shifts[i]`` (m, along x) with step score ``scores[i]``."""
     O = b.config.max_objects
