@@ -42,7 +42,9 @@ class BeliefConfig:
     broken by the higher weight; ``"posterior"`` (the default) takes argmax S(h) + ``weight_coef``·log w(h), so
     UncOS's weights and the Bayesian updates of :func:`~eos_pomdp.belief.reweight` count too (beyond the paper:
     before any push every wholeness is p0, and "score" then picks the coarsest hypothesis of every region whatever
-    the weights say — on 10 simulated scenes F_n 46 against UncOS's 66).
+    the weights say — on 10 simulated scenes F_n 46 against UncOS's 66). The selection also decides which region
+    the planner pushes (:func:`~eos_pomdp.belief.most_uncertain_region`): the largest κ under "score", the least
+    settled posterior under "posterior".
     ``dedup_iou``: two masks with at least this IoU are one object (1.0 = identical masks only).
     """
 

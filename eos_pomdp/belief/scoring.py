@@ -60,19 +60,28 @@ def region_uncertainty(belief: FactoredBelief) -> jax.Array:
     return (hypothesis_scores(belief) > belief.config.delta).sum(-1).astype(jnp.int32)
 
 
-def _weight_entropy(belief: FactoredBelief) -> jax.Array:
-    """[R] entropy (nats) of each region's hypothesis weights."""
-    w = jnp.exp(belief.log_weight)
-    return -jnp.sum(jnp.where(w > 0, w * belief.log_weight, 0.0), axis=-1)
+def _entropy(log_p: jax.Array) -> jax.Array:
+    """[R] entropy (nats) of each row of log-probabilities ([R,Hmax], -inf for empty slots)."""
+    return -jnp.sum(jnp.where(jnp.isfinite(log_p), jnp.exp(log_p) * log_p, 0.0), axis=-1)
 
 
 def most_uncertain_region(belief: FactoredBelief) -> tuple[jax.Array, jax.Array]:
-    """(index [] int32, κ [] int32) of the region with the largest κ; ties go to the region whose weights have
-    the larger entropy (the entropy, < log Hmax + 1, is added as a fraction so it never outranks κ).
-    Index -1 (κ 0) when the belief has no region."""
+    """(index [] int32, κ [] int32 of that region) of the region to push next; index -1 (κ 0) when the belief has
+    no region. With ``selection="score"`` (paper): the largest κ, ties to the region whose weights have the larger
+    entropy (the entropy, < log Hmax + 1, is added as a fraction so it never outranks κ). With ``"posterior"``: the
+    region whose posterior over its hypotheses — the softmax of :func:`selection_objective`, S(h) + weight_coef·log
+    w(h) — has the largest entropy. κ counts the hypotheses with S > δ, and pushes that show every object of a
+    region rigid raise every S alike, so κ stays put while the weights settle: a region pushed and resolved went
+    on outranking one that was never pushed (closed loop, eos ΔF_n paired over scenes, entropy − κ: +1.7 ± 1.4 on
+    the development seed 1500, −0.1, −0.1 and +0.5 on the held-out seeds 0, 500 and 2500)."""
     kappa = region_uncertainty(belief)
-    tie = _weight_entropy(belief) / (jnp.log(belief.config.max_hypotheses) + 1.0)
-    key = jnp.where(belief.region_valid, kappa + tie, -jnp.inf)
+    if belief.config.selection == "posterior":
+        objective = selection_objective(belief)
+        key = _entropy(jax.nn.log_softmax(jnp.where(jnp.isfinite(objective), objective, -1e30), axis=-1)
+                       + jnp.where(jnp.isfinite(objective), 0.0, -jnp.inf))
+    else:
+        key = kappa + _entropy(belief.log_weight) / (jnp.log(belief.config.max_hypotheses) + 1.0)
+    key = jnp.where(belief.region_valid, key, -jnp.inf)
     r = jnp.argmax(key).astype(jnp.int32)
     any_region = belief.region_valid.any()
     return jnp.where(any_region, r, -1), jnp.where(any_region, kappa[r], 0)

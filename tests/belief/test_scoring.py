@@ -90,6 +90,28 @@ def test_most_uncertain_region_breaks_ties_by_weight_entropy():
     assert int(B.most_uncertain_region(flat)[0]) == best
 
 
+def test_most_uncertain_region_under_posterior_selection_is_the_least_settled():
+    """Region 0 has three hypotheses, all plausible by S (κ 3), but pushes settled its weights (0.96 / 0.02 /
+    0.02); region 1 was never pushed: two hypotheses (κ 2), weights 0.55 / 0.45. The paper's rule pushes region 0
+    again, the posterior rule region 1 — and region 0 once its weights are even again."""
+    from eos_pomdp.belief import make_belief
+    from eos_pomdp.camera import Intrinsics
+
+    shape = (12, 16)
+    masks = np.stack([box(shape, 0, 4, 0, 4), box(shape, 0, 4, 0, 2), box(shape, 0, 4, 2, 4), box(shape, 0, 4, 1, 4),
+                      box(shape, 6, 10, 0, 6), box(shape, 6, 10, 0, 3), box(shape, 6, 10, 3, 6)])
+    config = dataclasses.replace(SMALL, selection="posterior")
+    b = make_belief(config, points=[np.zeros((4, 3))] * 7, masks=masks, confident=[False] * 7,
+                    hypotheses=[[[0], [1, 2], [1, 3]], [[4], [5, 6]]], weights=[[0.96, 0.02, 0.02], [0.55, 0.45]],
+                    intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
+    b = b.replace(wholeness=b.wholeness.at[:4].set(0.95))
+    assert np.asarray(B.region_uncertainty(b))[:2].tolist() == [3, 2]
+    assert int(B.most_uncertain_region(b)[0]) == 1
+    assert int(B.most_uncertain_region(b.replace(config=SMALL))[0]) == 0
+    even = b.replace(log_weight=b.log_weight.at[0, :3].set(np.log(1 / 3)))
+    assert B.most_uncertain_region(even)[0].tolist() == 0
+
+
 def test_top_k_worlds_match_brute_force():
     b = random_belief(5)
     b = b.replace(config=dataclasses.replace(b.config, selection="posterior"))
