@@ -724,16 +724,16 @@ def reveal_step(config: UpdateConfig) -> UpdateStep:
         seg = ctx.fresh
         b = ctx.belief
         known = np.asarray(b.masks)[np.asarray(b.object_valid)].any(axis=0)
-        if not area.any() and not any(m.any() and not (m & known).any() for m in seg.confident):
-            return ctx
 
         def fits(m):
             n = m.sum()
             return n and (m & area).any() and (m & known).sum() <= config.reveal_overlap * n
 
+        conf = [m for m in seg.confident if fits(m) or (m.any() and not (m & known).any())]
+        if not conf and not area.any():
+            return ctx
         added = []
         try:
-            conf = [m for m in seg.confident if fits(m) or (m.any() and not (m & known).any())]
             if conf:
                 b, idx = B.add_objects(b, [_to_table(b, backproject(ctx.depth, ctx.K, m)) for m in conf], np.stack(conf))
                 b = b.replace(confident=b.confident.at[idx].set(True))
