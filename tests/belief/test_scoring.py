@@ -109,7 +109,7 @@ def test_most_uncertain_region_under_posterior_selection_is_the_least_settled():
     assert int(B.most_uncertain_region(b)[0]) == 1
     assert int(B.most_uncertain_region(b.replace(config=SMALL))[0]) == 0
     even = b.replace(log_weight=b.log_weight.at[0, :3].set(np.log(1 / 3)))
-    assert B.most_uncertain_region(even)[0].tolist() == 0
+    assert int(B.most_uncertain_region(even)[0]) == 0
 
 
 def test_top_k_worlds_match_brute_force():

@@ -308,7 +308,7 @@ def test_reveal_adds_a_confident_object_no_tracked_object_touches_however_low_it
 
     thin, touching = np.zeros((12, 16), bool), np.zeros((12, 16), bool)
     thin[9:11, 3:8] = True
-    touching[2:8, 13:15] = touching[2:8, 12] = True  # overlaps B's last column
+    touching[2:8, 12:15] = True  # overlaps B's last column
     out = revealed(masks[0], thin)
     assert len(out.revealed) == 1 and bool(out.belief.confident[out.revealed[0]])
     assert np.array_equal(np.asarray(out.belief.masks[out.revealed[0]]), thin)
