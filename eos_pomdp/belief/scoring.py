@@ -61,7 +61,7 @@ def region_uncertainty(belief: FactoredBelief) -> jax.Array:
 
 
 def _entropy(log_p: jax.Array) -> jax.Array:
-    """[R] entropy (nats) of each row of log-probabilities ([R,Hmax], -inf for empty slots)."""
+    """[R] entropy (nats) of each row of log-probabilities ([R,Hmax]; -inf or NaN slots count for nothing)."""
     return -jnp.sum(jnp.where(jnp.isfinite(log_p), jnp.exp(log_p) * log_p, 0.0), axis=-1)
 
 
@@ -76,9 +76,8 @@ def most_uncertain_region(belief: FactoredBelief) -> tuple[jax.Array, jax.Array]
     the development seed 1500, −0.1, −0.1 and +0.5 on the held-out seeds 0, 500 and 2500)."""
     kappa = region_uncertainty(belief)
     if belief.config.selection == "posterior":
-        objective = selection_objective(belief)
-        key = _entropy(jax.nn.log_softmax(jnp.where(jnp.isfinite(objective), objective, -1e30), axis=-1)
-                       + jnp.where(jnp.isfinite(objective), 0.0, -jnp.inf))
+        # empty slots stay -inf; an invalid region's row (all -inf) comes out NaN, which _entropy skips
+        key = _entropy(jax.nn.log_softmax(selection_objective(belief), axis=-1))
     else:
         key = kappa + _entropy(belief.log_weight) / (jnp.log(belief.config.max_hypotheses) + 1.0)
     key = jnp.where(belief.region_valid, key, -jnp.inf)
