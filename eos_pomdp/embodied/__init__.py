@@ -5,7 +5,7 @@ from eos_pomdp.embodied.loop import (EOS, POLICIES, Episode, Policy, default_cha
                                      update_context)
 from eos_pomdp.embodied.predict import WorldPrediction, hypothesis_log_likelihoods, predict_push
 from eos_pomdp.embodied.update import (OBSERVATIONS, UpdateChain, UpdateConfig, UpdateContext, UpdateStep, chain,
-                                       coherence_step, copresent, forget_step, fuse_step, likelihood_step, make_update,
+                                       coherence_step, copresent, coverage_step, forget_step, fuse_step, likelihood_step, make_update,
                                        perceive_step, refresh_step, register_step, reveal_step, split_step,
                                        track_step, wholeness_step)
 
@@ -14,5 +14,5 @@ __all__ = [
     "WorldPrediction", "hypothesis_log_likelihoods", "predict_push",
     "OBSERVATIONS", "UpdateChain", "UpdateConfig", "UpdateContext", "UpdateStep", "chain", "make_update",
     "track_step", "register_step", "split_step", "wholeness_step", "coherence_step", "fuse_step", "likelihood_step",
-    "perceive_step", "copresent", "refresh_step", "forget_step", "reveal_step",
+    "perceive_step", "copresent", "refresh_step", "coverage_step", "forget_step", "reveal_step",
 ]

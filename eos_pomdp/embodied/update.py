@@ -47,13 +47,18 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    hold do not count (two objects of one world overlap where a tracked mask drifted onto the other, and the fresh
    mask may settle whose they are). The belief keeps which pixels form one object; the image at t says where
    exactly they are;
-10. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
+10. ``coverage`` (beyond the paper) — the hypotheses of a region are alternative readings of the same pixels, but
+    an update can leave one with less: a split whose parts tracked onto one of the two objects it held, a part that
+    shrank. Such a reading predicts table where the camera sees an object: log L(h) = −``coverage_cost`` · (the
+    share of the region's foreground at t — what any of its hypotheses covers and no object outside it holds — that
+    h leaves uncovered, less ``coverage_tolerance``: the readings UncOS samples differ by a few boundary pixels);
+11. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
     register rigidly — step score below ``lost_score`` — and matches no fresh mask, e.g. a stack that toppled; or
     its mask at t lies less than ``lost_foreground`` on foreground that no other object of that world claims: the
     object left it, e.g. the tracker held it still while the object moved, or its mask slid onto the neighbour that
     took its place), the region holding it, or the confident object, is removed, and ``reveal`` puts the fresh
     segmentation there;
-11. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
+12. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
     so is a confident UncOS object that no tracked object touches, however low it stands (a thin object below
     ``reveal_height`` leaves no unexplained foreground, and the first frame may have missed it).
 
@@ -126,6 +131,10 @@ class UpdateConfig:
     table that no object of its worlds claims: a part of a merged reading is not that reading) (``None``: IoU
     only; 0.8: replaying the 40 recorded eos episodes of ``bench embodied --seed 1500`` gave ΔF_n +6.3 against
     +5.6 with IoU only, paired +0.8 ± 0.5 — 0.95 gave +6.3 — and the own-foreground rule +0.1 ± 0.2 more).
+    ``coverage_cost`` (nats; 0 turns the step off) and ``coverage_tolerance``: the ``coverage`` step. 5 and 0.15:
+    replaying the recorded eos episodes of this version (AMD EPYC) gave ΔF_n +9.4 → +9.4 on seed 1500, +6.8 → +6.8
+    on seed 0, +6.6 → +6.6 on seed 500 and +6.5 → +7.8 on seed 2500 (paired +1.3 ± 1.0, no scene worse); with no
+    tolerance seed 1500 lost 0.3 ± 0.3 (UncOS's two-part readings leave a seam of a few per cent uncovered).
     ``seed``: fusion subsampling and UncOS at t.
     """
 
@@ -155,6 +164,8 @@ class UpdateConfig:
     refresh_cover: float | None = 0.8
     lost_score: float | None = 0.5
     lost_foreground: float | None = 0.5
+    coverage_cost: float = 5.0
+    coverage_tolerance: float = 0.15
     seed: int = 0
 
     def __post_init__(self):
@@ -171,8 +182,8 @@ class UpdateConfig:
                      "comotion_tolerance"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"UpdateConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.rigid_gain < 0 or self.comotion_cost < 0 or self.comotion_min_move < 0:
-            raise ConfigError("UpdateConfig.rigid_gain, comotion_cost and comotion_min_move must be >= 0")
+        if self.rigid_gain < 0 or self.comotion_cost < 0 or self.comotion_min_move < 0 or self.coverage_cost < 0:
+            raise ConfigError("UpdateConfig.rigid_gain, comotion_cost, comotion_min_move and coverage_cost must be >= 0")
         if self.lost_score is not None and not 0 < self.lost_score <= 1:
             raise ConfigError(f"UpdateConfig.lost_score must lie in (0, 1] or be None, got {self.lost_score}")
         if self.refresh_iou is not None and not 0.5 < self.refresh_iou <= 1:
@@ -231,6 +242,7 @@ class UpdateContext:
     fresh: SegmentationHypotheses | None = None
     foreground: np.ndarray | None = None
     refreshed: tuple[int, ...] = ()
+    coverage: np.ndarray | None = None
     forgotten: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
     revealed: tuple[int, ...] = ()
 
@@ -687,6 +699,38 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
     return UpdateStep("refresh", fn)
 
 
+def coverage_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
+    """(R, Hmax) log-likelihood of the foreground at t under each hypothesis (the module docstring, step 10):
+    −``coverage_cost`` times the share of its region's foreground (what any of the region's hypotheses covers and no
+    object outside the region holds) that the hypothesis' objects leave uncovered, beyond ``coverage_tolerance``."""
+    b = ctx.belief
+    table = np.zeros(np.asarray(b.hyp_valid).shape)
+    masks = np.asarray(b.masks) & _foreground(ctx, config)[None]
+    valid = np.asarray(b.object_valid)
+    for r in np.flatnonzero(np.asarray(b.region_valid)):
+        cols, hyps = np.flatnonzero(np.asarray(b.hyp_valid[r])), b.region_hypotheses(int(r))
+        outside = masks[valid & ~np.isin(np.arange(len(valid)), sum(hyps, []))].any(axis=0)
+        cover = np.stack([masks[objs].any(axis=0) for objs in hyps]) & ~outside
+        whole = cover.any(axis=0).sum()
+        if len(cols) > 1 and whole:
+            missing = 1.0 - cover.sum(axis=(1, 2)) / whole
+            table[r, cols] = -config.coverage_cost * np.maximum(missing - config.coverage_tolerance, 0.0)
+    return table
+
+
+def coverage_step(config: UpdateConfig) -> UpdateStep:
+    """Reweight the hypotheses by :func:`coverage_log_likelihoods` (after ``refresh``: the masks at t)."""
+
+    def fn(ctx: UpdateContext) -> UpdateContext:
+        if not ctx.belief.num_regions:
+            return ctx
+        table = coverage_log_likelihoods(ctx, config)
+        b, info = B.reweight(ctx.belief, table)
+        return ctx.replace(belief=b, reweight=info, coverage=table)
+
+    return UpdateStep("coverage", fn)
+
+
 def forget_step(config: UpdateConfig) -> UpdateStep:
     """Remove what tracking lost (the module docstring, step 10): the regions holding a lost object of the
     most likely world, and lost confident objects."""
@@ -772,6 +816,8 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
     steps.append(perceive_step(config, segment))
     if config.refresh_iou is not None:
         steps.append(refresh_step(config))
+    if config.coverage_cost > 0:
+        steps.append(coverage_step(config))
     if config.lost_score is not None:
         steps.append(forget_step(config))
     steps.append(reveal_step(config))
@@ -781,4 +827,5 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
 __all__ = ["OBSERVATIONS", "UpdateConfig", "UpdateContext", "UpdateStep", "UpdateChain", "chain", "make_update",
            "track_layers", "track_step", "register_step", "split_step", "wholeness_step", "coherence_step",
            "coherence_log_likelihoods", "fuse_step", "likelihood_step",
-           "perceive_step", "copresent", "refresh_step", "forget_step", "reveal_step"]
+           "perceive_step", "copresent", "refresh_step", "coverage_log_likelihoods", "coverage_step", "forget_step",
+           "reveal_step"]

@@ -139,7 +139,7 @@ def test_chain_equals_its_steps_one_by_one_and_is_deterministic(flush):
     push_table = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
     ctx0 = UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K, push_table)
     assert eos.chain.names == ("track", "register", "split", "wholeness", "fuse", "coherence", "likelihood", "perceive",
-                               "refresh", "forget", "reveal")
+                               "refresh", "coverage", "forget", "reveal")
     by_chain = eos.chain(ctx0)
     by_hand = ctx0
     for step in eos.chain.steps:
@@ -313,6 +313,34 @@ def test_reveal_adds_a_confident_object_no_tracked_object_touches_however_low_it
     assert len(out.revealed) == 1 and bool(out.belief.confident[out.revealed[0]])
     assert np.array_equal(np.asarray(out.belief.masks[out.revealed[0]]), thin)
     assert revealed(masks[0], touching).revealed == ()
+
+
+def test_coverage_penalises_a_reading_that_lost_part_of_its_region():
+    """Part 2 of the toy region's split shrank to one column: the split now leaves 37% of the region's foreground
+    uncovered and loses weight, the whole keeps its own. A part one column short (12% uncovered, within
+    ``coverage_tolerance``) costs nothing, nor do pixels of the region that an object outside it holds."""
+    from eos_pomdp.embodied import coverage_step
+
+    b = toy_belief()
+    img, depth = np.zeros((12, 16, 3), np.uint8), np.full((12, 16), 0.5, np.float32)
+
+    def covered(change):
+        masks = np.asarray(b.masks).copy()
+        change(masks)
+        belief = b.replace(masks=jnp.asarray(masks))
+        ctx = UpdateContext(belief, belief, img, depth, img, depth, b.camera(), foreground=np.ones((12, 16), bool))
+        out = coverage_step(RIGIDITY)(ctx)
+        return out.coverage[0, :2], np.exp(np.asarray(out.belief.log_weight[0, :2]))
+
+    def shrink(m):
+        m[2, :, 7:] = False
+
+    table, w = covered(shrink)
+    assert table[0] == 0 and table[1] < -1.0 and w[1] < 0.3 < 0.7 < w[0]
+    table, w = covered(lambda m: m[2].__setitem__((slice(None), 9), False))
+    assert (table == 0).all() and np.allclose(w, 0.5)
+    table, _ = covered(lambda m: m[0].__setitem__((slice(2, 8), slice(12, 15)), True))  # the whole takes 3's pixels
+    assert (table == 0).all()
 
 
 def _moved(b, scores, shifts):
