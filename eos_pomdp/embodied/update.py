@@ -56,8 +56,9 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
     register rigidly — step score below ``lost_score`` — and matches no fresh mask, e.g. a stack that toppled; or
     its mask at t lies less than ``lost_foreground`` on foreground that no other object of that world claims: the
     object left it, e.g. the tracker held it still while the object moved, or its mask slid onto the neighbour that
-    took its place), the region holding it, or the confident object, is removed, and ``reveal`` puts the fresh
-    segmentation there;
+    took its place; or it moved and the mean chromaticity under its mask changed by more than ``lost_colour``: the
+    mask slid onto a neighbour of another colour, which a rigid object's own pixels do not do), the region holding
+    it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
 12. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
     so is a confident UncOS object that no tracked object touches, however low it stands (a thin object below
     ``reveal_height`` leaves no unexplained foreground, and the first frame may have missed it).
@@ -79,6 +80,7 @@ from eos_pomdp import belief as B
 from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.embodied.predict import WorldPrediction, hypothesis_log_likelihoods, predict_push
 from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
+from eos_pomdp.perception.hierarchy import colour_features
 from eos_pomdp.perception.hypotheses import SegmentationHypotheses
 from eos_pomdp.perception.masks import areas, intersections, iou_matrix
 from eos_pomdp.planner import PlannerConfig
@@ -131,6 +133,11 @@ class UpdateConfig:
     table that no object of its worlds claims: a part of a merged reading is not that reading) (``None``: IoU
     only; 0.8: replaying the 40 recorded eos episodes of ``bench embodied --seed 1500`` gave ΔF_n +6.3 against
     +5.6 with IoU only, paired +0.8 ± 0.5 — 0.95 gave +6.3 — and the own-foreground rule +0.1 ± 0.2 more).
+    ``lost_colour`` (``None``: off): the ``forget`` step's colour test, in the chromaticity units of
+    :func:`~eos_pomdp.perception.hierarchy.colour_features`. 20: on the 40 recorded eos episodes of seed 1500, of 576
+    moved objects it flags 8 of the 20 whose mask went over to another ground-truth object and 4 of the 556 that
+    stayed; replayed push for push it gave ΔF_n +9.4 → +11.1 there (paired +1.7 ± 1.0), and on the held-out seeds
+    0 / 500 / 2500 +0.4 ± 0.3 / −0.0 / +0.1 ± 0.1.
     ``coverage_cost`` (nats; 0 turns the step off) and ``coverage_tolerance``: the ``coverage`` step. 5 and 0.15:
     replaying the recorded eos episodes of this version (AMD EPYC) gave ΔF_n +9.4 → +9.4 on seed 1500, +6.8 → +6.8
     on seed 0, +6.6 → +6.6 on seed 500 and +6.5 → +7.8 on seed 2500 (paired +1.3 ± 1.0, no scene worse); with no
@@ -166,6 +173,7 @@ class UpdateConfig:
     lost_foreground: float | None = 0.5
     coverage_cost: float = 5.0
     coverage_tolerance: float = 0.15
+    lost_colour: float | None = 20.0
     seed: int = 0
 
     def __post_init__(self):
@@ -188,6 +196,8 @@ class UpdateConfig:
             raise ConfigError(f"UpdateConfig.lost_score must lie in (0, 1] or be None, got {self.lost_score}")
         if self.refresh_iou is not None and not 0.5 < self.refresh_iou <= 1:
             raise ConfigError(f"UpdateConfig.refresh_iou must lie in (0.5, 1] or be None, got {self.refresh_iou}")
+        if self.lost_colour is not None and not self.lost_colour > 0:
+            raise ConfigError(f"UpdateConfig.lost_colour must be > 0 or None, got {self.lost_colour}")
         if self.lost_foreground is not None and not 0 < self.lost_foreground <= 1:
             raise ConfigError(f"UpdateConfig.lost_foreground must lie in (0, 1] or be None, got "
                               f"{self.lost_foreground}")
@@ -731,6 +741,19 @@ def coverage_step(config: UpdateConfig) -> UpdateStep:
     return UpdateStep("coverage", fn)
 
 
+def _colour_change(ctx: UpdateContext) -> np.ndarray:
+    """(O,) how far (chromaticity units, :func:`~eos_pomdp.perception.hierarchy.colour_features`) the mean colour under
+    each moved object's mask at t lies from that under its mask at t−1; 0 for unmoved or empty masks."""
+    before, after = np.asarray(ctx.prior.masks), np.asarray(ctx.belief.masks)
+    out = np.zeros(len(after))
+    moved = np.flatnonzero((ctx.weights > 0) & (areas(before) > 0) & (areas(after) > 0))
+    if len(moved):
+        was, now = colour_features(ctx.prev_rgb)[..., 1:], colour_features(ctx.rgb)[..., 1:]
+        for i in moved:
+            out[i] = np.linalg.norm(was[before[i]].mean(axis=0) - now[after[i]].mean(axis=0))
+    return out
+
+
 def forget_step(config: UpdateConfig) -> UpdateStep:
     """Remove what tracking lost (the module docstring, step 10): the regions holding a lost object of the
     most likely world, and lost confident objects."""
@@ -747,6 +770,8 @@ def forget_step(config: UpdateConfig) -> UpdateStep:
             alone = _foreground(ctx, config) & (masks[active].sum(axis=0) <= 1)
             held = intersections(masks, alone[None])[:, 0] / np.maximum(areas(masks), 1)
             gone |= held < config.lost_foreground
+        if config.lost_colour is not None:
+            gone |= _colour_change(ctx) > config.lost_colour
         lost = [int(o) for o in np.flatnonzero(active & gone) if int(o) not in exempt]
         if not lost:
             return ctx

@@ -277,12 +277,14 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     gt = single[1].label == 1
     assert out.belief.num_objects == 1 and _iou(np.asarray(out.belief.masks[out.revealed[0]]), gt) > 0.85
     # a mask that tracking left on bare table holds no object, however well the object registered
-    # (``lost_foreground``): it is forgotten, and with the rule off it stays
+    # (``lost_foreground``): it is forgotten, and with the rule off it stays — once the colour rule is off too (the
+    # table's colour is not the box's)
     masks = np.asarray(ctx.belief.masks).copy()
     masks[0] = np.roll(gt, gt.shape[1] // 3, axis=1) & (single[1].label == 0)
     left = ctx.replace(belief=ctx.belief.replace(masks=jnp.asarray(masks)), refreshed=())
     assert forget_step(RIGIDITY)(left).forgotten == ((0,), ())
-    assert forget_step(dataclasses.replace(RIGIDITY, lost_foreground=None))(left).forgotten == ((), ())
+    assert forget_step(dataclasses.replace(RIGIDITY, lost_foreground=None))(left).forgotten == ((0,), ())
+    assert forget_step(dataclasses.replace(RIGIDITY, lost_foreground=None, lost_colour=None))(left).forgotten == ((), ())
     # a mask that slid onto a neighbour of its world (a confident object on the box's left third) lies on
     # foreground, but on foreground the box claims: it is forgotten, and the box, which keeps 70% to itself, stays
     slid = gt & (np.arange(gt.shape[1]) < np.percentile(np.nonzero(gt)[1], 30))[None, :]
@@ -290,6 +292,31 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     b, idx = B.add_objects(ctx.belief, [points], slid[None])
     onto = ctx.replace(belief=b.replace(confident=b.confident.at[idx].set(True)), refreshed=())
     assert forget_step(RIGIDITY)(onto).forgotten == ((int(idx[0]),), ())
+
+
+def test_a_moved_object_whose_mask_changed_colour_is_forgotten():
+    """A (red) and B (blue) both moved and registered well; at t, A's tracked mask lies on blue pixels — it slid
+    onto a neighbour of another colour — so A is lost (``lost_colour``); where A's pixels stay red nothing is lost,
+    and with the rule off A stays."""
+    from eos_pomdp.embodied import forget_step
+
+    b, masks, _ = _confident_pair()
+    depth = np.full((12, 16), 0.5, np.float32)
+    before = np.zeros((12, 16, 3), np.uint8)
+    before[masks[0]], before[masks[1]] = (200, 40, 40), (40, 40, 200)
+    slid = before.copy()
+    slid[masks[0]] = (40, 40, 200)
+    moved, scores = np.zeros(4), np.zeros(4)
+    moved[:2], scores[:2] = 0.02, 1.0
+
+    def forgotten(after, config=RIGIDITY):
+        ctx = UpdateContext(b, b, before, depth, after, depth, b.camera(), weights=moved, scores=scores,
+                            foreground=masks.any(axis=0))
+        return forget_step(config)(ctx).forgotten
+
+    assert forgotten(slid) == ((0,), ())
+    assert forgotten(before) == ((), ())
+    assert forgotten(slid, dataclasses.replace(RIGIDITY, lost_colour=None)) == ((), ())
 
 
 def test_reveal_adds_a_confident_object_no_tracked_object_touches_however_low_it_stands():
