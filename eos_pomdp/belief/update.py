@@ -86,6 +86,14 @@ def reweight(belief: FactoredBelief, log_likelihood: jax.Array) -> tuple[Factore
 
 
 # -- structural hooks (host side) -----------------------------------------------------------------------------
+def _set(field: jax.Array, index, value) -> jax.Array:
+    """``field.at[index].set(value)``, done on the host: a structural edit's index has a data-dependent shape, and
+    an eager scatter compiles anew for every shape (seconds per update in a scene of 30 objects)."""
+    out = np.array(field)
+    out[index] = np.asarray(value)
+    return jnp.asarray(out)
+
+
 def replace_object(belief: FactoredBelief, index: int, *, points=None, point_valid=None, mask=None) -> FactoredBelief:
     """A belief with object ``index``'s ``points`` [P,3] (table frame, metres), ``point_valid`` [P] and/or
     ``mask`` [H,W] replaced — e.g. after tracking it into the new frame (see :func:`~eos_pomdp.belief.lift_object`).
@@ -96,10 +104,10 @@ def replace_object(belief: FactoredBelief, index: int, *, points=None, point_val
     for name, value in (("points", points), ("point_valid", point_valid), ("masks", mask)):
         if value is not None:
             field = getattr(belief, name)
-            value = jnp.asarray(value, field.dtype)
+            value = np.asarray(value, field.dtype)
             if value.shape != field.shape[1:]:
                 raise InputError(f"{name} of one object must have shape {field.shape[1:]}, got {value.shape}")
-            changes[name] = field.at[index].set(value)
+            changes[name] = _set(field, index, value)
     return belief.replace(**changes)
 
 
@@ -119,13 +127,13 @@ def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.
     idx = free[: len(points)]
     pts, pvalid = zip(*(subsample_points(p, belief.config.points_per_object) for p in points)) if len(idx) else ((), ())
     new = belief.replace(
-        points=belief.points.at[idx].set(jnp.asarray(np.array(pts, np.float32).reshape(len(idx), -1, 3))),
-        point_valid=belief.point_valid.at[idx].set(jnp.asarray(np.array(pvalid, bool).reshape(len(idx), -1))),
-        masks=belief.masks.at[idx].set(jnp.asarray(masks)),
-        object_valid=belief.object_valid.at[idx].set(True), confident=belief.confident.at[idx].set(False),
-        wholeness=belief.wholeness.at[idx].set(belief.config.p0), score_sum=belief.score_sum.at[idx].set(0.0),
-        weight_sum=belief.weight_sum.at[idx].set(0.0), score_history=belief.score_history.at[idx].set(0.0),
-        weight_history=belief.weight_history.at[idx].set(0.0),
+        points=_set(belief.points, idx, np.array(pts, np.float32).reshape(len(idx), -1, 3)),
+        point_valid=_set(belief.point_valid, idx, np.array(pvalid, bool).reshape(len(idx), -1)),
+        masks=_set(belief.masks, idx, masks),
+        object_valid=_set(belief.object_valid, idx, True), confident=_set(belief.confident, idx, False),
+        wholeness=_set(belief.wholeness, idx, belief.config.p0), score_sum=_set(belief.score_sum, idx, 0.0),
+        weight_sum=_set(belief.weight_sum, idx, 0.0), score_history=_set(belief.score_history, idx, 0.0),
+        weight_history=_set(belief.weight_history, idx, 0.0),
     )
     return new, idx
 
@@ -164,10 +172,10 @@ def add_hypothesis(belief: FactoredBelief, region: int, objects: Sequence[int], 
     log_weight = jnp.where(belief.hyp_valid[region], belief.log_weight[region] + np.log1p(-weight), -jnp.inf)
     area = belief.region_area[region] | belief.masks[np.array(objects)].any(axis=0)
     return belief.replace(
-        members=belief.members.at[region, j].set(jnp.asarray(row)),
-        hyp_valid=belief.hyp_valid.at[region, j].set(True),
-        log_weight=belief.log_weight.at[region].set(log_weight.at[j].set(np.log(weight))),
-        region_area=belief.region_area.at[region].set(area),
+        members=_set(belief.members, (region, j), row),
+        hyp_valid=_set(belief.hyp_valid, (region, j), True),
+        log_weight=_set(belief.log_weight, region, _set(log_weight, j, np.log(weight))),
+        region_area=_set(belief.region_area, region, area),
     )
 
 
@@ -196,12 +204,12 @@ def add_region(belief: FactoredBelief, hypotheses: Sequence[Sequence[int]], weig
         lw[: len(w)] = np.log(w / w.sum())
     used = np.unique(members[members >= 0])
     return belief.replace(
-        region_valid=belief.region_valid.at[r].set(True),
-        members=belief.members.at[r].set(jnp.asarray(members)),
-        hyp_valid=belief.hyp_valid.at[r].set(jnp.arange(c.max_hypotheses) < len(hypotheses)),
-        log_weight=belief.log_weight.at[r].set(jnp.asarray(lw)),
-        region_area=belief.region_area.at[r].set(belief.masks[used].any(axis=0)),
-        confident=belief.confident.at[used].set(False),
+        region_valid=_set(belief.region_valid, r, True),
+        members=_set(belief.members, r, members),
+        hyp_valid=_set(belief.hyp_valid, r, np.arange(c.max_hypotheses) < len(hypotheses)),
+        log_weight=_set(belief.log_weight, r, lw),
+        region_area=_set(belief.region_area, r, np.asarray(belief.masks)[used].any(axis=0)),
+        confident=_set(belief.confident, used, False),
     ), r
 
 
@@ -237,11 +245,11 @@ def remove(belief: FactoredBelief, *, objects: Sequence[int] = (), regions: Sequ
     gone = np.array(sorted(freed | explicit), np.int64)
     r = np.array(regions, np.int64)
     return belief.replace(
-        object_valid=belief.object_valid.at[gone].set(False), confident=belief.confident.at[gone].set(False),
-        point_valid=belief.point_valid.at[gone].set(False), masks=belief.masks.at[gone].set(False),
-        region_valid=jnp.asarray(region_valid), members=belief.members.at[r].set(-1),
-        hyp_valid=belief.hyp_valid.at[r].set(False), log_weight=belief.log_weight.at[r].set(-jnp.inf),
-        region_area=belief.region_area.at[r].set(False),
+        object_valid=_set(belief.object_valid, gone, False), confident=_set(belief.confident, gone, False),
+        point_valid=_set(belief.point_valid, gone, False), masks=_set(belief.masks, gone, False),
+        region_valid=jnp.asarray(region_valid), members=_set(belief.members, r, -1),
+        hyp_valid=_set(belief.hyp_valid, r, False), log_weight=_set(belief.log_weight, r, -jnp.inf),
+        region_area=_set(belief.region_area, r, False),
     )
 
 
