@@ -111,10 +111,11 @@ def replace_object(belief: FactoredBelief, index: int, *, points=None, point_val
     return belief.replace(**changes)
 
 
-def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.ndarray
+def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.ndarray, confident: bool = False
                 ) -> tuple[FactoredBelief, np.ndarray]:
-    """Put n new (hypothesised, not confident) objects in free slots: ``points`` n arrays N_i×3 (table frame,
-    subsampled to P), ``masks`` n×H×W bool. Wholeness starts at p0 with an empty history.
+    """Put n new objects in free slots: ``points`` n arrays N_i×3 (table frame, subsampled to P), ``masks`` n×H×W
+    bool; ``confident``: confident objects (outside every region) rather than hypothesised ones. Wholeness starts at
+    p0 with an empty history.
     Returns the belief and the new objects' indices [n]. Raises :class:`CapacityError` if slots run out."""
     masks = np.asarray(masks, bool)
     if masks.ndim != 3 or len(masks) != len(points) or masks.shape[1:] != belief.image_shape:
@@ -130,7 +131,7 @@ def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.
         points=_set(belief.points, idx, np.array(pts, np.float32).reshape(len(idx), -1, 3)),
         point_valid=_set(belief.point_valid, idx, np.array(pvalid, bool).reshape(len(idx), -1)),
         masks=_set(belief.masks, idx, masks),
-        object_valid=_set(belief.object_valid, idx, True), confident=_set(belief.confident, idx, False),
+        object_valid=_set(belief.object_valid, idx, True), confident=_set(belief.confident, idx, confident),
         wholeness=_set(belief.wholeness, idx, belief.config.p0), score_sum=_set(belief.score_sum, idx, 0.0),
         weight_sum=_set(belief.weight_sum, idx, 0.0), score_history=_set(belief.score_history, idx, 0.0),
         weight_history=_set(belief.weight_history, idx, 0.0),
@@ -169,12 +170,14 @@ def add_hypothesis(belief: FactoredBelief, region: int, objects: Sequence[int], 
     j = int(free[0])
     row = np.full(c.max_parts, -1, np.int32)
     row[: len(objects)] = objects
-    log_weight = jnp.where(belief.hyp_valid[region], belief.log_weight[region] + np.log1p(-weight), -jnp.inf)
-    area = belief.region_area[region] | belief.masks[np.array(objects)].any(axis=0)
+    log_weight = np.where(np.asarray(belief.hyp_valid[region]),
+                          np.asarray(belief.log_weight[region]) + np.float32(np.log1p(-weight)), -np.inf)
+    area = np.asarray(belief.region_area[region]) | np.asarray(belief.masks)[objects].any(axis=0)
+    log_weight[j] = np.log(weight)
     return belief.replace(
         members=_set(belief.members, (region, j), row),
         hyp_valid=_set(belief.hyp_valid, (region, j), True),
-        log_weight=_set(belief.log_weight, region, _set(log_weight, j, np.log(weight))),
+        log_weight=_set(belief.log_weight, region, log_weight),
         region_area=_set(belief.region_area, region, area),
     )
 

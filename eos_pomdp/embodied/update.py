@@ -804,8 +804,8 @@ def reveal_step(config: UpdateConfig) -> UpdateStep:
         added = []
         try:
             if conf:
-                b, idx = B.add_objects(b, [_to_table(b, backproject(ctx.depth, ctx.K, m)) for m in conf], np.stack(conf))
-                b = b.replace(confident=b.confident.at[idx].set(True))
+                b, idx = B.add_objects(b, [_to_table(b, backproject(ctx.depth, ctx.K, m)) for m in conf], np.stack(conf),
+                                       confident=True)
                 added += [int(j) for j in idx]
             for region in seg.regions:
                 if not all(fits(m) for h in region.hypotheses for m in h.masks):
