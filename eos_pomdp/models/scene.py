@@ -39,7 +39,12 @@ class SimConfig:
     ``max_distance``: longest push (m), which fixes the number of push steps; ``settle_steps``: steps after the
     pusher stops. ``pusher_radius``/``pusher_half_length``: capsule radius and half length of its cylinder (m).
     ``friction``: sliding friction of objects, table and pusher. ``density``: kg/m³ of the objects.
-    ``collision``: ``"mesh"`` or ``"box"`` (module docstring).
+    ``collision``: ``"mesh"`` or ``"box"`` (module docstring). ``overlap``: two objects of a world whose shapes
+    interpenetrate by more than this (m) at rest do not collide (``None``: every pair of a world collides);
+    completed reconstructions can overlap by centimetres (a box read as its top and its side: each part's hidden
+    volume fills the other's), and the contact solver would throw them apart in every simulated push. 5 mm: eos
+    ΔF_n in closed loop (``bench embodied --scenes 40``) against every pair colliding, seeds 0 / 500 / 2500 / 1500:
+    +11.1 / +8.3 / +6.4 / +11.4 against +7.5 / +6.8 / +8.0 / +11.3.
     The defaults (6 ms, 0.35 m/s: 40 steps for a 7 cm push) end within ~5 mm of a 1 ms, 100-iteration reference
     on the flush-boxes scene; fewer steps is what makes 16 worlds × 32 pushes fit a CPU budget.
     """
@@ -55,6 +60,7 @@ class SimConfig:
     friction: float = 0.5
     density: float = 400.0
     collision: str = "mesh"
+    overlap: float | None = 0.005
 
     def __post_init__(self):
         for name in ("timestep", "push_speed", "max_distance", "pusher_radius", "pusher_half_length", "friction",
@@ -165,6 +171,26 @@ class BatchedScene:
         self.rest_qpos = np.array([np.r_[o.position, 1.0, 0.0, 0.0, 0.0] for o in objects])
         park = PARK_ORIGIN + PARK_SPACING_M * np.arange(len(objects))[:, None] * np.array([1.0, 0.0, 0.0])
         self.park_qpos = np.concatenate([park, np.tile([1.0, 0.0, 0.0, 0.0], (len(objects), 1))], axis=1)
+        self.overlapping = () if config.overlap is None else self._exclude_overlapping(config.overlap)
+
+    def _exclude_overlapping(self, depth: float) -> tuple[tuple[int, int], ...]:
+        """Exclude the contacts of every pair of objects that interpenetrate by more than ``depth`` (m) at rest in
+        one of the worlds, recompile, and return the pairs."""
+        m, data = self.mj_model, mujoco.MjData(self.mj_model)
+        owner = {int(b): i for i, b in enumerate(self.object_body)}
+        pairs = set()
+        for qpos in self.world_qpos(self.worlds):
+            data.qpos[:] = qpos
+            mujoco.mj_forward(m, data)
+            for c in data.contact[: data.ncon]:
+                a, b = owner.get(int(m.geom_bodyid[c.geom1])), owner.get(int(m.geom_bodyid[c.geom2]))
+                if a is not None and b is not None and c.dist < -depth:
+                    pairs.add((min(a, b), max(a, b)))
+        for a, b in sorted(pairs):
+            self.spec.add_exclude(bodyname1=f"object{a}", bodyname2=f"object{b}")
+        if pairs:
+            self.mj_model = self.spec.compile()
+        return tuple(sorted(pairs))
 
     @property
     def n_objects(self) -> int:

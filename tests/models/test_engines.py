@@ -62,6 +62,20 @@ def test_native_push_moves_the_pushed_objects_and_nothing_else():
     assert scene.object_poses(np.asarray(later.qpos))[0, 0, 0] > p1[0, 0, 0]
 
 
+def test_objects_that_overlap_at_rest_do_not_collide_and_flush_ones_do():
+    inside = box_object([0.01, 0.0, 0.02], [0.02, 0.02, 0.02])  # 4 cm into ONE, as two completed parts can be
+    scene = BatchedScene([ONE, inside, LEFT, RIGHT], np.array([[1, 1, 0, 0], [0, 0, 1, 1]], bool))
+    assert scene.overlapping == ((0, 1),)  # LEFT and RIGHT touch but do not overlap
+    sim = PushSimulator(scene, look_at([0, -0.4, 0.45], [0, 0, 0.02]), Intrinsics(60, 60, 39.5, 29.5, 80, 60),
+                        engine="native")
+    state = sim.initial_state(scene.worlds)
+    far = pushes(([0.0, -5.0, 0.0], [1.0, 0.0, 0.0]), ([0.0, -5.0, 0.0], [1.0, 0.0, 0.0]), distance=0.0)
+    rest = scene.object_poses(np.asarray(sim.advance(state, far).qpos))
+    np.testing.assert_allclose(rest[0, :2, :3], scene.object_poses(np.asarray(state.qpos))[0, :2, :3], atol=2e-3)
+    strict = BatchedScene([ONE, inside], np.ones((1, 2), bool), SimConfig(overlap=None))
+    assert strict.overlapping == () and strict.mj_model.nexclude == 0
+
+
 @pytest.mark.slow
 def test_native_and_mjx_agree_on_two_boxes():
     """Tolerance: 5 mm on positions after a 4 cm push (the engines' contact models differ in detail)."""
