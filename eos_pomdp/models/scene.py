@@ -4,7 +4,9 @@ Every object of every world is a free body of one ``MjSpec``-built model. A worl
 which start at their reconstructed poses, and parks every other one in free fall far from the table (each at its own
 spot, so parked objects never touch anything during a push). The worlds therefore differ only in their initial
 ``qpos``: one compiled model serves all of them, on either engine. Objects that share no world (alternative
-hypotheses of one region overlap in space) get a contact exclusion, which spares the engines their collision tests.
+hypotheses of one region overlap in space) get a contact exclusion, which spares the engines their collision tests;
+so do objects of one world whose reconstructions interpenetrate at rest (``SimConfig.overlap``), found by one forward
+pass per world on the compiled model, which is then compiled again with those exclusions.
 
 The pusher is a mocap capsule, a vertical stick of radius ``pusher_radius`` whose tip is ``Push.height`` above the
 table (MJX has capsule–mesh and capsule–box collisions, but no cylinder–box ones).
@@ -107,7 +109,7 @@ class BatchedScene:
     Attributes: ``mj_model``; ``object_body`` (N,) body ids; ``object_qpos`` (N,) qpos addresses of the free joints;
     ``pusher_mocap`` mocap id; ``rest_qpos`` (N, 7) poses at rest (table frame); ``park_qpos`` (N, 7) parking poses;
     ``part_planes`` / ``part_vertices`` / ``part_object``: the collision shapes' face planes and vertices (body
-    frame) and owners, for rendering.
+    frame) and owners, for rendering; ``overlapping``: the pairs (i < j) excluded for overlapping at rest.
     """
 
     def __init__(self, objects: list[ObjectModel], worlds: np.ndarray, config: SimConfig = SimConfig(),
@@ -186,11 +188,12 @@ class BatchedScene:
                 a, b = owner.get(int(m.geom_bodyid[c.geom1])), owner.get(int(m.geom_bodyid[c.geom2]))
                 if a is not None and b is not None and c.dist < -depth:
                     pairs.add((min(a, b), max(a, b)))
-        for a, b in sorted(pairs):
+        pairs = tuple(sorted(pairs))
+        for a, b in pairs:
             self.spec.add_exclude(bodyname1=f"object{a}", bodyname2=f"object{b}")
         if pairs:
             self.mj_model = self.spec.compile()
-        return tuple(sorted(pairs))
+        return pairs
 
     @property
     def n_objects(self) -> int:
