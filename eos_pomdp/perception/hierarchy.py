@@ -27,6 +27,7 @@ import heapq
 
 import cv2
 import numpy as np
+from skimage.measure import label
 from skimage.segmentation import slic
 
 from eos_pomdp.camera import Intrinsics, pixel_grid_points
@@ -266,9 +267,9 @@ def superpixels(lab, normals, depth, foreground: np.ndarray, config: HierarchyCo
     n_seg = max(2, int(foreground.sum() / config.superpixel_px))
     sp = slic(feats, n_segments=n_seg, compactness=config.compactness, mask=foreground, channel_axis=-1,
               convert2lab=False, start_label=1, enforce_connectivity=True)
-    _, contiguous = np.unique(sp, return_inverse=True)  # 0 stays 0 (the foreground never covers everything)
-    out = contiguous.reshape(sp.shape).astype(np.int32)
-    return out if (sp == 0).any() else out + 1
+    # SLIC's connectivity is not kept under a mask: a superpixel can hold pieces of two objects with table between
+    # them, and would join their trees. Each 4-connected piece (the adjacency the merge tree uses) is a superpixel.
+    return label(sp, background=0, connectivity=1).astype(np.int32)
 
 
 def build_hierarchy(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, foreground: np.ndarray,

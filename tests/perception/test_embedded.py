@@ -93,3 +93,24 @@ def test_working_resolution_masks_come_back_at_full_size():
 def test_config_validation(make):
     with pytest.raises(ConfigError):
         make()
+
+
+def test_a_tree_never_joins_objects_with_table_between_them():
+    """A simulated scene (seed 2539, depth noise on) where SLIC, run under the foreground mask, left one superpixel
+    in two pieces, a pixel on one box and the rest on a box 3 cm away: the two trees became one, and every group
+    answer held both. Superpixels are 4-connected, so each tree stays on one piece of foreground."""
+    import cv2
+
+    from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim, generate_scene
+
+    camera = CameraConfig(320, 240)
+    with TabletopSim(generate_scene(2539, camera=camera), camera=camera, noise=NoiseConfig(), seed=2539) as sim:
+        frame = sim.observe()
+    seg = EmbeddedSegmenter()
+    seg.set_image(frame.rgb, frame.depth, frame.K)
+    sp = seg.tree.superpixels
+    pieces = [cv2.connectedComponents((sp == s).astype(np.uint8), connectivity=4)[0] - 1 for s in range(1, sp.max() + 1)]
+    assert pieces == [1] * int(sp.max())
+    _, foreground = cv2.connectedComponents((sp > 0).astype(np.uint8), connectivity=8)  # pieces of foreground
+    spans = [len(set(np.unique(foreground[seg.tree.mask(r)])) - {0}) for r in seg.tree.roots]
+    assert len(spans) >= 2 and spans == [1] * len(spans)
