@@ -32,7 +32,11 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    as likely as its moved objects are rigid, log L(h) = ``rigid_gain``·Σ_o a_o·log s_o (a_o: the object's share of
    the hypothesis' pixels — the parts of a split cover what the whole covered); two of its touching objects that
    moved as one rigid body (each ``comotion_min_move`` or more, their motions ``comotion_tolerance`` apart or
-   less) cost it ``comotion_cost`` nats, since separate objects seldom move as one. Fed to
+   less) cost it ``comotion_cost`` nats, since separate objects seldom move as one; two of its touching objects
+   that moved apart (one ``comotion_min_move`` or more, their motions ``separation_gap`` and ``separation_share`` of
+   the larger displacement apart) earn it ``separation_gain`` nats times the lower step score of the moved ones,
+   once per hypothesis — the step score barely sees a box slide off its neighbour along their shared flat top, so
+   the whole still registers well, and a later push that moves the two as one would undo the split. Fed to
    :func:`~eos_pomdp.belief.reweight`;
 7. ``likelihood`` (``observation`` "likelihood" or "both") — every top world of the belief at t−1 simulates the
    executed push; the tempered robust likelihood of the observed depth reweights the hypotheses (Bayes);
@@ -118,8 +122,14 @@ class UpdateConfig:
     ``reveal_margin_px``: tracked masks are dilated by this before looking for unexplained foreground;
     ``reveal_min_area``: the smallest unexplained part (fraction of the image) worth segmenting;
     ``reveal_overlap``: an UncOS mask joins the belief when at most this fraction of it lies on tracked objects.
-    ``rigid_gain``, ``comotion_min_move`` (m), ``comotion_tolerance`` (m), ``comotion_cost`` (nats): the
-    ``coherence`` step (``rigid_gain`` 0 and ``comotion_cost`` 0 turn it off). ``rigid_gain`` 8: replaying 39
+    ``rigid_gain``, ``comotion_min_move`` (m), ``comotion_tolerance`` (m), ``comotion_cost`` (nats),
+    ``separation_gain`` (nats), ``separation_gap`` (m), ``separation_share``: the ``coherence`` step (``rigid_gain``,
+    ``comotion_cost`` and ``separation_gain`` 0 turn it off). ``separation_gain`` 1: replaying the recorded eos
+    episodes of ``bench embodied`` (this version's segmenter) gave ΔF_n +10.9 → +11.0 on seed 1500 (paired +0.1 ±
+    0.1), +9.6 → +10.1 on seed 2500 (+0.5 ± 0.3), +7.0 → +8.4 on seed 0 (+1.3 ± 1.7) and no change on seed 500; a
+    bonus per pair at a 1 cm gap alone lost 1.0 ± 0.6 on seed 1500 (registration noise between the parts of one
+    turning object passes 1 cm, and counting pairs favours readings with more parts); ``comotion_cost`` 0 lost 3.7 ±
+    2.2 there. ``rigid_gain`` 8: replaying 39
     recorded eos episodes (seed 500, same frames and pushes) through the update gave ΔF_n +3.1 at 8, +2.3 at 4,
     +3.1 at 16 and −0.9 with the step off.
     ``lost_score``: the ``forget`` step's threshold (``None``: nothing is forgotten); ``lost_foreground``: an
@@ -166,6 +176,9 @@ class UpdateConfig:
     comotion_min_move: float = 0.01
     comotion_tolerance: float = 0.005
     comotion_cost: float = 1.0
+    separation_gain: float = 1.0
+    separation_gap: float = 0.01
+    separation_share: float = 0.5
     refresh_iou: float | None = 0.6
     refresh_overlap: float = 0.3
     refresh_cover: float | None = 0.8
@@ -190,8 +203,13 @@ class UpdateConfig:
                      "comotion_tolerance"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"UpdateConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.rigid_gain < 0 or self.comotion_cost < 0 or self.comotion_min_move < 0 or self.coverage_cost < 0:
-            raise ConfigError("UpdateConfig.rigid_gain, comotion_cost, comotion_min_move and coverage_cost must be >= 0")
+        if (self.rigid_gain < 0 or self.comotion_cost < 0 or self.comotion_min_move < 0 or self.coverage_cost < 0
+                or self.separation_gain < 0):
+            raise ConfigError("UpdateConfig.rigid_gain, comotion_cost, comotion_min_move, coverage_cost and "
+                              "separation_gain must be >= 0")
+        if not self.separation_gap > 0 or not 0 < self.separation_share <= 1:
+            raise ConfigError(f"UpdateConfig.separation_gap must be > 0 and separation_share in (0, 1], got "
+                              f"{self.separation_gap} and {self.separation_share}")
         if self.lost_score is not None and not 0 < self.lost_score <= 1:
             raise ConfigError(f"UpdateConfig.lost_score must lie in (0, 1] or be None, got {self.lost_score}")
         if self.refresh_iou is not None and not 0.5 < self.refresh_iou <= 1:
@@ -523,11 +541,18 @@ def coherence_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.nd
             log_s = np.log(np.clip(ctx.scores[objs], 1e-3, 1.0))
             ll = config.rigid_gain * float(np.sum(np.where(moved[objs], share * log_s, 0.0)))
             far = ctx.weights[objs] >= config.comotion_min_move
-            if config.comotion_cost > 0 and far.sum() >= 2:
-                touching = _touching(masks[objs])
-                for a, c in zip(*np.nonzero(np.triu(touching, 1))):
-                    if far[a] and far[c] and _motion_gap(ctx, objs[a], objs[c]) <= config.comotion_tolerance:
-                        ll -= config.comotion_cost
+            apart = 0.0  # the lowest moved step score of the best touching pair that moved apart
+            pairs = zip(*np.nonzero(np.triu(_touching(masks[objs]), 1))) if far.any() else ()
+            for a, c in pairs:
+                pair = objs[[a, c]]
+                if not far[[a, c]].any():
+                    continue
+                gap = _motion_gap(ctx, int(pair[0]), int(pair[1]))
+                if far[[a, c]].all() and gap <= config.comotion_tolerance:
+                    ll -= config.comotion_cost
+                elif gap >= max(config.separation_gap, config.separation_share * ctx.weights[pair].max()):
+                    apart = max(apart, min(ctx.scores[o] for o in pair if moved[o]))
+            ll += config.separation_gain * apart
             table[r, j] = ll
     return table
 

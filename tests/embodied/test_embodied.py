@@ -397,6 +397,26 @@ def test_coherence_favours_the_parts_that_moved_apart_and_the_whole_that_moved_a
     assert (together.coherence[1] == 0).all()  # no second region
 
 
+def test_parts_that_moved_apart_count_even_when_the_whole_registers_well():
+    """A box that slid off its neighbour along their shared top face leaves a 'whole' that registers well (the
+    depth check barely sees a slide along a flat face): the parts' own motions, 2 cm apart, still make the split
+    the likelier reading, by ``separation_gain`` times the moved part's step score. Parts whose motions differ by
+    less than ``separation_share`` of their displacement (the noise of two registrations of one turning body) earn
+    nothing."""
+    from eos_pomdp.embodied import coherence_step
+
+    b = toy_belief()
+    ctx = _moved(b, [0.95, 0.95, 0.9], [0.02, 0.02, 0.0])  # part 1 moved 2 cm, part 2 stayed
+    table = coherence_step(RIGIDITY)(ctx).coherence
+    without = coherence_step(dataclasses.replace(RIGIDITY, separation_gain=0.0))(ctx).coherence
+    assert table[0, 1] - without[0, 1] == pytest.approx(RIGIDITY.separation_gain * 0.95)
+    assert table[0, 0] == without[0, 0]
+    assert without[0, 1] - without[0, 0] < 0.5 < RIGIDITY.separation_gain < table[0, 1] - table[0, 0]
+    near = _moved(b, [0.95, 0.95, 0.95], [0.04, 0.04, 0.03])  # 1 cm apart after 4 cm: within the share
+    assert (coherence_step(RIGIDITY)(near).coherence == coherence_step(
+        dataclasses.replace(RIGIDITY, separation_gain=0.0))(near).coherence).all()
+
+
 def _two_readings(case, first, second, config=B.BeliefConfig()):
     """Update a belief of one region read as one object or as two (``first``, ``second``), 0.5 each (built by hand
     from the first frame's labels: a test of the update, not of perception), after the case's push."""
@@ -470,7 +490,8 @@ def test_update_rejects_bad_input(single):
         eos.update(Push(push.start, push.direction, 0.05, 0.02, frame="world"), after.rgb, after.depth)
     with pytest.raises(InputError):
         eos.update(push, after.rgb[:100], after.depth[:100])
-    for bad in ({"observation": "magic"}, {"refresh_cover": 0.0}, {"refresh_cover": 1.5}):
+    for bad in ({"observation": "magic"}, {"refresh_cover": 0.0}, {"refresh_cover": 1.5}, {"separation_gain": -1.0},
+                {"separation_gap": 0.0}, {"separation_share": 1.5}):
         with pytest.raises(ConfigError):
             UpdateConfig(**bad)
 
