@@ -3,7 +3,8 @@
 Stages (all vectorised over pixels; only the merge loop runs per region):
 
 1. geometry: camera-frame points and surface normals (central differences of the back-projected depth);
-2. over-segmentation: SLIC superpixels on lightness and chromaticity, normals and depth, restricted to the foreground;
+2. over-segmentation: SLIC superpixels on lightness and chromaticity, normals and depth, restricted to the foreground,
+   each cut into its 4-connected pieces (under a mask SLIC can leave one in pieces on two separate objects);
 3. boundary evidence per pair of adjacent superpixels, each in [0, 1]:
    - depth *step* across the shared boundary (the distance of one side's boundary pixels from the other side's
      tangent plane, the plane of its superpixel, so oblique surfaces do not count),

@@ -109,7 +109,8 @@ def test_a_tree_never_joins_objects_with_table_between_them():
     seg = EmbeddedSegmenter()
     seg.set_image(frame.rgb, frame.depth, frame.K)
     sp = seg.tree.superpixels
-    pieces = [cv2.connectedComponents((sp == s).astype(np.uint8), connectivity=4)[0] - 1 for s in range(1, sp.max() + 1)]
+    pieces = [cv2.connectedComponents((sp == s).astype(np.uint8), connectivity=4)[0] - 1
+              for s in range(1, sp.max() + 1)]
     assert pieces == [1] * int(sp.max())
     _, foreground = cv2.connectedComponents((sp > 0).astype(np.uint8), connectivity=8)  # pieces of foreground
     spans = [len(set(np.unique(foreground[seg.tree.mask(r)])) - {0}) for r in seg.tree.roots]
