@@ -1,5 +1,6 @@
 """The embedded promptable segmenter and top-down detector, the backend registry and the merge tree."""
 
+import cv2
 import numpy as np
 import pytest
 import synth
@@ -8,6 +9,7 @@ from perception_helpers import best_iou
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.perception import (SEGMENTERS, EmbeddedConfig, EmbeddedSegmenter, EmbeddedTopDown, HierarchyConfig,
                                   PromptableSegmenter, TopDownDetector, make_detector, make_segmenter)
+from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim, generate_scene
 
 
 @pytest.fixture(scope="module")
@@ -99,10 +101,6 @@ def test_a_tree_never_joins_objects_with_table_between_them():
     """A simulated scene (seed 2539, depth noise on) where SLIC, run under the foreground mask, left one superpixel
     in two pieces, a pixel on one box and the rest on a box 3 cm away: the two trees became one, and every group
     answer held both. Superpixels are 4-connected, so each tree stays on one piece of foreground."""
-    import cv2
-
-    from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim, generate_scene
-
     camera = CameraConfig(320, 240)
     with TabletopSim(generate_scene(2539, camera=camera), camera=camera, noise=NoiseConfig(), seed=2539) as sim:
         frame = sim.observe()
