@@ -216,6 +216,36 @@ def add_region(belief: FactoredBelief, hypotheses: Sequence[Sequence[int]], weig
     ), r
 
 
+def merge_hypotheses(belief: FactoredBelief, region: int, keep: int, drop: int) -> FactoredBelief:
+    """A belief whose ``region`` holds hypothesis ``drop``'s probability in hypothesis ``keep`` (two readings that
+    came to say the same): ``drop`` is removed, with every object no hypothesis or confident slot still holds. A
+    region left with one hypothesis is resolved: its objects become confident and the region's slot frees."""
+    c = belief.config
+    if not (0 <= region < c.max_regions and bool(belief.region_valid[region])):
+        raise InputError(f"region {region} is not a valid region of the belief")
+    hyp_valid = np.array(belief.hyp_valid)
+    if keep == drop or not all(0 <= j < c.max_hypotheses and hyp_valid[region, j] for j in (keep, drop)):
+        raise InputError(f"hypotheses {keep} and {drop} are not two valid hypotheses of region {region}")
+    members, log_weight = np.array(belief.members), np.array(belief.log_weight)
+    log_weight[region, keep] = np.logaddexp(log_weight[region, keep], log_weight[region, drop])
+    log_weight[region, drop], hyp_valid[region, drop] = -np.inf, False
+    dropped = members[region, drop][members[region, drop] >= 0]
+    members[region, drop] = -1
+    region_valid, confident = np.array(belief.region_valid), np.array(belief.confident)
+    if hyp_valid[region].sum() == 1:
+        confident[members[region, keep][members[region, keep] >= 0]] = True
+        region_valid[region], hyp_valid[region], members[region] = False, False, -1
+        log_weight[region] = -np.inf
+    held = set(np.unique(members[region_valid][hyp_valid[region_valid]]).tolist()) | set(np.flatnonzero(confident))
+    b = belief.replace(members=jnp.asarray(members), hyp_valid=jnp.asarray(hyp_valid),
+                       log_weight=jnp.asarray(log_weight), region_valid=jnp.asarray(region_valid),
+                       confident=jnp.asarray(confident),
+                       region_area=_set(belief.region_area, region, False) if not region_valid[region]
+                       else belief.region_area)
+    gone = [int(o) for o in dropped if int(o) not in held]
+    return refresh_region_areas(remove(b, objects=gone) if gone else b)
+
+
 def refresh_region_areas(belief: FactoredBelief) -> FactoredBelief:
     """A belief whose region areas are the unions of their hypotheses' current masks (after objects moved)."""
     members = np.asarray(belief.members)
@@ -257,5 +287,5 @@ def remove(belief: FactoredBelief, *, objects: Sequence[int] = (), regions: Sequ
 
 
 __all__ = ["WholenessInfo", "ReweightInfo", "update_wholeness", "reweight", "replace_object", "add_objects",
-           "add_hypothesis", "add_region", "remove",
+           "add_hypothesis", "add_region", "merge_hypotheses", "remove",
            "refresh_region_areas"]

@@ -51,19 +51,24 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    hold do not count (two objects of one world overlap where a tracked mask drifted onto the other, and the fresh
    mask may settle whose they are). The belief keeps which pixels form one object; the image at t says where
    exactly they are;
-10. ``coverage`` (beyond the paper) — the hypotheses of a region are alternative readings of the same pixels, but
+10. ``merge`` — refreshed masks can make two hypotheses of a region say the same: a fragment that grew back to
+    the whole object it was a fragment of reads the region as the other hypothesis does. Hypotheses whose objects
+    match one to one with mask IoU ``merge_iou`` or more are one reading: their weights add up in the more probable
+    one, and a region left with one reading is resolved (its objects become confident). Otherwise the region keeps
+    the entropy of two names for one reading, and the planner goes on pushing it instead of a region in doubt;
+11. ``coverage`` (beyond the paper) — the hypotheses of a region are alternative readings of the same pixels, but
     an update can leave one with less: a split whose parts tracked onto one of the two objects it held, a part that
     shrank. Such a reading predicts table where the camera sees an object: log L(h) = −``coverage_cost`` · (the
     share of the region's foreground at t — what any of its hypotheses covers and no object outside it holds — that
     h leaves uncovered, less ``coverage_tolerance``: the readings UncOS samples differ by a few boundary pixels);
-11. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
+12. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
     register rigidly — step score below ``lost_score`` — and matches no fresh mask, e.g. a stack that toppled; or
     its mask at t lies less than ``lost_foreground`` on foreground that no other object of that world claims: the
     object left it, e.g. the tracker held it still while the object moved, or its mask slid onto the neighbour that
     took its place; or it moved and the mean chromaticity under its mask changed by more than ``lost_colour``: the
     mask slid onto a neighbour of another colour, which a rigid object's own pixels do not do), the region holding
     it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
-12. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
+13. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
     so is a confident UncOS object that no tracked object touches, however low it stands (a thin object below
     ``reveal_height`` leaves no unexplained foreground, and the first frame may have missed it).
 
@@ -79,6 +84,7 @@ from collections.abc import Callable
 import cv2
 import jax.numpy as jnp
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from eos_pomdp import belief as B
 from eos_pomdp.camera import Intrinsics, backproject
@@ -152,6 +158,7 @@ class UpdateConfig:
     replaying the recorded eos episodes of this version (AMD EPYC) gave ΔF_n +9.4 → +9.4 on seed 1500, +6.8 → +6.8
     on seed 0, +6.6 → +6.6 on seed 500 and +6.5 → +7.8 on seed 2500 (paired +1.3 ± 1.0, no scene worse); with no
     tolerance seed 1500 lost 0.3 ± 0.3 (UncOS's two-part readings leave a seam of a few per cent uncovered).
+    ``merge_iou`` (``None``: off): the ``merge`` step's IoU.
     ``seed``: fusion subsampling and UncOS at t.
     """
 
@@ -187,6 +194,7 @@ class UpdateConfig:
     coverage_cost: float = 5.0
     coverage_tolerance: float = 0.15
     lost_colour: float | None = 20.0
+    merge_iou: float | None = 0.9
     seed: int = 0
 
     def __post_init__(self):
@@ -219,6 +227,8 @@ class UpdateConfig:
         if self.lost_foreground is not None and not 0 < self.lost_foreground <= 1:
             raise ConfigError(f"UpdateConfig.lost_foreground must lie in (0, 1] or be None, got "
                               f"{self.lost_foreground}")
+        if self.merge_iou is not None and not 0.5 < self.merge_iou <= 1:
+            raise ConfigError(f"UpdateConfig.merge_iou must lie in (0.5, 1] or be None, got {self.merge_iou}")
         if self.refresh_cover is not None and not 0 < self.refresh_cover <= 1:
             raise ConfigError(f"UpdateConfig.refresh_cover must lie in (0, 1] or be None, got {self.refresh_cover}")
         if self.likelihood_pool not in ("median", "min"):
@@ -246,8 +256,9 @@ class UpdateContext:
     ``reweight``: the belief operations' diagnostics (``reweight`` of the last step that reweighted);
     ``coherence``: (R, Hmax) log-likelihoods of the motion evidence, or None; ``log_likelihood`` (R, Hmax) or
     None; ``fresh``: UncOS on the frame at t; ``foreground``: H×W bool, the pixels at t above the table;
-    ``refreshed``: indices of objects whose mask a fresh one replaced; ``forgotten``: (objects, regions) removed by
-    ``forget``; ``revealed``: indices of objects added from unexplained foreground."""
+    ``refreshed``: indices of objects whose mask a fresh one replaced; ``merged``: (region, kept, dropped)
+    hypotheses merged; ``forgotten``: (objects, regions) removed by ``forget``; ``revealed``: indices of objects
+    added from unexplained foreground."""
 
     belief: B.FactoredBelief
     prior: B.FactoredBelief
@@ -270,6 +281,7 @@ class UpdateContext:
     fresh: SegmentationHypotheses | None = None
     foreground: np.ndarray | None = None
     refreshed: tuple[int, ...] = ()
+    merged: tuple[tuple[int, int, int], ...] = ()
     coverage: np.ndarray | None = None
     forgotten: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
     revealed: tuple[int, ...] = ()
@@ -734,8 +746,42 @@ def refresh_step(config: UpdateConfig) -> UpdateStep:
     return UpdateStep("refresh", fn)
 
 
+def same_reading(masks: np.ndarray, a: list[int], b: list[int], iou: float) -> bool:
+    """Hypotheses ``a`` and ``b`` (object indices into ``masks``) read their pixels alike: as many objects, matched
+    one to one (:func:`scipy.optimize.linear_sum_assignment`) with mask IoU ``iou`` or more."""
+    if len(a) != len(b):
+        return False
+    m = iou_matrix(masks[a], masks[b])
+    rows, cols = linear_sum_assignment(-m)
+    return bool((m[rows, cols] >= iou).all())
+
+
+def merge_step(config: UpdateConfig) -> UpdateStep:
+    """Merge the hypotheses of a region that read it alike (:func:`same_reading`) into the more probable one."""
+
+    def fn(ctx: UpdateContext) -> UpdateContext:
+        b = ctx.belief
+        masks = np.asarray(b.masks)
+        merged = []
+        for r in np.flatnonzero(np.asarray(b.region_valid)):
+            r = int(r)
+            while bool(b.region_valid[r]):
+                lw = np.asarray(b.log_weight[r])
+                hyps = list(zip(np.flatnonzero(np.asarray(b.hyp_valid[r])).tolist(), b.region_hypotheses(r)))
+                pair = next(((i, j) for k, (i, hi) in enumerate(hyps) for j, hj in hyps[k + 1:]
+                             if same_reading(masks, hi, hj, config.merge_iou)), None)
+                if pair is None:
+                    break
+                keep, drop = pair if lw[pair[0]] >= lw[pair[1]] else pair[::-1]
+                b = B.merge_hypotheses(b, r, keep, drop)
+                merged.append((r, keep, drop))
+        return ctx.replace(belief=b, merged=tuple(merged))
+
+    return UpdateStep("merge", fn)
+
+
 def coverage_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
-    """(R, Hmax) log-likelihood of the foreground at t under each hypothesis (the module docstring, step 10):
+    """(R, Hmax) log-likelihood of the foreground at t under each hypothesis (the module docstring, step 11):
     −``coverage_cost`` times the share of its region's foreground (what any of the region's hypotheses covers and no
     object outside the region holds) that the hypothesis' objects leave uncovered, beyond ``coverage_tolerance``."""
     b = ctx.belief
@@ -780,7 +826,7 @@ def _colour_change(ctx: UpdateContext) -> np.ndarray:
 
 
 def forget_step(config: UpdateConfig) -> UpdateStep:
-    """Remove what tracking lost (the module docstring, step 10): the regions holding a lost object of the
+    """Remove what tracking lost (the module docstring, step 12): the regions holding a lost object of the
     most likely world, and lost confident objects."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
@@ -866,6 +912,8 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
     steps.append(perceive_step(config, segment))
     if config.refresh_iou is not None:
         steps.append(refresh_step(config))
+    if config.merge_iou is not None:
+        steps.append(merge_step(config))
     if config.coverage_cost > 0:
         steps.append(coverage_step(config))
     if config.lost_score is not None:
@@ -877,5 +925,5 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
 __all__ = ["OBSERVATIONS", "UpdateConfig", "UpdateContext", "UpdateStep", "UpdateChain", "chain", "make_update",
            "track_layers", "track_step", "register_step", "split_step", "wholeness_step", "coherence_step",
            "coherence_log_likelihoods", "fuse_step", "likelihood_step",
-           "perceive_step", "copresent", "refresh_step", "coverage_log_likelihoods", "coverage_step", "forget_step",
+           "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step", "coverage_log_likelihoods", "coverage_step", "forget_step",
            "reveal_step"]

@@ -154,6 +154,18 @@ def test_split_by_motion_hooks(two_boxes):
         B.add_hypothesis(b, 0, [1, 2, 3, 4], 0.1)
 
 
+def test_merge_hypotheses_adds_the_weights_and_resolves_a_region_of_one_reading(two_boxes):
+    """Merging the halves' reading into the whole's (as if the two had come to say the same) leaves one reading:
+    the region resolves, the whole becomes confident, the halves are freed."""
+    b = B.merge_hypotheses(two_boxes, 0, keep=0, drop=1)
+    assert b.num_regions == 0 and np.asarray(b.confident)[:4].tolist() == [True, True, False, False]
+    assert np.asarray(b.object_valid)[:4].tolist() == [True, True, False, False]
+    assert not np.asarray(b.region_area[0]).any() and np.isneginf(np.asarray(b.log_weight[0])).all()
+    for region, keep, drop in ((0, 0, 0), (0, 0, 3), (2, 0, 1)):
+        with pytest.raises(InputError):
+            B.merge_hypotheses(two_boxes, region, keep, drop)
+
+
 def test_remove_frees_a_region_and_a_confident_object(two_boxes):
     """What tracking lost leaves the belief: a region with every object only it held, a confident object; the
     freed slots take new objects."""

@@ -139,7 +139,7 @@ def test_chain_equals_its_steps_one_by_one_and_is_deterministic(flush):
     push_table = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
     ctx0 = UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K, push_table)
     assert eos.chain.names == ("track", "register", "split", "wholeness", "fuse", "coherence", "likelihood", "perceive",
-                               "refresh", "coverage", "forget", "reveal")
+                               "refresh", "merge", "coverage", "forget", "reveal")
     by_chain = eos.chain(ctx0)
     by_hand = ctx0
     for step in eos.chain.steps:
@@ -370,6 +370,36 @@ def test_coverage_penalises_a_reading_that_lost_part_of_its_region():
     assert (table == 0).all()
 
 
+def test_readings_that_came_to_say_the_same_merge_and_a_region_of_one_reading_resolves():
+    """A fragment of the toy region's whole that grew back to it (object 4, the whole's mask) is a third reading
+    [[4]] saying what [[0]] says: it merges into the whole, whose weight takes its share, and is freed; the split
+    [[1, 2]] reads the pixels otherwise and stays. A region whose two readings say the same resolves: its object
+    becomes confident and the other is freed."""
+    from eos_pomdp.embodied import merge_step, same_reading
+
+    b = toy_belief()
+    masks = np.asarray(b.masks)
+    b, (frag,) = B.add_objects(b, [np.asarray(b.points[0])[:8]], masks[:1])
+    frag = int(frag)
+    b = B.add_hypothesis(b, 0, [frag], 0.2)  # weights 0.4 / 0.4 / 0.2
+    img, depth = np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.float32)
+    every = np.asarray(b.masks)
+    assert same_reading(every, [0], [frag], 0.9)
+    assert not same_reading(every, [0], [1, 2], 0.5) and not same_reading(every, [1, 2], [1, 1], 0.9)
+    out = merge_step(RIGIDITY)(UpdateContext(b, b, img, depth, img, depth, b.camera()))
+    assert out.merged == ((0, 0, 2),) and out.belief.region_hypotheses(0) == [[0], [1, 2]]
+    np.testing.assert_allclose(np.exp(np.asarray(out.belief.log_weight[0, :2])), [0.6, 0.4], rtol=1e-5)
+    assert not bool(out.belief.object_valid[frag]) and bool(out.belief.region_valid[0])
+    same = B.make_belief(b.config, points=[np.asarray(b.points[0])] * 3, masks=masks[[0, 0, 3]],
+                         confident=[False, False, True], hypotheses=[[[0], [1]]], weights=[[0.3, 0.7]],
+                         intrinsics=b.camera())
+    res = merge_step(RIGIDITY)(UpdateContext(same, same, img, depth, img, depth, b.camera()))
+    assert res.merged == ((0, 1, 0),) and res.belief.num_regions == 0
+    assert np.asarray(res.belief.confident)[:3].tolist() == [False, True, True]
+    assert np.asarray(res.belief.object_valid)[:3].tolist() == [False, True, True]
+    assert "merge" not in EOS(update=dataclasses.replace(RIGIDITY, merge_iou=None)).chain.names
+
+
 def _moved(b, scores, shifts):
     """A context on ``b`` where object i moved by ``shifts[i]`` (m, along x) with step score ``scores[i]``."""
     O = b.config.max_objects
@@ -491,7 +521,7 @@ def test_update_rejects_bad_input(single):
     with pytest.raises(InputError):
         eos.update(push, after.rgb[:100], after.depth[:100])
     for bad in ({"observation": "magic"}, {"refresh_cover": 0.0}, {"refresh_cover": 1.5}, {"separation_gain": -1.0},
-                {"separation_gap": 0.0}, {"separation_share": 1.5}):
+                {"separation_gap": 0.0}, {"separation_share": 1.5}, {"merge_iou": 0.5}):
         with pytest.raises(ConfigError):
             UpdateConfig(**bad)
 
