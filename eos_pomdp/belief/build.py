@@ -123,6 +123,13 @@ def make_belief(config: BeliefConfig, *, points: Sequence[np.ndarray], masks: np
         if region_area is not None:
             area[r] = np.asarray(region_area[r], bool)
     region_valid = np.arange(R) < len(hypotheses)
+    # UncOS's marginal of each object: 1 for a confident one, else the summed weight of the readings holding it
+    perceived = np.where(conf, 1.0, np.nan)
+    held = np.zeros(O)
+    for r in range(len(hypotheses)):
+        for j in np.flatnonzero(hyp_valid[r]):
+            held[members[r, j][members[r, j] >= 0]] += np.exp(log_weight[r, j])
+    perceived = np.where(object_valid & ~conf, held, perceived)
 
     T4 = np.eye(4) if table_from_camera is None else np.asarray(table_from_camera, np.float64)
     if T4.shape != (4, 4):
@@ -133,6 +140,7 @@ def make_belief(config: BeliefConfig, *, points: Sequence[np.ndarray], masks: np
         object_valid=jnp.asarray(object_valid), confident=jnp.asarray(conf),
         wholeness=f32(np.where(object_valid, c.p0, 0.0)), score_sum=f32(np.zeros(O)), weight_sum=f32(np.zeros(O)),
         score_history=f32(np.zeros((O, T))), weight_history=f32(np.zeros((O, T))), step=jnp.asarray(0, jnp.int32),
+        perceived=f32(perceived),
         region_valid=jnp.asarray(region_valid), region_area=jnp.asarray(area), members=jnp.asarray(members),
         hyp_valid=jnp.asarray(hyp_valid), log_weight=f32(log_weight), table_from_camera=f32(T4),
         intrinsics=f32([K.fx, K.fy, K.cx, K.cy]), config=c,

@@ -43,7 +43,9 @@ class FactoredBelief:
       ``wholeness`` [O] float32, current s = (prior_weight·p0 + score_sum)/(prior_weight + weight_sum);
       ``score_sum`` [O] float32 Σ_t w_t·s_t and ``weight_sum`` [O] float32 Σ_t w_t over all steps;
       ``score_history``/``weight_history`` [O,T] float32, the last T step scores and weights (ring buffer,
-      slot t mod T; weight 0 = empty); ``step`` [] int32, steps recorded so far.
+      slot t mod T; weight 0 = empty); ``step`` [] int32, steps recorded so far;
+      ``perceived`` [O] float32, the probability that the latest segmentation looked at made an object of the
+      object's mask (UncOS's marginal; NaN: not looked at since the object was added).
     Regions:
       ``region_valid`` [R] bool; ``region_area`` [R,H,W] bool;
       ``members`` [R,Hmax,K] int32 object indices, -1 = padding; ``hyp_valid`` [R,Hmax] bool;
@@ -66,6 +68,7 @@ class FactoredBelief:
     score_history: jax.Array
     weight_history: jax.Array
     step: jax.Array
+    perceived: jax.Array
     region_valid: jax.Array
     region_area: jax.Array | None
     members: jax.Array

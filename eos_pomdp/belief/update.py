@@ -115,7 +115,7 @@ def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.
                 ) -> tuple[FactoredBelief, np.ndarray]:
     """Put n new objects in free slots: ``points`` n arrays N_i×3 (table frame, subsampled to P), ``masks`` n×H×W
     bool; ``confident``: confident objects (outside every region) rather than hypothesised ones. Wholeness starts at
-    p0 with an empty history.
+    p0 with an empty history; ``perceived`` is NaN until a ``fresh`` update step looks at them.
     Returns the belief and the new objects' indices [n]. Raises :class:`CapacityError` if slots run out."""
     masks = np.asarray(masks, bool)
     if masks.ndim != 3 or len(masks) != len(points) or masks.shape[1:] != belief.image_shape:
@@ -134,7 +134,7 @@ def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.
         object_valid=_set(belief.object_valid, idx, True), confident=_set(belief.confident, idx, confident),
         wholeness=_set(belief.wholeness, idx, belief.config.p0), score_sum=_set(belief.score_sum, idx, 0.0),
         weight_sum=_set(belief.weight_sum, idx, 0.0), score_history=_set(belief.score_history, idx, 0.0),
-        weight_history=_set(belief.weight_history, idx, 0.0),
+        weight_history=_set(belief.weight_history, idx, 0.0), perceived=_set(belief.perceived, idx, np.nan),
     )
     return new, idx
 
@@ -280,6 +280,7 @@ def remove(belief: FactoredBelief, *, objects: Sequence[int] = (), regions: Sequ
     return belief.replace(
         object_valid=_set(belief.object_valid, gone, False), confident=_set(belief.confident, gone, False),
         point_valid=_set(belief.point_valid, gone, False), masks=_set(belief.masks, gone, False),
+        perceived=_set(belief.perceived, gone, np.nan),
         region_valid=jnp.asarray(region_valid), members=_set(belief.members, r, -1),
         hyp_valid=_set(belief.hyp_valid, r, False), log_weight=_set(belief.log_weight, r, -jnp.inf),
         region_area=_set(belief.region_area, r, False),

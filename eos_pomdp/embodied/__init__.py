@@ -5,7 +5,8 @@ from eos_pomdp.embodied.loop import (EOS, POLICIES, Episode, Policy, default_cha
                                      update_context)
 from eos_pomdp.embodied.predict import WorldPrediction, hypothesis_log_likelihoods, predict_push
 from eos_pomdp.embodied.update import (OBSERVATIONS, UpdateChain, UpdateConfig, UpdateContext, UpdateStep, chain,
-                                       coherence_step, copresent, coverage_step, forget_step, fuse_step, likelihood_step,
+                                       coherence_step, copresent, coverage_step, forget_step, fresh_log_likelihoods,
+                                       fresh_object_probabilities, fresh_step, fuse_step, likelihood_step,
                                        make_update, merge_step, perceive_step, refresh_step, register_step,
                                        reveal_step, same_reading, split_step, track_step, wholeness_step)
 
@@ -14,6 +15,7 @@ __all__ = [
     "WorldPrediction", "hypothesis_log_likelihoods", "predict_push",
     "OBSERVATIONS", "UpdateChain", "UpdateConfig", "UpdateContext", "UpdateStep", "chain", "make_update",
     "track_step", "register_step", "split_step", "wholeness_step", "coherence_step", "fuse_step", "likelihood_step",
-    "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step", "coverage_step", "forget_step",
+    "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step", "fresh_object_probabilities",
+    "fresh_log_likelihoods", "fresh_step", "coverage_step", "forget_step",
     "reveal_step",
 ]

@@ -56,19 +56,28 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
     match one to one with mask IoU ``merge_iou`` or more are one reading: their weights add up in the more probable
     one, and a region left with one reading is resolved (its objects become confident). Otherwise the region keeps
     the entropy of two names for one reading, and the planner goes on pushing it instead of a region in doubt;
-11. ``coverage`` (beyond the paper) — the hypotheses of a region are alternative readings of the same pixels, but
+11. ``fresh`` (beyond the paper) — UncOS on the frame at t takes a new look at every region a push moved, and it
+    replaces the look counted before (the belief's ``perceived``: UncOS's marginal of each object, from the first
+    frame's bootstrap weights on): p_o, the probability that the fresh segmentation makes an object of o's mask, is
+    1 for a confident fresh mask matching it with IoU ``fresh_iou`` or more, else the summed weight of the fresh
+    readings holding such a mask, and log L(h) = ``fresh_gain``·Σ_o a_o·(log q(p_o) − log q(p_o^{before})), q(p) =
+    ``fresh_floor`` + (1 − ``fresh_floor``)·p (a_o: the object's share of the hypothesis' pixels). A reading UncOS
+    gives on every frame — two colours of one object read as two objects — is counted once, as the first frame's
+    weights, while one the push changed — two boxes pushed apart, now plainly two — moves the weights. A region
+    whose objects all stood still is not reweighted (its image is the one already counted);
+12. ``coverage`` (beyond the paper) — the hypotheses of a region are alternative readings of the same pixels, but
     an update can leave one with less: a split whose parts tracked onto one of the two objects it held, a part that
     shrank. Such a reading predicts table where the camera sees an object: log L(h) = −``coverage_cost`` · (the
     share of the region's foreground at t — what any of its hypotheses covers and no object outside it holds — that
     h leaves uncovered, less ``coverage_tolerance``: the readings UncOS samples differ by a few boundary pixels);
-12. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
+13. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
     register rigidly — step score below ``lost_score`` — and matches no fresh mask, e.g. a stack that toppled; or
     its mask at t lies less than ``lost_foreground`` on foreground that no other object of that world claims: the
     object left it, e.g. the tracker held it still while the object moved, or its mask slid onto the neighbour that
     took its place; or it moved and the mean chromaticity under its mask changed by more than ``lost_colour``: the
     mask slid onto a neighbour of another colour, which a rigid object's own pixels do not do), the region holding
     it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
-13. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
+14. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
     so is a confident UncOS object that no tracked object touches, however low it stands (a thin object below
     ``reveal_height`` leaves no unexplained foreground, and the first frame may have missed it).
 
@@ -158,7 +167,8 @@ class UpdateConfig:
     replaying the recorded eos episodes of this version (AMD EPYC) gave ΔF_n +9.4 → +9.4 on seed 1500, +6.8 → +6.8
     on seed 0, +6.6 → +6.6 on seed 500 and +6.5 → +7.8 on seed 2500 (paired +1.3 ± 1.0, no scene worse); with no
     tolerance seed 1500 lost 0.3 ± 0.3 (UncOS's two-part readings leave a seam of a few per cent uncovered).
-    ``merge_iou`` (``None``: off): the ``merge`` step's IoU.
+    ``merge_iou`` (``None``: off): the ``merge`` step's IoU. ``fresh_gain`` (nats; 0: off), ``fresh_iou`` and
+    ``fresh_floor``: the ``fresh`` step.
     ``seed``: fusion subsampling and UncOS at t.
     """
 
@@ -195,6 +205,9 @@ class UpdateConfig:
     coverage_tolerance: float = 0.15
     lost_colour: float | None = 20.0
     merge_iou: float | None = 0.9
+    fresh_gain: float = 0.5
+    fresh_iou: float = 0.7
+    fresh_floor: float = 0.1
     seed: int = 0
 
     def __post_init__(self):
@@ -227,6 +240,9 @@ class UpdateConfig:
         if self.lost_foreground is not None and not 0 < self.lost_foreground <= 1:
             raise ConfigError(f"UpdateConfig.lost_foreground must lie in (0, 1] or be None, got "
                               f"{self.lost_foreground}")
+        if not self.fresh_gain >= 0 or not 0 < self.fresh_iou <= 1 or not 0 < self.fresh_floor <= 1:
+            raise ConfigError(f"UpdateConfig.fresh_gain must be >= 0, fresh_iou and fresh_floor in (0, 1], got "
+                              f"{self.fresh_gain}, {self.fresh_iou} and {self.fresh_floor}")
         if self.merge_iou is not None and not 0.5 < self.merge_iou <= 1:
             raise ConfigError(f"UpdateConfig.merge_iou must lie in (0.5, 1] or be None, got {self.merge_iou}")
         if self.refresh_cover is not None and not 0 < self.refresh_cover <= 1:
@@ -257,8 +273,9 @@ class UpdateContext:
     ``coherence``: (R, Hmax) log-likelihoods of the motion evidence, or None; ``log_likelihood`` (R, Hmax) or
     None; ``fresh``: UncOS on the frame at t; ``foreground``: H×W bool, the pixels at t above the table;
     ``refreshed``: indices of objects whose mask a fresh one replaced; ``merged``: (region, kept, dropped)
-    hypotheses merged; ``forgotten``: (objects, regions) removed by ``forget``; ``revealed``: indices of objects
-    added from unexplained foreground."""
+    hypotheses merged; ``fresh_evidence``: (R, Hmax) log-likelihoods of the ``fresh`` step, or None;
+    ``forgotten``: (objects, regions) removed by ``forget``; ``revealed``: indices of objects added from
+    unexplained foreground."""
 
     belief: B.FactoredBelief
     prior: B.FactoredBelief
@@ -282,6 +299,7 @@ class UpdateContext:
     foreground: np.ndarray | None = None
     refreshed: tuple[int, ...] = ()
     merged: tuple[tuple[int, int, int], ...] = ()
+    fresh_evidence: np.ndarray | None = None
     coverage: np.ndarray | None = None
     forgotten: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
     revealed: tuple[int, ...] = ()
@@ -780,8 +798,71 @@ def merge_step(config: UpdateConfig) -> UpdateStep:
     return UpdateStep("merge", fn)
 
 
+def fresh_object_probabilities(masks: np.ndarray, seg: SegmentationHypotheses, iou: float) -> np.ndarray:
+    """(N,) for each of ``masks`` (N×H×W), the probability that segmentation ``seg`` makes an object of it: 1 where a
+    confident mask of ``seg`` matches it with IoU ``iou`` or more, else the largest over ``seg``'s regions of the
+    summed (normalised) weight of the readings that hold a matching mask; 0 where nothing matches."""
+    p = np.zeros(len(masks))
+    if not len(masks):
+        return p
+    if len(seg.confident):
+        p[(iou_matrix(masks, seg.confident) >= iou).any(axis=1)] = 1.0
+    for region in seg.regions:
+        w = region.weights / region.weights.sum()
+        held = np.stack([(iou_matrix(masks, h.masks) >= iou).any(axis=1) for h in region.hypotheses], axis=1)
+        p = np.maximum(p, held @ w)
+    return p
+
+
+def _fresh_probabilities(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
+    """(O,) :func:`fresh_object_probabilities` of the belief's masks under ``ctx.fresh`` (NaN for empty slots)."""
+    b = ctx.belief
+    p = fresh_object_probabilities(np.asarray(b.masks), ctx.fresh, config.fresh_iou)
+    return np.where(np.asarray(b.object_valid), p, np.nan)
+
+
+def fresh_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
+    """(R, Hmax) log-likelihood of UncOS's new look at the frame at t, against the look counted before, under each
+    hypothesis of a region a push moved (the module docstring, step 11)."""
+    b = ctx.belief
+    R, Hm = np.asarray(b.hyp_valid).shape
+    table = np.zeros((R, Hm))
+    p = _fresh_probabilities(ctx, config)
+    before = np.asarray(b.perceived, np.float64)
+    before = np.where(np.isnan(before), p, before)  # an object no look has counted yet: nothing changed
+    q = lambda x: np.log(config.fresh_floor + (1.0 - config.fresh_floor) * np.nan_to_num(x))  # noqa: E731
+    log_ratio = q(p) - q(before)
+    size = np.maximum(areas(np.asarray(b.masks)), 1).astype(np.float64)
+    moved = ctx.weights > 0
+    for r in np.flatnonzero(np.asarray(b.region_valid)):
+        hyps = b.region_hypotheses(int(r))
+        if not any(moved[o] for objs in hyps for o in objs):
+            continue
+        for j, objs in zip(np.flatnonzero(np.asarray(b.hyp_valid[r])), hyps):
+            share = size[objs] / size[objs].sum()
+            table[r, j] = config.fresh_gain * float(np.sum(share * log_ratio[objs]))
+    return table
+
+
+def fresh_step(config: UpdateConfig) -> UpdateStep:
+    """Reweight the hypotheses of moved regions by :func:`fresh_log_likelihoods` (after ``refresh``: masks at t) and
+    keep the new look as every object's ``perceived``."""
+
+    def fn(ctx: UpdateContext) -> UpdateContext:
+        if ctx.fresh is None:
+            return ctx
+        b, info, table = ctx.belief, ctx.reweight, None
+        if b.num_regions and ctx.weights is not None and (ctx.weights > 0).any():
+            table = fresh_log_likelihoods(ctx, config)
+            b, info = B.reweight(b, table)
+        b = b.replace(perceived=jnp.asarray(_fresh_probabilities(ctx, config), jnp.float32))
+        return ctx.replace(belief=b, reweight=info, fresh_evidence=table)
+
+    return UpdateStep("fresh", fn)
+
+
 def coverage_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
-    """(R, Hmax) log-likelihood of the foreground at t under each hypothesis (the module docstring, step 11):
+    """(R, Hmax) log-likelihood of the foreground at t under each hypothesis (the module docstring, step 12):
     −``coverage_cost`` times the share of its region's foreground (what any of the region's hypotheses covers and no
     object outside the region holds) that the hypothesis' objects leave uncovered, beyond ``coverage_tolerance``."""
     b = ctx.belief
@@ -826,7 +907,7 @@ def _colour_change(ctx: UpdateContext) -> np.ndarray:
 
 
 def forget_step(config: UpdateConfig) -> UpdateStep:
-    """Remove what tracking lost (the module docstring, step 12): the regions holding a lost object of the
+    """Remove what tracking lost (the module docstring, step 13): the regions holding a lost object of the
     most likely world, and lost confident objects."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
@@ -914,6 +995,8 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
         steps.append(refresh_step(config))
     if config.merge_iou is not None:
         steps.append(merge_step(config))
+    if config.fresh_gain > 0:
+        steps.append(fresh_step(config))
     if config.coverage_cost > 0:
         steps.append(coverage_step(config))
     if config.lost_score is not None:
@@ -925,5 +1008,6 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
 __all__ = ["OBSERVATIONS", "UpdateConfig", "UpdateContext", "UpdateStep", "UpdateChain", "chain", "make_update",
            "track_layers", "track_step", "register_step", "split_step", "wholeness_step", "coherence_step",
            "coherence_log_likelihoods", "fuse_step", "likelihood_step",
-           "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step", "coverage_log_likelihoods", "coverage_step", "forget_step",
+           "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step",
+           "fresh_object_probabilities", "fresh_log_likelihoods", "fresh_step", "coverage_log_likelihoods", "coverage_step", "forget_step",
            "reveal_step"]

@@ -139,7 +139,7 @@ def test_chain_equals_its_steps_one_by_one_and_is_deterministic(flush):
     push_table = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
     ctx0 = UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K, push_table)
     assert eos.chain.names == ("track", "register", "split", "wholeness", "fuse", "coherence", "likelihood", "perceive",
-                               "refresh", "merge", "coverage", "forget", "reveal")
+                               "refresh", "merge", "fresh", "coverage", "forget", "reveal")
     by_chain = eos.chain(ctx0)
     by_hand = ctx0
     for step in eos.chain.steps:
@@ -400,6 +400,41 @@ def test_readings_that_came_to_say_the_same_merge_and_a_region_of_one_reading_re
     assert "merge" not in EOS(update=dataclasses.replace(RIGIDITY, merge_iou=None)).chain.names
 
 
+def test_a_fresh_look_at_a_moved_region_replaces_the_look_counted_before():
+    """The toy region's first look (bootstrap weights 0.5 / 0.5) made an object of each of its masks with
+    probability 0.5. UncOS on the new frame reads the region as its two parts with weight 0.75 and as the whole with
+    0.25: where the push moved the region, the split gains on the whole, the new look becomes the one counted, and
+    the same look again moves nothing. A confident fresh mask counts as certain; a region that stood still is not
+    reweighted."""
+    from eos_pomdp.embodied import fresh_log_likelihoods, fresh_object_probabilities, fresh_step
+    from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
+
+    b = toy_belief()
+    np.testing.assert_allclose(np.asarray(b.perceived)[:4], [0.5, 0.5, 0.5, 1.0])
+    assert np.isnan(np.asarray(b.perceived)[4:]).all()
+    masks = np.asarray(b.masks)
+    fresh = SegmentationHypotheses(masks[3:4], (Region(masks[0], (Hypothesis(masks[:1], 0.25),
+                                                                  Hypothesis(masks[1:3], 0.75))),), (12, 16))
+    np.testing.assert_allclose(fresh_object_probabilities(masks[:4], fresh, 0.7), [0.25, 0.75, 0.75, 1.0])
+    assert fresh_object_probabilities(masks[:2, :, ::-1], fresh, 0.7).tolist() == [0.0, 0.0]  # nothing matches
+    img, depth = np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.float32)
+    O = b.config.max_objects
+
+    def context(belief, moved):
+        weights = np.zeros(O)
+        weights[moved] = 0.02
+        return UpdateContext(belief, belief, img, depth, img, depth, b.camera(), fresh=fresh, weights=weights)
+
+    q = lambda p: 0.1 + 0.9 * p  # noqa: E731  (fresh_floor 0.1)
+    table = fresh_log_likelihoods(context(b, [0, 1, 2]), RIGIDITY)
+    np.testing.assert_allclose(table[0, :2], 0.5 * np.log([q(0.25) / q(0.5), q(0.75) / q(0.5)]))
+    out = fresh_step(RIGIDITY)(context(b, [0, 1, 2])).belief
+    assert np.exp(np.asarray(out.log_weight[0, 1])) > 0.6
+    np.testing.assert_allclose(np.asarray(out.perceived)[:4], [0.25, 0.75, 0.75, 1.0])
+    assert (fresh_log_likelihoods(context(out, [0, 1, 2]), RIGIDITY) == 0).all()  # counted once
+    assert (fresh_log_likelihoods(context(b, [3]), RIGIDITY) == 0).all()  # only the confident object moved
+
+
 def _moved(b, scores, shifts):
     """A context on ``b`` where object i moved by ``shifts[i]`` (m, along x) with step score ``scores[i]``."""
     O = b.config.max_objects
@@ -521,7 +556,8 @@ def test_update_rejects_bad_input(single):
     with pytest.raises(InputError):
         eos.update(push, after.rgb[:100], after.depth[:100])
     for bad in ({"observation": "magic"}, {"refresh_cover": 0.0}, {"refresh_cover": 1.5}, {"separation_gain": -1.0},
-                {"separation_gap": 0.0}, {"separation_share": 1.5}, {"merge_iou": 0.5}):
+                {"separation_gap": 0.0}, {"separation_share": 1.5}, {"merge_iou": 0.5}, {"fresh_gain": -1.0},
+                {"fresh_floor": 0.0}):
         with pytest.raises(ConfigError):
             UpdateConfig(**bad)
 
