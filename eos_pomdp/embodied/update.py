@@ -64,7 +64,7 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
     ``fresh_floor`` + (1 − ``fresh_floor``)·p (a_o: the object's share of the hypothesis' pixels). A reading UncOS
     gives on every frame — two colours of one object read as two objects — is counted once, as the first frame's
     weights, while one the push changed — two boxes pushed apart, now plainly two — moves the weights. A region
-    whose objects all stood still is not reweighted (its image is the one already counted);
+    whose objects all stood still is not reweighted (its image is the one already counted), its new look is kept;
 12. ``coverage`` (beyond the paper) — the hypotheses of a region are alternative readings of the same pixels, but
     an update can leave one with less: a split whose parts tracked onto one of the two objects it held, a part that
     shrank. Such a reading predicts table where the camera sees an object: log L(h) = −``coverage_cost`` · (the
@@ -167,8 +167,12 @@ class UpdateConfig:
     replaying the recorded eos episodes of this version (AMD EPYC) gave ΔF_n +9.4 → +9.4 on seed 1500, +6.8 → +6.8
     on seed 0, +6.6 → +6.6 on seed 500 and +6.5 → +7.8 on seed 2500 (paired +1.3 ± 1.0, no scene worse); with no
     tolerance seed 1500 lost 0.3 ± 0.3 (UncOS's two-part readings leave a seam of a few per cent uncovered).
-    ``merge_iou`` (``None``: off): the ``merge`` step's IoU. ``fresh_gain`` (nats; 0: off), ``fresh_iou`` and
-    ``fresh_floor``: the ``fresh`` step.
+    ``merge_iou`` (``None``: off): the ``merge`` step's IoU (0.9: in closed loop seed 500's ΔF_n +6.3 → +6.6, two
+    scenes changed; no scene of seeds 0, 2500, 1500). ``fresh_gain`` (nats; 0: off), ``fresh_iou`` and
+    ``fresh_floor``: the ``fresh`` step (0.5, 0.7, 0.1: replaying the merge version's recorded eos episodes, ΔF_n
+    +0.4 ± 0.4 / +1.8 ± 1.5 / +0.3 ± 0.3 / −0.0 on seeds 0 / 500 / 2500 / 1500, one scene worse; gain 1: +1.5 on
+    seed 1500, −0.5 on seed 500; counting each look as new evidence instead of replacing the last, gain 1: −1.9 ±
+    2.5 on seed 500).
     ``seed``: fusion subsampling and UncOS at t.
     """
 
@@ -803,31 +807,40 @@ def fresh_object_probabilities(masks: np.ndarray, seg: SegmentationHypotheses, i
     confident mask of ``seg`` matches it with IoU ``iou`` or more, else the largest over ``seg``'s regions of the
     summed (normalised) weight of the readings that hold a matching mask; 0 where nothing matches."""
     p = np.zeros(len(masks))
-    if not len(masks):
+    readings = [h.masks for region in seg.regions for h in region.hypotheses]
+    if not len(masks) or not (len(seg.confident) or readings):
         return p
-    if len(seg.confident):
-        p[(iou_matrix(masks, seg.confident) >= iou).any(axis=1)] = 1.0
+    match = iou_matrix(masks, np.concatenate([seg.confident.reshape(-1, *masks.shape[1:])] + readings)) >= iou
+    n = len(seg.confident)
+    p[match[:, :n].any(axis=1)] = 1.0
     for region in seg.regions:
         w = region.weights / region.weights.sum()
-        held = np.stack([(iou_matrix(masks, h.masks) >= iou).any(axis=1) for h in region.hypotheses], axis=1)
-        p = np.maximum(p, held @ w)
+        held = []
+        for h in region.hypotheses:
+            held.append(match[:, n:n + h.num_objects].any(axis=1))
+            n += h.num_objects
+        p = np.maximum(p, np.stack(held, axis=1) @ w)
     return p
 
 
 def _fresh_probabilities(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
-    """(O,) :func:`fresh_object_probabilities` of the belief's masks under ``ctx.fresh`` (NaN for empty slots)."""
+    """(O,) :func:`fresh_object_probabilities` of the belief's valid objects under ``ctx.fresh`` (NaN for empty
+    slots)."""
     b = ctx.belief
-    p = fresh_object_probabilities(np.asarray(b.masks), ctx.fresh, config.fresh_iou)
-    return np.where(np.asarray(b.object_valid), p, np.nan)
+    valid = np.flatnonzero(np.asarray(b.object_valid))
+    p = np.full(b.config.max_objects, np.nan)
+    p[valid] = fresh_object_probabilities(np.asarray(b.masks)[valid], ctx.fresh, config.fresh_iou)
+    return p
 
 
-def fresh_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
+def fresh_log_likelihoods(ctx: UpdateContext, config: UpdateConfig, p: np.ndarray | None = None) -> np.ndarray:
     """(R, Hmax) log-likelihood of UncOS's new look at the frame at t, against the look counted before, under each
-    hypothesis of a region a push moved (the module docstring, step 11)."""
+    hypothesis of a region a push moved (the module docstring, step 11). ``p``: :func:`_fresh_probabilities`, if
+    already computed."""
     b = ctx.belief
     R, Hm = np.asarray(b.hyp_valid).shape
     table = np.zeros((R, Hm))
-    p = _fresh_probabilities(ctx, config)
+    p = _fresh_probabilities(ctx, config) if p is None else p
     before = np.asarray(b.perceived, np.float64)
     before = np.where(np.isnan(before), p, before)  # an object no look has counted yet: nothing changed
     q = lambda x: np.log(config.fresh_floor + (1.0 - config.fresh_floor) * np.nan_to_num(x))  # noqa: E731
@@ -852,10 +865,11 @@ def fresh_step(config: UpdateConfig) -> UpdateStep:
         if ctx.fresh is None:
             return ctx
         b, info, table = ctx.belief, ctx.reweight, None
+        p = _fresh_probabilities(ctx, config)
         if b.num_regions and ctx.weights is not None and (ctx.weights > 0).any():
-            table = fresh_log_likelihoods(ctx, config)
+            table = fresh_log_likelihoods(ctx, config, p)
             b, info = B.reweight(b, table)
-        b = b.replace(perceived=jnp.asarray(_fresh_probabilities(ctx, config), jnp.float32))
+        b = b.replace(perceived=jnp.asarray(p, jnp.float32))
         return ctx.replace(belief=b, reweight=info, fresh_evidence=table)
 
     return UpdateStep("fresh", fn)
