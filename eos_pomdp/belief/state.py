@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 from pathlib import Path
 
 import jax
@@ -22,6 +23,8 @@ import numpy as np
 from eos_pomdp.belief.config import BeliefConfig
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
+
+log = logging.getLogger(__name__)
 
 #: The frame a belief describes (optional: ``None`` for a belief built without one).
 FRAME_FIELDS = ("rgb", "depth")
@@ -156,15 +159,21 @@ class FactoredBelief:
 
     @classmethod
     def load(cls, path: str | Path) -> "FactoredBelief":
+        """A belief saved by :meth:`save`; one saved before ``perceived`` existed loads with NaN there (logged)."""
         import jax.numpy as jnp
 
         with np.load(path) as z:
             names = [f.name for f in dataclasses.fields(cls) if f.name != "config"]
-            missing = [n for n in names + ["config"] if n not in z.files and n not in FRAME_FIELDS]
+            missing = [n for n in names + ["config"] if n not in z.files and n not in FRAME_FIELDS + ("perceived",)]
             if missing:
                 raise InputError(f"{path} is not a saved FactoredBelief: missing {missing}")
             config = BeliefConfig.from_dict(json.loads(str(z["config"])))
-            return cls(**{n: jnp.asarray(z[n]) for n in names if n in z.files}, config=config)
+            fields = {n: jnp.asarray(z[n]) for n in names if n in z.files}
+        if "perceived" not in fields:  # saved before the field existed: no look counted yet
+            log.warning("%s holds no FactoredBelief.perceived (saved by an earlier version): NaN for every object",
+                        path)
+            fields["perceived"] = jnp.full(config.max_objects, jnp.nan, jnp.float32)
+        return cls(**fields, config=config)
 
 
 __all__ = ["FactoredBelief", "IMAGE_FIELDS", "FRAME_FIELDS"]

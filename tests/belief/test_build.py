@@ -113,6 +113,10 @@ def test_save_load_round_trip(tmp_path, two_boxes):
     size = B.most_likely.compiled._cache_size()
     B.most_likely(b), B.most_likely(loaded)
     assert B.most_likely.compiled._cache_size() <= size + 1  # a loaded belief shares the compilation
+    with np.load(tmp_path / "belief.npz") as z:  # a belief saved before ``perceived`` existed
+        np.savez(tmp_path / "older.npz", **{k: z[k] for k in z.files if k != "perceived"})
+    older = B.FactoredBelief.load(tmp_path / "older.npz")
+    assert np.isnan(np.asarray(older.perceived)).all() and older.summary() == b.summary()
 
 
 def test_summary_reads(two_boxes):
