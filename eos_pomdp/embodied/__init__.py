@@ -16,6 +16,5 @@ __all__ = [
     "OBSERVATIONS", "UpdateChain", "UpdateConfig", "UpdateContext", "UpdateStep", "chain", "make_update",
     "track_step", "register_step", "split_step", "wholeness_step", "coherence_step", "fuse_step", "likelihood_step",
     "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step", "fresh_object_probabilities",
-    "fresh_log_likelihoods", "fresh_step", "coverage_step", "forget_step",
-    "reveal_step",
+    "fresh_log_likelihoods", "fresh_step", "coverage_step", "forget_step", "reveal_step",
 ]

@@ -1022,6 +1022,6 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
 __all__ = ["OBSERVATIONS", "UpdateConfig", "UpdateContext", "UpdateStep", "UpdateChain", "chain", "make_update",
            "track_layers", "track_step", "register_step", "split_step", "wholeness_step", "coherence_step",
            "coherence_log_likelihoods", "fuse_step", "likelihood_step",
-           "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step",
-           "fresh_object_probabilities", "fresh_log_likelihoods", "fresh_step", "coverage_log_likelihoods", "coverage_step", "forget_step",
+           "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step", "fresh_object_probabilities",
+           "fresh_log_likelihoods", "fresh_step", "coverage_log_likelihoods", "coverage_step", "forget_step",
            "reveal_step"]
