@@ -197,6 +197,7 @@ class UpdateConfig:
     comotion_min_move: float = 0.01
     comotion_tolerance: float = 0.005
     comotion_cost: float = 1.0
+    comotion_cross: float | None = 0.0
     separation_gain: float = 1.0
     separation_gap: float = 0.01
     separation_share: float = 0.5
@@ -247,6 +248,8 @@ class UpdateConfig:
         if not self.fresh_gain >= 0 or not 0 < self.fresh_iou <= 1 or not 0 < self.fresh_floor <= 1:
             raise ConfigError(f"UpdateConfig.fresh_gain must be >= 0, fresh_iou and fresh_floor in (0, 1], got "
                               f"{self.fresh_gain}, {self.fresh_iou} and {self.fresh_floor}")
+        if self.comotion_cross is not None and not 0 <= self.comotion_cross <= 1:
+            raise ConfigError(f"UpdateConfig.comotion_cross must lie in [0, 1] or be None, got {self.comotion_cross}")
         if self.merge_iou is not None and not 0.5 < self.merge_iou <= 1:
             raise ConfigError(f"UpdateConfig.merge_iou must lie in (0.5, 1] or be None, got {self.merge_iou}")
         if self.refresh_cover is not None and not 0 < self.refresh_cover <= 1:
@@ -582,7 +585,7 @@ def coherence_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.nd
                 if not far[[a, c]].any():
                     continue
                 gap = _motion_gap(ctx, int(pair[0]), int(pair[1]))
-                if far[[a, c]].all() and gap <= config.comotion_tolerance:
+                if far[[a, c]].all() and _moved_as_one(ctx, config, int(pair[0]), int(pair[1]), gap):
                     ll -= config.comotion_cost
                 elif gap >= max(config.separation_gap, config.separation_share * ctx.weights[pair].max()):
                     apart = max(apart, min(ctx.scores[o] for o in pair if moved[o]))
@@ -599,6 +602,25 @@ def _motion_gap(ctx: UpdateContext, a: int, c: int) -> float:
         return np.inf
     relative = ctx.transforms[a] @ np.linalg.inv(ctx.transforms[c])
     return float(np.linalg.norm(apply_transform(relative, pts) - pts, axis=1).mean())
+
+
+def _moved_as_one(ctx: UpdateContext, config: UpdateConfig, a: int, c: int, gap: float) -> bool:
+    """Did one rigid motion move objects ``a`` and ``c``? Their motions put their points at most
+    ``comotion_tolerance`` apart (``gap``, :func:`_motion_gap`), or one's motion explains the other's points at t−1
+    as well as the other's own motion does, less ``comotion_cross`` (step scores: the smaller part of one object
+    registers on its own to a motion a centimetre or two off, which its neighbour's motion corrects)."""
+    if gap <= config.comotion_tolerance:
+        return True
+    if config.comotion_cross is None:
+        return False
+    before = np.asarray(ctx.prior.object_valid)
+    for mover, other in ((a, c), (c, a)):
+        if before[other] and ctx.scores[other] > 0:
+            seen = seen_agreement(_camera_points(ctx.prior, other), ctx.transforms[mover], ctx.depth, ctx.K,
+                                  config.seen_tolerance)
+            if seen >= ctx.scores[other] - config.comotion_cross:
+                return True
+    return False
 
 
 def coherence_step(config: UpdateConfig) -> UpdateStep:

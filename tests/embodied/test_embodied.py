@@ -510,6 +510,30 @@ def test_coherence_reads_boxes_pushed_apart_and_a_box_cut_in_two(flush, single):
     assert float(cut.belief.log_weight[0, 0]) > np.log(0.5) + 0.2
 
 
+def test_a_half_registered_off_still_moved_as_one_when_the_other_half_s_motion_explains_it(single):
+    """The smaller part of one object registers on its own to a motion a centimetre or two off (seed 500 scene 5:
+    1.5 cm between two halves of one box, over ``comotion_tolerance``). The neighbour's motion explains that part's
+    points as well as its own off motion does, so the halves still moved as one: 'two objects' pays
+    ``comotion_cost``; with ``comotion_cross`` None only the motions' gap counts and it pays nothing."""
+    from eos_pomdp.embodied.update import _camera_points, coherence_log_likelihoods
+    from eos_pomdp.tracking import seen_agreement
+
+    box = single[0].label == 1
+    left = box & (np.arange(box.shape[1]) < np.median(np.nonzero(box)[1]))[None, :]
+    cut = _two_readings(single, left, box & ~left)
+    half = 2  # objects: 0 the whole, 1 and 2 the halves
+    off = cut.transforms.copy()
+    off[half, 0, 3] += 0.015
+    scores = cut.scores.copy()
+    scores[half] = seen_agreement(_camera_points(cut.prior, half), off[half], cut.depth, cut.K,
+                                  RIGIDITY.seen_tolerance)
+    ctx = cut.replace(transforms=off, scores=scores)
+    cross = coherence_log_likelihoods(ctx, RIGIDITY)
+    gap_only = coherence_log_likelihoods(ctx, dataclasses.replace(RIGIDITY, comotion_cross=None))
+    assert gap_only[0, 1] - cross[0, 1] == pytest.approx(RIGIDITY.comotion_cost)
+    assert cross[0, 0] == gap_only[0, 0]
+
+
 def test_a_split_that_no_hypothesis_has_room_for_adds_no_objects(flush):
     """Pushed apart, the 'one object' reading of the flush boxes (the other reading cuts them into top and bottom) is
     split by motion; when the region has no room for another hypothesis the parts are not kept as objects of no
@@ -557,7 +581,7 @@ def test_update_rejects_bad_input(single):
         eos.update(push, after.rgb[:100], after.depth[:100])
     for bad in ({"observation": "magic"}, {"refresh_cover": 0.0}, {"refresh_cover": 1.5}, {"separation_gain": -1.0},
                 {"separation_gap": 0.0}, {"separation_share": 1.5}, {"merge_iou": 0.5}, {"fresh_gain": -1.0},
-                {"fresh_floor": 0.0}):
+                {"fresh_floor": 0.0}, {"comotion_cross": -0.1}):
         with pytest.raises(ConfigError):
             UpdateConfig(**bad)
 
