@@ -31,8 +31,10 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    score averages each object's rigidity, which barely moves a hypothesis against UncOS's weights. A hypothesis is
    as likely as its moved objects are rigid, log L(h) = ``rigid_gain``·Σ_o a_o·log s_o (a_o: the object's share of
    the hypothesis' pixels — the parts of a split cover what the whole covered); two of its touching objects that
-   moved as one rigid body (each ``comotion_min_move`` or more, their motions ``comotion_tolerance`` apart or
-   less) cost it ``comotion_cost`` nats, since separate objects seldom move as one; two of its touching objects
+   moved as one rigid body (each ``comotion_min_move`` or more, and their motions ``comotion_tolerance`` apart or
+   less, or one's motion explains the other's points as well as the other's own motion does: the smaller part of
+   one object often registers alone to a motion a centimetre or two off) cost it ``comotion_cost`` nats, since
+   separate objects seldom move as one; two of its touching objects
    that moved apart (one ``comotion_min_move`` or more, their motions ``separation_gap`` and ``separation_share`` of
    the larger displacement apart) earn it ``separation_gain`` nats times the lower step score of the moved ones,
    once per hypothesis — the step score barely sees a box slide off its neighbour along their shared flat top, so
@@ -138,8 +140,15 @@ class UpdateConfig:
     ``reveal_min_area``: the smallest unexplained part (fraction of the image) worth segmenting;
     ``reveal_overlap``: an UncOS mask joins the belief when at most this fraction of it lies on tracked objects.
     ``rigid_gain``, ``comotion_min_move`` (m), ``comotion_tolerance`` (m), ``comotion_cost`` (nats),
-    ``separation_gain`` (nats), ``separation_gap`` (m), ``separation_share``: the ``coherence`` step (``rigid_gain``,
-    ``comotion_cost`` and ``separation_gain`` 0 turn it off). ``separation_gain`` 1: replaying the recorded eos
+    ``separation_gain`` (nats), ``separation_gap`` (m), ``separation_share``, ``comotion_cross``: the ``coherence``
+    step (``rigid_gain``, ``comotion_cost`` and ``separation_gain`` 0 turn it off). ``comotion_cross`` (``None``:
+    the motions' gap alone): two touching objects also moved as one when one's motion explains the other's points
+    at t−1 with a step score at most this much below the other's own. 0: of the touching pairs that both moved 1 cm
+    or more in the recorded eos episodes of seeds 1500 and 500, parts of one ground-truth object were found moving
+    as one 85 % / 84 % of the time, against 68 % / 66 % by the gap alone; pairs of two objects 10 % / 60 % (5 % /
+    40 %: seed 500's pushes move more pairs of boxes as one); in closed loop ΔF_n +9.2 → +9.9, +7.7 → +8.2, +7.6 →
+    +8.2, +10.0 → +12.4 and +6.3 → +4.8 on seeds 0, 500, 2500, 1500 and 3500 (paired +0.6 ± 0.4, +0.5 ± 1.9,
+    +0.6 ± 0.6, +2.4 ± 1.8, −1.5 ± 1.1). ``separation_gain`` 1: replaying the recorded eos
     episodes of ``bench embodied`` (this version's segmenter) gave ΔF_n +10.9 → +11.0 on seed 1500 (paired +0.1 ±
     0.1), +9.6 → +10.1 on seed 2500 (+0.5 ± 0.3), +7.0 → +8.4 on seed 0 (+1.3 ± 1.7) and no change on seed 500; a
     bonus per pair at a 1 cm gap alone lost 1.0 ± 0.6 on seed 1500 (registration noise between the parts of one
