@@ -120,10 +120,15 @@ class FactoredBelief:
     def num_regions(self) -> int:
         return int(np.asarray(self.region_valid).sum())
 
+    def hypothesis_slots(self, r: int) -> list[tuple[int, list[int]]]:
+        """Host-side: (slot j in ``hyp_valid[r]`` / ``log_weight[r]``, object indices) of every valid hypothesis of
+        region ``r``."""
+        members, valid = np.asarray(self.members[r]), np.asarray(self.hyp_valid[r])
+        return [(int(j), [int(i) for i in members[j] if i >= 0]) for j in np.flatnonzero(valid)]
+
     def region_hypotheses(self, r: int) -> list[list[int]]:
         """Host-side: object indices of every valid hypothesis of region ``r``."""
-        members, valid = np.asarray(self.members[r]), np.asarray(self.hyp_valid[r])
-        return [[int(i) for i in row if i >= 0] for row, ok in zip(members, valid) if ok]
+        return [objs for _, objs in self.hypothesis_slots(r)]
 
     def summary(self) -> str:
         """A readable multi-line description: objects, and per region its hypotheses with S, weight and κ."""

@@ -463,7 +463,7 @@ def _add_split(belief: B.FactoredBelief, whole: int, parts: list[int], weight: f
         return B.add_region(belief, [[whole], parts], [1 - weight, weight])[0]
     proposed = False
     for r in np.flatnonzero(np.asarray(belief.region_valid)):
-        for j, objs in zip(np.flatnonzero(np.asarray(belief.hyp_valid[r])), belief.region_hypotheses(int(r))):
+        for j, objs in belief.hypothesis_slots(int(r)):
             if whole in objs:
                 w = float(np.exp(belief.log_weight[r, j]))
                 new = [o for o in objs if o != whole] + parts
@@ -570,6 +570,12 @@ def _touching(masks: np.ndarray, px: int = 2) -> np.ndarray:
     return near
 
 
+def _pixel_shares(size: np.ndarray, objs) -> np.ndarray:
+    """a_o: each of a hypothesis' objects' share of its pixels (``size``: every object's pixel count, at least 1;
+    the parts of a split cover what the whole covered)."""
+    return size[objs] / size[objs].sum()
+
+
 def coherence_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
     """(R, Hmax) log-likelihood of the observed motion under each hypothesis (the module docstring, step 6)."""
     b = ctx.belief
@@ -579,11 +585,11 @@ def coherence_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.nd
     moved = ctx.weights > 0
     size = np.maximum(areas(masks), 1).astype(np.float64)
     for r in np.flatnonzero(np.asarray(b.region_valid)):
-        for j, objs in zip(np.flatnonzero(np.asarray(b.hyp_valid[r])), b.region_hypotheses(int(r))):
+        for j, objs in b.hypothesis_slots(int(r)):
             objs = np.asarray(objs, np.int64)
             if not moved[objs].any():
                 continue
-            share = size[objs] / size[objs].sum()
+            share = _pixel_shares(size, objs)
             log_s = np.log(np.clip(ctx.scores[objs], 1e-3, 1.0))
             ll = config.rigid_gain * float(np.sum(np.where(moved[objs], share * log_s, 0.0)))
             far = ctx.weights[objs] >= config.comotion_min_move
@@ -820,7 +826,7 @@ def merge_step(config: UpdateConfig) -> UpdateStep:
             r = int(r)
             while bool(b.region_valid[r]):
                 lw = np.asarray(b.log_weight[r])
-                hyps = list(zip(np.flatnonzero(np.asarray(b.hyp_valid[r])).tolist(), b.region_hypotheses(r)))
+                hyps = b.hypothesis_slots(r)
                 pair = next(((i, j) for k, (i, hi) in enumerate(hyps) for j, hj in hyps[k + 1:]
                              if same_reading(masks, hi, hj, config.merge_iou)), None)
                 if pair is None:
@@ -879,12 +885,11 @@ def fresh_log_likelihoods(ctx: UpdateContext, config: UpdateConfig, p: np.ndarra
     size = np.maximum(areas(np.asarray(b.masks)), 1).astype(np.float64)
     moved = ctx.weights > 0
     for r in np.flatnonzero(np.asarray(b.region_valid)):
-        hyps = b.region_hypotheses(int(r))
-        if not any(moved[o] for objs in hyps for o in objs):
+        slots = b.hypothesis_slots(int(r))
+        if not any(moved[objs].any() for _, objs in slots):
             continue
-        for j, objs in zip(np.flatnonzero(np.asarray(b.hyp_valid[r])), hyps):
-            share = size[objs] / size[objs].sum()
-            table[r, j] = config.fresh_gain * float(np.sum(share * log_ratio[objs]))
+        for j, objs in slots:
+            table[r, j] = config.fresh_gain * float(np.sum(_pixel_shares(size, objs) * log_ratio[objs]))
     return table
 
 

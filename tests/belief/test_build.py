@@ -6,7 +6,7 @@ import types
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from belief_helpers import SMALL, box
+from belief_helpers import SMALL, box, random_belief
 
 import eos_pomdp.belief as B
 from eos_pomdp.camera import Intrinsics
@@ -186,3 +186,14 @@ def test_remove_frees_a_region_and_a_confident_object(two_boxes):
         B.remove(two_boxes, objects=[2])  # region 0 still holds it
     with pytest.raises(InputError):
         B.remove(two_boxes, regions=[3])  # not a valid region
+
+
+def test_hypothesis_slots_pair_every_valid_slot_with_its_objects():
+    b = random_belief(1)
+    for r in np.flatnonzero(np.asarray(b.region_valid)):
+        slots = b.hypothesis_slots(int(r))
+        assert [j for j, _ in slots] == np.flatnonzero(np.asarray(b.hyp_valid[r])).tolist()
+        assert [objs for _, objs in slots] == b.region_hypotheses(int(r))
+        members = np.asarray(b.members[r])
+        assert all(objs == [int(o) for o in members[j] if o >= 0] and np.isfinite(float(b.log_weight[r, j]))
+                   for j, objs in slots)
