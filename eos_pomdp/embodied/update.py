@@ -16,8 +16,9 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    from masks holding two objects that moved apart (median 0.86) better than the registration's inlier fraction
    or the flow's (ROC AUC 0.82 against 0.77 and 0.76), which both drop with self-occlusion and flow failures;
 3. ``split`` — an object whose flow one rigid motion does not explain was probably two: split its t−1 mask by
-   motion, track the two parts, add them as objects and add the split as a hypothesis of its region (a confident
-   object opens a region ``[[whole], [part_a, part_b]]``); the parts get their own step scores, and the whole
+   motion, track the two parts, add them as objects and add the split as a hypothesis of its region, at prior odds
+   ``split_odds`` against the reading it refines (a confident object opens a region ``[[whole], [part_a,
+   part_b]]``); the parts get their own step scores, and the whole
    becomes the union of the parts at t (what its hypotheses claim is one object). The whole is first registered
    again from each part's motion (its own registration started from flow that one rigid motion did not explain)
    and moves by the best fit, so that a rigid whole is not split for its own poor registration.
@@ -126,8 +127,13 @@ class UpdateConfig:
     tolerance (m, :func:`~eos_pomdp.tracking.seen_agreement`). ``min_displacement``: an object whose flow
     correspondences moved less on average (m) is unmoved (step weight 0; 3 mm is above the sensor's noise at
     0.5–1 m). ``split_below``: an object that moved with a flow rigidity below this is split by motion
-    (``motion``: the split's settings); ``split_weight``: the split's probability when it opens a region (a
-    confident object split; inside a region a split is as probable as the hypothesis it refines);
+    (``motion``: the split's settings); ``split_odds``: the prior odds of a split against the reading it refines
+    (a confident object opens a region with weights 1 : ``split_odds``; inside a region the split gets
+    ``split_odds`` times its parent's weight): UncOS, looking many times, never read the object so. 0.3 (1.2 nats):
+    replaying the recorded eos episodes of seed 3500, a box that tipped split into a large part and a 101-pixel
+    fragment lost its false split (scene 41, +30), and of seeds 1500, 2500, 500 and 0 only one scene changed (a
+    gain); 0.1 lost true splits (seed 3500 scene 16 −52, seed 1500 scene 27 −32); closed loop, ΔF_n +9.9 → +10.5,
+    +8.2 → +8.2, +8.2 → +8.2, +12.4 → +12.4 and +4.8 → +6.0 on seeds 0, 500, 2500, 1500 and 3500;
     ``split_known_iou``: a split whose parts each match a tracked object this well is already in the belief;
     ``split_gain``: a split is kept when one moved part's step score under its own motion beats its score under
     the whole's motion by this much.
@@ -190,7 +196,7 @@ class UpdateConfig:
     seen_tolerance: float = 0.006
     min_displacement: float = 0.003
     split_below: float = 0.7
-    split_weight: float = 0.5
+    split_odds: float = 0.3
     split_known_iou: float = 0.7
     split_gain: float = 0.1
     motion: MotionSplitConfig = MotionSplitConfig()
@@ -227,8 +233,8 @@ class UpdateConfig:
     def __post_init__(self):
         if self.observation not in OBSERVATIONS:
             raise ConfigError(f"UpdateConfig.observation must be one of {OBSERVATIONS}, got {self.observation!r}")
-        if not 0 < self.split_weight < 1:
-            raise ConfigError(f"UpdateConfig.split_weight must lie in (0, 1), got {self.split_weight}")
+        if not self.split_odds > 0:
+            raise ConfigError(f"UpdateConfig.split_odds must be > 0, got {self.split_odds}")
         if not -1 <= self.split_gain <= 1:
             raise ConfigError(f"UpdateConfig.split_gain must lie in [-1, 1] (-1 keeps every split), got "
                               f"{self.split_gain}")
@@ -454,18 +460,18 @@ def register_step(config: UpdateConfig) -> UpdateStep:
     return UpdateStep("register", fn)
 
 
-def _add_split(belief: B.FactoredBelief, whole: int, parts: list[int], weight: float) -> B.FactoredBelief:
-    """Add hypothesis 'whole → parts' beside every hypothesis holding ``whole``, as probable as its parent (the
-    evidence for the split is in the scores, not in the weights); a confident ``whole`` opens a region
-    ``[[whole], parts]`` with weights (1 − ``weight``, ``weight``). Raises :class:`CapacityError` when no
+def _add_split(belief: B.FactoredBelief, whole: int, parts: list[int], odds: float) -> B.FactoredBelief:
+    """Add hypothesis 'whole → parts' beside every hypothesis holding ``whole``, ``odds`` times as probable as its
+    parent (the evidence for the split is in the scores; the odds say that UncOS did not read it so); a confident
+    ``whole`` opens a region ``[[whole], parts]`` with weights 1 : ``odds``. Raises :class:`CapacityError` when no
     hypothesis had room (the parts would be objects of no world)."""
     if bool(belief.confident[whole]):
-        return B.add_region(belief, [[whole], parts], [1 - weight, weight])[0]
+        return B.add_region(belief, [[whole], parts], [1 / (1 + odds), odds / (1 + odds)])[0]
     proposed = False
     for r in np.flatnonzero(np.asarray(belief.region_valid)):
         for j, objs in belief.hypothesis_slots(int(r)):
             if whole in objs:
-                w = float(np.exp(belief.log_weight[r, j]))
+                w = odds * float(np.exp(belief.log_weight[r, j]))
                 new = [o for o in objs if o != whole] + parts
                 try:
                     belief = B.add_hypothesis(belief, int(r), new, min(max(w / (1 + w), 1e-6), 1 - 1e-6))
@@ -536,7 +542,7 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
                 continue
             try:
                 added, idx = B.add_objects(b, [_to_table(b, p) for p in next_pts], pt.masks_next)
-                b = _add_split(added, int(i), [int(j) for j in idx], config.split_weight)
+                b = _add_split(added, int(i), [int(j) for j in idx], config.split_odds)
             except CapacityError:
                 continue  # no room: the parts are not added (objects of no world would only hide foreground)
             # The whole, as its hypotheses claim it, is both parts where they are now.

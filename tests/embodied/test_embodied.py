@@ -68,6 +68,26 @@ def test_push_that_separates_flush_boxes_makes_two_objects_most_likely(flush):
         assert counts[ids > 0].max() > 0.7 * (gt == i).sum()
 
 
+@pytest.mark.parametrize("odds", [0.3, 1.0])
+def test_a_split_enters_its_region_at_its_prior_odds_against_the_whole(flush, odds):
+    """The confident one-box reading is split by motion: the region it opens weighs the split at ``split_odds``
+    against the whole before any evidence (the step scores come later, in ``coherence``)."""
+    from eos_pomdp.embodied import register_step, split_step, track_step
+
+    before, after, _, _ = flush
+    config = dataclasses.replace(RIGIDITY, split_odds=odds)
+    eos = EOS(update=config, seed=0)
+    eos.observe(before.rgb, before.depth, before.K)
+    b = eos.belief
+    ctx = UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K)
+    out = split_step(config)(register_step(config)(track_step()(ctx)))
+    (whole, a, c), = out.splits
+    (r,) = np.flatnonzero(np.asarray(out.belief.region_valid))
+    slots = dict((tuple(sorted(objs)), j) for j, objs in out.belief.hypothesis_slots(int(r)))
+    lw = np.asarray(out.belief.log_weight[r])
+    assert np.exp(lw[slots[tuple(sorted((a, c)))]] - lw[slots[(whole,)]]) == pytest.approx(odds, rel=1e-4)
+
+
 def test_push_of_a_single_box_keeps_one_object(single):
     eos, prior, ctx = _update(single)
     assert ctx.splits == () and eos.belief.num_objects == 1
@@ -581,7 +601,7 @@ def test_update_rejects_bad_input(single):
         eos.update(push, after.rgb[:100], after.depth[:100])
     for bad in ({"observation": "magic"}, {"refresh_cover": 0.0}, {"refresh_cover": 1.5}, {"separation_gain": -1.0},
                 {"separation_gap": 0.0}, {"separation_share": 1.5}, {"merge_iou": 0.5}, {"fresh_gain": -1.0},
-                {"fresh_floor": 0.0}, {"comotion_cross": -0.1}):
+                {"fresh_floor": 0.0}, {"comotion_cross": -0.1}, {"split_odds": 0.0}):
         with pytest.raises(ConfigError):
             UpdateConfig(**bad)
 
