@@ -148,7 +148,7 @@ class FactoredBelief:
         for r in np.flatnonzero(np.asarray(self.region_valid)):
             lines.append(f"  region {r}: κ={int(kappa[r])}")
             lw = np.asarray(self.log_weight[r])
-            for j, objs in zip(np.flatnonzero(np.asarray(self.hyp_valid[r])), self.region_hypotheses(r)):
+            for j, objs in self.hypothesis_slots(int(r)):
                 parts = " ".join(f"o{i}(s={whole[i]:.2f})" for i in objs)
                 lines.append(f"    h{j}: S={S[r, j]:+.3f} w={np.exp(lw[j]):.3f} |h|={len(objs)}  {parts}")
         return "\n".join(lines)
