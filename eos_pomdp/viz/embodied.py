@@ -38,9 +38,9 @@ def step_panel(rgb: np.ndarray, belief: B.FactoredBelief, pred_label: np.ndarray
     hyps, text = [], []
     for r in np.flatnonzero(np.asarray(belief.region_valid)):
         lw = np.asarray(belief.log_weight[r])
-        for j, objs in belief.hypothesis_slots(int(r)):
-            text.append(f"r{r}h{j}:{len(objs)}obj w{np.exp(lw[j]):.2f}")
-        best = belief.region_hypotheses(int(r))[int(np.argmax(np.where(np.asarray(belief.hyp_valid[r]), lw, -np.inf)))]
+        slots = belief.hypothesis_slots(int(r))
+        text += [f"r{r}h{j}:{len(objs)}obj w{np.exp(lw[j]):.2f}" for j, objs in slots]
+        _, best = max(slots, key=lambda slot: lw[slot[0]])  # slot indices, not list positions: slots can be freed
         hyps += [masks[o] for o in best]
     areas = [np.asarray(belief.region_area[r]) for r in np.flatnonzero(np.asarray(belief.region_valid))]
     tiles = [
