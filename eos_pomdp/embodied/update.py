@@ -80,8 +80,8 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
     took its place; or it moved and the mean chromaticity under its mask changed by more than ``lost_colour``: the
     mask slid onto a neighbour of another colour, which a rigid object's own pixels do not do), the region holding
     it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
-14. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added;
-    so is a confident UncOS object that no tracked object touches, however low it stands (a thin object below
+14. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added
+    (of a fresh region, the readings whose masks do not claim tracked objects); so is a confident UncOS object that no tracked object touches, however low it stands (a thin object below
     ``reveal_height`` leaves no unexplained foreground, and the first frame may have missed it).
 
 ``observation="rigidity"`` drops step 7; ``"likelihood"`` drops steps 4 and 6 (scores stay at p0: the weights
@@ -994,7 +994,12 @@ def forget_step(config: UpdateConfig) -> UpdateStep:
 
 def reveal_step(config: UpdateConfig) -> UpdateStep:
     """Add what UncOS at t (``ctx.fresh``) finds on foreground no tracked object explains: confident masks as
-    confident objects, its regions as new regions; and its confident masks that touch no tracked object."""
+    confident objects, its regions as new regions; and its confident masks that touch no tracked object. A region
+    keeps the readings whose every mask fits (touches that foreground and lies at most ``reveal_overlap`` on
+    tracked objects), their weights renormalised; a region left with one reading adds its objects as confident.
+    (Seed 0 scene 6 of a planner variant: a push scattered a region of three objects, ``forget`` dropped it, and
+    UncOS's fresh region there had two readings that also claimed a tracked neighbour, which used to reject the
+    whole region, so the three objects left the answer.)"""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
         area = _unexplained(ctx, config)
@@ -1015,16 +1020,16 @@ def reveal_step(config: UpdateConfig) -> UpdateStep:
                 b, idx = B.add_objects(b, [_to_table(b, backproject(ctx.depth, ctx.K, m)) for m in conf], np.stack(conf),
                                        confident=True)
                 added += [int(j) for j in idx]
-            for region in seg.regions:
-                if not all(fits(m) for h in region.hypotheses for m in h.masks):
-                    continue
+            for region in seg.regions:  # the readings consistent with the tracked objects; one left: confident
+                kept = [h for h in region.hypotheses if all(fits(m) for m in h.masks)]
                 hyps = []
-                for h in region.hypotheses:
+                for h in kept:
                     b, idx = B.add_objects(b, [_to_table(b, backproject(ctx.depth, ctx.K, m)) for m in h.masks],
-                                           np.asarray(h.masks, bool))
+                                           np.asarray(h.masks, bool), confident=len(kept) == 1)
                     hyps.append([int(j) for j in idx])
                     added += hyps[-1]
-                b, _ = B.add_region(b, hyps, list(region.weights))
+                if len(kept) > 1:
+                    b, _ = B.add_region(b, hyps, [h.weight for h in kept])
         except CapacityError:
             pass  # the belief is full: what is left stays unexplained
         return ctx.replace(belief=b, revealed=tuple(added))

@@ -362,6 +362,44 @@ def test_reveal_adds_a_confident_object_no_tracked_object_touches_however_low_it
     assert revealed(masks[0], touching).revealed == ()
 
 
+def test_reveal_keeps_the_readings_of_a_fresh_region_that_claim_no_tracked_object():
+    """Below the tracked A and B lies foreground no object explains, C. UncOS at t reads it as one object (0.5), as
+    two halves (0.3), or as its left half beside its right half merged with A (0.2), which claims A's pixels. The
+    two consistent readings join as a region, their weights renormalised; where only one reading is consistent, its
+    object joins as a confident one. (The whole region used to be rejected for its one inconsistent reading.)"""
+    from eos_pomdp.embodied import reveal_step
+    from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
+
+    masks = np.zeros((2, 12, 16), bool)
+    masks[0, 2:8, 2:10] = masks[1, 2:8, 10:13] = True
+    rng = np.random.default_rng(0)
+    b = B.make_belief(B.BeliefConfig(max_objects=8, max_regions=2, max_hypotheses=4, max_parts=2, points_per_object=8),
+                      points=[rng.normal(size=(10, 3)) * 0.01 for _ in range(2)], masks=masks, confident=[True, True],
+                      hypotheses=[], weights=[], intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
+    C, left, right = (np.zeros((12, 16), bool) for _ in range(3))
+    C[10:12, 2:14] = left[10:12, 2:8] = right[10:12, 8:14] = True
+    whole, halves = Hypothesis(C[None], 0.5), Hypothesis(np.stack([left, right]), 0.3)
+    claims_a = Hypothesis(np.stack([left, right | masks[0]]), 0.2)
+    img, depth = np.zeros((12, 16, 3), np.uint8), np.full((12, 16), 0.5, np.float32)
+    config = dataclasses.replace(RIGIDITY, reveal_margin_px=1)
+
+    def revealed(*readings):
+        seg = SegmentationHypotheses(np.zeros((0, 12, 16), bool), (Region(C | masks[0], readings),), (12, 16))
+        ctx = UpdateContext(b, b, img, depth, img, depth, b.camera(), fresh=seg, foreground=masks.any(axis=0) | C)
+        return reveal_step(config)(ctx).belief
+
+    out = revealed(whole, halves, claims_a)
+    assert out.num_regions == 1 and not np.asarray(out.confident)[2:].any()
+    readings = out.region_hypotheses(int(np.flatnonzero(np.asarray(out.region_valid))[0]))
+    got = sorted([sorted(int(np.asarray(out.masks[o]).sum()) for o in h) for h in readings])
+    assert got == [[12, 12], [24]]
+    r = int(np.flatnonzero(np.asarray(out.region_valid))[0])
+    assert np.allclose(sorted(np.exp(np.asarray(out.log_weight[r]))[np.asarray(out.hyp_valid[r])]), [0.375, 0.625])
+    out = revealed(whole, claims_a)
+    assert out.num_regions == 0 and out.num_objects == 3 and bool(out.confident[2])
+    assert np.array_equal(np.asarray(out.masks[2]), C)
+
+
 def test_coverage_penalises_a_reading_that_lost_part_of_its_region():
     """Part 2 of the toy region's split shrank to one column: the split now leaves 37% of the region's foreground
     uncovered and loses weight, the whole keeps its own. A part one column short (12% uncovered, within
