@@ -81,8 +81,9 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
     mask slid onto a neighbour of another colour, which a rigid object's own pixels do not do), the region holding
     it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
 14. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added
-    (of a fresh region, the readings whose masks do not claim tracked objects); so is a confident UncOS object that no tracked object touches, however low it stands (a thin object below
-    ``reveal_height`` leaves no unexplained foreground, and the first frame may have missed it).
+    (of a fresh region, the readings whose masks do not claim tracked objects); so is a confident UncOS object that
+    no tracked object touches, however low it stands (a thin object below ``reveal_height`` leaves no unexplained
+    foreground, and the first frame may have missed it).
 
 ``observation="rigidity"`` drops step 7; ``"likelihood"`` drops steps 4 and 6 (scores stay at p0: the weights
 decide); ``"both"`` keeps all. Frames: belief points in the table frame; transforms camera frame at t−1 → t.

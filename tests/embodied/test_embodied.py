@@ -191,7 +191,8 @@ def test_refresh_puts_a_drifted_mask_back_on_the_fresh_one(single):
     assert out.refreshed == (0,) and _iou(np.asarray(out.belief.masks[0]), gt) > _iou(drifted, gt) + 0.05
 
 
-def _confident_pair():
+def _confident_pair(config=B.BeliefConfig(max_objects=4, max_regions=1, max_hypotheses=2, max_parts=2,
+                                          points_per_object=8)):
     """A belief of two confident objects, A (48 px) and its neighbour B (18 px), and a context maker: the update's
     context on it with ``fresh`` masks from UncOS at t."""
     from eos_pomdp.perception.hypotheses import SegmentationHypotheses
@@ -199,9 +200,8 @@ def _confident_pair():
     masks = np.zeros((2, 12, 16), bool)
     masks[0, 2:8, 2:10] = masks[1, 2:8, 10:13] = True
     rng = np.random.default_rng(0)
-    b = B.make_belief(B.BeliefConfig(max_objects=4, max_regions=1, max_hypotheses=2, max_parts=2, points_per_object=8),
-                      points=[rng.normal(size=(10, 3)) * 0.01 for _ in range(2)], masks=masks, confident=[True, True],
-                      hypotheses=[], weights=[], intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
+    b = B.make_belief(config, points=[rng.normal(size=(10, 3)) * 0.01 for _ in range(2)], masks=masks,
+                      confident=[True, True], hypotheses=[], weights=[], intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
     img, depth = np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.float32)
 
     def context(fresh, belief=b):
@@ -370,12 +370,8 @@ def test_reveal_keeps_the_readings_of_a_fresh_region_that_claim_no_tracked_objec
     from eos_pomdp.embodied import reveal_step
     from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
 
-    masks = np.zeros((2, 12, 16), bool)
-    masks[0, 2:8, 2:10] = masks[1, 2:8, 10:13] = True
-    rng = np.random.default_rng(0)
-    b = B.make_belief(B.BeliefConfig(max_objects=8, max_regions=2, max_hypotheses=4, max_parts=2, points_per_object=8),
-                      points=[rng.normal(size=(10, 3)) * 0.01 for _ in range(2)], masks=masks, confident=[True, True],
-                      hypotheses=[], weights=[], intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
+    b, masks, _ = _confident_pair(B.BeliefConfig(max_objects=8, max_regions=2, max_hypotheses=4, max_parts=2,
+                                                 points_per_object=8))
     C, left, right = (np.zeros((12, 16), bool) for _ in range(3))
     C[10:12, 2:14] = left[10:12, 2:8] = right[10:12, 8:14] = True
     whole, halves = Hypothesis(C[None], 0.5), Hypothesis(np.stack([left, right]), 0.3)
