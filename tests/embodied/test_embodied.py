@@ -386,10 +386,9 @@ def test_reveal_keeps_the_readings_of_a_fresh_region_that_claim_no_tracked_objec
 
     out = revealed(whole, halves, claims_a)
     assert out.num_regions == 1 and not np.asarray(out.confident)[2:].any()
-    readings = out.region_hypotheses(int(np.flatnonzero(np.asarray(out.region_valid))[0]))
-    got = sorted([sorted(int(np.asarray(out.masks[o]).sum()) for o in h) for h in readings])
+    (r,) = np.flatnonzero(np.asarray(out.region_valid))
+    got = sorted([sorted(int(np.asarray(out.masks[o]).sum()) for o in h) for h in out.region_hypotheses(int(r))])
     assert got == [[12, 12], [24]]
-    r = int(np.flatnonzero(np.asarray(out.region_valid))[0])
     assert np.allclose(sorted(np.exp(np.asarray(out.log_weight[r]))[np.asarray(out.hyp_valid[r])]), [0.375, 0.625])
     out = revealed(whole, claims_a)
     assert out.num_regions == 0 and out.num_objects == 3 and bool(out.confident[2])
