@@ -26,7 +26,7 @@ from eos_pomdp.belief.config import BeliefConfig
 from eos_pomdp.belief.scoring import World, label_image, world_masks
 from eos_pomdp.belief.state import FactoredBelief
 from eos_pomdp.belief.update import (ReweightInfo, WholenessInfo, add_hypothesis, add_objects, add_region,
-                                     merge_hypotheses, refresh_region_areas, remove, replace_object)
+                                     join_regions, merge_hypotheses, refresh_region_areas, remove, replace_object)
 
 
 def _compile(fn, *, returns_belief: bool = False, static_argnames: tuple[str, ...] = ()):
@@ -67,6 +67,6 @@ __all__ = [
     "hypothesis_scores", "region_uncertainty", "most_uncertain_region", "selection_objective", "most_likely",
     "top_k_worlds", "update_wholeness", "reweight", "most_likely_labels",
     "label_image", "world_masks", "replace_object", "add_objects", "add_hypothesis", "add_region",
-    "merge_hypotheses", "remove",
+    "join_regions", "merge_hypotheses", "remove",
     "refresh_region_areas",
 ]

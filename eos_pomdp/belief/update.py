@@ -216,6 +216,28 @@ def add_region(belief: FactoredBelief, hypotheses: Sequence[Sequence[int]], weig
     ), r
 
 
+def join_regions(belief: FactoredBelief, regions: Sequence[int], hypotheses: Sequence[Sequence[int]],
+                 weights: Sequence[float]) -> tuple[FactoredBelief, int]:
+    """A belief whose ``regions`` (valid regions, maybe none) are one new region holding ``hypotheses`` with
+    ``weights`` (see :func:`add_region`), e.g. two units of the belief whose pieces a push moved as one: the
+    products of their readings, and the readings that join the pieces. Objects that only the replaced regions held
+    and no new hypothesis holds are removed. Returns the belief and the new region's index; raises like
+    :func:`add_region`."""
+    c = belief.config
+    regions = np.array(sorted({int(r) for r in regions}), np.int64)
+    if any(not (0 <= r < c.max_regions and bool(belief.region_valid[r])) for r in regions):
+        raise InputError(f"regions {regions.tolist()} are not all valid regions of the belief")
+    members = np.asarray(belief.members)[regions]
+    old = set(np.unique(members[members >= 0]).tolist())
+    cleared = belief.replace(
+        region_valid=_set(belief.region_valid, regions, False), members=_set(belief.members, regions, -1),
+        hyp_valid=_set(belief.hyp_valid, regions, False), log_weight=_set(belief.log_weight, regions, -np.inf),
+        region_area=_set(belief.region_area, regions, False))
+    joined, r = add_region(cleared, hypotheses, weights)
+    gone = sorted(old - {int(o) for objs in hypotheses for o in objs})
+    return (remove(joined, objects=gone) if gone else joined), r
+
+
 def merge_hypotheses(belief: FactoredBelief, region: int, keep: int, drop: int) -> FactoredBelief:
     """A belief whose ``region`` holds hypothesis ``drop``'s probability in hypothesis ``keep`` (two readings that
     came to say the same): ``drop`` is removed, with every object no hypothesis or confident slot still holds. A
@@ -288,5 +310,5 @@ def remove(belief: FactoredBelief, *, objects: Sequence[int] = (), regions: Sequ
 
 
 __all__ = ["WholenessInfo", "ReweightInfo", "update_wholeness", "reweight", "replace_object", "add_objects",
-           "add_hypothesis", "add_region", "merge_hypotheses", "remove",
+           "add_hypothesis", "add_region", "join_regions", "merge_hypotheses", "remove",
            "refresh_region_areas"]

@@ -6,15 +6,17 @@ from eos_pomdp.embodied.loop import (EOS, POLICIES, Episode, Policy, default_cha
 from eos_pomdp.embodied.predict import WorldPrediction, hypothesis_log_likelihoods, predict_push
 from eos_pomdp.embodied.update import (OBSERVATIONS, UpdateChain, UpdateConfig, UpdateContext, UpdateStep, chain,
                                        coherence_step, copresent, coverage_step, forget_step, fresh_log_likelihoods,
-                                       fresh_object_probabilities, fresh_step, fuse_step, likelihood_step,
-                                       make_update, merge_step, perceive_step, refresh_step, register_step,
-                                       reveal_step, same_reading, split_step, track_step, wholeness_step)
+                                       fresh_object_probabilities, fresh_step, fuse_step, join_step,
+                                       joined_readings, likelihood_step, make_update, merge_step, perceive_step,
+                                       refresh_step, register_step, reveal_step, same_reading, split_step, track_step,
+                                       wholeness_step)
 
 __all__ = [
     "EOS", "POLICIES", "Episode", "Policy", "get_policy", "run_episode", "update", "update_context", "default_chain",
     "WorldPrediction", "hypothesis_log_likelihoods", "predict_push",
     "OBSERVATIONS", "UpdateChain", "UpdateConfig", "UpdateContext", "UpdateStep", "chain", "make_update",
-    "track_step", "register_step", "split_step", "wholeness_step", "coherence_step", "fuse_step", "likelihood_step",
+    "track_step", "register_step", "split_step", "join_step", "joined_readings", "wholeness_step", "coherence_step",
+    "fuse_step", "likelihood_step",
     "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step", "fresh_object_probabilities",
     "fresh_log_likelihoods", "fresh_step", "coverage_step", "forget_step", "reveal_step",
 ]

@@ -25,10 +25,21 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    Two parts always fit at least as well as their whole, so a split is kept only when one part's own motion
    explains it clearly better (step score ``split_gain`` higher) than the whole's motion does; otherwise it would
    win by overfitting noisy flow;
-4. ``wholeness`` — :func:`eos_pomdp.belief.update_wholeness` with the step scores and displacement weights;
-5. ``fuse`` — η^t = T·η^{t−1} ∪ new points (new points only for an object that did not move rigidly), masks moved,
+4. ``join`` (beyond the paper; the counterpart of ``split``) — UncOS may cut one object into pieces of two units
+   of the belief (two regions, a region and a confident object, or two confident objects), and then no reading
+   makes it whole and no update joins them. Two touching objects of the most likely world at t−1 that lie in two
+   units, moved as one rigid body (each ``comotion_min_move`` or more, :func:`_moved_as_one`) and together make a
+   convex shape (:func:`convex_share` of their masks' union, before the push or after, ``join_convexity`` or more:
+   separate objects pushed into each other move as one too, but seldom make one convex outline) may be one:
+   their units become one region holding every pair of their readings side by side and, beside each pair that
+   holds both pieces, the reading with the pieces as one object, at prior odds ``join_odds`` (UncOS never read
+   them so: the joined object's ``perceived`` is 0). The joined object is both pieces' points moved by the better
+   of their two motions, fused with the points under their tracked masks; ``coherence`` then charges the readings
+   that keep the pieces apart ``comotion_cost``, and later pushes and looks decide;
+5. ``wholeness`` — :func:`eos_pomdp.belief.update_wholeness` with the step scores and displacement weights;
+6. ``fuse`` — η^t = T·η^{t−1} ∪ new points (new points only for an object that did not move rigidly), masks moved,
    region areas with them;
-6. ``coherence`` (beyond the paper) — the same motion read as evidence between a region's hypotheses: the paper's
+7. ``coherence`` (beyond the paper) — the same motion read as evidence between a region's hypotheses: the paper's
    score averages each object's rigidity, which barely moves a hypothesis against UncOS's weights. A hypothesis is
    as likely as its moved objects are rigid, log L(h) = ``rigid_gain``·Σ_o a_o·log s_o (a_o: the object's share of
    the hypothesis' pixels — the parts of a split cover what the whole covered); two of its touching objects that
@@ -41,25 +52,25 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
    once per hypothesis — the step score barely sees a box slide off its neighbour along their shared flat top, so
    the whole still registers well, and a later push that moves the two as one would undo the split. Fed to
    :func:`~eos_pomdp.belief.reweight`;
-7. ``likelihood`` (``observation`` "likelihood" or "both") — every top world of the belief at t−1 simulates the
+8. ``likelihood`` (``observation`` "likelihood" or "both") — every top world of the belief at t−1 simulates the
    executed push; the tempered robust likelihood of the observed depth reweights the hypotheses (Bayes);
-8. ``perceive`` — UncOS on the frame at t (one call, shared by the next steps and by the loop's ``final_frame``
+9. ``perceive`` — UncOS on the frame at t (one call, shared by the next steps and by the loop's ``final_frame``
    answer);
-9. ``refresh`` — a tracked mask drifts and frays over pushes (flow at boundaries, self-occlusion); each object's
-   mask is replaced by the fresh UncOS mask (confident or of any hypothesis) that matches it best, when their IoU
-   is at least ``refresh_iou`` (> 0.5: two disjoint objects never take the same fresh mask) or the fresh mask
-   covers ``refresh_cover`` of it (a fragment that tracking kept of an object grows back to the whole), and it
-   covers no more than ``refresh_overlap`` of another object that can be in the same world (a fresh mask that
-   merges an object with its neighbour must not hand the neighbour's pixels to it) — pixels the two objects both
-   hold do not count (two objects of one world overlap where a tracked mask drifted onto the other, and the fresh
-   mask may settle whose they are). The belief keeps which pixels form one object; the image at t says where
-   exactly they are;
-10. ``merge`` — refreshed masks can make two hypotheses of a region say the same: a fragment that grew back to
+10. ``refresh`` — a tracked mask drifts and frays over pushes (flow at boundaries, self-occlusion); each object's
+    mask is replaced by the fresh UncOS mask (confident or of any hypothesis) that matches it best, when their IoU
+    is at least ``refresh_iou`` (> 0.5: two disjoint objects never take the same fresh mask) or the fresh mask
+    covers ``refresh_cover`` of it (a fragment that tracking kept of an object grows back to the whole), and it
+    covers no more than ``refresh_overlap`` of another object that can be in the same world (a fresh mask that
+    merges an object with its neighbour must not hand the neighbour's pixels to it) — pixels the two objects both
+    hold do not count (two objects of one world overlap where a tracked mask drifted onto the other, and the fresh
+    mask may settle whose they are). The belief keeps which pixels form one object; the image at t says where
+    exactly they are;
+11. ``merge`` — refreshed masks can make two hypotheses of a region say the same: a fragment that grew back to
     the whole object it was a fragment of reads the region as the other hypothesis does. Hypotheses whose objects
     match one to one with mask IoU ``merge_iou`` or more are one reading: their weights add up in the more probable
     one, and a region left with one reading is resolved (its objects become confident). Otherwise the region keeps
     the entropy of two names for one reading, and the planner goes on pushing it instead of a region in doubt;
-11. ``fresh`` (beyond the paper) — UncOS on the frame at t takes a new look at every region a push moved, and it
+12. ``fresh`` (beyond the paper) — UncOS on the frame at t takes a new look at every region a push moved, and it
     replaces the look counted before (the belief's ``perceived``: UncOS's marginal of each object, from the first
     frame's bootstrap weights on): p_o, the probability that the fresh segmentation makes an object of o's mask, is
     1 for a confident fresh mask matching it with IoU ``fresh_iou`` or more, else the summed weight of the fresh
@@ -68,24 +79,24 @@ order (paper Sec. "Belief update", plus what DESIGN.md's "Where the method is th
     gives on every frame — two colours of one object read as two objects — is counted once, as the first frame's
     weights, while one the push changed — two boxes pushed apart, now plainly two — moves the weights. A region
     whose objects all stood still is not reweighted (its image is the one already counted), its new look is kept;
-12. ``coverage`` (beyond the paper) — the hypotheses of a region are alternative readings of the same pixels, but
+13. ``coverage`` (beyond the paper) — the hypotheses of a region are alternative readings of the same pixels, but
     an update can leave one with less: a split whose parts tracked onto one of the two objects it held, a part that
     shrank. Such a reading predicts table where the camera sees an object: log L(h) = −``coverage_cost`` · (the
     share of the region's foreground at t — what any of its hypotheses covers and no object outside it holds — that
     h leaves uncovered, less ``coverage_tolerance``: the readings UncOS samples differ by a few boundary pixels);
-13. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
+14. ``forget`` — where tracking lost what the belief describes (an object of the most likely world moved, did not
     register rigidly — step score below ``lost_score`` — and matches no fresh mask, e.g. a stack that toppled; or
     its mask at t lies less than ``lost_foreground`` on foreground that no other object of that world claims: the
     object left it, e.g. the tracker held it still while the object moved, or its mask slid onto the neighbour that
     took its place; or it moved and the mean chromaticity under its mask changed by more than ``lost_colour``: the
     mask slid onto a neighbour of another colour, which a rigid object's own pixels do not do), the region holding
     it, or the confident object, is removed, and ``reveal`` puts the fresh segmentation there;
-14. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added
+15. ``reveal`` — foreground at t that no tracked object explains is segmented (UncOS, from ``perceive``) and added
     (of a fresh region, the readings whose masks do not claim tracked objects); so is a confident UncOS object that
     no tracked object touches, however low it stands (a thin object below ``reveal_height`` leaves no unexplained
     foreground, and the first frame may have missed it).
 
-``observation="rigidity"`` drops step 7; ``"likelihood"`` drops steps 4 and 6 (scores stay at p0: the weights
+``observation="rigidity"`` drops step 8; ``"likelihood"`` drops steps 5 and 7 (scores stay at p0: the weights
 decide); ``"both"`` keeps all. Frames: belief points in the table frame; transforms camera frame at t−1 → t.
 """
 
@@ -98,6 +109,7 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from skimage.morphology import convex_hull_image
 
 from eos_pomdp import belief as B
 from eos_pomdp.camera import Intrinsics, backproject
@@ -184,7 +196,13 @@ class UpdateConfig:
     on seed 0, +6.6 → +6.6 on seed 500 and +6.5 → +7.8 on seed 2500 (paired +1.3 ± 1.0, no scene worse); with no
     tolerance seed 1500 lost 0.3 ± 0.3 (UncOS's two-part readings leave a seam of a few per cent uncovered).
     ``merge_iou`` (``None``: off): the ``merge`` step's IoU (0.9: in closed loop seed 500's ΔF_n +6.3 → +6.6, two
-    scenes changed; no scene of seeds 0, 2500, 1500). ``fresh_gain`` (nats; 0: off), ``fresh_iou`` and
+    scenes changed; no scene of seeds 0, 2500, 1500). ``join_odds`` (``None``: the ``join`` step is off) and
+    ``join_convexity``: the ``join`` step. Without the convexity test, replaying the recorded eos episodes, seed
+    1500 lost 5.1 ± 2.7 at odds 0.3 (separate objects pushed into each other move as one; 0.1 did not save seed
+    2500's scene 9, −55, where three pushes moved such a pair together); of the 32 joins of seeds 1500 and 3500, 8
+    joined one ground-truth object, and the union of each of those 8 left at most 1.0 % of its convex hull empty
+    (:func:`convex_share`, before the push or after) against 1.6 % or more for the other 24. With 0.3 and 0.988, closed loop, paired against the version before: ΔF_n +10.5 →
+    +10.6, +8.2 → +8.6, +8.2 → +9.4, +12.4 → +13.8 and +6.3 → +8.4 on seeds 0, 500, 2500, 1500 and 3500. ``fresh_gain`` (nats; 0: off), ``fresh_iou`` and
     ``fresh_floor``: the ``fresh`` step (0.5, 0.7, 0.1: replaying the merge version's recorded eos episodes, ΔF_n
     +0.4 ± 0.4 / +1.8 ± 1.5 / +0.3 ± 0.3 / −0.0 on seeds 0 / 500 / 2500 / 1500, one scene worse; gain 1: +1.5 on
     seed 1500, −0.5 on seed 500; counting each look as new evidence instead of replacing the last, gain 1: −1.9 ±
@@ -226,6 +244,8 @@ class UpdateConfig:
     coverage_tolerance: float = 0.15
     lost_colour: float | None = 20.0
     merge_iou: float | None = 0.9
+    join_odds: float | None = 0.3
+    join_convexity: float = 0.988
     fresh_gain: float = 0.5
     fresh_iou: float = 0.7
     fresh_floor: float = 0.1
@@ -266,6 +286,10 @@ class UpdateConfig:
                               f"{self.fresh_gain}, {self.fresh_iou} and {self.fresh_floor}")
         if self.comotion_cross is not None and not 0 <= self.comotion_cross <= 1:
             raise ConfigError(f"UpdateConfig.comotion_cross must lie in [0, 1] or be None, got {self.comotion_cross}")
+        if self.join_odds is not None and not self.join_odds > 0:
+            raise ConfigError(f"UpdateConfig.join_odds must be > 0 or None, got {self.join_odds}")
+        if not 0 <= self.join_convexity <= 1:
+            raise ConfigError(f"UpdateConfig.join_convexity must lie in [0, 1], got {self.join_convexity}")
         if self.merge_iou is not None and not 0.5 < self.merge_iou <= 1:
             raise ConfigError(f"UpdateConfig.merge_iou must lie in (0.5, 1] or be None, got {self.merge_iou}")
         if self.refresh_cover is not None and not 0 < self.refresh_cover <= 1:
@@ -291,7 +315,8 @@ class UpdateContext:
     the executed push; None: unknown, the likelihood step is skipped).
     Filled by the steps: ``track`` (the tracker's result over ``tracked`` — the object indices it tracked);
     ``transforms`` (O, 4, 4) camera-frame motion t−1 → t; ``scores`` (O,) step scores in [0, 1]; ``weights`` (O,)
-    displacements (m, 0 = unmoved); ``splits``: (object, part_a, part_b) triples added; ``wholeness`` and
+    displacements (m, 0 = unmoved); ``splits``: (object, part_a, part_b) triples added; ``joins``: (piece_a, piece_b,
+    joined object) triples added; ``wholeness`` and
     ``reweight``: the belief operations' diagnostics (``reweight`` of the last step that reweighted);
     ``coherence``: (R, Hmax) log-likelihoods of the motion evidence, or None; ``log_likelihood`` (R, Hmax) or
     None; ``fresh``: UncOS on the frame at t; ``foreground``: H×W bool, the pixels at t above the table;
@@ -314,6 +339,7 @@ class UpdateContext:
     scores: np.ndarray | None = None
     weights: np.ndarray | None = None
     splits: tuple[tuple[int, int, int], ...] = ()
+    joins: tuple[tuple[int, int, int], ...] = ()
     wholeness: B.WholenessInfo | None = None
     reweight: B.ReweightInfo | None = None
     coherence: np.ndarray | None = None
@@ -557,6 +583,102 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
     return UpdateStep("split", fn)
 
 
+def _unit_readings(belief: B.FactoredBelief, o: int) -> tuple[int | None, list[tuple[list[int], float]]] | None:
+    """(region, [(objects, weight)]) of the unit of the belief that holds object ``o``: its region and the region's
+    readings, or for a confident object (region None) the one reading ``[o]``; None when nothing holds it."""
+    if bool(belief.confident[o]):
+        return None, [([o], 1.0)]
+    held = (np.asarray(belief.members) == o).any(axis=(1, 2)) & np.asarray(belief.region_valid)
+    if not held.any():
+        return None
+    r = int(np.flatnonzero(held)[0])
+    lw = np.asarray(belief.log_weight[r], np.float64)
+    return r, [(objs, float(np.exp(lw[j]))) for j, objs in belief.hypothesis_slots(r)]
+
+
+def joined_readings(first: list[tuple[list[int], float]], second: list[tuple[list[int], float]], a: int, b: int,
+                    ab: int, odds: float, config: B.BeliefConfig) -> list[tuple[list[int], float]]:
+    """The readings of two units joined into one region: every pair of their readings side by side (weights
+    multiplied), and beside each pair that holds piece ``a`` and piece ``b`` the reading with both as one object
+    ``ab``, ``odds`` times as probable. Readings of more than ``max_parts`` objects are left out, and the
+    ``max_hypotheses`` most probable are kept."""
+    out = []
+    for objs_a, wa in first:
+        for objs_b, wb in second:
+            out.append((objs_a + objs_b, wa * wb))
+            if a in objs_a and b in objs_b:
+                out.append(([o for o in objs_a + objs_b if o not in (a, b)] + [ab], odds * wa * wb))
+    out = [(objs, w) for objs, w in out if len(objs) <= config.max_parts]
+    return sorted(out, key=lambda reading: -reading[1])[: config.max_hypotheses]
+
+
+def convex_share(mask: np.ndarray, px: int = 1) -> float:
+    """The share of a mask's convex hull that lies within ``px`` pixels of the mask: 1 for a convex shape, whatever a
+    pixel of fraying along its edges and seams (a tracked mask's), less for two objects side by side (an L of three
+    quarters of a box: 0.89); 0 for an empty mask."""
+    if not mask.any():
+        return 0.0
+    hull = convex_hull_image(mask)
+    near = cv2.dilate(mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1,) * 2)) > 0
+    return float((hull & near).sum() / hull.sum())
+
+
+def join_step(config: UpdateConfig) -> UpdateStep:
+    """Join two units of the belief whose pieces a push moved as one (the module docstring, step 4): touching
+    objects of the most likely world at t−1, each of another region or confident, that both moved
+    ``comotion_min_move`` or more as one rigid body (:func:`_moved_as_one`) and whose masks' union is convex
+    (:func:`convex_share` ``join_convexity`` or more, at t−1 or at t). Their object at t is both pieces' points
+    moved by the better of their two motions (registered again), fused with the points under both tracked masks;
+    the two units become one region of :func:`joined_readings` at ``join_odds``."""
+
+    def fn(ctx: UpdateContext) -> UpdateContext:
+        b = ctx.belief
+        scores, weights, transforms = ctx.scores.copy(), ctx.weights.copy(), ctx.transforms.copy()
+        row = {int(i): k for k, i in enumerate(ctx.tracked)}
+        split = {whole for whole, _, _ in ctx.splits}  # at t already, and in a new reading of its own
+        active = [int(o) for o in np.flatnonzero(np.asarray(B.most_likely(ctx.prior).active))
+                  if o in row and o not in split and weights[o] >= config.comotion_min_move]
+        if len(active) < 2:
+            return ctx
+        prior_masks = np.asarray(ctx.prior.masks)
+        touching = _touching(prior_masks[active])
+        joins = []
+        for p, q in zip(*np.nonzero(np.triu(touching, 1))):
+            pa, pb = active[p], active[q]
+            units = _unit_readings(b, pa), _unit_readings(b, pb)
+            if None in units or (units[0][0] is not None and units[0][0] == units[1][0]):
+                continue  # one unit (its readings already say whether the two are one object), or a piece dropped
+            (ra, first), (rb, second) = units
+            mask = ctx.track.masks_next[row[pa]] | ctx.track.masks_next[row[pb]]
+            before = prior_masks[pa] | prior_masks[pb]
+            if (max(convex_share(mask), convex_share(before)) < config.join_convexity
+                    or not _moved_as_one(ctx, config, pa, pb, _motion_gap(ctx, pa, pb))):
+                continue
+            prev = np.concatenate([_camera_points(b, pa), _camera_points(b, pb)])
+            seen = backproject(ctx.depth, ctx.K, mask)
+            T, s = max((_score(prev, seen, transforms[o], ctx.depth, ctx.K, config) for o in (pa, pb)),
+                       key=lambda fit: fit[1])
+            fused = fuse_points(apply_transform(T, prev), seen, 4 * b.config.points_per_object, config.seed,
+                                voxel_size=config.fuse_voxel)
+            try:
+                added, (ab,) = B.add_objects(b, [_to_table(b, fused)], mask[None])
+                readings = joined_readings(first, second, pa, pb, int(ab), config.join_odds, b.config)
+                if not any(int(ab) in objs for objs, _ in readings):
+                    continue  # no room for the joined reading
+                added, _ = B.join_regions(added, [r for r in (ra, rb) if r is not None], *zip(*readings))
+            except CapacityError:
+                continue
+            # UncOS never made one object of the two pieces (it put them in two units): the look counted so far
+            perceived = np.array(added.perceived)
+            perceived[ab] = 0.0
+            b = added.replace(perceived=jnp.asarray(perceived))
+            transforms[ab], scores[ab], weights[ab] = T, s, max(weights[pa], weights[pb])
+            joins.append((pa, pb, int(ab)))
+        return ctx.replace(belief=b, scores=scores, weights=weights, transforms=transforms, joins=tuple(joins))
+
+    return UpdateStep("join", fn)
+
+
 def wholeness_step() -> UpdateStep:
     """Record the step scores with their displacement weights (the paper's weighted average)."""
 
@@ -584,7 +706,7 @@ def _pixel_shares(size: np.ndarray, objs) -> np.ndarray:
 
 
 def coherence_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
-    """(R, Hmax) log-likelihood of the observed motion under each hypothesis (the module docstring, step 6)."""
+    """(R, Hmax) log-likelihood of the observed motion under each hypothesis (the module docstring, step 7)."""
     b = ctx.belief
     R, Hm = np.asarray(b.hyp_valid).shape
     table = np.zeros((R, Hm))
@@ -879,7 +1001,7 @@ def _fresh_probabilities(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray
 
 def fresh_log_likelihoods(ctx: UpdateContext, config: UpdateConfig, p: np.ndarray | None = None) -> np.ndarray:
     """(R, Hmax) log-likelihood of UncOS's new look at the frame at t, against the look counted before, under each
-    hypothesis of a region a push moved (the module docstring, step 11). ``p``: :func:`_fresh_probabilities`, if
+    hypothesis of a region a push moved (the module docstring, step 12). ``p``: :func:`_fresh_probabilities`, if
     already computed."""
     b = ctx.belief
     R, Hm = np.asarray(b.hyp_valid).shape
@@ -919,7 +1041,7 @@ def fresh_step(config: UpdateConfig) -> UpdateStep:
 
 
 def coverage_log_likelihoods(ctx: UpdateContext, config: UpdateConfig) -> np.ndarray:
-    """(R, Hmax) log-likelihood of the foreground at t under each hypothesis (the module docstring, step 12):
+    """(R, Hmax) log-likelihood of the foreground at t under each hypothesis (the module docstring, step 13):
     −``coverage_cost`` times the share of its region's foreground (what any of the region's hypotheses covers and no
     object outside the region holds) that the hypothesis' objects leave uncovered, beyond ``coverage_tolerance``."""
     b = ctx.belief
@@ -964,7 +1086,7 @@ def _colour_change(ctx: UpdateContext) -> np.ndarray:
 
 
 def forget_step(config: UpdateConfig) -> UpdateStep:
-    """Remove what tracking lost (the module docstring, step 13): the regions holding a lost object of the
+    """Remove what tracking lost (the module docstring, step 14): the regions holding a lost object of the
     most likely world, and lost confident objects."""
 
     def fn(ctx: UpdateContext) -> UpdateContext:
@@ -1045,6 +1167,8 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
     (default :class:`FlowTracker`); ``planner``: the world models of the likelihood (the planner's config)."""
     tracker = tracker or FlowTracker()
     steps = [track_step(tracker), register_step(config), split_step(config, tracker)]
+    if config.join_odds is not None:
+        steps.append(join_step(config))
     if config.uses_rigidity:
         steps.append(wholeness_step())
     steps.append(fuse_step(config))
@@ -1068,8 +1192,8 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
 
 
 __all__ = ["OBSERVATIONS", "UpdateConfig", "UpdateContext", "UpdateStep", "UpdateChain", "chain", "make_update",
-           "track_layers", "track_step", "register_step", "split_step", "wholeness_step", "coherence_step",
-           "coherence_log_likelihoods", "fuse_step", "likelihood_step",
+           "track_layers", "track_step", "register_step", "split_step", "joined_readings", "join_step",
+           "wholeness_step", "coherence_step", "coherence_log_likelihoods", "fuse_step", "likelihood_step",
            "perceive_step", "copresent", "refresh_step", "same_reading", "merge_step", "fresh_object_probabilities",
            "fresh_log_likelihoods", "fresh_step", "coverage_log_likelihoods", "coverage_step", "forget_step",
            "reveal_step"]

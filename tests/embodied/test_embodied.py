@@ -158,8 +158,8 @@ def test_chain_equals_its_steps_one_by_one_and_is_deterministic(flush):
     b = eos.belief
     push_table = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
     ctx0 = UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K, push_table)
-    assert eos.chain.names == ("track", "register", "split", "wholeness", "fuse", "coherence", "likelihood", "perceive",
-                               "refresh", "merge", "fresh", "coverage", "forget", "reveal")
+    assert eos.chain.names == ("track", "register", "split", "join", "wholeness", "fuse", "coherence", "likelihood",
+                               "perceive", "refresh", "merge", "fresh", "coverage", "forget", "reveal")
     by_chain = eos.chain(ctx0)
     by_hand = ctx0
     for step in eos.chain.steps:
@@ -548,6 +548,12 @@ def _two_readings(case, first, second, config=B.BeliefConfig()):
     return update_context(belief, push, after.rgb, after.depth, EOS(update=RIGIDITY, seed=0).chain)
 
 
+def _halves(box):
+    """A mask cut at its median column: (left, right)."""
+    left = box & (np.arange(box.shape[1]) < np.median(np.nonzero(box)[1]))[None, :]
+    return left, box & ~left
+
+
 def test_coherence_reads_boxes_pushed_apart_and_a_box_cut_in_two(flush, single):
     """Pushed at one of two flush boxes, they part: 'two objects' wins. A single box read as two halves slides as
     one body (the halves' motions agree within ``comotion_tolerance``): 'two objects' pays ``comotion_cost`` and
@@ -555,9 +561,7 @@ def test_coherence_reads_boxes_pushed_apart_and_a_box_cut_in_two(flush, single):
     label = flush[0].label
     apart = _two_readings(flush, label == 1, label == 2)
     assert apart.coherence[0, 1] > apart.coherence[0, 0] + 1.0
-    box = single[0].label == 1
-    left = box & (np.arange(box.shape[1]) < np.median(np.nonzero(box)[1]))[None, :]
-    cut = _two_readings(single, left, box & ~left)
+    cut = _two_readings(single, *_halves(single[0].label == 1))
     assert (cut.weights[:3] >= RIGIDITY.comotion_min_move).all()  # the whole and both halves moved
     assert cut.coherence[0, 0] > cut.coherence[0, 1] + 0.5
     assert float(cut.belief.log_weight[0, 0]) > np.log(0.5) + 0.2
@@ -571,9 +575,7 @@ def test_a_half_registered_off_still_moved_as_one_when_the_other_half_s_motion_e
     from eos_pomdp.embodied.update import _camera_points, coherence_log_likelihoods
     from eos_pomdp.tracking import seen_agreement
 
-    box = single[0].label == 1
-    left = box & (np.arange(box.shape[1]) < np.median(np.nonzero(box)[1]))[None, :]
-    cut = _two_readings(single, left, box & ~left)
+    cut = _two_readings(single, *_halves(single[0].label == 1))
     half = 2  # objects: 0 the whole, 1 and 2 the halves
     off = cut.transforms.copy()
     off[half, 0, 3] += 0.015
@@ -598,6 +600,89 @@ def test_a_split_that_no_hypothesis_has_room_for_adds_no_objects(flush):
     full = _two_readings(flush, top, boxes & ~top, B.BeliefConfig(max_hypotheses=2)).belief
     held = np.isin(np.arange(full.config.max_objects), np.asarray(full.members)[np.asarray(full.region_valid)])
     assert not (np.asarray(full.object_valid) & ~held & ~np.asarray(full.confident)).any()
+
+
+def _confident_pieces(case, *pieces):
+    """The case's first frame read as confident objects ``pieces`` (masks, built by hand from its labels), and the
+    update's context before the push's update."""
+    from eos_pomdp.perception.hypotheses import SegmentationHypotheses
+
+    before, after, push, _ = case
+    seg = SegmentationHypotheses(np.stack(pieces), (), pieces[0].shape)
+    b = B.from_segmentation(seg, before.rgb, before.depth, before.K, B.BeliefConfig())
+    push_table = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
+    return UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K, push_table)
+
+
+def test_two_confident_halves_of_a_box_that_slid_as_one_join_into_the_box(single, flush):
+    """A box read as two confident halves (no reading holds the box) slides as one body: ``join`` opens a region of
+    the halves and of the box, weighted 1 : ``join_odds``, the box's mask being both halves' tracked masks. After
+    the whole update (the halves pay ``comotion_cost``, UncOS at t makes one object of the box) the box is the most
+    likely reading. Flush boxes read as two objects and pushed apart are not joined."""
+    from eos_pomdp.embodied import join_step, register_step, split_step, track_step
+
+    ctx = _confident_pieces(single, *_halves(single[0].label == 1))
+    joined = join_step(RIGIDITY)(split_step(RIGIDITY)(register_step(RIGIDITY)(track_step()(ctx))))
+    (a, c, box), = joined.joins
+    b = joined.belief
+    (r,) = np.flatnonzero(np.asarray(b.region_valid))
+    slots = {tuple(sorted(objs)): j for j, objs in b.hypothesis_slots(int(r))}
+    assert set(slots) == {tuple(sorted((a, c))), (box,)} and not np.asarray(b.confident).any()
+    lw = np.asarray(b.log_weight[r])
+    assert np.exp(lw[slots[(box,)]] - lw[slots[tuple(sorted((a, c)))]]) == pytest.approx(RIGIDITY.join_odds, rel=1e-4)
+    truth = single[1].label == 1
+    assert _iou(np.asarray(b.masks[box]), truth) > 0.75  # the halves' tracked masks at t
+    after = EOS(update=RIGIDITY, seed=0).chain(ctx)
+    assert np.flatnonzero(np.asarray(B.most_likely(after.belief).active)).tolist() == [box]
+    assert _iou(np.asarray(after.belief.masks[box]), truth) > 0.9  # refreshed: UncOS at t sees the box
+    label = flush[0].label
+    apart = EOS(update=RIGIDITY, seed=0).chain(_confident_pieces(flush, label == 1, label == 2))
+    assert apart.joins == () and apart.belief.num_regions == 0
+    assert "join" not in EOS(update=dataclasses.replace(RIGIDITY, join_odds=None)).chain.names
+
+
+def test_pieces_that_moved_as_one_but_make_no_convex_object_are_not_joined(single):
+    """The box's left half and the lower two thirds of its right half slide as one body too, but together they make
+    an L, which leaves a corner of its convex hull empty (``convex_share`` 0.94 before the push): below
+    ``join_convexity`` they are not joined (two objects side by side seldom make a convex one); with the test off
+    they are."""
+    from eos_pomdp.embodied import join_step, register_step, split_step, track_step
+    from eos_pomdp.embodied.update import convex_share
+
+    left, right = _halves(single[0].label == 1)
+    lower = right & (np.arange(right.shape[0]) >= np.percentile(np.nonzero(right)[0], 33))[:, None]
+    assert convex_share(left | lower) < 0.95 and convex_share(left | right) > 0.99
+    ctx = _confident_pieces(single, left, lower)
+
+    def joins(config):
+        return join_step(config)(split_step(config)(register_step(config)(track_step()(ctx)))).joins
+
+    assert joins(RIGIDITY) == ()
+    assert len(joins(dataclasses.replace(RIGIDITY, join_convexity=0.0))) == 1
+
+
+def test_joined_readings_are_the_units_readings_side_by_side_and_with_the_pieces_as_one():
+    """The toy region [[0], [1, 2]] (0.5 each) joined with confident object 3, pieces 2 and 3 joined as object 4:
+    [0, 3] and [1, 2, 3] at 0.5 each, and [1, 4] beside the reading that holds both pieces at ``odds`` times its
+    weight; readings of more than ``max_parts`` objects are left out. ``join_regions`` puts them in one region and
+    frees the objects no reading holds any more."""
+    from eos_pomdp.embodied import joined_readings
+
+    b = toy_belief()
+    masks = np.asarray(b.masks)
+    b, (four,) = B.add_objects(b, [np.asarray(b.points[2])[:8]], (masks[2] | masks[3])[None])
+    first, second = [([0], 0.5), ([1, 2], 0.5)], [([3], 1.0)]
+    readings = joined_readings(first, second, 2, 3, int(four), 0.3, b.config)
+    assert readings == [([0, 3], 0.5), ([1, 2, 3], 0.5), ([1, 4], pytest.approx(0.15))]
+    narrow = dataclasses.replace(b.config, max_parts=2)
+    assert [objs for objs, _ in joined_readings(first, second, 2, 3, int(four), 0.3, narrow)] == [[0, 3], [1, 4]]
+    two = dataclasses.replace(b.config, max_hypotheses=2)
+    assert [objs for objs, _ in joined_readings(first, second, 2, 3, int(four), 0.3, two)] == [[0, 3], [1, 2, 3]]
+    out, r = B.join_regions(b, [0], *zip(*[(objs, w) for objs, w in readings if objs != [0, 3]]))
+    assert out.num_regions == 1 and out.region_hypotheses(r) == [[1, 2, 3], [1, 4]]
+    np.testing.assert_allclose(np.exp(np.asarray(out.log_weight[r, :2])), [0.5 / 0.65, 0.15 / 0.65], rtol=1e-5)
+    assert np.asarray(out.object_valid)[:5].tolist() == [False, True, True, True, True]  # object 0 is held no more
+    assert not np.asarray(out.confident).any()
 
 
 def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
