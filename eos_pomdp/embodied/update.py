@@ -201,8 +201,9 @@ class UpdateConfig:
     1500 lost 5.1 ± 2.7 at odds 0.3 (separate objects pushed into each other move as one; 0.1 did not save seed
     2500's scene 9, −55, where three pushes moved such a pair together); of the 32 joins of seeds 1500 and 3500, 8
     joined one ground-truth object, and the union of each of those 8 left at most 1.0 % of its convex hull empty
-    (:func:`convex_share`, before the push or after) against 1.6 % or more for the other 24. With 0.3 and 0.988, closed loop, paired against the version before: ΔF_n +10.5 →
-    +10.6, +8.2 → +8.6, +8.2 → +9.4, +12.4 → +13.8 and +6.3 → +8.4 on seeds 0, 500, 2500, 1500 and 3500. ``fresh_gain`` (nats; 0: off), ``fresh_iou`` and
+    (:func:`convex_share`, before the push or after) against 1.6 % or more for the other 24. With 0.3 and 0.988,
+    closed loop, paired against the version before: ΔF_n +10.5 → +10.6, +8.2 → +8.6, +8.2 → +9.4, +12.4 → +13.8
+    and +6.3 → +8.4 on seeds 0, 500, 2500, 1500 and 3500. ``fresh_gain`` (nats; 0: off), ``fresh_iou`` and
     ``fresh_floor``: the ``fresh`` step (0.5, 0.7, 0.1: replaying the merge version's recorded eos episodes, ΔF_n
     +0.4 ± 0.4 / +1.8 ± 1.5 / +0.3 ± 0.3 / −0.0 on seeds 0 / 500 / 2500 / 1500, one scene worse; gain 1: +1.5 on
     seed 1500, −0.5 on seed 500; counting each look as new evidence instead of replacing the last, gain 1: −1.9 ±
