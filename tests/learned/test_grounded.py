@@ -50,6 +50,7 @@ def test_background_masks_dropped(gdino_dir, sam):
                            **{**KEEP_ALL, "max_background_fraction": 0.05})
     rgb, depth, K = scene()
     fg = foreground_mask(depth, K, fit_table(depth, K))
+    sam.set_image(rgb, depth, K)  # this test's own image: the module's segmenter may not have seen one yet
     kept = 0
     for box in strict.detect_boxes(rgb)[0]:
         mask, _ = sam.predict_box(box)
