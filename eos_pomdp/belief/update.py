@@ -223,17 +223,10 @@ def join_regions(belief: FactoredBelief, regions: Sequence[int], hypotheses: Seq
     products of their readings, and the readings that join the pieces. Objects that only the replaced regions held
     and no new hypothesis holds are removed. Returns the belief and the new region's index; raises like
     :func:`add_region`."""
-    c = belief.config
-    regions = np.array(sorted({int(r) for r in regions}), np.int64)
-    if any(not (0 <= r < c.max_regions and bool(belief.region_valid[r])) for r in regions):
-        raise InputError(f"regions {regions.tolist()} are not all valid regions of the belief")
+    regions = _valid_regions(belief, regions)
     members = np.asarray(belief.members)[regions]
     old = set(np.unique(members[members >= 0]).tolist())
-    cleared = belief.replace(
-        region_valid=_set(belief.region_valid, regions, False), members=_set(belief.members, regions, -1),
-        hyp_valid=_set(belief.hyp_valid, regions, False), log_weight=_set(belief.log_weight, regions, -np.inf),
-        region_area=_set(belief.region_area, regions, False))
-    joined, r = add_region(cleared, hypotheses, weights)
+    joined, r = add_region(_without_regions(belief, regions), hypotheses, weights)
     gone = sorted(old - {int(o) for objs in hypotheses for o in objs})
     return (remove(joined, objects=gone) if gone else joined), r
 
@@ -284,29 +277,38 @@ def remove(belief: FactoredBelief, *, objects: Sequence[int] = (), regions: Sequ
     or objects of removed regions): their slots become free. E.g. when tracking lost what a region described, so
     that a fresh segmentation can take its place. Raises :class:`InputError` for an object that a region kept
     still holds."""
-    c = belief.config
-    regions = sorted({int(r) for r in regions})
-    if any(not (0 <= r < c.max_regions and bool(belief.region_valid[r])) for r in regions):
-        raise InputError(f"regions {regions} are not all valid regions of the belief")
+    regions = _valid_regions(belief, regions)
     members = np.asarray(belief.members)
     region_valid = np.asarray(belief.region_valid).copy()
     region_valid[regions] = False
-    kept = members[region_valid] if region_valid.any() else members[:0]
+    kept = members[region_valid]
     still = set(np.unique(kept[kept >= 0]).tolist())
     freed = set(np.unique(members[regions][members[regions] >= 0]).tolist()) - still
     explicit = {int(i) for i in objects}
     if explicit & still:
         raise InputError(f"objects {sorted(explicit & still)} are still members of a kept region")
     gone = np.array(sorted(freed | explicit), np.int64)
-    r = np.array(regions, np.int64)
-    return belief.replace(
+    return _without_regions(belief, regions).replace(
         object_valid=_set(belief.object_valid, gone, False), confident=_set(belief.confident, gone, False),
         point_valid=_set(belief.point_valid, gone, False), masks=_set(belief.masks, gone, False),
         perceived=_set(belief.perceived, gone, np.nan),
-        region_valid=jnp.asarray(region_valid), members=_set(belief.members, r, -1),
-        hyp_valid=_set(belief.hyp_valid, r, False), log_weight=_set(belief.log_weight, r, -jnp.inf),
-        region_area=_set(belief.region_area, r, False),
     )
+
+
+def _valid_regions(belief: FactoredBelief, regions: Sequence[int]) -> np.ndarray:
+    """``regions`` as sorted distinct indices [n] int64; raises :class:`InputError` unless each is a valid region."""
+    regions = np.array(sorted({int(r) for r in regions}), np.int64)
+    if any(not (0 <= r < belief.config.max_regions and bool(belief.region_valid[r])) for r in regions):
+        raise InputError(f"regions {regions.tolist()} are not all valid regions of the belief")
+    return regions
+
+
+def _without_regions(belief: FactoredBelief, regions: np.ndarray) -> FactoredBelief:
+    """A belief whose region slots ``regions`` are free; their objects stay as they are."""
+    return belief.replace(
+        region_valid=_set(belief.region_valid, regions, False), members=_set(belief.members, regions, -1),
+        hyp_valid=_set(belief.hyp_valid, regions, False), log_weight=_set(belief.log_weight, regions, -np.inf),
+        region_area=_set(belief.region_area, regions, False))
 
 
 __all__ = ["WholenessInfo", "ReweightInfo", "update_wholeness", "reweight", "replace_object", "add_objects",
