@@ -602,14 +602,14 @@ def test_a_split_that_no_hypothesis_has_room_for_adds_no_objects(flush):
     assert not (np.asarray(full.object_valid) & ~held & ~np.asarray(full.confident)).any()
 
 
-def _confident_pieces(case, *pieces):
+def _confident_pieces(case, *pieces, config=B.BeliefConfig()):
     """The case's first frame read as confident objects ``pieces`` (masks, built by hand from its labels), and the
     update's context before the push's update."""
     from eos_pomdp.perception.hypotheses import SegmentationHypotheses
 
     before, after, push, _ = case
     seg = SegmentationHypotheses(np.stack(pieces), (), pieces[0].shape)
-    b = B.from_segmentation(seg, before.rgb, before.depth, before.K, B.BeliefConfig())
+    b = B.from_segmentation(seg, before.rgb, before.depth, before.K, config)
     push_table = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
     return UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K, push_table)
 
@@ -618,11 +618,18 @@ def test_two_confident_halves_of_a_box_that_slid_as_one_join_into_the_box(single
     """A box read as two confident halves (no reading holds the box) slides as one body: ``join`` opens a region of
     the halves and of the box, weighted 1 : ``join_odds``, the box's mask being both halves' tracked masks. After
     the whole update (the halves pay ``comotion_cost``, UncOS at t makes one object of the box) the box is the most
-    likely reading. Flush boxes read as two objects and pushed apart are not joined."""
+    likely reading. Flush boxes read as two objects and pushed apart are not joined; a belief with no room for the
+    box keeps its two halves."""
     from eos_pomdp.embodied import join_step, register_step, split_step, track_step
 
-    ctx = _confident_pieces(single, *_halves(single[0].label == 1))
-    joined = join_step(RIGIDITY)(split_step(RIGIDITY)(register_step(RIGIDITY)(track_step()(ctx))))
+    def join(ctx):
+        return join_step(RIGIDITY)(split_step(RIGIDITY)(register_step(RIGIDITY)(track_step()(ctx))))
+
+    halves = _halves(single[0].label == 1)
+    full = join(_confident_pieces(single, *halves, config=B.BeliefConfig(max_objects=2)))
+    assert full.joins == () and full.belief.num_objects == 2 and full.belief.num_regions == 0
+    ctx = _confident_pieces(single, *halves)
+    joined = join(ctx)
     (a, c, box), = joined.joins
     b = joined.belief
     (r,) = np.flatnonzero(np.asarray(b.region_valid))
