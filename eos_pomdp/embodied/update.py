@@ -419,6 +419,13 @@ def _score(prev_pts, next_pts, T, depth: np.ndarray, K: Intrinsics, config: Upda
     return T, seen_agreement(prev_pts, T, depth, K, config.seen_tolerance)
 
 
+def _best_score(prev_pts, next_pts, starts, depth: np.ndarray, K: Intrinsics, config: UpdateConfig
+                ) -> tuple[np.ndarray, float]:
+    """The best (transform, step score) of :func:`_score` started from each of ``starts`` (4×4 motions; the first
+    of equal scores)."""
+    return max((_score(prev_pts, next_pts, T, depth, K, config) for T in starts), key=lambda fit: fit[1])
+
+
 # -- the steps --------------------------------------------------------------------------------------------------
 def track_layers(belief: B.FactoredBelief) -> list[np.ndarray]:
     """Object indices in layers of disjoint masks: layer 0 holds the confident objects and every region's
@@ -557,8 +564,8 @@ def split_step(config: UpdateConfig, tracker=None) -> UpdateStep:
             # The whole's registration started from flow that one rigid motion did not explain; started from a
             # part's motion it may find a better one: the whole moved by the best of them.
             whole_prev, whole_next = _camera_points(b, int(i)), backproject(ctx.depth, ctx.K, tr.masks_next[k])
-            for _, T, _, _ in moved_parts:
-                T, s = _score(whole_prev, whole_next, T, ctx.depth, ctx.K, config)
+            if moved_parts:
+                T, s = _best_score(whole_prev, whole_next, [T for _, T, _, _ in moved_parts], ctx.depth, ctx.K, config)
                 if s > scores[i]:
                     transforms[i], scores[i] = T, s
             # Of each moved part: its step score under its own motion less that under the whole's.
@@ -657,8 +664,7 @@ def join_step(config: UpdateConfig) -> UpdateStep:
                 continue
             prev = np.concatenate([_camera_points(b, pa), _camera_points(b, pb)])
             seen = backproject(ctx.depth, ctx.K, mask)
-            T, s = max((_score(prev, seen, transforms[o], ctx.depth, ctx.K, config) for o in (pa, pb)),
-                       key=lambda fit: fit[1])
+            T, s = _best_score(prev, seen, transforms[[pa, pb]], ctx.depth, ctx.K, config)
             fused = fuse_points(apply_transform(T, prev), seen, 4 * b.config.points_per_object, config.seed,
                                 voxel_size=config.fuse_voxel)
             try:

@@ -535,17 +535,24 @@ def test_parts_that_moved_apart_count_even_when_the_whole_registers_well():
         dataclasses.replace(RIGIDITY, separation_gain=0.0))(near).coherence).all()
 
 
-def _two_readings(case, first, second, config=B.BeliefConfig()):
-    """Update a belief of one region read as one object or as two (``first``, ``second``), 0.5 each (built by hand
-    from the first frame's labels: a test of the update, not of perception), after the case's push."""
+def _updated(case, seg, update_chain, config=B.BeliefConfig()):
+    """The case's first frame read as ``seg`` (built by hand from its labels: a test of the update, not of
+    perception), updated by ``update_chain`` after the case's push: the chain's final context."""
     from eos_pomdp.embodied.loop import update_context
-    from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
 
     before, after, push, _ = case
+    belief = B.from_segmentation(seg, before.rgb, before.depth, before.K, config)
+    return update_context(belief, push, after.rgb, after.depth, update_chain)
+
+
+def _two_readings(case, first, second, config=B.BeliefConfig()):
+    """Update a belief of one region read as one object or as two (``first``, ``second``), 0.5 each, after the
+    case's push."""
+    from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
+
     seg = SegmentationHypotheses(np.zeros((0,) + first.shape, bool), [Region(first | second, (
         Hypothesis((first | second)[None], 0.5), Hypothesis(np.stack([first, second]), 0.5)))], first.shape)
-    belief = B.from_segmentation(seg, before.rgb, before.depth, before.K, config)
-    return update_context(belief, push, after.rgb, after.depth, EOS(update=RIGIDITY, seed=0).chain)
+    return _updated(case, seg, EOS(update=RIGIDITY, seed=0).chain, config)
 
 
 def _halves(box):
@@ -602,16 +609,18 @@ def test_a_split_that_no_hypothesis_has_room_for_adds_no_objects(flush):
     assert not (np.asarray(full.object_valid) & ~held & ~np.asarray(full.confident)).any()
 
 
-def _confident_pieces(case, *pieces, config=B.BeliefConfig()):
-    """The case's first frame read as confident objects ``pieces`` (masks, built by hand from its labels), and the
-    update's context before the push's update."""
+def _confident(*pieces):
+    """A segmentation of confident objects ``pieces`` (masks)."""
     from eos_pomdp.perception.hypotheses import SegmentationHypotheses
 
-    before, after, push, _ = case
-    seg = SegmentationHypotheses(np.stack(pieces), (), pieces[0].shape)
-    b = B.from_segmentation(seg, before.rgb, before.depth, before.K, config)
-    push_table = push.transformed(np.asarray(b.table_from_camera, np.float64), "table")
-    return UpdateContext(b, b, before.rgb, before.depth, after.rgb, after.depth, before.K, push_table)
+    return SegmentationHypotheses(np.stack(pieces), (), pieces[0].shape)
+
+
+def _up_to_join(config):
+    """The update's steps up to ``join``."""
+    from eos_pomdp.embodied import chain, join_step, register_step, split_step, track_step
+
+    return chain(track_step(), register_step(config), split_step(config), join_step(config))
 
 
 def test_two_confident_halves_of_a_box_that_slid_as_one_join_into_the_box(single, flush):
@@ -620,16 +629,10 @@ def test_two_confident_halves_of_a_box_that_slid_as_one_join_into_the_box(single
     the whole update (the halves pay ``comotion_cost``, UncOS at t makes one object of the box) the box is the most
     likely reading. Flush boxes read as two objects and pushed apart are not joined; a belief with no room for the
     box keeps its two halves."""
-    from eos_pomdp.embodied import join_step, register_step, split_step, track_step
-
-    def join(ctx):
-        return join_step(RIGIDITY)(split_step(RIGIDITY)(register_step(RIGIDITY)(track_step()(ctx))))
-
-    halves = _halves(single[0].label == 1)
-    full = join(_confident_pieces(single, *halves, config=B.BeliefConfig(max_objects=2)))
+    halves = _confident(*_halves(single[0].label == 1))
+    full = _updated(single, halves, _up_to_join(RIGIDITY), B.BeliefConfig(max_objects=2))
     assert full.joins == () and full.belief.num_objects == 2 and full.belief.num_regions == 0
-    ctx = _confident_pieces(single, *halves)
-    joined = join(ctx)
+    joined = _updated(single, halves, _up_to_join(RIGIDITY))
     (a, c, box), = joined.joins
     b = joined.belief
     (r,) = np.flatnonzero(np.asarray(b.region_valid))
@@ -639,11 +642,11 @@ def test_two_confident_halves_of_a_box_that_slid_as_one_join_into_the_box(single
     assert np.exp(lw[slots[(box,)]] - lw[slots[tuple(sorted((a, c)))]]) == pytest.approx(RIGIDITY.join_odds, rel=1e-4)
     truth = single[1].label == 1
     assert _iou(np.asarray(b.masks[box]), truth) > 0.75  # the halves' tracked masks at t
-    after = EOS(update=RIGIDITY, seed=0).chain(ctx)
+    after = _updated(single, halves, EOS(update=RIGIDITY, seed=0).chain)
     assert np.flatnonzero(np.asarray(B.most_likely(after.belief).active)).tolist() == [box]
     assert _iou(np.asarray(after.belief.masks[box]), truth) > 0.9  # refreshed: UncOS at t sees the box
     label = flush[0].label
-    apart = EOS(update=RIGIDITY, seed=0).chain(_confident_pieces(flush, label == 1, label == 2))
+    apart = _updated(flush, _confident(label == 1, label == 2), EOS(update=RIGIDITY, seed=0).chain)
     assert apart.joins == () and apart.belief.num_regions == 0
     assert "join" not in EOS(update=dataclasses.replace(RIGIDITY, join_odds=None)).chain.names
 
@@ -653,16 +656,15 @@ def test_pieces_that_moved_as_one_but_make_no_convex_object_are_not_joined(singl
     an L, which leaves a corner of its convex hull empty (``convex_share`` 0.94 before the push): below
     ``join_convexity`` they are not joined (two objects side by side seldom make a convex one); with the test off
     they are."""
-    from eos_pomdp.embodied import join_step, register_step, split_step, track_step
     from eos_pomdp.embodied.update import convex_share
 
     left, right = _halves(single[0].label == 1)
     lower = right & (np.arange(right.shape[0]) >= np.percentile(np.nonzero(right)[0], 33))[:, None]
     assert convex_share(left | lower) < 0.95 and convex_share(left | right) > 0.99
-    ctx = _confident_pieces(single, left, lower)
+    pieces = _confident(left, lower)
 
     def joins(config):
-        return join_step(config)(split_step(config)(register_step(config)(track_step()(ctx)))).joins
+        return _updated(single, pieces, _up_to_join(config)).joins
 
     assert joins(RIGIDITY) == ()
     assert len(joins(dataclasses.replace(RIGIDITY, join_convexity=0.0))) == 1
