@@ -193,9 +193,16 @@ def _answer(eos: EOS, policy: Policy) -> np.ndarray:
     return seg.most_likely().astype(np.int32)
 
 
-def _choose(eos: EOS, policy: Policy, key: jax.Array) -> Push | None:
+def step_keys(seed: int, t: int) -> tuple[jax.Array, jax.Array]:
+    """(planner key, random-push key) of push ``t`` in an episode of ``seed``: both split from
+    ``fold_in(key(seed), t)``."""
+    k_plan, k_rand = jax.random.split(jax.random.fold_in(jax.random.key(seed), t))
+    return k_plan, k_rand
+
+
+def _choose(eos: EOS, policy: Policy, keys: tuple[jax.Array, jax.Array]) -> Push | None:
     """The push in the camera frame, or None when no feasible push exists."""
-    k_plan, k_rand = jax.random.split(key)
+    k_plan, k_rand = keys
     try:
         result = eos.plan(k_plan) if policy.push == "plan" else eos.random_push(k_rand)
     except EmptySceneError:
@@ -209,8 +216,8 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     """Run ``steps`` pushes in ``env`` (a :class:`~eos_pomdp.sim.TabletopSim`, or anything with ``observe()`` and
     ``push(Push in frame "camera")`` returning frames with rgb, depth, K and label) under ``policy``.
 
-    ``eos``: the loop to use (default ``EOS(seed=seed)``). The jax key of step t is ``fold_in(key(seed), t)``, so
-    the same seed gives the same pushes. ``answers``: more answer kinds ("belief", "final_frame") scored on the
+    ``eos``: the loop to use (default ``EOS(seed=seed)``). The jax keys of step t are :func:`step_keys`, so the
+    same seed gives the same pushes. ``answers``: more answer kinds ("belief", "final_frame") scored on the
     same pushes; then a dict answer name → :class:`Episode` is returned (the benchmark's ``random`` and
     ``final_frame`` share one run). ``pushes``: make these (camera frame, None = no push) instead of choosing
     them — a recorded episode played back; ``steps`` is then their number. One step's ``seconds`` times choosing
@@ -223,10 +230,9 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     eos.observe(obs.rgb, obs.depth, obs.K)
     labels = {a: [_answer(eos, dataclasses.replace(policy, answer=a))] for a in kinds}
     gt, made, seconds, rgbs, beliefs = [obs.label.astype(np.int32)], [], [], [obs.rgb], [eos.belief]
-    root = jax.random.key(seed)
     for t in range(steps if pushes is None else len(pushes)):
         t0 = time.perf_counter()
-        push = _choose(eos, policy, jax.random.fold_in(root, t)) if pushes is None else pushes[t]
+        push = _choose(eos, policy, step_keys(seed, t)) if pushes is None else pushes[t]
         t_plan = time.perf_counter() - t0
         obs = env.push(push) if push is not None else env.observe()
         t1 = time.perf_counter()

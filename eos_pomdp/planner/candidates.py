@@ -20,6 +20,7 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.models.reconstruction import ObjectModel
+from eos_pomdp.push import Push
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +72,11 @@ class Candidates:
 
     def __len__(self) -> int:
         return len(self.distance)
+
+    def as_push(self, i: int) -> Push:
+        """Candidate ``i`` as a :class:`~eos_pomdp.push.Push` (table frame, the start at the tip's height)."""
+        return Push(self.start[i] + np.array([0.0, 0.0, self.height[i]]), self.direction[i], self.distance[i],
+                    self.height[i], "table")
 
 
 def _footprints(objects: list[ObjectModel]) -> list[ConvexHull]:

@@ -138,10 +138,6 @@ def interaction_sets(objects: list[ObjectModel], cand: Candidates, active: np.nd
         rel = grown
 
 
-def _push(c: Candidates, i: int) -> Push:
-    return Push(c.start[i] + np.array([0.0, 0.0, c.height[i]]), c.direction[i], c.distance[i], c.height[i], "table")
-
-
 def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarray, targets: np.ndarray,
                    obstacles: np.ndarray, camera_from_table: np.ndarray, K: Intrinsics,
                    config: PlannerConfig = PlannerConfig(), *, candidates: Candidates | None = None,
@@ -200,7 +196,7 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
     t4 = time.perf_counter()
     sim.engine.close()
     timings = PlanTimings(0.0, t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0)
-    return PlanResult(_push(cand, index), None, index, cand, objective, moves_all, worlds,
+    return PlanResult(cand.as_push(index), None, index, cand, objective, moves_all, worlds,
                       np.arange(len(objects)), -1, timings, np.asarray(depth) if keep_depth else None, simulated,
                       unstable)
 
@@ -299,7 +295,7 @@ def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig())
     t1 = time.perf_counter()
     cand = sample_candidates(key, objects, np.arange(len(objects)), obstacles, 1, config.candidates)
     t2 = time.perf_counter()
-    push = _push(cand, 0)
+    push = cand.as_push(0)
     return PlanResult(push, push.transformed(belief.camera_from_table, "camera"), 0, cand, None, None, worlds, used,
                       -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
 

@@ -1,0 +1,149 @@
+"""What one push choice is worth: every candidate the planner weighed, executed (``eos-pomdp bench pushes``).
+
+A closed-loop comparison of two planners is noisy: a different push sends the episode elsewhere, and a seed's ΔF_n
+moves by a few points. This benchmark pairs the choice instead. In each ambiguous scene, ``eos`` runs its own
+``step`` pushes; then, at push ``step``, each of the planner's candidates and ``randoms`` pushes of the ``random``
+policy are executed in turn in the simulator, from that same state (the scene rebuilt and the earlier pushes made
+again: the simulator and its depth noise are deterministic given the seed), and the belief is updated. The answer's
+F_n after each tells how much the planner's choice gains against the best candidate, the average one and a random
+push. Ground truth only scores; perception, belief and planner never read it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from eos_pomdp import belief as B
+from eos_pomdp.embodied.bench import ambiguous_scenes
+from eos_pomdp.embodied.loop import EOS, run_episode, step_keys, update_context
+from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
+from eos_pomdp.eval.metrics import segmentation_metrics
+from eos_pomdp.push import Push
+
+
+def _outcome(spec, seed: int, camera, made: tuple[Push, ...], push: Push, belief: B.FactoredBelief, chain) -> float:
+    """F_n (%) of the belief's answer after ``made`` and then ``push``, executed in a freshly built simulator."""
+    from eos_pomdp.sim import NoiseConfig, TabletopSim
+
+    with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed) as sim:
+        sim.observe()
+        for p in made:
+            sim.push(p)
+        obs = sim.push(push)
+    after = update_context(belief, push, obs.rgb, obs.depth, chain).belief
+    return 100 * segmentation_metrics(B.most_likely_labels(after), obs.label.astype(np.int32)).F_n
+
+
+def _scene(spec, seed: int, camera, step: int, randoms: int) -> dict:
+    """One scene's row: F_n before push ``step`` and after each candidate and each random push."""
+    from eos_pomdp.sim import NoiseConfig, TabletopSim
+
+    eos = EOS(seed=seed)
+    with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed) as sim:
+        episode = run_episode(sim, "eos", step, seed, eos=eos)
+    made = episode.pushes
+    if any(p is None for p in made):
+        raise EmptySceneError("an earlier push found no feasible candidate")
+    before = 100 * segmentation_metrics(episode.labels[-1], episode.gt[-1]).F_n
+    belief = eos.belief
+    k_plan, k_rand = step_keys(seed, step)
+    result = eos.plan(k_plan)
+    to_camera = np.asarray(belief.camera_from_table, np.float64)
+    after = [_outcome(spec, seed, camera, made, result.candidates.as_push(k).transformed(to_camera, "camera"),
+                      belief, eos.chain) for k in range(len(result.candidates))]
+    after_random = []
+    for r in range(randoms):
+        try:
+            push = eos.random_push(jax.random.fold_in(k_rand, r)).push_camera
+        except EmptySceneError:
+            continue
+        after_random.append(_outcome(spec, seed, camera, made, push, belief, eos.chain))
+    return {"F_n_before": before, "chosen": result.index, "objective": np.asarray(result.objective).tolist(),
+            "F_n_after_candidate": after, "F_n_after_random": after_random}
+
+
+def summarize_pushes(rows: list[dict]) -> dict:
+    """Mean F_n gains (points) over scenes: the planner's choice, the average, best and worst candidate, a random
+    push (average over its draws) and the best random draw; each candidate's gain by the objective's rank (1 = the
+    largest objective, which the planner takes unless a stabler or moving push outranks it); and the share of the
+    best candidate's lead over the average one that the choice wins (``captured``)."""
+    if not rows:
+        raise InputError("no scene to summarize")
+    gain = lambda r, v: v - r["F_n_before"]  # noqa: E731
+    chosen = np.array([gain(r, r["F_n_after_candidate"][r["chosen"]]) for r in rows])
+    mean = np.array([gain(r, np.mean(r["F_n_after_candidate"])) for r in rows])
+    best = np.array([gain(r, max(r["F_n_after_candidate"])) for r in rows])
+    worst = np.array([gain(r, min(r["F_n_after_candidate"])) for r in rows])
+    drawn = [i for i, r in enumerate(rows) if r["F_n_after_random"]]
+    rand = np.array([gain(rows[i], np.mean(rows[i]["F_n_after_random"])) for i in drawn])
+    rand_best = np.array([gain(rows[i], max(rows[i]["F_n_after_random"])) for i in drawn])
+    K = min(len(r["objective"]) for r in rows)
+    by_rank = [float(np.mean([gain(r, r["F_n_after_candidate"][int(np.argsort(r["objective"])[::-1][k])])
+                              for r in rows])) for k in range(K)]
+    se = lambda x: float(np.std(x, ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0  # noqa: E731
+    lead = best.mean() - mean.mean()
+    return {"scenes": len(rows), "chosen": float(chosen.mean()), "chosen_se": se(chosen),
+            "candidate_mean": float(mean.mean()), "candidate_best": float(best.mean()),
+            "candidate_worst": float(worst.mean()),
+            "random_mean": float(rand.mean()) if drawn else None,
+            "random_best": float(rand_best.mean()) if drawn else None,
+            "chosen_minus_random": float((chosen[drawn] - rand).mean()) if drawn else None,
+            "chosen_minus_random_se": se(chosen[drawn] - rand) if drawn else None,
+            "by_rank": by_rank, "captured": float((chosen.mean() - mean.mean()) / lead) if lead > 0 else None}
+
+
+def format_pushes(result: dict) -> str:
+    """The benchmark's summary as text."""
+    s = result["summary"]
+    rnd = "n/a" if s["random_mean"] is None else (f"{s['random_mean']:+.1f} (best of draws {s['random_best']:+.1f}; "
+                                                   f"choice − random {s['chosen_minus_random']:+.1f} ± "
+                                                   f"{s['chosen_minus_random_se']:.1f})")
+    return "\n".join([
+        f"push choice at push {result['step']}: {s['scenes']} scenes, F_n gain of the push (points)",
+        f"  planner's choice   {s['chosen']:+.1f} ± {s['chosen_se']:.1f}",
+        f"  candidates         mean {s['candidate_mean']:+.1f}, best {s['candidate_best']:+.1f}, "
+        f"worst {s['candidate_worst']:+.1f}",
+        f"  random push        {rnd}",
+        "  by objective rank  " + " ".join(f"{v:+.1f}" for v in s["by_rank"])])
+
+
+def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: int = 8,
+                     json_out: str | Path | None = None, progress: bool = True, width: int = 320,
+                     height: int = 240) -> dict:
+    """Run the benchmark on ``scenes`` ambiguous scenes of ``seed`` (the embodied benchmark's scenes and episode
+    seeds) at push ``step`` (0: the first), with ``randoms`` random pushes per scene. Prints the summary; writes
+    ``json_out``. Returns ``{"scenes", "step", "image", "skipped", "summary" (:func:`summarize_pushes`), "rows"
+    (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``."""
+    from eos_pomdp.jax_cache import enable_compilation_cache
+    from eos_pomdp.sim import CameraConfig
+
+    if scenes < 1 or step < 0 or randoms < 0:
+        raise ConfigError("bench pushes needs scenes >= 1, step >= 0 and randoms >= 0")
+    enable_compilation_cache()
+    camera = CameraConfig(width, height)
+    scene_list = ambiguous_scenes(scenes, seed, camera=camera)
+    if progress:
+        from tqdm import tqdm
+        scene_list = tqdm(scene_list, desc="pushes", unit="scene")
+    rows, skipped = [], []
+    for j, spec in scene_list:
+        try:
+            rows.append({"scene": j} | _scene(spec, seed + j, camera, step, randoms))
+        except (CapacityError, EmptySceneError, InputError) as err:
+            skipped.append({"scene": j, "error": f"{type(err).__name__}: {err}"})
+    if not rows:
+        raise EmptySceneError(f"every scene was skipped: {skipped}")
+    result = {"scenes": len(rows), "step": step, "image": f"{width}x{height}", "skipped": skipped,
+              "summary": summarize_pushes(rows), "rows": rows}
+    print(format_pushes(result))
+    if json_out is not None:
+        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_out).write_text(json.dumps(result, indent=1))
+    return result
+
+
+__all__ = ["format_pushes", "run_bench_pushes", "summarize_pushes"]
