@@ -11,25 +11,29 @@ push. Ground truth only scores; perception, belief and planner never read it.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax
 import numpy as np
 
 from eos_pomdp import belief as B
-from eos_pomdp.embodied.bench import ambiguous_scenes
+from eos_pomdp.embodied.bench import _write, ambiguous_scenes
 from eos_pomdp.embodied.loop import EOS, run_episode, step_keys, update_context
 from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.push import Push
 
 
-def _outcome(spec, seed: int, camera, made: tuple[Push, ...], push: Push, belief: B.FactoredBelief, chain) -> float:
-    """F_n (%) of the belief's answer after ``made`` and then ``push``, executed in a freshly built simulator."""
+def _simulator(spec, camera, seed: int):
+    """The embodied benchmark's simulator of ``spec`` (depth noise on), fresh: the same seed gives the same frames."""
     from eos_pomdp.sim import NoiseConfig, TabletopSim
 
-    with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed) as sim:
+    return TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed)
+
+
+def _outcome(spec, seed: int, camera, made: tuple[Push, ...], push: Push, belief: B.FactoredBelief, chain) -> float:
+    """F_n (%) of the belief's answer after ``made`` and then ``push``, executed in a freshly built simulator."""
+    with _simulator(spec, camera, seed) as sim:
         sim.observe()
         for p in made:
             sim.push(p)
@@ -40,10 +44,8 @@ def _outcome(spec, seed: int, camera, made: tuple[Push, ...], push: Push, belief
 
 def _scene(spec, seed: int, camera, step: int, randoms: int) -> dict:
     """One scene's row: F_n before push ``step`` and after each candidate and each random push."""
-    from eos_pomdp.sim import NoiseConfig, TabletopSim
-
     eos = EOS(seed=seed)
-    with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed) as sim:
+    with _simulator(spec, camera, seed) as sim:
         episode = run_episode(sim, "eos", step, seed, eos=eos)
     made = episode.pushes
     if any(p is None for p in made):
@@ -52,8 +54,8 @@ def _scene(spec, seed: int, camera, step: int, randoms: int) -> dict:
     belief = eos.belief
     k_plan, k_rand = step_keys(seed, step)
     result = eos.plan(k_plan)
-    to_camera = np.asarray(belief.camera_from_table, np.float64)
-    after = [_outcome(spec, seed, camera, made, result.candidates.as_push(k).transformed(to_camera, "camera"),
+    after = [_outcome(spec, seed, camera, made,
+                      result.candidates.as_push(k).transformed(belief.camera_from_table, "camera"),
                       belief, eos.chain) for k in range(len(result.candidates))]
     after_random = []
     for r in range(randoms):
@@ -82,8 +84,9 @@ def summarize_pushes(rows: list[dict]) -> dict:
     rand = np.array([gain(rows[i], np.mean(rows[i]["F_n_after_random"])) for i in drawn])
     rand_best = np.array([gain(rows[i], max(rows[i]["F_n_after_random"])) for i in drawn])
     K = min(len(r["objective"]) for r in rows)
-    by_rank = [float(np.mean([gain(r, r["F_n_after_candidate"][int(np.argsort(r["objective"])[::-1][k])])
-                              for r in rows])) for k in range(K)]
+    ranked = [np.asarray(r["F_n_after_candidate"])[np.argsort(r["objective"])[::-1][:K]] - r["F_n_before"]
+              for r in rows]  # each scene's gains, largest objective first
+    by_rank = np.mean(ranked, axis=0).tolist()
     se = lambda x: float(np.std(x, ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0  # noqa: E731
     lead = best.mean() - mean.mean()
     return {"scenes": len(rows), "chosen": float(chosen.mean()), "chosen_se": se(chosen),
@@ -141,8 +144,7 @@ def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: in
               "summary": summarize_pushes(rows), "rows": rows}
     print(format_pushes(result))
     if json_out is not None:
-        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
-        Path(json_out).write_text(json.dumps(result, indent=1))
+        _write(json_out, result)
     return result
 
 
