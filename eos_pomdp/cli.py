@@ -174,16 +174,35 @@ def _bench_pushes(args) -> None:
                      progress=not args.quiet, width=args.width, height=args.height)
 
 
-def _add_bench_pushes(p: argparse.ArgumentParser) -> None:
+def _add_executed_scenes(p: argparse.ArgumentParser) -> None:
+    """The arguments bench pushes and bench oracle share: the embodied benchmark's scenes, image and output."""
     p.add_argument("--scenes", type=int, default=40, help="ambiguous simulated scenes (default 40)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
-    p.add_argument("--step", type=int, default=0,
-                   help="the push whose choice is judged: eos makes the pushes before it (default 0, the first)")
-    p.add_argument("--randoms", type=int, default=8, help="random pushes executed per scene (default 8)")
     p.add_argument("--width", type=int, default=320, help="image width in pixels (default 320)")
     p.add_argument("--height", type=int, default=240, help="image height in pixels (default 240)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_bench_pushes(p: argparse.ArgumentParser) -> None:
+    _add_executed_scenes(p)
+    p.add_argument("--step", type=int, default=0,
+                   help="the push whose choice is judged: eos makes the pushes before it (default 0, the first)")
+    p.add_argument("--randoms", type=int, default=8, help="random pushes executed per scene (default 8)")
+
+
+def _bench_oracle(args) -> None:
+    from eos_pomdp.embodied.counterfactual import run_bench_oracle
+
+    run_bench_oracle(scenes=args.scenes, seed=args.seed, steps=args.steps, randoms=args.randoms, json_out=args.json,
+                     progress=not args.quiet, width=args.width, height=args.height)
+
+
+def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
+    _add_executed_scenes(p)
+    p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
+    p.add_argument("--randoms", type=int, default=0,
+                   help="random pushes executed beside the planner's candidates at each push (default 0)")
 
 
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
@@ -230,6 +249,8 @@ BENCHES = {
                _add_bench_replay, _bench_replay),
     "pushes": ("one push choice judged: every candidate the planner weighed, and random pushes, executed",
                _add_bench_pushes, _bench_pushes),
+    "oracle": ("a reference, not a policy: at each push the candidate whose executed outcome scores best is kept",
+               _add_bench_oracle, _bench_oracle),
 }
 
 

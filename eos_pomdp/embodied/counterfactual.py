@@ -7,20 +7,28 @@ policy are executed in turn in the simulator, from that same state (the scene re
 again: the simulator and its depth noise are deterministic given the seed), and the belief is updated. The answer's
 F_n after each tells how much the planner's choice gains against the best candidate, the average one and a random
 push. Ground truth only scores; perception, belief and planner never read it.
+
+``eos-pomdp bench oracle`` bounds what a better push choice could win: a closed loop in which, at every push, each
+candidate of the planner (and, with ``randoms``, of the ``random`` policy) is executed this way and the one whose
+answer then scores best is kept. It is the only place ground truth chooses anything, and only as a reference: no
+policy of the loop reads it.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
 from eos_pomdp import belief as B
-from eos_pomdp.embodied.bench import _write, ambiguous_scenes
+from eos_pomdp.embodied.bench import _summary, _write, ambiguous_scenes, format_table
 from eos_pomdp.embodied.loop import EOS, run_episode, step_keys, update_context
+from eos_pomdp.embodied.update import UpdateConfig
 from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
-from eos_pomdp.eval.metrics import segmentation_metrics
+from eos_pomdp.eval.metrics import SegmentationMetrics, segmentation_metrics
+from eos_pomdp.planner import plan, random_push
 from eos_pomdp.push import Push
 
 
@@ -31,15 +39,34 @@ def _simulator(spec, camera, seed: int):
     return TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed)
 
 
-def _outcome(spec, seed: int, camera, made: tuple[Push, ...], push: Push, belief: B.FactoredBelief, chain) -> float:
-    """F_n (%) of the belief's answer after ``made`` and then ``push``, executed in a freshly built simulator."""
+def _outcome(spec, seed: int, camera, made: tuple[Push | None, ...], push: Push | None, belief: B.FactoredBelief,
+             chain) -> tuple[SegmentationMetrics, B.FactoredBelief]:
+    """The scores of the belief's answer after ``made`` and then ``push`` (camera frame; None: no push, the scene
+    observed again, as :func:`run_episode` does), executed in a freshly built simulator, and that belief."""
     with _simulator(spec, camera, seed) as sim:
         sim.observe()
-        for p in made:
-            sim.push(p)
-        obs = sim.push(push)
+        for p in made + (push,):
+            obs = sim.push(p) if p is not None else sim.observe()
     after = update_context(belief, push, obs.rgb, obs.depth, chain).belief
-    return 100 * segmentation_metrics(B.most_likely_labels(after), obs.label.astype(np.int32)).F_n
+    return segmentation_metrics(B.most_likely_labels(after), obs.label.astype(np.int32)), after
+
+
+def _camera_pushes(result, belief: B.FactoredBelief) -> list[Push]:
+    """Every candidate the planner weighed, in the camera frame."""
+    return [result.candidates.as_push(k).transformed(belief.camera_from_table, "camera")
+            for k in range(len(result.candidates))]
+
+
+def _random_pushes(belief: B.FactoredBelief, config, key: jax.Array, count: int) -> list[Push]:
+    """The ``random`` policy's pushes under keys ``fold_in(key, r)``, r < ``count`` (camera frame); draws that find
+    no feasible push are left out."""
+    pushes = []
+    for r in range(count):
+        try:
+            pushes.append(random_push(belief, jax.random.fold_in(key, r), config).push_camera)
+        except EmptySceneError:
+            continue
+    return pushes
 
 
 def _scene(spec, seed: int, camera, step: int, randoms: int) -> dict:
@@ -48,22 +75,13 @@ def _scene(spec, seed: int, camera, step: int, randoms: int) -> dict:
     with _simulator(spec, camera, seed) as sim:
         episode = run_episode(sim, "eos", step, seed, eos=eos)
     made = episode.pushes
-    if any(p is None for p in made):
-        raise EmptySceneError("an earlier push found no feasible candidate")
     before = 100 * segmentation_metrics(episode.labels[-1], episode.gt[-1]).F_n
     belief = eos.belief
     k_plan, k_rand = step_keys(seed, step)
     result = eos.plan(k_plan)
-    after = [_outcome(spec, seed, camera, made,
-                      result.candidates.as_push(k).transformed(belief.camera_from_table, "camera"),
-                      belief, eos.chain) for k in range(len(result.candidates))]
-    after_random = []
-    for r in range(randoms):
-        try:
-            push = eos.random_push(jax.random.fold_in(k_rand, r)).push_camera
-        except EmptySceneError:
-            continue
-        after_random.append(_outcome(spec, seed, camera, made, push, belief, eos.chain))
+    score = lambda push: 100 * _outcome(spec, seed, camera, made, push, belief, eos.chain)[0].F_n  # noqa: E731
+    after = [score(push) for push in _camera_pushes(result, belief)]
+    after_random = [score(push) for push in _random_pushes(belief, eos.planner_config, k_rand, randoms)]
     return {"F_n_before": before, "chosen": result.index, "objective": np.asarray(result.objective).tolist(),
             "F_n_after_candidate": after, "F_n_after_random": after_random}
 
@@ -114,6 +132,24 @@ def format_pushes(result: dict) -> str:
         "  by objective rank  " + " ".join(f"{v:+.1f}" for v in s["by_rank"])])
 
 
+def _scene_rows(scenes: int, seed: int, camera, progress: bool, desc: str, row) -> tuple[list[dict], list[dict]]:
+    """``row(spec, episode seed)`` on each of the embodied benchmark's ``scenes`` ambiguous scenes of ``seed``: the
+    rows (each with its "scene") and the scenes skipped (capacity, empty scene, bad input) with their errors."""
+    scene_list = ambiguous_scenes(scenes, seed, camera=camera)
+    if progress:
+        from tqdm import tqdm
+        scene_list = tqdm(scene_list, desc=desc, unit="scene")
+    rows, skipped = [], []
+    for j, spec in scene_list:
+        try:
+            rows.append({"scene": j} | row(spec, seed + j))
+        except (CapacityError, EmptySceneError, InputError) as err:
+            skipped.append({"scene": j, "error": f"{type(err).__name__}: {err}"})
+    if not rows:
+        raise EmptySceneError(f"every scene was skipped: {skipped}")
+    return rows, skipped
+
+
 def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: int = 8,
                      json_out: str | Path | None = None, progress: bool = True, width: int = 320,
                      height: int = 240) -> dict:
@@ -128,18 +164,8 @@ def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: in
         raise ConfigError("bench pushes needs scenes >= 1, step >= 0 and randoms >= 0")
     enable_compilation_cache()
     camera = CameraConfig(width, height)
-    scene_list = ambiguous_scenes(scenes, seed, camera=camera)
-    if progress:
-        from tqdm import tqdm
-        scene_list = tqdm(scene_list, desc="pushes", unit="scene")
-    rows, skipped = [], []
-    for j, spec in scene_list:
-        try:
-            rows.append({"scene": j} | _scene(spec, seed + j, camera, step, randoms))
-        except (CapacityError, EmptySceneError, InputError) as err:
-            skipped.append({"scene": j, "error": f"{type(err).__name__}: {err}"})
-    if not rows:
-        raise EmptySceneError(f"every scene was skipped: {skipped}")
+    rows, skipped = _scene_rows(scenes, seed, camera, progress, "pushes",
+                                lambda spec, s: _scene(spec, s, camera, step, randoms))
     result = {"scenes": len(rows), "step": step, "image": f"{width}x{height}", "skipped": skipped,
               "summary": summarize_pushes(rows), "rows": rows}
     print(format_pushes(result))
@@ -148,4 +174,55 @@ def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: in
     return result
 
 
-__all__ = ["format_pushes", "run_bench_pushes", "summarize_pushes"]
+def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int) -> dict:
+    """One scene's oracle episode (F, F_n per step, seconds per push): at push t the planner's candidates under
+    :func:`step_keys` and ``randoms`` random pushes are executed from the current state, and the first whose answer
+    scores the best F_n is kept; no feasible push observes the scene again, as :func:`run_episode` does."""
+    eos = EOS(seed=seed)
+    with _simulator(spec, camera, seed) as sim:
+        obs = sim.observe()
+    belief = eos.observe(obs.rgb, obs.depth, obs.K)
+    first = segmentation_metrics(B.most_likely_labels(belief), obs.label.astype(np.int32))
+    F, F_n, seconds, made = [first.F], [first.F_n], [], ()
+    for t in range(steps):
+        t0 = time.perf_counter()
+        k_plan, k_rand = step_keys(seed, t)
+        try:
+            pushes = _camera_pushes(plan(belief, k_plan, eos.planner_config), belief)
+        except EmptySceneError:
+            pushes = []
+        pushes = pushes + _random_pushes(belief, eos.planner_config, k_rand, randoms) or [None]
+        outcomes = [_outcome(spec, seed, camera, made, push, belief, eos.chain) for push in pushes]
+        best = max(range(len(pushes)), key=lambda i: outcomes[i][0].F_n)
+        (scores, belief), made = outcomes[best], made + (pushes[best],)
+        F.append(scores.F)
+        F_n.append(scores.F_n)
+        seconds.append(time.perf_counter() - t0)
+    return {"F": F, "F_n": F_n, "seconds": seconds}
+
+
+def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: int = 0,
+                     json_out: str | Path | None = None, progress: bool = True, width: int = 320,
+                     height: int = 240) -> dict:
+    """The oracle's closed loop (:func:`_oracle_scene`) on the embodied benchmark's scenes and episode seeds: a
+    reference for how far a better push choice among the same candidates could take the answer, not a policy.
+    Prints the table; writes ``json_out``. Returns the embodied benchmark's result shape (:func:`run_bench_embodied`)
+    with one method, "oracle", and ``randoms``; "seconds_per_step" is the oracle's, every candidate executed."""
+    from eos_pomdp.jax_cache import enable_compilation_cache
+    from eos_pomdp.sim import CameraConfig
+
+    if scenes < 1 or steps < 1 or randoms < 0:
+        raise ConfigError("bench oracle needs scenes >= 1, steps >= 1 and randoms >= 0")
+    enable_compilation_cache()
+    camera = CameraConfig(width, height)
+    rows, skipped = _scene_rows(scenes, seed, camera, progress, "oracle",
+                                lambda spec, s: _oracle_scene(spec, s, camera, steps, randoms))
+    result = {"scenes": len(rows), "steps": steps, "observation": UpdateConfig().observation, "image": f"{width}x{height}",
+              "randoms": randoms, "skipped": skipped, "methods": {"oracle": _summary(rows, steps)}}
+    print(format_table(result))
+    if json_out is not None:
+        _write(json_out, result)
+    return result
+
+
+__all__ = ["format_pushes", "run_bench_oracle", "run_bench_pushes", "summarize_pushes"]

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from eos_pomdp.embodied.counterfactual import format_pushes, run_bench_pushes, summarize_pushes
+from eos_pomdp.embodied.counterfactual import format_pushes, run_bench_oracle, run_bench_pushes, summarize_pushes
 from eos_pomdp.errors import ConfigError, InputError
 
 
@@ -32,12 +32,15 @@ def test_summary_ranks_candidates_by_objective_and_compares_the_choice():
         summarize_pushes([])
     with pytest.raises(ConfigError):
         run_bench_pushes(scenes=0)
+    with pytest.raises(ConfigError):
+        run_bench_oracle(steps=0)
 
 
 @pytest.mark.slow
-def test_bench_pushes_reproduces_the_push_the_episode_made(tmp_path):
+def test_bench_pushes_reproduces_the_push_the_episode_made_and_the_oracle_keeps_the_best(tmp_path):
     """The planner's chosen candidate, executed from a rebuilt simulator, must give what the embodied benchmark's
-    own eos episode gave after that push: the re-simulation is the same scene, noise and update."""
+    own eos episode gave after that push: the re-simulation is the same scene, noise and update. The oracle's first
+    push, from the same state with the same keys, must score the best of those candidates and random pushes."""
     from eos_pomdp.embodied.bench import run_bench_embodied
 
     out = tmp_path / "pushes.json"
@@ -53,3 +56,8 @@ def test_bench_pushes_reproduces_the_push_the_episode_made(tmp_path):
     assert row["F_n_before"] == pytest.approx(before, abs=0.01)
     assert row["F_n_after_candidate"][row["chosen"]] == pytest.approx(after, abs=0.01)
     assert "planner's choice" in format_pushes(r)
+    oracle = run_bench_oracle(scenes=1, seed=0, steps=1, randoms=1, progress=False, width=160,
+                              height=120)["methods"]["oracle"]
+    best = max(row["F_n_after_candidate"] + row["F_n_after_random"])
+    assert oracle["scene_ids"] == [row["scene"]]
+    assert oracle["F_n_per_scene"][0] == pytest.approx([row["F_n_before"], best], abs=0.01)
