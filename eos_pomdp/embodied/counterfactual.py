@@ -132,9 +132,16 @@ def format_pushes(result: dict) -> str:
         "  by objective rank  " + " ".join(f"{v:+.1f}" for v in s["by_rank"])])
 
 
-def _scene_rows(scenes: int, seed: int, camera, progress: bool, desc: str, row) -> tuple[list[dict], list[dict]]:
-    """``row(spec, episode seed)`` on each of the embodied benchmark's ``scenes`` ambiguous scenes of ``seed``: the
-    rows (each with its "scene") and the scenes skipped (capacity, empty scene, bad input) with their errors."""
+def _scene_rows(scenes: int, seed: int, width: int, height: int, progress: bool, desc: str,
+                row) -> tuple[list[dict], list[dict]]:
+    """``row(spec, episode seed, camera)`` on each of the embodied benchmark's ``scenes`` ambiguous scenes of
+    ``seed``, seen at ``width``×``height``: the rows (each with its "scene") and the scenes skipped (capacity, empty
+    scene, bad input) with their errors."""
+    from eos_pomdp.jax_cache import enable_compilation_cache
+    from eos_pomdp.sim import CameraConfig
+
+    enable_compilation_cache()
+    camera = CameraConfig(width, height)
     scene_list = ambiguous_scenes(scenes, seed, camera=camera)
     if progress:
         from tqdm import tqdm
@@ -142,7 +149,7 @@ def _scene_rows(scenes: int, seed: int, camera, progress: bool, desc: str, row) 
     rows, skipped = [], []
     for j, spec in scene_list:
         try:
-            rows.append({"scene": j} | row(spec, seed + j))
+            rows.append({"scene": j} | row(spec, seed + j, camera))
         except (CapacityError, EmptySceneError, InputError) as err:
             skipped.append({"scene": j, "error": f"{type(err).__name__}: {err}"})
     if not rows:
@@ -157,15 +164,10 @@ def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: in
     seeds) at push ``step`` (0: the first), with ``randoms`` random pushes per scene. Prints the summary; writes
     ``json_out``. Returns ``{"scenes", "step", "image", "skipped", "summary" (:func:`summarize_pushes`), "rows"
     (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``."""
-    from eos_pomdp.jax_cache import enable_compilation_cache
-    from eos_pomdp.sim import CameraConfig
-
     if scenes < 1 or step < 0 or randoms < 0:
         raise ConfigError("bench pushes needs scenes >= 1, step >= 0 and randoms >= 0")
-    enable_compilation_cache()
-    camera = CameraConfig(width, height)
-    rows, skipped = _scene_rows(scenes, seed, camera, progress, "pushes",
-                                lambda spec, s: _scene(spec, s, camera, step, randoms))
+    rows, skipped = _scene_rows(scenes, seed, width, height, progress, "pushes",
+                                lambda spec, s, camera: _scene(spec, s, camera, step, randoms))
     result = {"scenes": len(rows), "step": step, "image": f"{width}x{height}", "skipped": skipped,
               "summary": summarize_pushes(rows), "rows": rows}
     print(format_pushes(result))
@@ -208,17 +210,13 @@ def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: i
     reference for how far a better push choice among the same candidates could take the answer, not a policy.
     Prints the table; writes ``json_out``. Returns the embodied benchmark's result shape (:func:`run_bench_embodied`)
     with one method, "oracle", and ``randoms``; "seconds_per_step" is the oracle's, every candidate executed."""
-    from eos_pomdp.jax_cache import enable_compilation_cache
-    from eos_pomdp.sim import CameraConfig
-
     if scenes < 1 or steps < 1 or randoms < 0:
         raise ConfigError("bench oracle needs scenes >= 1, steps >= 1 and randoms >= 0")
-    enable_compilation_cache()
-    camera = CameraConfig(width, height)
-    rows, skipped = _scene_rows(scenes, seed, camera, progress, "oracle",
-                                lambda spec, s: _oracle_scene(spec, s, camera, steps, randoms))
-    result = {"scenes": len(rows), "steps": steps, "observation": UpdateConfig().observation, "image": f"{width}x{height}",
-              "randoms": randoms, "skipped": skipped, "methods": {"oracle": _summary(rows, steps)}}
+    rows, skipped = _scene_rows(scenes, seed, width, height, progress, "oracle",
+                                lambda spec, s, camera: _oracle_scene(spec, s, camera, steps, randoms))
+    result = {"scenes": len(rows), "steps": steps, "observation": UpdateConfig().observation,
+              "image": f"{width}x{height}", "randoms": randoms, "skipped": skipped,
+              "methods": {"oracle": _summary(rows, steps)}}
     print(format_table(result))
     if json_out is not None:
         _write(json_out, result)
