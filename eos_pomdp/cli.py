@@ -174,8 +174,8 @@ def _bench_pushes(args) -> None:
                      progress=not args.quiet, width=args.width, height=args.height)
 
 
-def _add_executed_scenes(p: argparse.ArgumentParser) -> None:
-    """The arguments bench pushes and bench oracle share: the embodied benchmark's scenes, image and output."""
+def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
+    """The arguments bench embodied, pushes and oracle share: the embodied benchmark's scenes, image and output."""
     p.add_argument("--scenes", type=int, default=40, help="ambiguous simulated scenes (default 40)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
     p.add_argument("--width", type=int, default=320, help="image width in pixels (default 320)")
@@ -185,7 +185,7 @@ def _add_executed_scenes(p: argparse.ArgumentParser) -> None:
 
 
 def _add_bench_pushes(p: argparse.ArgumentParser) -> None:
-    _add_executed_scenes(p)
+    _add_embodied_scenes(p)
     p.add_argument("--step", type=int, default=0,
                    help="the push whose choice is judged: eos makes the pushes before it (default 0, the first)")
     p.add_argument("--randoms", type=int, default=8, help="random pushes executed per scene (default 8)")
@@ -199,7 +199,7 @@ def _bench_oracle(args) -> None:
 
 
 def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
-    _add_executed_scenes(p)
+    _add_embodied_scenes(p)
     p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
     p.add_argument("--randoms", type=int, default=0,
                    help="random pushes executed beside the planner's candidates at each push (default 0)")
@@ -208,8 +208,7 @@ def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
     from eos_pomdp.embodied import OBSERVATIONS, POLICIES
 
-    p.add_argument("--scenes", type=int, default=40, help="ambiguous simulated scenes (default 40)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
+    _add_embodied_scenes(p)
     p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
     p.add_argument("--methods", type=_csv(tuple(POLICIES)), default=tuple(POLICIES),
                    help=f"comma-separated policies (default {','.join(POLICIES)})")
@@ -219,10 +218,6 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
     p.add_argument("--panels", default=None, metavar="DIR", help="save per-step PNG panels of a few scenes in DIR")
     p.add_argument("--record", default=None, metavar="DIR",
                    help="save every episode of the first method in DIR (frames, pushes) for bench replay")
-    p.add_argument("--width", type=int, default=320, help="image width (default 320)")
-    p.add_argument("--height", type=int, default=240, help="image height (default 240)")
-    p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _csv(choices):
