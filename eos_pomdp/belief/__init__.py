@@ -8,7 +8,7 @@ Build one with :func:`from_segmentation` (or :func:`make_belief`), query it with
 This module is the one place where the operations are compiled. The image-sized fields (``masks``,
 ``region_area``) bypass the compiled call — no scoring or reweighting math reads them, and XLA would copy them into
 every belief it returns (~4 ms for 64 objects at 640×480) — so the compiled code also does not depend on the image
-size. The traceable originals live in :mod:`eos_pomdp.belief.scoring` and :mod:`eos_pomdp.belief.update`, for
+size. The traceable originals live in :mod:`eos_pomdp.belief.scoring` and :mod:`eos_pomdp.belief.ops`, for
 callers that jit a larger function around them. Each compiled function exposes ``.compiled`` (the ``jax.jit``
 object) so tests can count its compilations.
 """
@@ -19,14 +19,14 @@ import functools
 
 import jax
 
+from eos_pomdp.belief import ops as _ops
 from eos_pomdp.belief import scoring as _scoring
-from eos_pomdp.belief import update as _update
 from eos_pomdp.belief.build import check_capacity, from_segmentation, lift_object, make_belief, subsample_points
 from eos_pomdp.belief.config import BeliefConfig
+from eos_pomdp.belief.ops import (ReweightInfo, WholenessInfo, add_hypothesis, add_objects, add_region,
+                                  join_regions, merge_hypotheses, refresh_region_areas, remove, replace_object)
 from eos_pomdp.belief.scoring import World, label_image, world_masks
 from eos_pomdp.belief.state import FactoredBelief
-from eos_pomdp.belief.update import (ReweightInfo, WholenessInfo, add_hypothesis, add_objects, add_region,
-                                     join_regions, merge_hypotheses, refresh_region_areas, remove, replace_object)
 
 
 def _compile(fn, *, returns_belief: bool = False, static_argnames: tuple[str, ...] = ()):
@@ -52,8 +52,8 @@ most_uncertain_region = _compile(_scoring.most_uncertain_region)
 selection_objective = _compile(_scoring.selection_objective)
 most_likely = _compile(_scoring.most_likely)
 top_k_worlds = _compile(_scoring.top_k_worlds, static_argnames=("k",))
-update_wholeness = _compile(_update.update_wholeness, returns_belief=True)
-reweight = _compile(_update.reweight, returns_belief=True)
+update_wholeness = _compile(_ops.update_wholeness, returns_belief=True)
+reweight = _compile(_ops.reweight, returns_belief=True)
 
 
 def most_likely_labels(belief: FactoredBelief):

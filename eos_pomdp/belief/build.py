@@ -38,7 +38,7 @@ def lift_object(depth: np.ndarray, K: Intrinsics, mask: np.ndarray, table_from_c
                 capacity: int) -> tuple[np.ndarray, np.ndarray]:
     """Table-frame points of the valid depth pixels under ``mask`` (H×W bool), subsampled to ``capacity``.
     ``depth``: H×W float32 metres; returns ([capacity,3] float32 metres, [capacity] bool). The embodied loop
-    calls this on a tracked mask to refresh an object (then :func:`~eos_pomdp.belief.update.replace_object`)."""
+    calls this on a tracked mask to refresh an object (then :func:`~eos_pomdp.belief.ops.replace_object`)."""
     return subsample_points(_table_points(depth, K, mask, table_from_camera), capacity)
 
 
