@@ -36,9 +36,9 @@ __version__ = "0.1.0"
 
 # name -> (module, attribute), imported on first access (PEP 562)
 _LAZY = {
-    "EOS": ("eos_pomdp.embodied", "EOS"),
-    "run_episode": ("eos_pomdp.embodied", "run_episode"),
-    "update": ("eos_pomdp.embodied", "update"),
+    "EOS": ("eos_pomdp.loop", "EOS"),
+    "run_episode": ("eos_pomdp.loop", "run_episode"),
+    "update": ("eos_pomdp.loop", "update"),
     "UncOS": ("eos_pomdp.perception", "UncOS"),
     "UncOSConfig": ("eos_pomdp.perception", "UncOSConfig"),
     "SegmentationHypotheses": ("eos_pomdp.perception", "SegmentationHypotheses"),

@@ -206,7 +206,8 @@ def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
 
 
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
-    from eos_pomdp.embodied import OBSERVATIONS, POLICIES
+    from eos_pomdp.embodied import OBSERVATIONS
+    from eos_pomdp.loop import POLICIES
 
     _add_embodied_scenes(p)
     p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")

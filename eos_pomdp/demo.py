@@ -18,7 +18,7 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from eos_pomdp.embodied import EOS
+from eos_pomdp.loop import EOS
 from eos_pomdp.embodied.bench import ambiguous_scenes
 from eos_pomdp.errors import EmptySceneError
 from eos_pomdp.eval.metrics import segmentation_metrics

@@ -1,8 +1,6 @@
-"""eos_pomdp.embodied — the embodied loop: the belief update after each push (a chain of named steps), the loop
-(:class:`EOS`, :func:`run_episode`), its policies, and the embodied benchmark (the paper's Table II)."""
+"""eos_pomdp.embodied — the belief update after each push (a chain of named steps) and the prediction of a push in
+the belief's worlds."""
 
-from eos_pomdp.embodied.loop import (EOS, POLICIES, Episode, Policy, default_chain, get_policy, run_episode, update,
-                                     update_context)
 from eos_pomdp.embodied.predict import WorldPrediction, hypothesis_log_likelihoods, predict_push
 from eos_pomdp.embodied.update import (OBSERVATIONS, UpdateChain, UpdateConfig, UpdateContext, UpdateStep, chain,
                                        coherence_step, copresent, coverage_step, forget_step, fresh_log_likelihoods,
@@ -12,7 +10,6 @@ from eos_pomdp.embodied.update import (OBSERVATIONS, UpdateChain, UpdateConfig, 
                                        wholeness_step)
 
 __all__ = [
-    "EOS", "POLICIES", "Episode", "Policy", "get_policy", "run_episode", "update", "update_context", "default_chain",
     "WorldPrediction", "hypothesis_log_likelihoods", "predict_push",
     "OBSERVATIONS", "UpdateChain", "UpdateConfig", "UpdateContext", "UpdateStep", "chain", "make_update",
     "track_step", "register_step", "split_step", "join_step", "joined_readings", "wholeness_step", "coherence_step",

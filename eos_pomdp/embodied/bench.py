@@ -16,10 +16,10 @@ from types import SimpleNamespace
 import numpy as np
 
 from eos_pomdp.belief import BeliefConfig
-from eos_pomdp.embodied.loop import EOS, get_policy, run_episode
 from eos_pomdp.embodied.update import UpdateConfig
 from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import segmentation_metrics
+from eos_pomdp.loop import EOS, get_policy, run_episode
 
 #: Scene tags that make a scene ambiguous (see :mod:`eos_pomdp.sim.spec`).
 AMBIGUOUS = ("flush", "stack", "two_part")

@@ -14,8 +14,9 @@ from embodied_helpers import toy_belief
 
 from eos_pomdp import belief as B
 from eos_pomdp.camera import Intrinsics, backproject
-from eos_pomdp.embodied import EOS, UpdateConfig, UpdateContext, run_episode
+from eos_pomdp.embodied import UpdateConfig, UpdateContext
 from eos_pomdp.errors import ConfigError, InputError
+from eos_pomdp.loop import EOS, run_episode
 from eos_pomdp.push import Push
 from eos_pomdp.sim import CameraConfig, TabletopSim, single_box, two_flush_boxes
 
@@ -538,7 +539,7 @@ def test_parts_that_moved_apart_count_even_when_the_whole_registers_well():
 def _updated(case, seg, update_chain, config=B.BeliefConfig()):
     """The case's first frame read as ``seg`` (built by hand from its labels: a test of the update, not of
     perception), updated by ``update_chain`` after the case's push: the chain's final context."""
-    from eos_pomdp.embodied.loop import update_context
+    from eos_pomdp.loop import update_context
 
     before, after, push, _ = case
     belief = B.from_segmentation(seg, before.rgb, before.depth, before.K, config)
@@ -697,7 +698,7 @@ def test_joined_readings_are_the_units_readings_side_by_side_and_with_the_pieces
 def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
     import eos_pomdp as eos
     from eos_pomdp.embodied import make_update
-    from eos_pomdp.embodied.loop import EMBODIED_UNCOS
+    from eos_pomdp.loop import EMBODIED_UNCOS
     from eos_pomdp.tracking import FlowTracker
 
     before, after, push, _ = single
