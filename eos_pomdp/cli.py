@@ -20,7 +20,7 @@ def _write_json(result: dict, path: str | None) -> None:
 
 # -- commands ------------------------------------------------------------------------------------------------
 def _sim_dataset(args) -> None:
-    from eos_pomdp.eval.sim_dataset import write_sim_dataset
+    from eos_pomdp.bench.sim_dataset import write_sim_dataset
 
     summary = write_sim_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width, height=args.height,
                                 noise=not args.no_noise, progress=not args.quiet)
@@ -59,7 +59,7 @@ def _add_segment(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_segment(args) -> None:
-    from eos_pomdp.eval.bench_segment import run_bench_segment
+    from eos_pomdp.bench.segment import run_bench_segment
     from eos_pomdp.perception.learned import perception_from_args
 
     segmenter, topdown = perception_from_args(args)
@@ -82,7 +82,7 @@ def _add_bench_segment(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_belief(args) -> None:
-    from eos_pomdp.eval.bench_belief import run_bench_belief
+    from eos_pomdp.bench.belief import run_bench_belief
 
     _write_json(run_bench_belief(repeats=args.repeats), args.json)
 
@@ -93,7 +93,7 @@ def _add_bench_belief(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_planner(args) -> None:
-    from eos_pomdp.eval.bench_planner import run_bench_planner
+    from eos_pomdp.bench.planner import run_bench_planner
 
     _write_json(run_bench_planner(worlds=args.worlds, actions=args.actions, engine=args.engine, repeats=args.repeats,
                                   seed=args.seed, collision=args.collision, share=not args.no_share), args.json)
@@ -114,7 +114,7 @@ def _add_bench_planner(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_tracking(args) -> None:
-    from eos_pomdp.tracking import run_tracking_bench
+    from eos_pomdp.bench.tracking import run_tracking_bench
 
     _write_json(run_tracking_bench(scenes=args.scenes, seed=args.seed, width=args.width, height=args.height), args.json)
 
@@ -128,7 +128,7 @@ def _add_bench_tracking(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_embodied(args) -> None:
-    from eos_pomdp.embodied.bench import run_bench_embodied
+    from eos_pomdp.bench.embodied import run_bench_embodied
 
     run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
                        json_out=args.json, observation=args.observation, panels_dir=args.panels,
@@ -140,7 +140,7 @@ def _update_setting(text: str) -> tuple[str, object]:
     import dataclasses
     import json
 
-    from eos_pomdp.embodied import UpdateConfig
+    from eos_pomdp.embodied.update import UpdateConfig
 
     field, sep, value = text.partition("=")
     names = [f.name for f in dataclasses.fields(UpdateConfig)]
@@ -153,8 +153,8 @@ def _update_setting(text: str) -> tuple[str, object]:
 
 
 def _bench_replay(args) -> None:
-    from eos_pomdp.embodied import UpdateConfig
-    from eos_pomdp.embodied.bench import replay_episodes
+    from eos_pomdp.embodied.update import UpdateConfig
+    from eos_pomdp.bench.embodied import replay_episodes
 
     replay_episodes(args.frames, update=UpdateConfig(**dict(args.set)), json_out=args.json, progress=not args.quiet)
 
@@ -168,7 +168,7 @@ def _add_bench_replay(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_pushes(args) -> None:
-    from eos_pomdp.embodied.counterfactual import run_bench_pushes
+    from eos_pomdp.bench.oracle import run_bench_pushes
 
     run_bench_pushes(scenes=args.scenes, seed=args.seed, step=args.step, randoms=args.randoms, json_out=args.json,
                      progress=not args.quiet, width=args.width, height=args.height)
@@ -192,7 +192,7 @@ def _add_bench_pushes(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_oracle(args) -> None:
-    from eos_pomdp.embodied.counterfactual import run_bench_oracle
+    from eos_pomdp.bench.oracle import run_bench_oracle
 
     run_bench_oracle(scenes=args.scenes, seed=args.seed, steps=args.steps, randoms=args.randoms, json_out=args.json,
                      progress=not args.quiet, width=args.width, height=args.height)
@@ -206,7 +206,7 @@ def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
 
 
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
-    from eos_pomdp.embodied import OBSERVATIONS
+    from eos_pomdp.embodied.update import OBSERVATIONS
     from eos_pomdp.loop import POLICIES
 
     _add_embodied_scenes(p)
@@ -261,7 +261,7 @@ def _bench(args) -> None:
 
 
 def _demo(args) -> None:
-    from eos_pomdp.demo import format_summary, run_demo
+    from eos_pomdp.bench.demo import format_summary, run_demo
 
     print(format_summary(run_demo(args.out, seed=args.seed, steps=args.steps, width=args.width, height=args.height,
                                   progress=not args.quiet)))

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 
 import eos_pomdp as eos
-from eos_pomdp.embodied.bench import ambiguous_scenes
+from eos_pomdp.bench.embodied import ambiguous_scenes
 from eos_pomdp.sim import CameraConfig, TabletopSim
 
 

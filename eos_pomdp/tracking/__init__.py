@@ -16,7 +16,6 @@ One step of the chain, for N objects (masks at t−1) and their point clouds η^
     log_lik = world_log_likelihoods(obs, rendered_worlds_depth)                        # (W,), for reweighting
 """
 
-from eos_pomdp.tracking.bench import run_tracking_bench
 from eos_pomdp.tracking.flow import (compute_flow, flow_correspondences, nearest_pixels, projective_residual,
                                     seen_agreement)
 from eos_pomdp.tracking.likelihood import (
@@ -34,6 +33,6 @@ __all__ = [
     "Registration", "RegistrationConfig", "TRACKERS", "TrackResult", "apply_transform", "compute_flow",
     "depth_log_likelihood", "downsample_depth", "flow_correspondences", "fuse_points", "inlier_fraction", "kabsch",
     "make_tracker", "mean_displacement", "nearest_pixels", "projective_residual", "ransac_rigid", "register",
-    "run_tracking_bench", "seen_agreement", "split_by_motion", "split_mask_by_motion",
+    "seen_agreement", "split_by_motion", "split_mask_by_motion",
     "world_log_likelihoods",
 ]

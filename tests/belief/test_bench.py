@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from eos_pomdp.eval.bench_belief import BENCH_CONFIG, run_bench_belief
+from eos_pomdp.bench.belief import BENCH_CONFIG, run_bench_belief
 
 
 @pytest.mark.slow  # ~15 s: the benchmark measures compile times with the persistent cache off

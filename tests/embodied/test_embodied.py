@@ -785,7 +785,7 @@ def test_expected_observation_changes_only_where_the_world_predicts_a_change():
 def test_bench_writes_the_table_json(tmp_path):
     import json
 
-    from eos_pomdp.embodied.bench import replay_episodes, run_bench_embodied
+    from eos_pomdp.bench.embodied import replay_episodes, run_bench_embodied
 
     out = tmp_path / "bench.json"
     r = run_bench_embodied(scenes=1, seed=0, steps=1, methods=("random", "final_frame"), json_out=out,

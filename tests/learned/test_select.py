@@ -11,13 +11,13 @@ pytest.importorskip("sam2")
 
 from tiny_models import scene  # noqa: E402
 
+from eos_pomdp.bench.segment import run_bench_segment  # noqa: E402
 from eos_pomdp.errors import ConfigError  # noqa: E402
-from eos_pomdp.eval.bench_segment import run_bench_segment  # noqa: E402
 from eos_pomdp.eval.datasets import DatasetWriter  # noqa: E402
 from eos_pomdp.perception.learned import add_backend_arguments, perception_from_args, tracker_from_args  # noqa: E402
 from eos_pomdp.perception.learned.sam2 import Sam2Segmenter  # noqa: E402
-from eos_pomdp.perception.segment import run_segment  # noqa: E402
 from eos_pomdp.perception.learned.tracker_sam2 import Sam2Tracker  # noqa: E402
+from eos_pomdp.perception.segment import run_segment  # noqa: E402
 
 FAST_FLAGS = ["--device", "cpu", "--points-per-side", "4", "--pred-iou-thresh", "0", "--stability-score-thresh", "0",
               "--max-background-fraction", "1"]  # keep every mask of the untrained models

@@ -8,9 +8,9 @@ import pytest
 import synth
 from perception_helpers import best_iou
 
+from eos_pomdp.bench.segment import run_bench_segment
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.eval.datasets import DatasetWriter
-from eos_pomdp.eval.bench_segment import run_bench_segment
 from eos_pomdp.perception import UncOS
 from eos_pomdp.perception.baselines import METHODS, run_methods
 from eos_pomdp.perception.segment import run_segment

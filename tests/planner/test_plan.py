@@ -7,8 +7,8 @@ import jax
 import numpy as np
 import pytest
 
+from eos_pomdp.bench.planner import flush_boxes_belief
 from eos_pomdp.errors import ConfigError, EmptySceneError
-from eos_pomdp.eval.bench_planner import flush_boxes_belief
 from eos_pomdp.models import box_object
 from eos_pomdp.models.simulate import _render_batch
 from eos_pomdp.planner import (CandidateConfig, PlannerConfig, depth_discrepancy, plan, plan_on_models, random_push,

@@ -33,7 +33,7 @@ def test_tracking_a_pushed_box_matches_the_simulator():
 
 
 def test_tracking_bench_smoke():
-    from eos_pomdp.tracking.bench import run_tracking_bench
+    from eos_pomdp.bench.tracking import run_tracking_bench
 
     out = run_tracking_bench(scenes=1, seed=0, width=320, height=240, min_objects=2, max_objects=3)
     assert out["pairs"] == 1 and 2 <= out["objects_per_pair"] <= 3

@@ -23,11 +23,11 @@ import jax
 import numpy as np
 
 from eos_pomdp import belief as B
-from eos_pomdp.embodied.bench import _summary, _write, ambiguous_scenes, format_table
-from eos_pomdp.loop import EOS, run_episode, step_keys, update_context
+from eos_pomdp.bench.embodied import _summary, _write, ambiguous_scenes, format_table
 from eos_pomdp.embodied.update import UpdateConfig
 from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import SegmentationMetrics, segmentation_metrics
+from eos_pomdp.loop import EOS, run_episode, step_keys, update_context
 from eos_pomdp.planner import plan, random_push
 from eos_pomdp.push import Push
 

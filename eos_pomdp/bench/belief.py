@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import eos_pomdp.belief as B
-from eos_pomdp.belief import scoring, update
+from eos_pomdp.belief import ops, scoring
 from eos_pomdp.camera import Intrinsics
 
 BENCH_CONFIG = B.BeliefConfig(max_objects=64, max_regions=32, max_hypotheses=8, max_parts=8, points_per_object=256,
@@ -71,7 +71,7 @@ def _benchmarked_step(scores, reweight):
 #: Through the public compiled functions.
 _step = _benchmarked_step(B, B.reweight)
 #: The same step traced as one function (what a caller jitting a larger loop gets).
-_fused = _benchmarked_step(scoring, update.reweight)
+_fused = _benchmarked_step(scoring, ops.reweight)
 
 
 def _time(fn, repeats: int) -> dict:

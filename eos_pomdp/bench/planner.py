@@ -21,8 +21,8 @@ import numpy as np
 from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.models.reconstruction import box_object
-from eos_pomdp.models.scene import SimConfig
 from eos_pomdp.models.render import PartGeometry, camera_arrays, look_at, render_depth, table_depth, tile_size
+from eos_pomdp.models.scene import SimConfig
 
 HALF = np.array([0.025, 0.025, 0.025])  # half size of one of the two flush boxes (m)
 

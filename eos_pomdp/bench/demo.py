@@ -18,11 +18,11 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from eos_pomdp.loop import EOS
-from eos_pomdp.embodied.bench import ambiguous_scenes
+from eos_pomdp.bench.embodied import ambiguous_scenes
 from eos_pomdp.errors import EmptySceneError
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.jax_cache import enable_compilation_cache
+from eos_pomdp.loop import EOS
 from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim
 from eos_pomdp.viz.belief import render_belief
 from eos_pomdp.viz.embodied import step_panel

@@ -1,10 +1,10 @@
-"""bench pushes: every candidate of one push choice executed, and its summary."""
+"""bench pushes and bench oracle: every candidate of one push choice executed, its summary, and the oracle loop."""
 
 import json
 
 import pytest
 
-from eos_pomdp.embodied.counterfactual import format_pushes, run_bench_oracle, run_bench_pushes, summarize_pushes
+from eos_pomdp.bench.oracle import format_pushes, run_bench_oracle, run_bench_pushes, summarize_pushes
 from eos_pomdp.errors import ConfigError, InputError
 
 
@@ -41,7 +41,7 @@ def test_bench_pushes_reproduces_the_push_the_episode_made_and_the_oracle_keeps_
     """The planner's chosen candidate, executed from a rebuilt simulator, must give what the embodied benchmark's
     own eos episode gave after that push: the re-simulation is the same scene, noise and update. The oracle's first
     push, from the same state with the same keys, must score the best of those candidates and random pushes."""
-    from eos_pomdp.embodied.bench import run_bench_embodied
+    from eos_pomdp.bench.embodied import run_bench_embodied
 
     out = tmp_path / "pushes.json"
     r = run_bench_pushes(scenes=1, seed=0, step=0, randoms=1, json_out=out, progress=False, width=160, height=120)

@@ -92,7 +92,7 @@ def save_episode(episode, path: str | Path, seed: int) -> None:
 
 
 class _RecordedEpisode:
-    """A saved episode as an environment for :func:`~eos_pomdp.embodied.run_episode`: the first ``observe()`` gives
+    """A saved episode as an environment for :func:`~eos_pomdp.loop.run_episode`: the first ``observe()`` gives
     frame 0, every later call (``push`` or ``observe``) the next recorded frame — the push was made when recording."""
 
     def __init__(self, path: Path):

@@ -1,0 +1,10 @@
+"""eos_pomdp.bench — every benchmark and experiment, apart from the product (which never imports it).
+
+- :mod:`~eos_pomdp.bench.segment`: single-image segmentation quality (the paper's Table I), on a dataset folder;
+- :mod:`~eos_pomdp.bench.sim_dataset`: writes a simulated dataset with ground truth for it;
+- :mod:`~eos_pomdp.bench.embodied`: F and F_n before and after each push (the paper's Table II), and replays;
+- :mod:`~eos_pomdp.bench.oracle`: one push choice judged by executing every candidate, and the oracle's closed loop;
+- :mod:`~eos_pomdp.bench.belief`, :mod:`~eos_pomdp.bench.planner`, :mod:`~eos_pomdp.bench.tracking`: timings and
+  accuracy of the belief operations, of one plan and of mask tracking;
+- :mod:`~eos_pomdp.bench.demo`: the main job, a simulated ambiguous scene with pictures.
+"""
