@@ -1,6 +1,6 @@
 import numpy as np
 
-from eos_pomdp.cli import main
+from eos_pomdp.cli.main import main
 from eos_pomdp.eval import open_dataset, segmentation_metrics
 
 

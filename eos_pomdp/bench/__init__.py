@@ -6,5 +6,6 @@
 - :mod:`~eos_pomdp.bench.oracle`: one push choice judged by executing every candidate, and the oracle's closed loop;
 - :mod:`~eos_pomdp.bench.belief`, :mod:`~eos_pomdp.bench.planner`, :mod:`~eos_pomdp.bench.tracking`: timings and
   accuracy of the belief operations, of one plan and of mask tracking;
+- :mod:`~eos_pomdp.bench.segment_image`: the ``segment`` command, one image from disk to an overlay PNG and JSON;
 - :mod:`~eos_pomdp.bench.demo`: the main job, a simulated ambiguous scene with pictures.
 """

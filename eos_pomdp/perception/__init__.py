@@ -20,4 +20,4 @@ __all__ = [
     "Hypothesis", "Region", "SegmentationHypotheses", "TableConfig", "TablePlane", "fit_table", "foreground_mask",
     "UncOS", "UncOSConfig", "UncOSTrace",
 ]
-import eos_pomdp.perception.learned  # noqa: F401,E402  (registers sam, sam2, grounded and TRACKERS["sam2"]; no torch import)
+import eos_pomdp.perception.learned  # noqa: F401,E402  (registers sam, sam2 and grounded; no torch import)

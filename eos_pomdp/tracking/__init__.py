@@ -1,6 +1,7 @@
 """eos_pomdp.tracking — building blocks of the belief update after a push: track → register → score → reweight.
 
-- :mod:`~eos_pomdp.tracking.tracker`: the mask-tracker interface, its registry, and the weight-free flow tracker.
+- :mod:`~eos_pomdp.tracking.tracker`: the mask-tracker interface, its registry, and the weight-free flow tracker;
+  :mod:`~eos_pomdp.tracking.sam2`: SAM 2's video predictor as a tracker (``TRACKERS["sam2"]``, a local checkpoint).
 - :mod:`~eos_pomdp.tracking.registration`: rigid registration (the rigidity score s^t) and point fusion.
 - :mod:`~eos_pomdp.tracking.motion`: splitting an object whose parts moved differently.
 - :mod:`~eos_pomdp.tracking.likelihood`: the robust depth likelihood of each world's predicted outcome.

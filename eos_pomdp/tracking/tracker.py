@@ -384,7 +384,14 @@ class FlowTracker:
         return out
 
 
-TRACKERS: dict[str, Callable[..., MaskTracker]] = {"flow": FlowTracker}
+def _sam2_tracker(**options) -> MaskTracker:
+    """SAM 2's video predictor (:mod:`eos_pomdp.tracking.sam2`), imported when built: torch only then."""
+    from eos_pomdp.tracking.sam2 import make_sam2_tracker
+
+    return make_sam2_tracker(**options)
+
+
+TRACKERS: dict[str, Callable[..., MaskTracker]] = {"flow": FlowTracker, "sam2": _sam2_tracker}
 
 
 def make_tracker(name: str = "flow", **kwargs) -> MaskTracker:

@@ -12,12 +12,12 @@ pytest.importorskip("sam2")
 from tiny_models import scene  # noqa: E402
 
 from eos_pomdp.bench.segment import run_bench_segment  # noqa: E402
+from eos_pomdp.bench.segment_image import run_segment  # noqa: E402
 from eos_pomdp.errors import ConfigError  # noqa: E402
 from eos_pomdp.eval.datasets import DatasetWriter  # noqa: E402
 from eos_pomdp.perception.learned import add_backend_arguments, perception_from_args, tracker_from_args  # noqa: E402
 from eos_pomdp.perception.learned.sam2 import Sam2Segmenter  # noqa: E402
-from eos_pomdp.perception.learned.tracker_sam2 import Sam2Tracker  # noqa: E402
-from eos_pomdp.perception.segment import run_segment  # noqa: E402
+from eos_pomdp.tracking.sam2 import Sam2Tracker  # noqa: E402
 
 FAST_FLAGS = ["--device", "cpu", "--points-per-side", "4", "--pred-iou-thresh", "0", "--stability-score-thresh", "0",
               "--max-background-fraction", "1"]  # keep every mask of the untrained models
@@ -73,7 +73,7 @@ def test_inconsistent_flags():
 
 def test_cli_bench_segment_and_segment_with_tiny_checkpoints(sam_ckpt, sam2_ckpt, dataset, tmp_path, capsys):
     """The commands of issue 7's "done when", through the command line itself."""
-    from eos_pomdp.cli import main
+    from eos_pomdp.cli.main import main
 
     out = tmp_path / "bench.json"
     assert main(["bench", "segment", "--data", str(dataset), "--methods", "dense,uncos", "--quiet", "--json",

@@ -9,11 +9,11 @@ import synth
 from perception_helpers import best_iou
 
 from eos_pomdp.bench.segment import run_bench_segment
+from eos_pomdp.bench.segment_image import run_segment
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.eval.datasets import DatasetWriter
 from eos_pomdp.perception import UncOS
 from eos_pomdp.perception.baselines import METHODS, run_methods
-from eos_pomdp.perception.segment import run_segment
 from eos_pomdp.viz.segmentation import hypotheses_panel
 
 BOXES = [synth.box(-0.12, 0.0, 0.08, 0.1, 0.1), synth.box(0.1, 0.05, 0.06, 0.06, 0.06, (200, 60, 40))]

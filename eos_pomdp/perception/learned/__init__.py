@@ -1,8 +1,9 @@
-"""eos_pomdp.perception.learned: learned backends behind the perception and tracking interfaces.
+"""eos_pomdp.perception.learned: learned backends behind the perception interfaces.
 
 - ``SEGMENTERS["sam"]`` — Segment Anything (:mod:`.sam`), ``SEGMENTERS["sam2"]`` — SAM 2 / 2.1 (:mod:`.sam2`);
-- ``DETECTORS["grounded"]`` — GroundingDINO boxes prompting SAM / SAM 2 (:mod:`.grounded`);
-- ``TRACKERS["sam2"]`` — SAM 2's video predictor as a mask tracker (:mod:`.tracker_sam2`).
+- ``DETECTORS["grounded"]`` — GroundingDINO boxes prompting SAM / SAM 2 (:mod:`.grounded`).
+
+SAM 2's video predictor as a mask tracker lives with the trackers (:mod:`eos_pomdp.tracking.sam2`).
 
 Importing this package registers the names only: ``torch`` and the model packages are imported when a factory
 runs, and a missing one raises :class:`~eos_pomdp.errors.BackendUnavailableError` naming the extra to install
@@ -17,7 +18,6 @@ from eos_pomdp.perception.learned.select import (
     LEARNED_SEGMENTERS, add_backend_arguments, make_learned_segmenter, make_perception, perception_from_args,
     tracker_from_args,
 )
-from eos_pomdp.tracking.tracker import TRACKERS
 
 
 def _sam(**options):
@@ -35,15 +35,9 @@ def _grounded(**options):
     return make_grounded(**options)
 
 
-def _sam2_tracker(**options):
-    from eos_pomdp.perception.learned.tracker_sam2 import make_sam2_tracker
-    return make_sam2_tracker(**options)
-
-
 SEGMENTERS["sam"] = _sam
 SEGMENTERS["sam2"] = _sam2
 DETECTORS["grounded"] = _grounded
-TRACKERS["sam2"] = _sam2_tracker
 
 __all__ = ["LEARNED_SEGMENTERS", "add_backend_arguments", "make_learned_segmenter", "make_perception",
            "perception_from_args", "tracker_from_args"]

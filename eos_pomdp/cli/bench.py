@@ -1,14 +1,10 @@
-"""The command line: ``eos-pomdp <command> ...``. Errors are one clear line; ``--debug`` shows the traceback."""
+"""The ``eos-pomdp bench BENCHMARK`` subcommands: their arguments, and the call into :mod:`eos_pomdp.bench`."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import logging
-import sys
 from pathlib import Path
-
-from eos_pomdp.errors import EOSError
 
 
 def _write_json(result: dict, path: str | None) -> None:
@@ -17,45 +13,6 @@ def _write_json(result: dict, path: str | None) -> None:
         Path(path).write_text(json.dumps(result, indent=1))
         print(f"wrote {path}")
 
-
-# -- commands ------------------------------------------------------------------------------------------------
-def _sim_dataset(args) -> None:
-    from eos_pomdp.bench.sim_dataset import write_sim_dataset
-
-    summary = write_sim_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width, height=args.height,
-                                noise=not args.no_noise, progress=not args.quiet)
-    print(json.dumps(summary, indent=1))
-
-
-def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenes", type=int, default=20, help="number of scenes (default 20)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first scene; scene i uses seed+i (default 0)")
-    p.add_argument("--out", required=True, help="output folder (rgb/, depth/, label/, camera.json, scenes.json)")
-    p.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
-    p.add_argument("--height", type=int, default=480, help="image height in pixels (default 480)")
-    p.add_argument("--no-noise", action="store_true", help="render depth without the sensor-noise model")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def _segment(args) -> None:
-    from eos_pomdp.perception.learned import perception_from_args
-    from eos_pomdp.perception.segment import run_segment
-
-    segmenter, topdown = perception_from_args(args)
-    summary = run_segment(args.rgb, args.depth, args.camera, args.out, segmenter=segmenter, topdown=topdown,
-                          seed=args.seed)
-    print(json.dumps(summary, indent=1, default=str))
-
-
-def _add_segment(p: argparse.ArgumentParser) -> None:
-    from eos_pomdp.perception.learned import add_backend_arguments
-
-    p.add_argument("--rgb", required=True, help="colour image (PNG/JPEG, H×W×3)")
-    p.add_argument("--depth", required=True, help="depth image: 16-bit PNG in depth units (camera.json depth_scale)")
-    p.add_argument("--camera", required=True, help="camera JSON: fx, fy, cx, cy, width, height, depth_scale")
-    p.add_argument("--out", default=".", help="output folder for the overlay PNG and the JSON summary (default .)")
-    p.add_argument("--seed", type=int, default=0, help="UncOS seed (default 0)")
-    add_backend_arguments(p)
 
 
 def _bench_segment(args) -> None:
@@ -138,7 +95,6 @@ def _bench_embodied(args) -> None:
 def _update_setting(text: str) -> tuple[str, object]:
     """``FIELD=VALUE`` for an :class:`UpdateConfig` field; VALUE parsed as JSON (numbers, null, strings)."""
     import dataclasses
-    import json
 
     from eos_pomdp.embodied.update import UpdateConfig
 
@@ -153,8 +109,8 @@ def _update_setting(text: str) -> tuple[str, object]:
 
 
 def _bench_replay(args) -> None:
-    from eos_pomdp.embodied.update import UpdateConfig
     from eos_pomdp.bench.embodied import replay_episodes
+    from eos_pomdp.embodied.update import UpdateConfig
 
     replay_episodes(args.frames, update=UpdateConfig(**dict(args.set)), json_out=args.json, progress=not args.quiet)
 
@@ -250,71 +206,13 @@ BENCHES = {
 }
 
 
-def _add_bench(p: argparse.ArgumentParser) -> None:
+def add_bench(p: argparse.ArgumentParser) -> None:
+    """The ``bench BENCHMARK`` subcommands on ``p``."""
     sub = p.add_subparsers(dest="bench", metavar="BENCHMARK", required=True)
     for name, (help_text, add_arguments, _) in BENCHES.items():
         add_arguments(sub.add_parser(name, help=help_text, description=help_text))
 
 
-def _bench(args) -> None:
+def run_bench(args) -> None:
+    """Run the benchmark ``args.bench`` with its parsed arguments."""
     BENCHES[args.bench][2](args)
-
-
-def _demo(args) -> None:
-    from eos_pomdp.bench.demo import format_summary, run_demo
-
-    print(format_summary(run_demo(args.out, seed=args.seed, steps=args.steps, width=args.width, height=args.height,
-                                  progress=not args.quiet)))
-
-
-def _add_demo(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=0, help="scene and planner seed (default 0)")
-    p.add_argument("--out", default="out/demo", help="output folder for the pictures (default out/demo)")
-    p.add_argument("--steps", type=int, default=3, help="pushes (default 3)")
-    p.add_argument("--width", type=int, default=640, help="image width (default 640)")
-    p.add_argument("--height", type=int, default=480, help="image height (default 480)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-COMMANDS = {
-    "demo": ("the main job: a simulated ambiguous scene, UncOS, then EOS pushes, with pictures",
-             _add_demo, _demo),
-    "sim-dataset": ("write a simulated tabletop dataset with ground-truth labels", _add_sim_dataset, _sim_dataset),
-    "segment": ("segment one RGB-D image with UncOS: overlay PNG and JSON summary", _add_segment, _segment),
-    "bench": ("benchmarks with JSON output", _add_bench, _bench),
-}
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="eos-pomdp",
-        description="Embodied uncertainty-aware segmentation of unknown tabletop objects (UncOS + EOS).",
-    )
-    parser.add_argument("--debug", action="store_true", help="show full tracebacks and debug logging")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, (help_text, add_arguments, _) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        add_arguments(p)
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    run = COMMANDS[args.command][2]
-    try:
-        run(args)
-    except (EOSError, FileNotFoundError, NotADirectoryError, PermissionError) as e:
-        if args.debug:
-            raise
-        print(f"eos-pomdp {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,5 @@
-"""The ``segment`` command: UncOS on one RGB-D image from disk, an overlay PNG and a JSON summary."""
+"""The ``segment`` command: UncOS on one RGB-D image from disk, an overlay PNG and a JSON summary (a tool of the lab:
+it writes pictures, so it lives beside the benchmarks, not in perception)."""
 
 from __future__ import annotations
 
