@@ -22,7 +22,8 @@ from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.models.reconstruction import box_object
 from eos_pomdp.models.render import PartGeometry, camera_arrays, look_at, render_depth, table_depth, tile_size
-from eos_pomdp.models.scene import SimConfig
+from eos_pomdp.models.rollout import RolloutConfig
+from eos_pomdp.models.scene import PhysicsConfig
 
 HALF = np.array([0.025, 0.025, 0.025])  # half size of one of the two flush boxes (m)
 
@@ -104,8 +105,9 @@ def run_bench_planner(worlds: int = 16, actions: int = 32, engine: str = "native
     collision = collision or ("box" if engine == "mjx" else "mesh")
     regions = max(1, int(np.ceil(np.log2(max(worlds, 1)))))
     belief, _, _ = flush_boxes_belief(regions)
-    config = PlannerConfig(worlds=worlds, actions=actions, engine=engine, sim=SimConfig(collision=collision),
-                           **({} if share else {"interaction_gap": None}))
+    rollout = RolloutConfig(worlds=worlds, engine=engine, physics=PhysicsConfig(collision=collision),
+                            **({} if share else {"interaction_gap": None}))
+    config = PlannerConfig(actions=actions, rollout=rollout)
     key = jax.random.key(seed)
     times, cpu, physics, render, steps = [], [], [], [], []
     for i in range(repeats + 1):
@@ -115,12 +117,12 @@ def run_bench_planner(worlds: int = 16, actions: int = 32, engine: str = "native
         cpu.append(time.process_time() - c)
         physics.append(res.timings.physics)
         render.append(res.timings.render)
-        steps.append(res.simulated_rows * config.sim.steps / max(res.timings.physics, 1e-9))
+        steps.append(res.simulated_rows * rollout.physics.steps / max(res.timings.physics, 1e-9))
     median = statistics.median(times[1:])
     out = {
         "engine": engine, "device": _device(engine), "worlds": int(len(res.worlds)),
         "actions": int(len(res.candidates)),
-        "sim_steps": config.sim.steps, "compile_seconds": round(max(times[0] - median, 0.0), 3),
+        "sim_steps": rollout.physics.steps, "compile_seconds": round(max(times[0] - median, 0.0), 3),
         "plan_seconds_median": round(median, 4),
         "physics_steps_per_second": round(statistics.median(steps[1:]), 1),
         "simulated_rows": int(res.simulated_rows),

@@ -1,7 +1,5 @@
-"""eos_pomdp.embodied — the belief update after each push (a chain of named steps) and the prediction of a push in
-the belief's worlds."""
+"""eos_pomdp.embodied — the belief update after each push (a chain of named steps)."""
 
-from eos_pomdp.embodied.predict import WorldPrediction, hypothesis_log_likelihoods, predict_push
 from eos_pomdp.embodied.update import (OBSERVATIONS, UpdateChain, UpdateConfig, UpdateContext, UpdateStep, chain,
                                        coherence_step, copresent, coverage_step, forget_step, fresh_log_likelihoods,
                                        fresh_object_probabilities, fresh_step, fuse_step, join_step,
@@ -10,7 +8,6 @@ from eos_pomdp.embodied.update import (OBSERVATIONS, UpdateChain, UpdateConfig, 
                                        wholeness_step)
 
 __all__ = [
-    "WorldPrediction", "hypothesis_log_likelihoods", "predict_push",
     "OBSERVATIONS", "UpdateChain", "UpdateConfig", "UpdateContext", "UpdateStep", "chain", "make_update",
     "track_step", "register_step", "split_step", "join_step", "joined_readings", "wholeness_step", "coherence_step",
     "fuse_step", "likelihood_step",

@@ -1,6 +1,8 @@
-"""eos_pomdp.models: world models for the planner.
+"""eos_pomdp.models: the world models, for the planner and for the update's observation model.
 
-Reconstruction of objects from partial point clouds (:mod:`.reconstruction`), one batched physics model for all
+:mod:`.rollout` is their one API — simulate these pushes in these worlds, return the predicted depth and motion
+(:class:`WorldModel`, :func:`simulate`; on a belief :func:`belief_worlds`, :func:`predict_push`). Under it:
+reconstruction of objects from partial point clouds (:mod:`.reconstruction`), one batched physics model for all
 worlds (:mod:`.scene`), physics engines behind one interface (:mod:`.engines`), ray-cast depth rendering in JAX
 (:mod:`.render`), and one simulated push as a pure function (:mod:`.simulate`).
 """
@@ -9,7 +11,9 @@ from eos_pomdp.models.engines import ENGINES, MjxEngine, NativeEngine, PhysicsEn
 from eos_pomdp.models.reconstruction import (ObjectModel, Observation, ReconstructionConfig, box_object, hull_planes,
                                              hull_vertices, object_from_parts, reconstruct_object, support_floor)
 from eos_pomdp.models.render import PartGeometry, camera_arrays, look_at, render_depth, table_depth, tile_size
-from eos_pomdp.models.scene import BatchedScene, SimConfig
+from eos_pomdp.models.rollout import (BeliefWorlds, Rollout, RolloutConfig, WorldModel, WorldPrediction, belief_worlds,
+                                      hypothesis_log_likelihoods, predict_push, simulate)
+from eos_pomdp.models.scene import BatchedScene, PhysicsConfig
 from eos_pomdp.models.simulate import PushBatch, PushSimulator, WorldState
 
 __all__ = [
@@ -17,5 +21,7 @@ __all__ = [
     "ObjectModel", "Observation", "ReconstructionConfig", "box_object", "hull_planes", "hull_vertices",
     "object_from_parts", "reconstruct_object", "support_floor",
     "PartGeometry", "camera_arrays", "look_at", "render_depth", "table_depth", "tile_size",
-    "BatchedScene", "SimConfig", "PushBatch", "PushSimulator", "WorldState",
+    "BatchedScene", "PhysicsConfig", "PushBatch", "PushSimulator", "WorldState",
+    "BeliefWorlds", "Rollout", "RolloutConfig", "WorldModel", "WorldPrediction", "belief_worlds",
+    "hypothesis_log_likelihoods", "predict_push", "simulate",
 ]

@@ -5,7 +5,7 @@ which start at their reconstructed poses, and parks every other one in free fall
 spot, so parked objects never touch anything during a push). The worlds therefore differ only in their initial
 ``qpos``: one compiled model serves all of them, on either engine. Objects that share no world (alternative
 hypotheses of one region overlap in space) get a contact exclusion, which spares the engines their collision tests;
-so do objects of one world whose reconstructions interpenetrate at rest (``SimConfig.overlap``), found by one forward
+so do objects of one world whose reconstructions interpenetrate at rest (``PhysicsConfig.overlap``), found by one forward
 pass per world on the compiled model, which is then compiled again with those exclusions.
 
 The pusher is a mocap capsule, a vertical stick of radius ``pusher_radius`` whose tip is ``Push.height`` above the
@@ -33,7 +33,7 @@ PARK_ORIGIN = np.array([20.0, 0.0, 10.0])
 
 
 @dataclasses.dataclass(frozen=True)
-class SimConfig:
+class PhysicsConfig:
     """Physics and push-execution settings (SI units).
 
     ``timestep``: integration step (s). ``iterations``/``ls_iterations``: solver iterations (few suffice for
@@ -68,11 +68,11 @@ class SimConfig:
         for name in ("timestep", "push_speed", "max_distance", "pusher_radius", "pusher_half_length", "friction",
                      "density"):
             if not getattr(self, name) > 0:
-                raise ConfigError(f"SimConfig.{name} must be > 0, got {getattr(self, name)}")
+                raise ConfigError(f"PhysicsConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.collision not in ("mesh", "box"):
-            raise ConfigError(f"SimConfig.collision must be 'mesh' or 'box', got {self.collision!r}")
+            raise ConfigError(f"PhysicsConfig.collision must be 'mesh' or 'box', got {self.collision!r}")
         if self.settle_steps < 0 or self.iterations < 1 or self.ls_iterations < 1:
-            raise ConfigError("SimConfig.settle_steps must be >= 0 and the iteration counts >= 1")
+            raise ConfigError("PhysicsConfig.settle_steps must be >= 0 and the iteration counts >= 1")
 
     @property
     def push_steps(self) -> int:
@@ -112,7 +112,7 @@ class BatchedScene:
     frame) and owners, for rendering; ``overlapping``: the pairs (i < j) excluded for overlapping at rest.
     """
 
-    def __init__(self, objects: list[ObjectModel], worlds: np.ndarray, config: SimConfig = SimConfig(),
+    def __init__(self, objects: list[ObjectModel], worlds: np.ndarray, config: PhysicsConfig = PhysicsConfig(),
                  capacity: int | None = None):
         worlds = np.asarray(worlds, bool)
         if worlds.ndim != 2 or worlds.shape[1] != len(objects) or len(objects) == 0:
@@ -223,11 +223,11 @@ class BatchedScene:
         c = self.config
         distance = np.asarray(distance, np.float64)
         if (distance > c.max_distance + 1e-9).any():
-            raise InputError(f"push distance {distance.max():.3f} m exceeds SimConfig.max_distance={c.max_distance}")
+            raise InputError(f"push distance {distance.max():.3f} m exceeds PhysicsConfig.max_distance={c.max_distance}")
         travelled = np.minimum(c.push_speed * c.timestep * np.arange(1, c.steps + 1)[None, :], distance[:, None])
         centre = np.asarray(start, np.float64).copy()
         centre[:, 2] = np.asarray(height) + c.pusher_radius + c.pusher_half_length
         return centre[:, None, :] + travelled[..., None] * np.asarray(direction, np.float64)[:, None, :]
 
 
-__all__ = ["BatchedScene", "SimConfig"]
+__all__ = ["BatchedScene", "PhysicsConfig"]

@@ -5,7 +5,7 @@ import pytest
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import CapacityError, ConfigError, InputError
-from eos_pomdp.models import (ENGINES, BatchedScene, PushBatch, PushSimulator, SimConfig, box_object,
+from eos_pomdp.models import (ENGINES, BatchedScene, PushBatch, PushSimulator, PhysicsConfig, box_object,
                               default_engine_name, look_at, make_engine)
 
 ONE = box_object([0.0, 0.0, 0.025], [0.05, 0.025, 0.025])
@@ -34,7 +34,7 @@ def test_scene_parks_objects_outside_each_world():
     with pytest.raises(InputError):
         BatchedScene([ONE], WORLDS)
     with pytest.raises(ConfigError):
-        SimConfig(collision="cylinder")
+        PhysicsConfig(collision="cylinder")
 
 
 def test_registry_and_default():
@@ -72,14 +72,14 @@ def test_objects_that_overlap_at_rest_do_not_collide_and_flush_ones_do():
     far = pushes(([0.0, -5.0, 0.0], [1.0, 0.0, 0.0]), ([0.0, -5.0, 0.0], [1.0, 0.0, 0.0]), distance=0.0)
     rest = scene.object_poses(np.asarray(sim.advance(state, far).qpos))
     np.testing.assert_allclose(rest[0, :2, :3], scene.object_poses(np.asarray(state.qpos))[0, :2, :3], atol=2e-3)
-    strict = BatchedScene([ONE, inside], np.ones((1, 2), bool), SimConfig(overlap=None))
+    strict = BatchedScene([ONE, inside], np.ones((1, 2), bool), PhysicsConfig(overlap=None))
     assert strict.overlapping == () and strict.mj_model.nexclude == 0
 
 
 @pytest.mark.slow
 def test_native_and_mjx_agree_on_two_boxes():
     """Tolerance: 5 mm on positions after a 4 cm push (the engines' contact models differ in detail)."""
-    config = SimConfig(collision="box", max_distance=0.04, settle_steps=2)
+    config = PhysicsConfig(collision="box", max_distance=0.04, settle_steps=2)
     scene = BatchedScene([LEFT, RIGHT], np.array([[1, 1]], bool), config)
     rows = pushes(((-0.06, 0.0, 0.0), (1.0, 0.0, 0.0)), ((-0.025, -0.05, 0.0), (0.0, 1.0, 0.0)), distance=0.04)
     path = scene.pusher_path(rows.start, rows.direction, rows.distance, rows.height)

@@ -10,12 +10,13 @@ import pytest
 from eos_pomdp.bench.planner import flush_boxes_belief
 from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.models import box_object
+from eos_pomdp.models.rollout import RolloutConfig
 from eos_pomdp.models.simulate import _render_batch
 from eos_pomdp.planner import (CandidateConfig, PlannerConfig, depth_discrepancy, plan, plan_on_models, random_push,
                                sample_candidates)
 from eos_pomdp.planner.candidates import Candidates
 
-CONFIG = PlannerConfig(worlds=4, actions=16, engine="native")
+CONFIG = PlannerConfig(actions=16, rollout=RolloutConfig(worlds=4, engine="native"))
 
 
 @pytest.fixture(scope="module")
@@ -37,12 +38,12 @@ def test_x_push_through_both_agrees_and_y_push_on_one_box_shears(scene):
     lines = [((centres[:, 0].min() - 0.05, y0), (1.0, 0.0)), ((x0, y0 - 0.05), (0.0, 1.0))]
     # At 160×120 the two box edges cover enough pixels that a sub-pixel shift of the sampling (aliasing at 80×60)
     # does not decide the comparison; the physics does.
-    config = dataclasses.replace(CONFIG, width=160, height=120)
+    config = dataclasses.replace(CONFIG, rollout=dataclasses.replace(CONFIG.rollout, width=160, height=120))
     res = plan(belief, jax.random.key(0), config, candidates=fixed_candidates(lines), keep_depth=True)
     along_x, along_y = res.objective
     assert res.moves_all.all()
     assert along_y > 3 * along_x
-    assert res.index == 1 and res.depth.shape == (2, 2, config.height, config.width)
+    assert res.index == 1 and res.depth.shape == (2, 2, config.rollout.height, config.rollout.width)
 
 
 def test_plan_picks_a_direction_nearer_y_than_x(scene):
@@ -119,9 +120,10 @@ def test_random_baseline_pushes_objects_of_every_region():
 
 def test_rows_out_of_reach_share_simulations_without_changing_the_choice():
     belief, _, _ = flush_boxes_belief(2)  # 4 worlds: two regions far apart
-    config = PlannerConfig(worlds=4, actions=6, engine="native")
-    shared = plan(belief, jax.random.key(4), config)
-    full = plan(belief, jax.random.key(4), dataclasses.replace(config, interaction_gap=None))
+    rollout = RolloutConfig(worlds=4, engine="native")
+    shared = plan(belief, jax.random.key(4), PlannerConfig(actions=6, rollout=rollout))
+    full = plan(belief, jax.random.key(4),
+                PlannerConfig(actions=6, rollout=dataclasses.replace(rollout, interaction_gap=None)))
     assert len(shared.worlds) == 4 and shared.simulated_rows <= 2 * 6 < full.simulated_rows == 4 * 6
     np.testing.assert_allclose(shared.objective, full.objective, rtol=0.1, atol=2e-5)
     assert shared.index == full.index
@@ -143,8 +145,8 @@ def test_a_push_that_goes_unstable_in_a_world_is_set_aside(scene, monkeypatch):
     belief, _, centres = scene
     x0, y0 = centres[0, :2]
     lines = [((centres[:, 0].min() - 0.05, y0), (1.0, 0.0)), ((x0, y0 - 0.05), (0.0, 1.0))]
-    res = plan(belief, jax.random.key(0), dataclasses.replace(CONFIG, engine="unstable_y"),
-               candidates=fixed_candidates(lines))
+    unstable = dataclasses.replace(CONFIG, rollout=dataclasses.replace(CONFIG.rollout, engine="unstable_y"))
+    res = plan(belief, jax.random.key(0), unstable, candidates=fixed_candidates(lines))
     assert res.unstable.tolist() == [False, True] and res.index == 0 and not res.moves_all[1]
     assert np.isfinite(res.objective).all()
 
@@ -152,13 +154,13 @@ def test_a_push_that_goes_unstable_in_a_world_is_set_aside(scene, monkeypatch):
 def test_worlds_models_rest_on_objects_of_the_same_world_only():
     """A stack: "one object" (world 0) or "low box + top box" (world 1). The top box rests on the low box; the
     one-object reading, which never shares a world with the low box, still reaches the table."""
-    from eos_pomdp.planner.plan import _reconstruct_on_supports
+    from eos_pomdp.models.rollout import _reconstruct_on_supports
 
     rng = np.random.default_rng(0)
     low = rng.uniform([-0.05, -0.04, 0.0], [0.05, 0.04, 0.04], (400, 3))
     top = rng.uniform([-0.025, -0.02, 0.045], [0.025, 0.02, 0.07], (200, 3))
     models = _reconstruct_on_supports([np.concatenate([low, top]), low, top], np.array([[1, 0, 0], [0, 1, 1]], bool),
-                                      None, CONFIG.reconstruction)
+                                      None, CONFIG.rollout.reconstruction)
     lowest = [m.vertices_table[:, 2].min() for m in models]
     assert lowest[0] == pytest.approx(0.0, abs=1e-6) and lowest[1] == pytest.approx(0.0, abs=1e-6)
     assert lowest[2] > 0.035  # on the low box's top (0.04), not through it

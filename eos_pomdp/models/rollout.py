@@ -1,0 +1,321 @@
+"""The world-model API: simulate these pushes in these worlds, and return the predicted depth and motion.
+
+One place runs the world models for both their users: the planner (:func:`eos_pomdp.planner.plan`, every candidate
+push in every likely world) and the observation model of the update after a push (:func:`predict_push`, the push
+that was executed). Two levels:
+
+- :class:`WorldModel` / :func:`simulate` on plain arrays: reconstructed objects, a (W, n) world membership matrix
+  and K pushes → one batched physics run of every (world, push) row, rendered from the camera at
+  ``config.width``×``config.height`` (:class:`Rollout`: depth, each object's displacement, which rows went
+  unstable).
+- :func:`belief_worlds` and :func:`predict_push` on a :class:`~eos_pomdp.belief.FactoredBelief`: its top
+  ``config.worlds`` worlds (confident objects plus one hypothesis per region), each object reconstructed from its
+  points (support-aware), and the executed push simulated in them; :func:`hypothesis_log_likelihoods` turns
+  per-world likelihoods of the observed depth into the per-hypothesis table that :func:`eos_pomdp.belief.reweight`
+  takes.
+
+Frames: table frame (z up, metres).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from eos_pomdp import belief as B
+from eos_pomdp.camera import Intrinsics
+from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
+from eos_pomdp.models.reconstruction import (ObjectModel, Observation, ReconstructionConfig, reconstruct_object,
+                                             support_floor)
+from eos_pomdp.models.scene import BatchedScene, PhysicsConfig
+from eos_pomdp.models.simulate import PushBatch, PushSimulator, WorldState
+from eos_pomdp.push import Push
+
+
+@dataclasses.dataclass(frozen=True)
+class RolloutConfig:
+    """The world models' options.
+
+    ``worlds``: top-K worlds of a belief simulated (8: on ``bench embodied --scenes 40 --methods eos``, 8 worlds
+    against 16 gave ΔF_n +8.4 against +8.4 on seed 0 and +6.1 against +4.5 on seed 500, and 4.5 s per step against
+    7.6 s); ``width``×``height``: render resolution (pixels); ``engine``: physics engine name (``None``: by
+    hardware); ``parts_multiple``: the per-world part capacity is rounded up to this multiple (fewer distinct
+    compilations); ``interaction_gap``: objects within this gap (m) of an object a push may move may move too, and
+    rows that differ only in objects out of reach share one simulation (``None``: every row simulated);
+    ``contact_margin``: an object within the pusher's radius plus this (m) of its path may be moved;
+    ``physics``/``reconstruction``: the physics and reconstruction configs."""
+
+    worlds: int = 8
+    width: int = 80
+    height: int = 60
+    engine: str | None = None
+    parts_multiple: int = 8
+    interaction_gap: float | None = 0.05
+    contact_margin: float = 0.005
+    physics: PhysicsConfig = PhysicsConfig()
+    reconstruction: ReconstructionConfig = ReconstructionConfig()
+
+    def __post_init__(self):
+        if self.worlds < 1 or self.width < 8 or self.height < 8 or self.parts_multiple < 1:
+            raise ConfigError("RolloutConfig needs worlds, parts_multiple >= 1 and an image >= 8×8")
+        if self.contact_margin < 0:
+            raise ConfigError(f"RolloutConfig.contact_margin must be >= 0, got {self.contact_margin}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Rollout:
+    """The predicted outcome of K pushes in W worlds of n objects.
+
+    ``depth`` (W, K, h, w) float32 metres, rendered after each push (0 = nothing); ``motion`` (W, K, n) metres,
+    each object's displacement (0 for objects not in the world); ``unstable`` (W, K) bool: the row's physics went
+    unstable (it is rendered at rest and moves nothing); ``simulated_rows``: physics rollouts run (fewer than W·K
+    when rows share a simulation); ``build``/``physics``/``render``: seconds spent building the scene and engine,
+    in the physics and rendering."""
+
+    depth: np.ndarray
+    motion: np.ndarray
+    unstable: np.ndarray
+    simulated_rows: int
+    build: float
+    physics: float
+    render: float
+
+
+def interaction_sets(objects: list[ObjectModel], pushes: PushBatch, active: np.ndarray, push_of_row: np.ndarray,
+                     reach: float, gap: float) -> np.ndarray:
+    """(B, n) bool: per row, the active objects a push may move — those within ``reach`` of the pusher's path and,
+    transitively, those within ``gap`` of one of them (footprints in the table plane). Distances are lower bounds
+    (max over a convex footprint's edge lines), so the sets err on the large side."""
+    eq = [ConvexHull(o.vertices_table[:, :2]).equations for o in objects]
+    verts = [o.vertices_table[:, :2] for o in objects]
+    s = np.linspace(0.0, 1.0, 9)
+    path = (pushes.start[:, None, :2]
+            + (pushes.distance[:, None] * s)[..., None] * pushes.direction[:, None, :2])  # (K, 9, 2)
+    seed = np.stack([(path @ e[:, :2].T + e[:, 2]).max(-1).min(-1) < reach for e in eq], axis=1)  # (K, n)
+    lower = np.array([[(vi @ e[:, :2].T + e[:, 2]).max(-1).min() for e in eq] for vi in verts])  # (n, n)
+    near = np.minimum(lower, lower.T) < gap
+    rel = active & seed[push_of_row]
+    while True:
+        grown = active & (rel | (rel.astype(np.int32) @ near.astype(np.int32) > 0))
+        if (grown == rel).all():
+            return rel
+        rel = grown
+
+
+class WorldModel:
+    """The static things of a batched simulation of W worlds: the scene of the n reconstructed ``objects`` with its
+    (W, n) bool ``worlds`` membership, the physics engine, and the observing camera ``camera_from_table`` (4×4)
+    with full-resolution intrinsics ``K`` (rendering at ``config.width``×``config.height``). :meth:`rollout` runs
+    pushes in it; :meth:`close` (or a ``with`` block) releases the engine."""
+
+    def __init__(self, objects: list[ObjectModel], worlds: np.ndarray, camera_from_table: np.ndarray,
+                 K: Intrinsics, config: RolloutConfig = RolloutConfig()):
+        t0 = time.perf_counter()
+        worlds = np.asarray(worlds, bool)
+        if worlds.ndim != 2 or worlds.shape[1] != len(objects):
+            raise InputError(f"worlds must be (W, {len(objects)}) bool, got {worlds.shape}")
+        self.objects, self.worlds, self.config = objects, worlds, config
+        scene = BatchedScene(objects, worlds, config.physics)
+        V = config.reconstruction.max_vertices
+        owner = np.asarray(scene.part_object)
+        most = max(int(scene.worlds[w][owner].sum()) for w in range(len(worlds)))
+        M = int(np.ceil(most / config.parts_multiple) * config.parts_multiple)
+        self.sim = PushSimulator(scene, camera_from_table, K.scaled(config.width, config.height),
+                                 engine=config.engine, max_parts_per_world=M, max_planes=2 * V - 4,
+                                 max_vertices=max(V, 8))
+        self.build_seconds = time.perf_counter() - t0
+
+    def rollout(self, pushes: PushBatch) -> Rollout:
+        """Every push of ``pushes`` (K of them, table frame) in every world, one batched physics run, rendered."""
+        t1 = time.perf_counter()
+        sim, scene, config = self.sim, self.sim.scene, self.config
+        Wn, Kn = len(self.worlds), len(pushes.distance)
+        rows_world = np.repeat(np.arange(Wn), Kn)
+        rows_push = np.tile(np.arange(Kn), Wn)
+        batch = PushBatch(pushes.start[rows_push], pushes.direction[rows_push], pushes.distance[rows_push],
+                          pushes.height[rows_push])
+        full = scene.worlds[rows_world]
+        state0 = sim.initial_state(full)
+        if config.interaction_gap is None:
+            state, simulated = sim.advance(state0, batch), len(rows_push)
+        else:
+            state, simulated = _advance_shared(sim, state0, batch, pushes, rows_push, self.objects, config)
+        t2 = time.perf_counter()
+        # A row whose physics went unstable (the engines return NaN) predicts nothing: it is rendered at rest.
+        unstable = ~np.isfinite(state.qpos).all(axis=1)
+        if unstable.any():
+            state = WorldState(np.where(unstable[:, None], state0.qpos, state.qpos),
+                               np.where(unstable[:, None], state0.qvel, state.qvel), state.active)
+        depth = sim.render(state).reshape(Wn, Kn, config.height, config.width)
+        shift = np.linalg.norm(scene.object_poses(state.qpos)[..., :3] - scene.object_poses(state0.qpos)[..., :3],
+                               axis=-1)
+        motion = np.where(full, shift, 0.0).reshape(Wn, Kn, len(self.objects))
+        t3 = time.perf_counter()
+        return Rollout(np.asarray(depth), motion, unstable.reshape(Wn, Kn), simulated, self.build_seconds, t2 - t1,
+                       t3 - t2)
+
+    def close(self) -> None:
+        self.sim.engine.close()
+
+    def __enter__(self) -> WorldModel:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def simulate(objects: list[ObjectModel], worlds: np.ndarray, pushes: PushBatch, camera_from_table: np.ndarray,
+             K: Intrinsics, config: RolloutConfig = RolloutConfig()) -> Rollout:
+    """Every push of ``pushes`` (K of them, table frame) in every world of ``worlds`` ((W, n) bool membership over
+    the n reconstructed ``objects``), one batched physics run, rendered from the camera ``camera_from_table``
+    (4×4) with full-resolution intrinsics ``K`` at ``config.width``×``config.height``: :class:`WorldModel` built,
+    run once and closed."""
+    with WorldModel(objects, worlds, camera_from_table, K, config) as model:
+        return model.rollout(pushes)
+
+
+def _advance_shared(sim: PushSimulator, state0: WorldState, batch: PushBatch, pushes: PushBatch,
+                    rows_push: np.ndarray, objects: list[ObjectModel], config: RolloutConfig) -> tuple[WorldState, int]:
+    """:meth:`PushSimulator.advance` of every row, simulating once per distinct (push, interaction set) and
+    leaving the objects outside a row's set at rest; also returns the number of rollouts run."""
+    full = np.asarray(state0.active, bool)
+    reach = config.physics.pusher_radius + config.contact_margin
+    rel = interaction_sets(objects, pushes, full, rows_push, reach, config.interaction_gap)
+    _, first, inverse = np.unique(np.concatenate([rows_push[:, None], rel], axis=1), axis=0, return_index=True,
+                                  return_inverse=True)
+    take = lambda a: a[first]  # noqa: E731
+    sub = sim.advance(sim.initial_state(rel[first]), PushBatch(*(take(np.asarray(f)) for f in (
+        batch.start, batch.direction, batch.distance, batch.height))))
+    sc = sim.scene
+    qpos, qvel = np.array(state0.qpos, np.float64), np.array(state0.qvel, np.float64)
+    inverse = inverse.reshape(-1)
+    for adr, width, src, dst in ((sc.object_qpos, 7, sub.qpos, qpos), (sc.object_qvel, 6, sub.qvel, qvel)):
+        idx = adr[:, None] + np.arange(width)
+        dst[:, idx] = np.where(rel[..., None], np.asarray(src)[inverse][:, idx], dst[:, idx])
+    return WorldState(qpos, qvel, full), len(first)
+
+
+@dataclasses.dataclass(frozen=True)
+class BeliefWorlds:
+    """A belief's top worlds with its objects reconstructed (R regions, O belief objects, n of them used).
+
+    ``objects``: the n reconstructed objects, one per belief object some world holds; ``used`` (n,) their indices
+    into the belief's objects; ``membership`` (W, n) bool; ``choice`` (W, R) int32 each world's hypothesis per
+    region (-1: invalid region); ``active`` (W, O) bool; ``log_prob`` (W,) the worlds' log prior probabilities."""
+
+    objects: list[ObjectModel]
+    used: np.ndarray
+    membership: np.ndarray
+    choice: np.ndarray
+    active: np.ndarray
+    log_prob: np.ndarray
+
+
+def _reconstruct_on_supports(points: list[np.ndarray], worlds: np.ndarray, obs: Observation | None,
+                             config: ReconstructionConfig) -> list[ObjectModel]:
+    """Reconstruct each object, then again on the objects it shares a world with and lies on (the top box of a
+    stack rests on the lower box instead of reaching through it to the table, which made the two overlap)."""
+    plain = [reconstruct_object(p, obs, config) for p in points]
+    together = (worlds.T.astype(np.int32) @ worlds.astype(np.int32)) > 0  # (n, n): in one world somewhere
+    out = []
+    for i, p in enumerate(points):
+        below = [plain[j] for j in np.flatnonzero(together[i]) if j != i and plain[j].height < p[:, 2].max()]
+        out.append(reconstruct_object(p, obs, config, supports=below)
+                   if below and support_floor(p, below).any() else plain[i])
+    return out
+
+
+def belief_worlds(belief: B.FactoredBelief, config: RolloutConfig = RolloutConfig(),
+                  depth: np.ndarray | None = None) -> BeliefWorlds:
+    """The belief's top ``config.worlds`` worlds, every object they hold reconstructed from its points (host side).
+    ``depth``: the observed depth image (H×W metres, the belief's camera) whose seen free space the reconstruction
+    carves; ``None``: no carving. Raises :class:`EmptySceneError` when no world has an object."""
+    top = B.top_k_worlds(belief, config.worlds)
+    valid = np.asarray(top.valid)
+    active = np.asarray(top.active)[valid]
+    if len(active) == 0 or not active.any():
+        raise EmptySceneError("the belief has no world with an object")
+    used = np.flatnonzero(active.any(axis=0))
+    points, pvalid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
+    obs = None
+    if depth is not None:
+        obs = Observation(np.asarray(depth, np.float32), belief.camera(), belief.camera_from_table)
+    objects = _reconstruct_on_supports([points[o][pvalid[o]] for o in used], active[:, used], obs,
+                                       config.reconstruction)
+    return BeliefWorlds(objects, used, active[:, used], np.asarray(top.choice)[valid], active,
+                        np.asarray(top.log_prob)[valid])
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldPrediction:
+    """The predicted outcome of one push in W worlds of a belief (R regions, O objects).
+
+    ``choice`` (W, R) int32: each world's hypothesis per region (-1: invalid region); ``active`` (W, O) bool: its
+    objects; ``log_prob`` (W,) the worlds' log prior probabilities; ``depth`` (W, h, w) float32 metres, the
+    rendered depth after the push (0 = nothing); ``settled`` (W, h, w) the same worlds simulated without the push
+    (what the models do on their own without the push)."""
+
+    choice: np.ndarray
+    active: np.ndarray
+    log_prob: np.ndarray
+    depth: np.ndarray
+    settled: np.ndarray
+
+    def expected_observation(self, previous: np.ndarray, change: float) -> np.ndarray:
+        """(W, h, w) the depth each world expects after the push: the previous observation ``previous`` (h×w
+        metres, pooled to the render size) where the world predicts no change from its push (rendered depth moving
+        less than ``change`` m against ``settled``), its rendered depth where it does. So only what the push
+        changes is compared: the worlds' static reconstruction errors, and objects a hypothesis leaves out, were
+        already judged when the hypotheses were weighed."""
+        moved = np.abs(self.depth - self.settled) > change
+        return np.where(moved, self.depth, np.asarray(previous, np.float32)[None])
+
+
+def predict_push(belief: B.FactoredBelief, push: Push, config: RolloutConfig = RolloutConfig(), *,
+                 depth: np.ndarray | None = None) -> WorldPrediction:
+    """Simulate ``push`` (frame ``"table"``) in the belief's top ``config.worlds`` worlds, and the same stick
+    lowered without moving, and render each outcome at ``config.width``×``config.height``: the same world models
+    as the planner's, so the prediction of a push equals the planner's prediction of the same candidate.
+    ``depth``: the depth image the belief was built from (H×W metres; default the frame the belief carries), whose
+    seen free space the reconstruction carves. Raises :class:`EmptySceneError` when no world has an object,
+    :class:`InputError` when an object cannot be reconstructed."""
+    if push.frame != "table":
+        raise InputError(f"predict_push takes a table-frame push, got frame {push.frame!r}")
+    if depth is None and belief.depth is not None:
+        depth = np.asarray(belief.depth)
+    worlds = belief_worlds(belief, config, depth)
+    start = np.array([push.start[0], push.start[1], 0.0])
+    moved_and_still = PushBatch(np.stack([start, start]), np.stack([push.direction, push.direction]),
+                                np.array([push.distance, 0.0]), np.full(2, push.height))
+    out = simulate(worlds.objects, worlds.membership, moved_and_still, belief.camera_from_table, belief.camera(),
+                   config)
+    rendered = np.asarray(out.depth, np.float32)  # (W, 2, h, w)
+    return WorldPrediction(worlds.choice, worlds.active, worlds.log_prob, rendered[:, 0], rendered[:, 1])
+
+
+def hypothesis_log_likelihoods(belief: B.FactoredBelief, prediction: WorldPrediction,
+                               world_log_likelihood: np.ndarray) -> np.ndarray:
+    """[R, Hmax] float32 log-likelihood of every hypothesis from the worlds' (W,) log-likelihoods: the best world
+    that contains it (a max-marginal over the other regions' choices). A hypothesis that no simulated world holds
+    gets its region's worst simulated value (it was not among the likely, and is not rewarded for being unseen);
+    a region whose worlds all chose the same hypothesis gets 0 everywhere (the observation does not tell its
+    hypotheses apart)."""
+    c = belief.config
+    out = np.zeros((c.max_regions, c.max_hypotheses), np.float32)
+    ll = np.asarray(world_log_likelihood, np.float64)
+    for r in np.flatnonzero(np.asarray(belief.region_valid)):
+        picks = prediction.choice[:, r]
+        seen = np.unique(picks[picks >= 0])
+        if len(seen) < 2:
+            continue
+        best = np.array([ll[picks == j].max() for j in seen])
+        out[r, :] = best.min()
+        out[r, seen] = best
+    return out
+
+
+__all__ = ["BeliefWorlds", "Rollout", "RolloutConfig", "WorldPrediction", "belief_worlds", "hypothesis_log_likelihoods",
+           "WorldModel", "interaction_sets", "predict_push", "simulate"]
