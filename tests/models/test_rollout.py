@@ -1,0 +1,57 @@
+"""The world-model API: the planner and the update's observation model see the same predicted outcomes."""
+
+import jax
+import numpy as np
+import pytest
+
+from eos_pomdp.bench.planner import flush_boxes_belief
+from eos_pomdp.errors import InputError
+from eos_pomdp.models.rollout import RolloutConfig, WorldModel, belief_worlds, predict_push, simulate
+from eos_pomdp.models.simulate import PushBatch
+from eos_pomdp.planner import PlannerConfig, plan
+from eos_pomdp.push import Push
+
+ROLLOUT = RolloutConfig(worlds=4, engine="native")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return flush_boxes_belief(1)
+
+
+def test_predict_push_equals_the_planners_prediction_of_the_same_candidate(scene):
+    belief, _, _ = scene
+    res = plan(belief, jax.random.key(0), PlannerConfig(actions=3, rollout=ROLLOUT), keep_depth=True)
+    push = res.candidates.as_push(res.index)
+    pred = predict_push(belief, push, ROLLOUT)
+    np.testing.assert_allclose(pred.depth, res.depth[:, res.index], atol=1e-6)
+    assert pred.choice.shape[0] == pred.active.shape[0] == len(pred.log_prob) == len(res.worlds)
+    assert (pred.depth != pred.settled).any()  # the push changes what the camera sees; standing still does not
+
+
+def test_rollout_shapes_motion_and_one_call_equals_the_model(scene):
+    belief, depth, _ = scene
+    worlds = belief_worlds(belief, ROLLOUT, depth)
+    n = len(worlds.objects)
+    assert worlds.membership.shape == (len(worlds.log_prob), n) and len(worlds.used) == n
+    c = worlds.objects[0].vertices_table.mean(axis=0)
+    pushes = PushBatch(np.array([[c[0] - 0.07, c[1], 0.0]] * 2), np.array([[1.0, 0.0, 0.0]] * 2),
+                       np.array([0.06, 0.0]), np.full(2, 0.02))
+    with WorldModel(worlds.objects, worlds.membership, belief.camera_from_table, belief.camera(), ROLLOUT) as model:
+        out = model.rollout(pushes)
+    W = len(worlds.membership)
+    assert out.depth.shape == (W, 2, ROLLOUT.height, ROLLOUT.width) and out.motion.shape == (W, 2, n)
+    assert not out.unstable.any()
+    assert (out.motion[~np.repeat(worlds.membership[:, None], 2, axis=1)] == 0).all()  # absent objects stay put
+    assert out.motion[:, 0].max(axis=-1).min() > 0.005 and out.motion[:, 1].max() < 0.005  # moved vs stood still
+    again = simulate(worlds.objects, worlds.membership, pushes, belief.camera_from_table, belief.camera(), ROLLOUT)
+    np.testing.assert_array_equal(again.depth, out.depth)
+
+
+def test_rollout_rejects_a_membership_of_the_wrong_shape_and_a_camera_frame_push(scene):
+    belief, _, _ = scene
+    worlds = belief_worlds(belief, ROLLOUT)
+    with pytest.raises(InputError):
+        WorldModel(worlds.objects, worlds.membership[:, :1], belief.camera_from_table, belief.camera(), ROLLOUT)
+    with pytest.raises(InputError):
+        predict_push(belief, Push(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.03, 0.02, "camera"), ROLLOUT)
