@@ -1,7 +1,8 @@
 """The factored 3-D belief (paper: B = (C⁺, U⁺)) as a JAX pytree of fixed capacity, with compiled operations.
 
 Build one with :func:`from_segmentation` (or :func:`make_belief`), query it with :func:`hypothesis_scores`,
-:func:`region_uncertainty`, :func:`most_uncertain_region`, :func:`most_likely`, :func:`top_k_worlds`, update it with
+:func:`region_uncertainty`, :func:`most_uncertain_region`, :func:`most_likely_world` (its labels:
+:func:`most_likely_labels`, which ``eos.most_likely`` is), :func:`top_k_worlds`, update it with
 :func:`update_wholeness` and :func:`reweight`. Every operation works under ``jax.vmap`` over beliefs stacked with
 ``jax.tree.map(jnp.stack, *beliefs)`` (same config).
 
@@ -50,7 +51,8 @@ hypothesis_scores = _compile(_scoring.hypothesis_scores)
 region_uncertainty = _compile(_scoring.region_uncertainty)
 most_uncertain_region = _compile(_scoring.most_uncertain_region)
 selection_objective = _compile(_scoring.selection_objective)
-most_likely = _compile(_scoring.most_likely)
+most_likely_world = _compile(_scoring.most_likely_world)
+most_likely = most_likely_world
 top_k_worlds = _compile(_scoring.top_k_worlds, static_argnames=("k",))
 update_wholeness = _compile(_ops.update_wholeness, returns_belief=True)
 reweight = _compile(_ops.reweight, returns_belief=True)
@@ -59,12 +61,12 @@ reweight = _compile(_ops.reweight, returns_belief=True)
 def most_likely_labels(belief: FactoredBelief):
     """H×W int32 labels of the most likely segmentation (confident objects plus the selected hypothesis of every
     region); label i+1 is object i of the belief, 0 is background."""
-    return label_image(belief, most_likely(belief).active)
+    return label_image(belief, most_likely_world(belief).active)
 
 __all__ = [
     "BeliefConfig", "FactoredBelief", "World", "WholenessInfo", "ReweightInfo",
     "from_segmentation", "make_belief", "lift_object", "subsample_points", "check_capacity",
-    "hypothesis_scores", "region_uncertainty", "most_uncertain_region", "selection_objective", "most_likely",
+    "hypothesis_scores", "region_uncertainty", "most_uncertain_region", "selection_objective", "most_likely_world",
     "top_k_worlds", "update_wholeness", "reweight", "most_likely_labels",
     "label_image", "world_masks", "replace_object", "add_objects", "add_hypothesis", "add_region",
     "join_regions", "merge_hypotheses", "remove",

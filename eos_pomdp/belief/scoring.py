@@ -114,7 +114,7 @@ def _world(belief: FactoredBelief, choice: jax.Array, objective: jax.Array) -> W
     return World(choice, active_objects(belief, choice), score, log_prob, jnp.isfinite(score))
 
 
-def most_likely(belief: FactoredBelief) -> World:
+def most_likely_world(belief: FactoredBelief) -> World:
     """The most likely segmentation: in each region the hypothesis maximising :func:`selection_objective`, ties
     to the higher weight (then the lower index). Turn it into masks with :func:`label_image`."""
     obj = selection_objective(belief)
@@ -157,7 +157,8 @@ def top_k_worlds(belief: FactoredBelief, k: int) -> World:
 # -- host-side helpers ----------------------------------------------------------------------------------------
 def label_image(belief: FactoredBelief, active) -> np.ndarray:
     """H×W int32 labels of a world's objects: label i+1 is object i of the belief's table (stable across steps),
-    0 = background; where masks overlap the lower index wins. ``active``: [O] bool (e.g. ``most_likely(b).active``)."""
+    0 = background; where masks overlap the lower index wins. ``active``: [O] bool (e.g.
+    ``most_likely_world(b).active``)."""
     masks = np.asarray(belief.masks)
     label = np.zeros(masks.shape[1:], np.int32)
     for i in np.flatnonzero(np.asarray(active)):
@@ -172,4 +173,4 @@ def world_masks(belief: FactoredBelief, active) -> tuple[np.ndarray, np.ndarray]
 
 
 __all__ = ["World", "hypothesis_scores", "region_uncertainty", "most_uncertain_region", "selection_objective",
-           "active_objects", "most_likely", "top_k_worlds", "label_image", "world_masks"]
+           "active_objects", "most_likely_world", "top_k_worlds", "label_image", "world_masks"]

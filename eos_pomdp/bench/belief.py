@@ -61,7 +61,7 @@ def _benchmarked_step(scores, reweight):
 
     def step(belief, log_likelihood):
         S, kappa = scores.hypothesis_scores(belief), scores.region_uncertainty(belief)
-        region, world = scores.most_uncertain_region(belief), scores.most_likely(belief)
+        region, world = scores.most_uncertain_region(belief), scores.most_likely_world(belief)
         new, info = reweight(belief, log_likelihood)
         return S, kappa, region, world, new.log_weight, info
 
@@ -107,7 +107,7 @@ def run_bench_belief(json_out: str | Path | None = None, *, repeats: int = 200, 
             "hypothesis_scores": _compile_seconds(B.hypothesis_scores.compiled, light),
             "region_uncertainty": _compile_seconds(B.region_uncertainty.compiled, light),
             "most_uncertain_region": _compile_seconds(B.most_uncertain_region.compiled, light),
-            "most_likely": _compile_seconds(B.most_likely.compiled, light),
+            "most_likely": _compile_seconds(B.most_likely_world.compiled, light),
             "reweight": _compile_seconds(B.reweight.compiled, light, ll),
             "top_k_worlds_k16": _compile_seconds(B.top_k_worlds.compiled, light, k=16),
             "fused_step": _compile_seconds(fused, light, ll),

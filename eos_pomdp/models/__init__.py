@@ -8,7 +8,7 @@ worlds (:mod:`.scene`), physics engines behind one interface (:mod:`.engines`), 
 """
 
 from eos_pomdp.models.engines import ENGINES, MjxEngine, NativeEngine, PhysicsEngine, default_engine_name, make_engine
-from eos_pomdp.models.reconstruction import (ObjectModel, Observation, ReconstructionConfig, box_object, hull_planes,
+from eos_pomdp.models.reconstruction import (DepthView, ObjectModel, ReconstructionConfig, box_object, hull_planes,
                                              hull_vertices, object_from_parts, reconstruct_object, support_floor)
 from eos_pomdp.models.render import PartGeometry, camera_arrays, look_at, render_depth, table_depth, tile_size
 from eos_pomdp.models.rollout import (BeliefWorlds, Rollout, RolloutConfig, WorldModel, WorldPrediction, belief_worlds,
@@ -18,7 +18,7 @@ from eos_pomdp.models.simulate import PushBatch, PushSimulator, WorldState
 
 __all__ = [
     "ENGINES", "MjxEngine", "NativeEngine", "PhysicsEngine", "default_engine_name", "make_engine",
-    "ObjectModel", "Observation", "ReconstructionConfig", "box_object", "hull_planes", "hull_vertices",
+    "DepthView", "ObjectModel", "ReconstructionConfig", "box_object", "hull_planes", "hull_vertices",
     "object_from_parts", "reconstruct_object", "support_floor",
     "PartGeometry", "camera_arrays", "look_at", "render_depth", "table_depth", "tile_size",
     "BatchedScene", "PhysicsConfig", "PushBatch", "PushSimulator", "WorldState",

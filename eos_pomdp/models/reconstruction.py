@@ -61,9 +61,10 @@ class ReconstructionConfig:
             raise ConfigError(f"ReconstructionConfig.max_parts must be >= 1, got {self.max_parts}")
 
 
-class Observation(NamedTuple):
-    """What the camera saw: ``depth`` (H×W float32 metres, 0 = missing), its intrinsics ``K``, and
-    ``camera_from_table`` (4×4) mapping table-frame points to the camera frame."""
+class DepthView(NamedTuple):
+    """The depth the camera saw, whose free space a reconstruction must not fill: ``depth`` (H×W float32 metres,
+    0 = missing), its intrinsics ``K``, and ``camera_from_table`` (4×4) mapping table-frame points to the camera
+    frame. (The simulator's full frame is :class:`eos_pomdp.sim.Observation`.)"""
 
     depth: np.ndarray
     K: Intrinsics
@@ -170,7 +171,7 @@ def _complete(points: np.ndarray, min_thickness: float, floor: np.ndarray | None
     return np.concatenate([top, dropped])
 
 
-def _in_free_space(points: np.ndarray, obs: Observation, margin: float) -> np.ndarray:
+def _in_free_space(points: np.ndarray, obs: DepthView, margin: float) -> np.ndarray:
     """(N,) bool: the camera saw past these table-frame points (their pixel's depth is farther by > margin)."""
     T = np.asarray(obs.camera_from_table)
     pc = points @ T[:3, :3].T + T[:3, 3]
@@ -187,7 +188,7 @@ def _in_free_space(points: np.ndarray, obs: Observation, margin: float) -> np.nd
 _render_one = jax.jit(render_depth, static_argnames=("width", "height", "tile"))
 
 
-def _violation_fraction(vertices: np.ndarray, obs: Observation, config: ReconstructionConfig) -> float:
+def _violation_fraction(vertices: np.ndarray, obs: DepthView, config: ReconstructionConfig) -> float:
     """Fraction of the hull's pixels where it would hide an observed point behind it."""
     stride = max(1, int(round(obs.K.width / config.check_width)))
     depth = np.asarray(obs.depth)[::stride, ::stride]
@@ -211,7 +212,7 @@ def _plane_capacity(config: ReconstructionConfig) -> int:
     return 2 * config.max_vertices - 4
 
 
-def _parts(points: np.ndarray, obs: Observation | None, config: ReconstructionConfig, budget: int,
+def _parts(points: np.ndarray, obs: DepthView | None, config: ReconstructionConfig, budget: int,
            rng: np.random.Generator) -> list[np.ndarray]:
     verts = hull_vertices(points, config.max_vertices)
     if obs is None or budget <= 1 or len(points) < 16:
@@ -231,7 +232,7 @@ def _parts(points: np.ndarray, obs: Observation | None, config: ReconstructionCo
     return out or [verts]
 
 
-def reconstruct_object(points_table: np.ndarray, observation: Observation | None = None,
+def reconstruct_object(points_table: np.ndarray, observation: DepthView | None = None,
                        config: ReconstructionConfig = ReconstructionConfig(), *,
                        supports: tuple[ObjectModel, ...] | list[ObjectModel] = ()) -> ObjectModel:
     """Reconstruct one object from its observed points (N×3, table frame, metres).
@@ -269,5 +270,5 @@ def box_object(centre, half_size, density: float = ReconstructionConfig.density)
     return object_from_parts([np.asarray(centre, np.float64) + corners * np.asarray(half_size, np.float64)], density)
 
 
-__all__ = ["ObjectModel", "Observation", "ReconstructionConfig", "box_object", "hull_planes", "hull_vertices",
+__all__ = ["ObjectModel", "DepthView", "ReconstructionConfig", "box_object", "hull_planes", "hull_vertices",
            "object_from_parts", "reconstruct_object", "support_floor"]

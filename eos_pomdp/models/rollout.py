@@ -28,7 +28,7 @@ from scipy.spatial import ConvexHull
 from eos_pomdp import belief as B
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
-from eos_pomdp.models.reconstruction import (ObjectModel, Observation, ReconstructionConfig, reconstruct_object,
+from eos_pomdp.models.reconstruction import (DepthView, ObjectModel, ReconstructionConfig, reconstruct_object,
                                              support_floor)
 from eos_pomdp.models.scene import BatchedScene, PhysicsConfig
 from eos_pomdp.models.simulate import PushBatch, PushSimulator, WorldState
@@ -214,7 +214,7 @@ class BeliefWorlds:
     log_prob: np.ndarray
 
 
-def _reconstruct_on_supports(points: list[np.ndarray], worlds: np.ndarray, obs: Observation | None,
+def _reconstruct_on_supports(points: list[np.ndarray], worlds: np.ndarray, obs: DepthView | None,
                              config: ReconstructionConfig) -> list[ObjectModel]:
     """Reconstruct each object, then again on the objects it shares a world with and lies on (the top box of a
     stack rests on the lower box instead of reaching through it to the table, which made the two overlap)."""
@@ -242,7 +242,7 @@ def belief_worlds(belief: B.FactoredBelief, config: RolloutConfig = RolloutConfi
     points, pvalid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
     obs = None
     if depth is not None:
-        obs = Observation(np.asarray(depth, np.float32), belief.camera(), belief.camera_from_table)
+        obs = DepthView(np.asarray(depth, np.float32), belief.camera(), belief.camera_from_table)
     objects = _reconstruct_on_supports([points[o][pvalid[o]] for o in used], active[:, used], obs,
                                        config.reconstruction)
     return BeliefWorlds(objects, used, active[:, used], np.asarray(top.choice)[valid], active,

@@ -5,8 +5,8 @@ which start at their reconstructed poses, and parks every other one in free fall
 spot, so parked objects never touch anything during a push). The worlds therefore differ only in their initial
 ``qpos``: one compiled model serves all of them, on either engine. Objects that share no world (alternative
 hypotheses of one region overlap in space) get a contact exclusion, which spares the engines their collision tests;
-so do objects of one world whose reconstructions interpenetrate at rest (``PhysicsConfig.overlap``), found by one forward
-pass per world on the compiled model, which is then compiled again with those exclusions.
+so do objects of one world whose reconstructions interpenetrate at rest (``PhysicsConfig.overlap``), found by one
+forward pass per world on the compiled model, which is then compiled again with those exclusions.
 
 The pusher is a mocap capsule, a vertical stick of radius ``pusher_radius`` whose tip is ``Push.height`` above the
 table (MJX has capsule–mesh and capsule–box collisions, but no cylinder–box ones).
@@ -34,7 +34,8 @@ PARK_ORIGIN = np.array([20.0, 0.0, 10.0])
 
 @dataclasses.dataclass(frozen=True)
 class PhysicsConfig:
-    """Physics and push-execution settings (SI units).
+    """Physics and push-execution settings of the world models (SI units); the simulated "real world" of the
+    benchmarks is configured in :mod:`eos_pomdp.sim`.
 
     ``timestep``: integration step (s). ``iterations``/``ls_iterations``: solver iterations (few suffice for
     quasi-static pushes, and both engines then run the same budget). ``push_speed``: pusher speed (m/s).
@@ -223,7 +224,8 @@ class BatchedScene:
         c = self.config
         distance = np.asarray(distance, np.float64)
         if (distance > c.max_distance + 1e-9).any():
-            raise InputError(f"push distance {distance.max():.3f} m exceeds PhysicsConfig.max_distance={c.max_distance}")
+            raise InputError(f"push distance {distance.max():.3f} m exceeds "
+                             f"PhysicsConfig.max_distance={c.max_distance}")
         travelled = np.minimum(c.push_speed * c.timestep * np.arange(1, c.steps + 1)[None, :], distance[:, None])
         centre = np.asarray(start, np.float64).copy()
         centre[:, 2] = np.asarray(height) + c.pusher_radius + c.pusher_half_length

@@ -56,7 +56,7 @@ def render_belief(belief: B.FactoredBelief, rgb: np.ndarray | None = None, path:
     if rgb.shape != (H, W, 3) or rgb.dtype != np.uint8:
         raise InputError(f"rgb must be {H}×{W}×3 uint8 like the belief's masks, got {rgb.shape} {rgb.dtype}")
     S, kappa = np.asarray(B.hypothesis_scores(belief)), np.asarray(B.region_uncertainty(belief))
-    world = B.most_likely(belief)
+    world = B.most_likely_world(belief)
     choice, active = np.asarray(world.choice), np.asarray(world.active)
     weights = np.exp(np.asarray(belief.log_weight))
     whole = np.asarray(belief.wholeness)

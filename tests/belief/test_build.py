@@ -65,7 +65,7 @@ def test_from_segmentation_lifts_deduplicated_objects_to_the_table_frame(scene):
     np.testing.assert_array_equal(np.asarray(again.points), pts)
     # The belief is ready for the compiled operations.
     assert B.region_uncertainty(b).tolist()[:2] == [2, 2]
-    assert B.most_likely(b).choice.tolist()[:2] == [0, 0]
+    assert B.most_likely_world(b).choice.tolist()[:2] == [0, 0]
 
 
 def test_from_segmentation_uses_the_results_table(scene):
@@ -110,9 +110,9 @@ def test_save_load_round_trip(tmp_path, two_boxes):
         assert got.dtype == want.dtype, name
         np.testing.assert_array_equal(got, want, err_msg=name)
     assert loaded.summary() == b.summary()
-    size = B.most_likely.compiled._cache_size()
-    B.most_likely(b), B.most_likely(loaded)
-    assert B.most_likely.compiled._cache_size() <= size + 1  # a loaded belief shares the compilation
+    size = B.most_likely_world.compiled._cache_size()
+    B.most_likely_world(b), B.most_likely_world(loaded)
+    assert B.most_likely_world.compiled._cache_size() <= size + 1  # a loaded belief shares the compilation
     with np.load(tmp_path / "belief.npz") as z:  # a belief saved before ``perceived`` existed
         np.savez(tmp_path / "older.npz", **{k: z[k] for k in z.files if k != "perceived"})
     older = B.FactoredBelief.load(tmp_path / "older.npz")

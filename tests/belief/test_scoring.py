@@ -47,14 +47,14 @@ def test_lambda_prefers_fewer_objects_at_equal_wholeness(two_boxes):
     S = np.asarray(B.hypothesis_scores(two_boxes))[0, :2]
     np.testing.assert_allclose(S, [0.5, 0.5 - two_boxes.config.lam], rtol=1e-6)
     # h1 has the larger bootstrap weight (0.6), but the paper's rule picks the coarser h0.
-    assert int(B.most_likely(two_boxes).choice[0]) == 0
+    assert int(B.most_likely_world(two_boxes).choice[0]) == 0
     no_penalty = two_boxes.replace(config=dataclasses.replace(two_boxes.config, lam=0.0))
-    assert int(B.most_likely(no_penalty).choice[0]) == 1  # tie in S: the higher weight wins
+    assert int(B.most_likely_world(no_penalty).choice[0]) == 1  # tie in S: the higher weight wins
 
 
 def test_most_likely_returns_expected_masks(two_boxes):
     b, _ = B.update_wholeness(two_boxes, jnp.array([1.0, 0.1, 0.95, 0.95] + [0.0] * 8), jnp.full(12, 0.05))
-    world = B.most_likely(b)
+    world = B.most_likely_world(b)
     assert world.choice.tolist() == [1, -1, -1, -1]
     idx, masks = B.world_masks(b, world.active)
     assert idx.tolist() == [0, 2, 3]
@@ -70,11 +70,11 @@ def test_most_likely_returns_expected_masks(two_boxes):
 
 def test_posterior_selection_counts_the_weights(two_boxes):
     post = two_boxes.replace(config=dataclasses.replace(two_boxes.config, selection="posterior"))
-    assert int(B.most_likely(post).choice[0]) == 1  # 0.4 + log 0.6 > 0.5 + log 0.4
-    assert int(B.most_likely(two_boxes).choice[0]) == 0  # the paper's rule ignores the weights
+    assert int(B.most_likely_world(post).choice[0]) == 1  # 0.4 + log 0.6 > 0.5 + log 0.4
+    assert int(B.most_likely_world(two_boxes).choice[0]) == 0  # the paper's rule ignores the weights
     toward_h0 = jnp.zeros((4, 4)).at[0, 0].set(3.0)
     post, _ = B.reweight(post, toward_h0)
-    assert int(B.most_likely(post).choice[0]) == 0
+    assert int(B.most_likely_world(post).choice[0]) == 0
 
 
 def test_most_uncertain_region_breaks_ties_by_weight_entropy():
@@ -126,8 +126,8 @@ def test_top_k_worlds_match_brute_force():
     np.testing.assert_allclose(np.asarray(worlds.log_prob), [sum(lw[r, j] for r, j in enumerate(c)) for _, c in brute[:k]],
                                rtol=1e-5)
     first = worlds.choice[0]
-    np.testing.assert_array_equal(np.asarray(worlds.active[0]), np.asarray(B.most_likely(b).active))
-    assert first.tolist() == B.most_likely(b).choice.tolist()
+    np.testing.assert_array_equal(np.asarray(worlds.active[0]), np.asarray(B.most_likely_world(b).active))
+    assert first.tolist() == B.most_likely_world(b).choice.tolist()
     np.testing.assert_allclose(float(worlds.probabilities().sum()), 1.0, rtol=1e-6)
     # More worlds asked than exist: padding is marked invalid and has no active object.
     total = int(np.prod(counts))
@@ -190,7 +190,7 @@ def test_vmap_over_beliefs_equals_single_calls():
         "scores": (B.hypothesis_scores, lambda b, i: (b,)),
         "kappa": (B.region_uncertainty, lambda b, i: (b,)),
         "uncertain": (B.most_uncertain_region, lambda b, i: (b,)),
-        "likely": (B.most_likely, lambda b, i: (b,)),
+        "likely": (B.most_likely_world, lambda b, i: (b,)),
         "worlds": (lambda b: B.top_k_worlds(b, 4), lambda b, i: (b,)),
         "reweight": (B.reweight, lambda b, i: (b, ll[i])),
         "wholeness": (B.update_wholeness, lambda b, i: (b, steps[i], steps[i] * 0.01)),
@@ -206,7 +206,7 @@ def test_vmap_over_beliefs_equals_single_calls():
 def test_second_belief_of_same_capacities_does_not_recompile():
     a = random_belief(11)
     b = random_belief(12, shape=(20, 30))  # other content, other image size
-    fns = [B.hypothesis_scores, B.region_uncertainty, B.most_uncertain_region, B.most_likely, B.reweight,
+    fns = [B.hypothesis_scores, B.region_uncertainty, B.most_uncertain_region, B.most_likely_world, B.reweight,
            B.update_wholeness]
     args = {B.reweight: lambda x: (jnp.zeros((4, 4)),), B.update_wholeness: lambda x: (jnp.zeros(40), jnp.zeros(40))}
     for fn in fns:

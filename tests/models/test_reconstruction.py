@@ -8,7 +8,7 @@ import pytest
 
 from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import ConfigError, InputError
-from eos_pomdp.models import (Observation, PartGeometry, ReconstructionConfig, box_object, camera_arrays, hull_vertices,
+from eos_pomdp.models import (DepthView, PartGeometry, ReconstructionConfig, box_object, camera_arrays, hull_vertices,
                               look_at, reconstruct_object, render_depth, support_floor, table_depth, tile_size)
 
 render = jax.jit(render_depth, static_argnames=("width", "height", "tile"))
@@ -39,7 +39,7 @@ def test_box_seen_from_one_side_has_the_true_volume():
     box = box_object([0.0, 0.0, 0.035], [0.04, 0.03, 0.035])
     depth, (points,) = observe([box])
     assert points[:, 1].max() < 0.03 - 1e-3 or points[:, 0].max() < 0.04  # only some faces are visible
-    model = reconstruct_object(points, Observation(depth, K, CAMERA))
+    model = reconstruct_object(points, DepthView(depth, K, CAMERA))
     assert abs(model.volume - box.volume) / box.volume < 0.3
     assert len(model.parts) == 1 and all(len(p) <= ReconstructionConfig().max_vertices for p in model.parts)
     assert model.mass == pytest.approx(model.volume * ReconstructionConfig().density)
@@ -49,7 +49,7 @@ def test_box_seen_from_one_side_has_the_true_volume():
 def test_top_box_of_a_stack_rests_on_the_lower_box():
     low, top = box_object([0.0, 0.0, 0.02], [0.05, 0.04, 0.02]), box_object([0.0, 0.0, 0.055], [0.025, 0.02, 0.015])
     depth, (low_pts, top_pts) = observe([low, top])
-    obs = Observation(depth, K, CAMERA)
+    obs = DepthView(depth, K, CAMERA)
     base = reconstruct_object(low_pts, obs)
     through = reconstruct_object(top_pts, obs)
     rests = reconstruct_object(top_pts, obs, supports=[base])
@@ -66,7 +66,7 @@ def test_hull_bridging_a_seen_gap_is_split_into_parts():
     a, b = box_object([0.0, 0.0, 0.035], [0.03, 0.03, 0.035]), box_object([0.12, 0.0, 0.035], [0.03, 0.03, 0.035])
     depth, clouds = observe([a, b])
     merged = np.concatenate(clouds)  # a wrong "one object" hypothesis of both boxes
-    carved = reconstruct_object(merged, Observation(depth, K, CAMERA))
+    carved = reconstruct_object(merged, DepthView(depth, K, CAMERA))
     blind = reconstruct_object(merged)
     assert len(carved.parts) == 2 and len(blind.parts) == 1
     assert abs(carved.volume - (a.volume + b.volume)) / (a.volume + b.volume) < 0.3
