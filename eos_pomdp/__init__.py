@@ -8,6 +8,21 @@
     loop.update(result.push_camera, rgb2, depth2)   # after the robot pushed
     labels = loop.most_likely()                     # H×W int32 instance labels
 
+What a robot script needs, by stage of the loop (observe → plan → act → update):
+
+- the loop in one object: ``EOS`` (observe, plan, update, most_likely); ``run_episode`` runs it against an
+  environment with ``observe()``/``push(push)`` (the simulator, or a robot wrapped alike);
+- perceive: ``UncOS`` / ``UncOSConfig`` (one RGB-D image → ``SegmentationHypotheses``), ``fit_table``;
+- believe: ``belief_from`` (segmentation + frame → ``FactoredBelief``), ``BeliefConfig``, ``most_likely`` (the
+  belief's most likely segmentation as H×W int32 labels);
+- plan: ``plan`` (→ ``PlanResult``: the push in the table and camera frames), ``random_push`` (the baseline),
+  ``PlannerConfig``;
+- act and update: ``Push`` (start, direction, distance, height, frame), ``update`` (belief, push, new frame →
+  posterior belief; pure);
+- inputs and errors: ``Intrinsics``, ``backproject``, ``validate_rgbd``; every error is an ``EOSError``;
+- to try it without a robot: ``TabletopSim`` and ``generate_scene`` (the simulated tabletop with ground truth),
+  ``segmentation_metrics`` (scores against ground truth).
+
 The heavier names (``EOS``, ``UncOS``, ``plan``, ...) are imported on first use, so ``import eos_pomdp`` stays light.
 """
 
