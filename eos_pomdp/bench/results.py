@@ -1,0 +1,131 @@
+"""Per-scene results of a benchmark run: one JSON line per scene, written as the scene finishes.
+
+A run with ``--json out.json`` also writes ``out.jsonl``: first a line ``{"run": {...}}`` naming the benchmark and
+its arguments, then one line per scene, ``{"scene": id, ...figures}`` or ``{"scene": id, "error": "Type: message"}``
+for a scene that failed with an :class:`~eos_pomdp.errors.EOSError`. Lines are appended and flushed one by one, so an
+interrupted run keeps every scene it finished; the summary in ``out.json`` is computed from these rows.
+``--resume`` reads the file back, drops a torn last line (the scene that was being written when the run stopped),
+checks that the run's arguments are the same, and runs only the scenes not in it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from eos_pomdp.errors import ConfigError, EOSError, InputError
+
+
+def jsonl_path(json_out: str | Path) -> Path:
+    """The per-scene file beside a result file: ``out.json`` → ``out.jsonl``."""
+    return Path(json_out).with_suffix(".jsonl")
+
+
+def read_rows(path: str | Path) -> tuple[dict, list[dict], int]:
+    """``(run, rows, size)`` of a per-scene file: its run line, its scene rows, and the byte length of its complete
+    lines. A last line that does not parse or lacks its newline is torn and left out; any other bad line raises
+    :class:`InputError`."""
+    data = Path(path).read_bytes()
+    lines = data.split(b"\n")
+    complete = lines[:-1]  # the part after the last newline is torn (or empty)
+    parsed, size = [], 0
+    for i, line in enumerate(complete):
+        try:
+            parsed.append(json.loads(line))
+        except json.JSONDecodeError:
+            if i == len(complete) - 1 and not lines[-1]:
+                break  # a torn last line that happened to end in a newline
+            raise InputError(f"{path}: line {i + 1} is not JSON") from None
+        size += len(line) + 1
+    if not parsed or "run" not in parsed[0]:
+        raise InputError(f"{path}: no run line; not a per-scene results file")
+    return parsed[0]["run"], parsed[1:], size
+
+
+def _plain(row: dict) -> dict:
+    """The row as it reads back from JSON (tuples become lists, numpy scalars plain numbers)."""
+    return json.loads(json.dumps(row, default=_scalar))
+
+
+def _scalar(value):
+    if hasattr(value, "item"):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+class SceneLog:
+    """The per-scene rows of one run. ``json_out``: the result file (``None``: rows are kept in memory only);
+    ``run``: the benchmark's name and arguments (JSON-able), written first and compared on ``resume``."""
+
+    def __init__(self, json_out: str | Path | None, run: dict, *, resume: bool = False):
+        self.run = _plain(run)
+        self.path = jsonl_path(json_out) if json_out is not None else None
+        self.done: dict[str, dict] = {}
+        if self.path is None:
+            if resume:
+                raise ConfigError("resume needs a results file (--json OUT)")
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if resume and self.path.exists():
+            run_before, rows, size = read_rows(self.path)
+            if run_before != self.run:
+                raise ConfigError(f"{self.path} holds a run with other arguments ({run_before}); resume needs the "
+                                  f"same ({self.run})")
+            os.truncate(self.path, size)  # the torn last line goes, so that appends start on a fresh line
+            self.done = {_key(r["scene"]): r for r in rows}
+        else:
+            self.path.write_text(json.dumps({"run": self.run}) + "\n")
+
+    def add(self, row: dict) -> dict:
+        """Record one scene's row (appended, flushed and synced to the file); returns it as read back from JSON."""
+        row = _plain(row)
+        if self.path is not None:
+            with self.path.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+        self.done[_key(row["scene"])] = row
+        return row
+
+    def rows(self, scenes: Iterable[tuple[object, object]], run_scene: Callable[[object], dict]) -> list[dict]:
+        """One row per ``(scene id, scene)``, in order: the recorded row of a scene already done, else
+        ``{"scene": id} | run_scene(scene)``, or ``{"scene": id, "error": ...}`` when it raises an
+        :class:`EOSError` (a :class:`ConfigError` is the run's, not the scene's, and propagates)."""
+        out = []
+        for scene_id, scene in scenes:
+            row = self.done.get(_key(scene_id))
+            if row is None:
+                try:
+                    row = {"scene": scene_id} | run_scene(scene)
+                except ConfigError:
+                    raise
+                except EOSError as err:
+                    row = {"scene": scene_id, "error": f"{type(err).__name__}: {err}"}
+                row = self.add(row)
+            out.append(row)
+        return out
+
+
+def _key(scene_id) -> str:
+    return json.dumps(scene_id)
+
+
+def succeeded(rows: list[dict]) -> list[dict]:
+    """The rows of scenes that ran to the end."""
+    return [r for r in rows if "error" not in r]
+
+
+def failed(rows: list[dict]) -> list[dict]:
+    """``{"scene", "error"}`` of every scene that failed."""
+    return [{"scene": r["scene"], "error": r["error"]} for r in rows if "error" in r]
+
+
+def write_json(path: str | Path, result: dict) -> None:
+    """Write a benchmark's summary to ``path`` (folders made as needed)."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(result, indent=2))
+
+
+__all__ = ["SceneLog", "failed", "jsonl_path", "read_rows", "succeeded", "write_json"]
