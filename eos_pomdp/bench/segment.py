@@ -5,22 +5,25 @@ on every frame with one shared embedding per frame (:func:`eos_pomdp.perception.
 label images (:func:`eos_pomdp.eval.metrics.segmentation_metrics`), prints a table and returns
 
 ``{"dataset": str, "images": int, "methods": {name: {"P_n", "R_n", "F_n", "P", "R", "F", "seconds_per_image"}},
-"median_seconds_per_image": {name: float}}`` with scores in percent (means over frames) and seconds as the mean
-(and median) wall time per image of each method including the shared stages it needs.
+"median_seconds_per_image": {name: float}, "failed": [{"scene", "error"}]}`` with scores in percent (means over
+the frames that did not fail) and seconds as the mean (and median) wall time per image of each method including the
+shared stages it needs. Each frame's scores are one row of the run's ``.jsonl``, and the summary is computed from
+those rows.
 """
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import logging
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.datasets import open_dataset
-from eos_pomdp.eval.metrics import mean_metrics, segmentation_metrics
+from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.perception.baselines import METHODS, run_methods
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
 
@@ -31,35 +34,51 @@ SCORES = ("P_n", "R_n", "F_n", "P", "R", "F")
 
 def run_bench_segment(data_dir: str | Path, limit: int | None = None, methods=None, json_out: str | Path | None = None,
                       segmenter="embedded", topdown="embedded", progress: bool = True, seed: int = 0,
-                      config: UncOSConfig = UncOSConfig()) -> dict:
+                      config: UncOSConfig = UncOSConfig(), resume: bool = False) -> dict:
     """Benchmark ``methods`` (default all of :data:`~eos_pomdp.perception.baselines.METHODS`) on the first
     ``limit`` frames of the dataset at ``data_dir``; frames without ground truth are an error. Writes the result to
-    ``json_out`` when given. ``segmenter`` / ``topdown``: backend names or instances; ``seed``: UncOS's seed."""
+    ``json_out`` when given, and each frame's scores as it finishes to its ``.jsonl`` (:mod:`eos_pomdp.bench.results`;
+    ``resume``: frames already there are not run again). A frame whose segmentation fails is recorded with its error
+    and counted in ``"failed"``. ``segmenter`` / ``topdown``: backend names or instances; ``seed``: UncOS's seed."""
     methods = tuple(METHODS if methods is None else methods)
     ds = open_dataset(data_dir, limit=limit)
     if len(ds) == 0:
         raise InputError(f"the dataset at {data_dir} holds no frame")
     uncos = UncOS(config, segmenter=segmenter, topdown=topdown)
-    scores: dict[str, list] = {m: [] for m in methods}
-    seconds: dict[str, list] = {m: [] for m in methods}
-    for frame in tqdm(ds, total=len(ds), desc="bench segment", unit="image", disable=not progress):
-        if frame.label is None:
+    run = {"benchmark": "segment", "data": str(data_dir), "limit": limit, "methods": list(methods), "seed": seed,
+           "segmenter": _name(segmenter), "topdown": _name(topdown), "config": repr(config)}
+    log = SceneLog(json_out, run, resume=resume)
+
+    def labelled(frame):
+        if frame.label is None:  # the dataset's fault, not the frame's segmentation: the run stops
             raise InputError(f"frame {frame.name} has no ground-truth label; the benchmark needs one")
+        return frame.name, frame
+
+    def frame_row(frame) -> dict:
         out = run_methods(uncos, frame.rgb, frame.depth, frame.K, methods=methods, seed=seed, gt_label=frame.label)
-        for m, (label, secs) in out.items():
-            scores[m].append(segmentation_metrics(label, frame.label))
-            seconds[m].append(secs)
-    result = {"dataset": str(data_dir), "images": len(ds), "methods": {}, "median_seconds_per_image": {}}
+        return {"methods": {m: dataclasses.asdict(segmentation_metrics(label, frame.label)) | {"seconds": secs}
+                            for m, (label, secs) in out.items()}}
+
+    frames = tqdm(ds, total=len(ds), desc="bench segment", unit="image", disable=not progress)
+    rows = log.rows(map(labelled, frames), frame_row)
+    ok = succeeded(rows)
+    if not ok:
+        raise InputError(f"every frame failed: {failed(rows)}")
+    result = {"dataset": str(data_dir), "images": len(ok), "methods": {}, "median_seconds_per_image": {},
+              "failed": failed(rows)}
     for m in methods:
-        mean = mean_metrics(scores[m])
-        result["methods"][m] = {k: 100.0 * mean[k] for k in SCORES}
-        result["methods"][m]["seconds_per_image"] = float(np.mean(seconds[m]))
-        result["median_seconds_per_image"][m] = float(np.median(seconds[m]))
+        result["methods"][m] = {k: 100.0 * float(np.mean([r["methods"][m][k] for r in ok])) for k in SCORES}
+        result["methods"][m]["seconds_per_image"] = float(np.mean([r["methods"][m]["seconds"] for r in ok]))
+        result["median_seconds_per_image"][m] = float(np.median([r["methods"][m]["seconds"] for r in ok]))
     print(format_table(result))
     if json_out:
-        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
-        Path(json_out).write_text(json.dumps(result, indent=1))
+        write_json(json_out, result)
     return result
+
+
+def _name(backend) -> str:
+    """A backend's name for the run line: the name given, or the class of an instance."""
+    return backend if isinstance(backend, str) else type(backend).__name__
 
 
 def format_table(result: dict) -> str:

@@ -84,3 +84,21 @@ def test_resume_refuses_a_run_with_other_arguments_and_a_config_error_is_not_a_s
 
     with pytest.raises(ConfigError):
         SceneLog(None, RUN).rows(SCENES, misconfigured)
+
+
+def test_bench_segment_resumed_after_a_torn_line_equals_the_whole_run(tmp_path):
+    from eos_pomdp.bench.compare import compare
+    from eos_pomdp.bench.segment import run_bench_segment
+    from eos_pomdp.bench.sim_dataset import write_sim_dataset
+
+    write_sim_dataset(tmp_path / "D", scenes=3, seed=500, width=160, height=120, progress=False)
+    kwargs = dict(methods=["cluster", "uncos"], progress=False)
+    whole = run_bench_segment(tmp_path / "D", json_out=tmp_path / "whole.json", **kwargs)
+    lines = jsonl_path(tmp_path / "whole.json").read_text().splitlines(keepends=True)
+    assert len(lines) == 4  # the run line and one row per frame
+    jsonl_path(tmp_path / "part.json").write_text(lines[0] + lines[1] + lines[2][:25])  # stopped in frame 2's row
+    resumed = run_bench_segment(tmp_path / "D", json_out=tmp_path / "part.json", resume=True, **kwargs)
+    assert resumed["images"] == whole["images"] == 3 and not resumed["failed"]
+    assert compare(tmp_path / "whole.json", tmp_path / "part.json").identical  # every figure, summary and rows
+    rows = [json.loads(line) for line in jsonl_path(tmp_path / "part.json").read_text().splitlines()]
+    assert rows[1] == json.loads(lines[1])  # frame 0 was kept, not run again (its timing would differ)
