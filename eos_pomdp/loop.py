@@ -27,10 +27,10 @@ import numpy as np
 
 from eos_pomdp import belief as B
 from eos_pomdp.camera import validate_rgbd
-from eos_pomdp.embodied.update import UpdateChain, UpdateConfig, UpdateContext, make_update
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.perception import UncOS, UncOSConfig
 from eos_pomdp.planner import PlannerConfig, PlanResult, plan, random_push
+from eos_pomdp.posterior import UpdateChain, UpdateConfig, UpdateContext, UpdateInfo, make_update
 from eos_pomdp.push import Push
 from eos_pomdp.tracking import FlowTracker
 
@@ -46,7 +46,7 @@ class EOS:
 
     ``belief``: capacities and scores (selection ``"posterior"`` by default, see
     :class:`~eos_pomdp.belief.BeliefConfig`).
-    With an ``update.observation`` that uses the likelihood, ``"score"`` is turned into ``"posterior"`` (the
+    With an ``update`` that uses the likelihood, ``"score"`` is turned into ``"posterior"`` (the
     Bayesian weights must count, or the likelihood would only break ties).
     ``uncos``/``segmenter``/``topdown``: perception (default :data:`EMBODIED_UNCOS`); ``planner``: push selection
     and the world models of the likelihood; ``update``: the update chain; ``tracker``: a mask tracker (default the
@@ -63,9 +63,10 @@ class EOS:
         update = dataclasses.replace(update, seed=self.seed)
         self.belief_config, self.planner_config, self.update_config = belief, planner, update
         self.uncos = UncOS(uncos, segmenter=segmenter, topdown=topdown)
-        self.chain = make_update(update, segment=self.uncos, tracker=tracker or FlowTracker(), planner=planner)
+        self.chain = make_update(update, segment=self.uncos, tracker=tracker or FlowTracker(), world=planner.rollout)
         self._belief: B.FactoredBelief | None = None
         self.last_update: UpdateContext | None = None
+        self.last_info: UpdateInfo | None = None
 
     @property
     def belief(self) -> B.FactoredBelief:
@@ -94,12 +95,13 @@ class EOS:
         """The baseline: a random feasible push on a random object of the belief (not only the uncertain region)."""
         return random_push(self.belief, key, self.planner_config)
 
-    def update(self, push: Push | None, rgb, depth) -> UpdateContext:
+    def update(self, push: Push | None, rgb, depth) -> tuple[UpdateContext, UpdateInfo]:
         """Update the belief after ``push`` (frame "table" or "camera"; None if unknown) from the new frame (same
-        camera as the first). Returns the chain's final context (diagnostics of every step)."""
-        ctx = update_context(self.belief, push, rgb, depth, self.chain)
-        self._belief, self.last_update = ctx.belief, ctx
-        return ctx
+        camera as the first). Returns the chain's final context and every step's info (also ``last_update`` and
+        ``last_info``)."""
+        ctx, info = update_context(self.belief, push, rgb, depth, self.chain)
+        self._belief, self.last_update, self.last_info = ctx.belief, ctx, info
+        return ctx, info
 
     def most_likely(self) -> np.ndarray:
         """H×W int32 labels of the most likely segmentation (label i+1 = object i of the belief, 0 = background)."""
@@ -107,8 +109,10 @@ class EOS:
 
 
 # -- the functional form: belief in, belief out -------------------------------------------------------------------
-def update_context(belief: B.FactoredBelief, push: Push | None, rgb, depth, chain: UpdateChain) -> UpdateContext:
-    """Run ``chain`` from the frame ``belief`` carries to the new one; the chain's final context."""
+def update_context(belief: B.FactoredBelief, push: Push | None, rgb, depth, chain: UpdateChain
+                   ) -> tuple[UpdateContext, UpdateInfo]:
+    """Run ``chain`` from the frame ``belief`` carries to the new one; the chain's final context and every step's
+    info."""
     if belief.rgb is None or belief.depth is None:
         raise InputError("the belief carries no frame to track from: build it with belief_from(seg, rgb, depth, K)")
     prev_rgb, prev_depth, K = np.asarray(belief.rgb), np.asarray(belief.depth), belief.camera()
@@ -121,8 +125,8 @@ def update_context(belief: B.FactoredBelief, push: Push | None, rgb, depth, chai
             push = push.transformed(np.asarray(belief.table_from_camera, np.float64), "table")
         elif push.frame != "table":
             raise InputError(f"an update takes a push in frame 'table' or 'camera', got {push.frame!r}")
-    ctx = chain(UpdateContext(belief, belief, prev_rgb, prev_depth, rgb, depth, K, push))
-    return ctx.replace(belief=ctx.belief.replace(rgb=jnp.asarray(rgb), depth=jnp.asarray(depth)))
+    ctx, info = chain(UpdateContext(belief, belief, prev_rgb, prev_depth, rgb, depth, K, push))
+    return ctx.replace(belief=ctx.belief.replace(rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))), info
 
 
 @functools.lru_cache(maxsize=8)
@@ -138,7 +142,7 @@ def update(belief: B.FactoredBelief, push: Push | None, rgb, depth, *, chain: Up
     frame (rgb H×W×3 uint8, depth H×W float32 metres, the belief's camera). ``chain``: the update chain (default
     :func:`default_chain`: weight-free UncOS and the flow tracker). Pure in the belief: the input is not changed;
     the result carries the new frame, ready for the next push."""
-    return update_context(belief, push, rgb, depth, chain or default_chain()).belief
+    return update_context(belief, push, rgb, depth, chain or default_chain())[0].belief
 
 
 # -- policies ---------------------------------------------------------------------------------------------------

@@ -16,10 +16,10 @@ from types import SimpleNamespace
 import numpy as np
 
 from eos_pomdp.belief import BeliefConfig
-from eos_pomdp.embodied.update import UpdateConfig
 from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.loop import EOS, get_policy, run_episode
+from eos_pomdp.posterior import UpdateConfig
 
 #: Scene tags that make a scene ambiguous (see :mod:`eos_pomdp.sim.spec`).
 AMBIGUOUS = ("flush", "stack", "two_part")
@@ -168,7 +168,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     if steps < 1 or scenes < 1:
         raise ConfigError("the embodied benchmark needs scenes >= 1 and steps >= 1")
     camera = CameraConfig(width, height)
-    update = UpdateConfig(observation=observation) if update is None else update
+    update = UpdateConfig.for_observation(observation) if update is None else update
     observation = update.observation
     beliefs = {} if belief is None else {"belief": belief}
     by_push: dict[str, list[str]] = {}

@@ -24,11 +24,11 @@ import numpy as np
 
 from eos_pomdp import belief as B
 from eos_pomdp.bench.embodied import _summary, _write, ambiguous_scenes, format_table
-from eos_pomdp.embodied.update import UpdateConfig
 from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import SegmentationMetrics, segmentation_metrics
 from eos_pomdp.loop import EOS, run_episode, step_keys, update_context
 from eos_pomdp.planner import plan, random_push
+from eos_pomdp.posterior import UpdateConfig
 from eos_pomdp.push import Push
 
 
@@ -47,7 +47,7 @@ def _outcome(spec, seed: int, camera, made: tuple[Push | None, ...], push: Push 
         sim.observe()
         for p in made + (push,):
             obs = sim.push(p) if p is not None else sim.observe()
-    after = update_context(belief, push, obs.rgb, obs.depth, chain).belief
+    after = update_context(belief, push, obs.rgb, obs.depth, chain)[0].belief
     return segmentation_metrics(B.most_likely_labels(after), obs.label.astype(np.int32)), after
 
 

@@ -93,15 +93,17 @@ def _bench_embodied(args) -> None:
 
 
 def _update_setting(text: str) -> tuple[str, object]:
-    """``FIELD=VALUE`` for an :class:`UpdateConfig` field; VALUE parsed as JSON (numbers, null, strings)."""
+    """``FIELD=VALUE`` for a dotted field of :class:`~eos_pomdp.posterior.UpdateConfig` (``split.odds``,
+    ``likelihood.depth.temperature``); VALUE parsed as JSON (numbers, null, strings, ``{}``)."""
     import dataclasses
 
-    from eos_pomdp.embodied.update import UpdateConfig
+    from eos_pomdp.posterior import UpdateConfig
 
     field, sep, value = text.partition("=")
     names = [f.name for f in dataclasses.fields(UpdateConfig)]
-    if not sep or field not in names:
-        raise argparse.ArgumentTypeError(f"want FIELD=VALUE with FIELD one of {','.join(names)}, got {text!r}")
+    if not sep or field.split(".")[0] not in names:
+        raise argparse.ArgumentTypeError(f"want FIELD=VALUE with FIELD one of {','.join(names)} or a field of one "
+                                         f"(step.field), got {text!r}")
     try:
         return field, json.loads(value)
     except json.JSONDecodeError:
@@ -110,15 +112,17 @@ def _update_setting(text: str) -> tuple[str, object]:
 
 def _bench_replay(args) -> None:
     from eos_pomdp.bench.embodied import replay_episodes
-    from eos_pomdp.embodied.update import UpdateConfig
+    from eos_pomdp.posterior import UpdateConfig
 
-    replay_episodes(args.frames, update=UpdateConfig(**dict(args.set)), json_out=args.json, progress=not args.quiet)
+    replay_episodes(args.frames, update=UpdateConfig().with_settings(dict(args.set)), json_out=args.json,
+                    progress=not args.quiet)
 
 
 def _add_bench_replay(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", required=True, metavar="DIR", help="episodes recorded by bench embodied --record DIR")
     p.add_argument("--set", type=_update_setting, action="append", default=[], metavar="FIELD=VALUE",
-                   help="an UpdateConfig field for the replay (repeatable), e.g. rigid_gain=4 or lost_score=null")
+                   help="an UpdateConfig field for the replay (repeatable, in order), e.g. coherence.rigid_gain=4, "
+                        "forget=null (a step off), likelihood={} (a step on, its defaults)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -162,7 +166,7 @@ def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
 
 
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
-    from eos_pomdp.embodied.update import OBSERVATIONS
+    from eos_pomdp.posterior import OBSERVATIONS
     from eos_pomdp.loop import POLICIES
 
     _add_embodied_scenes(p)
