@@ -126,3 +126,17 @@ def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
         np.testing.assert_array_equal(a[name], h[name], err_msg=name)
     with pytest.raises(InputError, match="carries no frame"):
         eos.update(belief.replace(rgb=None), push, after.rgb, after.depth, chain=update)
+
+
+def test_the_update_reaches_the_world_models_without_the_planner():
+    """posterior/ reads the world models through models.rollout; no module of it imports planner/."""
+    import ast
+    from pathlib import Path
+
+    import eos_pomdp.posterior as P
+
+    for path in Path(P.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not [n for n in names if n.startswith("eos_pomdp.planner")], path.name
