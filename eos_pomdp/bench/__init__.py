@@ -7,5 +7,7 @@
 - :mod:`~eos_pomdp.bench.belief`, :mod:`~eos_pomdp.bench.planner`, :mod:`~eos_pomdp.bench.tracking`: timings and
   accuracy of the belief operations, of one plan and of mask tracking;
 - :mod:`~eos_pomdp.bench.segment_image`: the ``segment`` command, one image from disk to an overlay PNG and JSON;
-- :mod:`~eos_pomdp.bench.demo`: the main job, a simulated ambiguous scene with pictures.
+- :mod:`~eos_pomdp.bench.demo`: the main job, a simulated ambiguous scene with pictures;
+- :mod:`~eos_pomdp.bench.results`: the per-scene rows every scene-level benchmark writes as it goes (``.jsonl``,
+  ``--resume``, failures recorded), and :mod:`~eos_pomdp.bench.compare`: two result files compared, timings ignored.
 """

@@ -16,7 +16,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from eos_pomdp.belief import BeliefConfig
-from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
+from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
+from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.loop import EOS, get_policy, run_episode
 from eos_pomdp.posterior import UpdateConfig
@@ -140,7 +141,7 @@ def replay_episodes(frames_dir: str | Path, *, update: UpdateConfig | None = Non
     print(f"replay of {len(rows)} episodes: F_n {' '.join(f'{v:.1f}' for v in result['F_n'])}, "
           f"ΔF_n {result['dF_n_mean']:+.1f}±{result['dF_n_se']:.1f}")
     if json_out is not None:
-        _write(json_out, result)
+        write_json(json_out, result)
     return result
 
 
@@ -149,14 +150,17 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
                        observation: str = "rigidity", panels_dir: str | Path | None = None, panels: int = 3,
                        progress: bool = True, width: int = 320, height: int = 240,
                        update: UpdateConfig | None = None, belief: BeliefConfig | None = None,
-                       record_dir: str | Path | None = None) -> dict:
+                       record_dir: str | Path | None = None, resume: bool = False) -> dict:
     """Run the benchmark on ``scenes`` ambiguous scenes (``seed``: the first scene's generator seed and every
     episode's seed offset) at ``width``×``height`` with depth noise on; ``observation``: the update's observation
     model ("rigidity", "likelihood", "both"); ``update``: the whole update config instead (its ``observation``
     wins); ``belief``: the belief config (default :class:`EOS`'s). Prints the table; writes ``json_out``; saves
     per-step PNG panels of the first ``panels`` scenes under ``panels_dir``; ``record_dir``: every episode of the
-    first method is saved there (:func:`save_episode`, for :func:`replay_episodes`). Returns ``{"scenes", "steps",
-    "observation", "image", "skipped", "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
+    first method is saved there (:func:`save_episode`, for :func:`replay_episodes`). Each scene's figures are one
+    row of ``json_out``'s ``.jsonl`` as it finishes (:mod:`eos_pomdp.bench.results`; ``resume``: scenes already
+    there are not run again), and the summary is computed from the rows; a scene that fails is a row with its
+    error. Returns ``{"scenes" (that ran to the end), "steps", "observation", "image", "failed" ([{"scene",
+    "error"}]), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
     "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
     "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
@@ -174,57 +178,54 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     by_push: dict[str, list[str]] = {}
     for m in methods:
         by_push.setdefault(get_policy(m).push, []).append(m)
-    rows = {m: [] for m in methods}
-    skipped = []
+    run = {"benchmark": "embodied", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
+           "image": f"{width}x{height}", "update": repr(update), "belief": repr(belief)}
+    log = SceneLog(json_out, run, resume=resume)
     scene_list = ambiguous_scenes(scenes, seed, camera=camera)
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=len(scene_list) * len(by_push), desc="embodied", unit="episode")
     panels_dir = Path(panels_dir) if panels_dir is not None else None
-    for n, (j, spec) in enumerate(scene_list):
+
+    def scene_row(scene) -> dict:
+        n, j, spec = scene
         results = {}
-        try:
-            for group in by_push.values():
-                first = get_policy(group[0])
-                answers = tuple(get_policy(m).answer for m in group)
-                with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed + j) as sim:
-                    eps = run_episode(sim, first, steps, seed + j, eos=EOS(update=update, seed=seed + j, **beliefs),
-                                      answers=answers)
-                for m in group:
-                    results[m] = eps[get_policy(m).answer]
-                if record_dir is not None and group[0] == methods[0]:
-                    save_episode(results[group[0]], Path(record_dir) / f"scene{j:03d}.npz", seed + j)
-                if bar is not None:
-                    bar.update(1)
-        except (CapacityError, EmptySceneError, InputError) as err:
-            skipped.append({"scene": j, "error": f"{type(err).__name__}: {err}"})
-            continue
+        for group in by_push.values():
+            first = get_policy(group[0])
+            answers = tuple(get_policy(m).answer for m in group)
+            with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed + j) as sim:
+                eps = run_episode(sim, first, steps, seed + j, eos=EOS(update=update, seed=seed + j, **beliefs),
+                                  answers=answers)
+            for m in group:
+                results[m] = eps[get_policy(m).answer]
+            if record_dir is not None and group[0] == methods[0]:
+                save_episode(results[group[0]], Path(record_dir) / f"scene{j:03d}.npz", seed + j)
+            if bar is not None:
+                bar.update(1)
+        out = {}
         for m, ep in results.items():
             f = [segmentation_metrics(p, g) for p, g in zip(ep.labels, ep.gt)]
-            rows[m].append({"scene": j, "F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)})
+            out[m] = {"F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)}
             if panels_dir is not None and n < panels:
                 _save_panels(ep, j, m, panels_dir)
-        if json_out is not None:  # after every scene, so an interrupted run keeps what it measured
-            _write(json_out, _result(rows, steps, observation, width, height, skipped))
+        return {"methods": out}
+
+    rows = log.rows(((j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)), scene_row)
     if bar is not None:
         bar.close()
-    result = _result(rows, steps, observation, width, height, skipped)
+    by_method = {m: [{"scene": r["scene"]} | r["methods"][m] for r in succeeded(rows)] for m in methods}
+    result = _result(by_method, steps, observation, width, height, failed(rows))
     print(format_table(result))
     if json_out is not None:
-        _write(json_out, result)
+        write_json(json_out, result)
     return result
 
 
-def _result(rows: dict, steps: int, observation: str, width: int, height: int, skipped: list) -> dict:
+def _result(rows: dict, steps: int, observation: str, width: int, height: int, failures: list) -> dict:
     return {"scenes": len(next(iter(rows.values()))), "steps": steps, "observation": observation,
-            "image": f"{width}x{height}", "skipped": skipped,
+            "image": f"{width}x{height}", "failed": failures,
             "methods": {m: _summary(r, steps) for m, r in rows.items() if r}}
-
-
-def _write(path, result: dict) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(result, indent=2))
 
 
 __all__ = ["AMBIGUOUS", "ambiguous_scenes", "format_table", "replay_episodes", "run_bench_embodied",

@@ -23,8 +23,9 @@ import jax
 import numpy as np
 
 from eos_pomdp import belief as B
-from eos_pomdp.bench.embodied import _summary, _write, ambiguous_scenes, format_table
-from eos_pomdp.errors import CapacityError, ConfigError, EmptySceneError, InputError
+from eos_pomdp.bench.embodied import _summary, ambiguous_scenes, format_table
+from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
+from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import SegmentationMetrics, segmentation_metrics
 from eos_pomdp.loop import EOS, run_episode, step_keys, update_context
 from eos_pomdp.planner import plan, random_push
@@ -132,47 +133,47 @@ def format_pushes(result: dict) -> str:
         "  by objective rank  " + " ".join(f"{v:+.1f}" for v in s["by_rank"])])
 
 
-def _scene_rows(scenes: int, seed: int, width: int, height: int, progress: bool, desc: str,
-                row) -> tuple[list[dict], list[dict]]:
+def _scene_rows(scenes: int, seed: int, width: int, height: int, progress: bool, run: dict, row,
+                json_out: str | Path | None, resume: bool) -> tuple[list[dict], list[dict]]:
     """``row(spec, episode seed, camera)`` on each of the embodied benchmark's ``scenes`` ambiguous scenes of
-    ``seed``, seen at ``width``×``height``: the rows (each with its "scene") and the scenes skipped (capacity, empty
-    scene, bad input) with their errors."""
+    ``seed``, seen at ``width``×``height``, each written as it finishes to ``json_out``'s ``.jsonl`` under the
+    ``run`` line (:mod:`eos_pomdp.bench.results`; ``resume``: scenes already there are not run again): the rows
+    (each with its "scene") and the scenes that failed, with their errors."""
     from eos_pomdp.jax_cache import enable_compilation_cache
     from eos_pomdp.sim import CameraConfig
 
     enable_compilation_cache()
     camera = CameraConfig(width, height)
+    run = run | {"scenes": scenes, "seed": seed, "image": f"{width}x{height}"}
+    log = SceneLog(json_out, run, resume=resume)
     scene_list = ambiguous_scenes(scenes, seed, camera=camera)
     if progress:
         from tqdm import tqdm
-        scene_list = tqdm(scene_list, desc=desc, unit="scene")
-    rows, skipped = [], []
-    for j, spec in scene_list:
-        try:
-            rows.append({"scene": j} | row(spec, seed + j, camera))
-        except (CapacityError, EmptySceneError, InputError) as err:
-            skipped.append({"scene": j, "error": f"{type(err).__name__}: {err}"})
-    if not rows:
-        raise EmptySceneError(f"every scene was skipped: {skipped}")
-    return rows, skipped
+        scene_list = tqdm(scene_list, desc=run["benchmark"], unit="scene")
+    rows = log.rows(((j, (j, spec)) for j, spec in scene_list), lambda scene: row(scene[1], seed + scene[0], camera))
+    if not succeeded(rows):
+        raise EmptySceneError(f"every scene failed: {failed(rows)}")
+    return succeeded(rows), failed(rows)
 
 
 def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: int = 8,
                      json_out: str | Path | None = None, progress: bool = True, width: int = 320,
-                     height: int = 240) -> dict:
+                     height: int = 240, resume: bool = False) -> dict:
     """Run the benchmark on ``scenes`` ambiguous scenes of ``seed`` (the embodied benchmark's scenes and episode
     seeds) at push ``step`` (0: the first), with ``randoms`` random pushes per scene. Prints the summary; writes
-    ``json_out``. Returns ``{"scenes", "step", "image", "skipped", "summary" (:func:`summarize_pushes`), "rows"
+    ``json_out`` and, scene by scene, its ``.jsonl`` (``resume``: as in :func:`_scene_rows`). Returns ``{"scenes",
+    "step", "image", "failed", "summary" (:func:`summarize_pushes`), "rows"
     (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``."""
     if scenes < 1 or step < 0 or randoms < 0:
         raise ConfigError("bench pushes needs scenes >= 1, step >= 0 and randoms >= 0")
-    rows, skipped = _scene_rows(scenes, seed, width, height, progress, "pushes",
-                                lambda spec, s, camera: _scene(spec, s, camera, step, randoms))
-    result = {"scenes": len(rows), "step": step, "image": f"{width}x{height}", "skipped": skipped,
+    rows, failures = _scene_rows(scenes, seed, width, height, progress,
+                                 {"benchmark": "pushes", "step": step, "randoms": randoms},
+                                 lambda spec, s, camera: _scene(spec, s, camera, step, randoms), json_out, resume)
+    result = {"scenes": len(rows), "step": step, "image": f"{width}x{height}", "failed": failures,
               "summary": summarize_pushes(rows), "rows": rows}
     print(format_pushes(result))
     if json_out is not None:
-        _write(json_out, result)
+        write_json(json_out, result)
     return result
 
 
@@ -205,21 +206,23 @@ def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int) -> dict:
 
 def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: int = 0,
                      json_out: str | Path | None = None, progress: bool = True, width: int = 320,
-                     height: int = 240) -> dict:
+                     height: int = 240, resume: bool = False) -> dict:
     """The oracle's closed loop (:func:`_oracle_scene`) on the embodied benchmark's scenes and episode seeds: a
     reference for how far a better push choice among the same candidates could take the answer, not a policy.
     Prints the table; writes ``json_out``. Returns the embodied benchmark's result shape (:func:`run_bench_embodied`)
     with one method, "oracle", and ``randoms``; "seconds_per_step" is the oracle's, every candidate executed."""
     if scenes < 1 or steps < 1 or randoms < 0:
         raise ConfigError("bench oracle needs scenes >= 1, steps >= 1 and randoms >= 0")
-    rows, skipped = _scene_rows(scenes, seed, width, height, progress, "oracle",
-                                lambda spec, s, camera: _oracle_scene(spec, s, camera, steps, randoms))
+    rows, failures = _scene_rows(scenes, seed, width, height, progress,
+                                 {"benchmark": "oracle", "steps": steps, "randoms": randoms},
+                                 lambda spec, s, camera: _oracle_scene(spec, s, camera, steps, randoms), json_out,
+                                 resume)
     result = {"scenes": len(rows), "steps": steps, "observation": UpdateConfig().observation,
-              "image": f"{width}x{height}", "randoms": randoms, "skipped": skipped,
+              "image": f"{width}x{height}", "randoms": randoms, "failed": failures,
               "methods": {"oracle": _summary(rows, steps)}}
     print(format_table(result))
     if json_out is not None:
-        _write(json_out, result)
+        write_json(json_out, result)
     return result
 
 

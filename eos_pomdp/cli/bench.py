@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 
 def _write_json(result: dict, path: str | None) -> None:
-    if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(result, indent=1))
-        print(f"wrote {path}")
+    from eos_pomdp.bench.results import write_json
 
+    if path:
+        write_json(path, result)
+        print(f"wrote {path}")
 
 
 def _bench_segment(args) -> None:
@@ -21,7 +20,7 @@ def _bench_segment(args) -> None:
 
     segmenter, topdown = perception_from_args(args)
     run_bench_segment(args.data, limit=args.limit, methods=args.methods, json_out=args.json, seed=args.seed,
-                      segmenter=segmenter, topdown=topdown, progress=not args.quiet)
+                      segmenter=segmenter, topdown=topdown, progress=not args.quiet, resume=args.resume)
 
 
 def _add_bench_segment(p: argparse.ArgumentParser) -> None:
@@ -33,7 +32,7 @@ def _add_bench_segment(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", type=_csv(METHODS), default=None,
                    help=f"comma-separated methods (default all: {','.join(METHODS)})")
     p.add_argument("--seed", type=int, default=0, help="UncOS seed (default 0)")
-    p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
+    _add_results(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_backend_arguments(p)
 
@@ -89,7 +88,8 @@ def _bench_embodied(args) -> None:
 
     run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
                        json_out=args.json, observation=args.observation, panels_dir=args.panels,
-                       progress=not args.quiet, width=args.width, height=args.height, record_dir=args.record)
+                       progress=not args.quiet, width=args.width, height=args.height, record_dir=args.record,
+                       resume=args.resume)
 
 
 def _update_setting(text: str) -> tuple[str, object]:
@@ -131,7 +131,7 @@ def _bench_pushes(args) -> None:
     from eos_pomdp.bench.oracle import run_bench_pushes
 
     run_bench_pushes(scenes=args.scenes, seed=args.seed, step=args.step, randoms=args.randoms, json_out=args.json,
-                     progress=not args.quiet, width=args.width, height=args.height)
+                     progress=not args.quiet, width=args.width, height=args.height, resume=args.resume)
 
 
 def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
@@ -140,8 +140,32 @@ def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
     p.add_argument("--width", type=int, default=320, help="image width in pixels (default 320)")
     p.add_argument("--height", type=int, default=240, help="image height in pixels (default 240)")
-    p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
+    _add_results(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_results(p: argparse.ArgumentParser) -> None:
+    """``--json OUT`` (the summary; every scene's figures also go to OUT's .jsonl as it finishes) and ``--resume``."""
+    p.add_argument("--json", default=None, metavar="OUT",
+                   help="write the results as JSON to OUT, and one line per scene to OUT's .jsonl as it finishes")
+    p.add_argument("--resume", action="store_true",
+                   help="with --json: keep the scenes already in OUT's .jsonl (same arguments) and run the others")
+
+
+def _bench_compare(args) -> None:
+    from eos_pomdp.bench.compare import compare, format_comparison
+
+    result = compare(args.a, args.b, tolerance=args.tolerance)
+    print(format_comparison(result, args.a, args.b))
+    if not result.identical:
+        raise SystemExit(1)
+
+
+def _add_bench_compare(p: argparse.ArgumentParser) -> None:
+    p.add_argument("a", metavar="A.json", help="a result file (its per-scene .jsonl beside it is compared too)")
+    p.add_argument("b", metavar="B.json", help="the result file to compare it with")
+    p.add_argument("--tolerance", type=float, default=0.0,
+                   help="numbers closer than this (absolute) count as equal (default 0: exactly equal)")
 
 
 def _add_bench_pushes(p: argparse.ArgumentParser) -> None:
@@ -155,7 +179,7 @@ def _bench_oracle(args) -> None:
     from eos_pomdp.bench.oracle import run_bench_oracle
 
     run_bench_oracle(scenes=args.scenes, seed=args.seed, steps=args.steps, randoms=args.randoms, json_out=args.json,
-                     progress=not args.quiet, width=args.width, height=args.height)
+                     progress=not args.quiet, width=args.width, height=args.height, resume=args.resume)
 
 
 def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
@@ -166,8 +190,8 @@ def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
 
 
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
-    from eos_pomdp.posterior import OBSERVATIONS
     from eos_pomdp.loop import POLICIES
+    from eos_pomdp.posterior import OBSERVATIONS
 
     _add_embodied_scenes(p)
     p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
@@ -207,6 +231,8 @@ BENCHES = {
                _add_bench_pushes, _bench_pushes),
     "oracle": ("a reference, not a policy: at each push the candidate whose executed outcome scores best is kept",
                _add_bench_oracle, _bench_oracle),
+    "compare": ("the figures of two result files side by side, timings ignored (exit 1 when one differs)",
+                _add_bench_compare, _bench_compare),
 }
 
 
