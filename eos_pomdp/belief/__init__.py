@@ -52,7 +52,6 @@ region_uncertainty = _compile(_scoring.region_uncertainty)
 most_uncertain_region = _compile(_scoring.most_uncertain_region)
 selection_objective = _compile(_scoring.selection_objective)
 most_likely_world = _compile(_scoring.most_likely_world)
-most_likely = most_likely_world
 top_k_worlds = _compile(_scoring.top_k_worlds, static_argnames=("k",))
 update_wholeness = _compile(_ops.update_wholeness, returns_belief=True)
 reweight = _compile(_ops.reweight, returns_belief=True)
