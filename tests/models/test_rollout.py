@@ -3,10 +3,13 @@
 import jax
 import numpy as np
 import pytest
+from toy_beliefs import toy_belief
 
+from eos_pomdp import belief as B
 from eos_pomdp.bench.planner import flush_boxes_belief
 from eos_pomdp.errors import InputError
-from eos_pomdp.models.rollout import RolloutConfig, WorldModel, belief_worlds, predict_push, simulate
+from eos_pomdp.models.rollout import (RolloutConfig, WorldModel, WorldPrediction, belief_worlds,
+                                      hypothesis_log_likelihoods, predict_push, simulate)
 from eos_pomdp.models.simulate import PushBatch
 from eos_pomdp.planner import PlannerConfig, plan
 from eos_pomdp.push import Push
@@ -55,3 +58,27 @@ def test_rollout_rejects_a_membership_of_the_wrong_shape_and_a_camera_frame_push
         WorldModel(worlds.objects, worlds.membership[:, :1], belief.camera_from_table, belief.camera(), ROLLOUT)
     with pytest.raises(InputError):
         predict_push(belief, Push(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.03, 0.02, "camera"), ROLLOUT)
+
+
+def test_hypothesis_likelihoods_are_max_marginals_and_reweight_towards_the_better_world():
+    b = toy_belief()
+    choice = np.array([[0, -1], [1, -1]], np.int32)
+    pred = WorldPrediction(choice, np.zeros((2, 8), bool), np.log([0.5, 0.5]), np.zeros((2, 3, 4)),
+                           np.zeros((2, 3, 4)))
+    table = hypothesis_log_likelihoods(b, pred, np.array([-1.0, 3.0]))
+    assert table[0, 0] == -1.0 and table[0, 1] == 3.0 and table[0, 2] == -1.0  # unseen: the region's worst
+    assert (table[1] == 0).all()  # invalid region
+    new, _ = B.reweight(b, table)
+    assert np.exp(float(new.log_weight[0, 1])) == pytest.approx(np.exp(3) / (np.exp(3) + np.exp(-1)), rel=1e-5)
+
+
+def test_expected_observation_changes_only_where_the_world_predicts_a_change():
+    settled = np.full((1, 3, 4), 0.7, np.float32)
+    after = settled.copy()
+    after[0, 1, 1] = 0.65
+    after[0, 2, 2] = 0.705  # below the change threshold: the previous observation is expected there
+    pred = WorldPrediction(np.zeros((1, 1), np.int32), np.zeros((1, 8), bool), np.zeros(1), after, settled)
+    previous = np.full((3, 4), 0.8, np.float32)
+    exp = pred.expected_observation(previous, 0.01)
+    assert exp[0, 1, 1] == pytest.approx(0.65)
+    assert exp[0, 2, 2] == pytest.approx(0.8) and exp[0, 0, 0] == pytest.approx(0.8)

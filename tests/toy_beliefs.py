@@ -1,4 +1,4 @@
-"""A hand-built belief for the embodied tests (a module of its own name, not imported from a conftest)."""
+"""A hand-built belief for tests of several packages (a module of its own name, not imported from a conftest)."""
 
 import numpy as np
 
