@@ -26,14 +26,15 @@ class SceneConfig:
     A scene is either *clutter* (probability ``p_clutter``: ``clutter_objects`` objects packed densely) or
     *sparse* (``sparse_groups`` well separated groups). A group is an isolated object, a flush pair, a stack of
     2–3 or a two-part object, drawn with the relative weights ``group_weights``
-    (isolated, flush, stack, two_part). Shapes of single parts are drawn with ``shape_weights`` (box, cylinder, mesh).
+    (isolated, flush, stack, two_part). Shapes of single parts are drawn with ``shape_weights`` (box, cylinder,
+    convex mesh, solid of revolution: can, bottle, bowl).
     """
 
     p_clutter: float = 0.3
     clutter_objects: tuple[int, int] = (3, 15)
     sparse_groups: tuple[int, int] = (1, 4)
     group_weights: tuple[float, float, float, float] = (0.3, 0.25, 0.2, 0.25)
-    shape_weights: tuple[float, float, float] = (0.4, 0.25, 0.35)
+    shape_weights: tuple[float, float, float, float] = (0.4, 0.25, 0.35, 0.0)
     p_textured: float = 0.35  # probability that a box or cylinder part carries a procedural texture
     max_hull_vertices: int = 24  # random convex meshes sample this many points at most (MuJoCo needs <= 64)
     table_height: float = 0.75  # m
@@ -52,8 +53,10 @@ class SceneConfig:
             raise ConfigError(f"p_clutter must be in [0, 1], got {self.p_clutter}")
         _check_range("clutter_objects", self.clutter_objects, 1, 30)
         _check_range("sparse_groups", self.sparse_groups, 1, 10)
-        for name in ("group_weights", "shape_weights"):
+        for name, n in (("group_weights", 4), ("shape_weights", 4)):
             w = np.asarray(getattr(self, name), dtype=float)
+            if w.shape != (n,):
+                raise ConfigError(f"{name} must have {n} weights, got {tuple(w)}")
             if (w < 0).any() or w.sum() <= 0:
                 raise ConfigError(f"{name} must be non-negative with a positive sum, got {tuple(w)}")
         if not 4 <= self.max_hull_vertices <= 64:

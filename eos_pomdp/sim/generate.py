@@ -105,9 +105,28 @@ def _rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + vx + vx @ vx / (1.0 + c)
 
 
+def _revolved(rng, hsv, cfg) -> PartSpec:
+    """A solid of revolution as a convex mesh: a can, a bottle with a neck, or a bowl widening upwards (its hull:
+    the collision and the rendered shape), 10 vertices a ring, at most 6 rings."""
+    kind = rng.integers(3)
+    r, h = rng.uniform(0.025, 0.06), rng.uniform(0.04, 0.2)
+    if kind == 0:  # can
+        profile = [(0.0, r), (h, r)]
+    elif kind == 1:  # bottle: body, shoulder, neck
+        neck = r * rng.uniform(0.3, 0.6)
+        profile = [(0.0, r), (0.6 * h, r), (0.8 * h, neck), (h, neck)]
+    else:  # bowl
+        h = min(h, 1.2 * r)
+        profile = [(0.0, r * rng.uniform(0.4, 0.7)), (0.5 * h, r * 0.9), (h, r * rng.uniform(1.2, 1.6))]
+    a = np.linspace(0, 2 * np.pi, 10, endpoint=False)
+    v = np.array([(rad * np.cos(t), rad * np.sin(t), z) for z, rad in profile for t in a])
+    v -= [0.0, 0.0, 0.5 * h]
+    return PartSpec("mesh", vertices=v, **_part_look(rng, hsv, cfg, False))
+
+
 def _single(rng, hsv, cfg) -> PartSpec:
-    shape = rng.choice(3, p=np.asarray(cfg.shape_weights) / np.sum(cfg.shape_weights))
-    return (_box, _cylinder, _hull)[shape](rng, hsv, cfg)
+    shape = rng.choice(4, p=np.asarray(cfg.shape_weights) / np.sum(cfg.shape_weights))
+    return (_box, _cylinder, _hull, _revolved)[shape](rng, hsv, cfg)
 
 
 def _xy_radius(part: PartSpec) -> float:

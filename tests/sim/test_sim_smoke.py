@@ -24,7 +24,8 @@ SCENES = {
     "stack3": lambda: stack(3),
     **{f"generated_{k}": (lambda k=k: generate_scene(21, ONLY[k])) for k in ONLY},
     "generated_clutter": lambda: generate_scene(21, SceneConfig(p_clutter=1.0)),
-    "generated_meshes": lambda: generate_scene(21, SceneConfig(shape_weights=(0.0, 0.0, 1.0))),
+    "generated_meshes": lambda: generate_scene(21, SceneConfig(shape_weights=(0.0, 0.0, 1.0, 0.0))),
+    "generated_revolved": lambda: generate_scene(22, SceneConfig(shape_weights=(0.0, 0.0, 0.0, 1.0))),
 }
 
 

@@ -1,0 +1,325 @@
+"""Domain-randomised training views for the learned segmenter: many renderings of each settled scene.
+
+Physics settling is the cost of a scene (about 1.5 s); rendering is cheap. So :func:`training_views` settles one
+scene drawn with a wide :class:`~eos_pomdp.sim.config.SceneConfig` (1–20 objects, revolved shapes such as cans,
+bottles and bowls, large and thin objects) and renders it ``views`` times, each view with its own
+
+- camera: distance, elevation, azimuth, look-at point and focal length;
+- light: direction, colour and level of each light, ambient and headlight;
+- appearance: every textured part gets a procedural texture (noise, stripes, printed-label-like patches) or a
+  crop of one of scikit-image's sample photographs; colours are jittered;
+- sensor: the depth-noise model with randomised magnitudes plus holes of real structured-light sensors (blobs,
+  dark and glossy surfaces, far borders of the table).
+
+Each view is returned with its ground-truth labels, intrinsics and the table plane in the camera frame (for
+training targets only: the segmenter itself fits the plane). Everything is a pure function of ``seed``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import lru_cache
+
+import cv2
+import mujoco
+import numpy as np
+
+from eos_pomdp.camera import Intrinsics
+from eos_pomdp.errors import ConfigError, EmptySceneError
+from eos_pomdp.sim.config import CameraConfig, NoiseConfig, SceneConfig
+from eos_pomdp.sim.generate import generate_scene
+from eos_pomdp.sim.model import SceneModel, _rotation_quat
+from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
+from eos_pomdp.sim.spec import CameraPose
+
+#: Scenes for training: denser, more varied, with revolved shapes, seen from a wider range of viewpoints.
+TRAINING_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_groups=(1, 6),
+                              shape_weights=(0.3, 0.15, 0.2, 0.35), p_textured=0.75,
+                              workspace_half=(0.2, 0.16), clutter_half=(0.17, 0.14),
+                              camera_distance=(0.4, 1.0), camera_elevation_deg=(30.0, 85.0),
+                              camera_azimuth_deg=(-160.0, -20.0), view_margin=0.0, min_visible_rays=1)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainingDataConfig:
+    """How training views are drawn. ``views``: renderings per settled scene; ``width``/``height``: image size;
+    ``focal_scale``: range of the focal length relative to the D435-like default; ``depth_noise_scale``: range of
+    the factor on the noise model's magnitudes; ``p_holes``: probability of blob-shaped holes in a view."""
+
+    views: int = 8
+    width: int = 320
+    height: int = 240
+    scene: SceneConfig = TRAINING_SCENES
+    focal_scale: tuple[float, float] = (0.8, 1.25)
+    depth_noise_scale: tuple[float, float] = (0.5, 3.0)
+    p_holes: float = 0.5
+
+    def __post_init__(self):
+        if self.views < 1:
+            raise ConfigError(f"TrainingDataConfig.views must be >= 1, got {self.views}")
+        if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
+            raise ConfigError(f"training image size must be 16..4096 pixels, got {self.width}x{self.height}")
+        for name in ("focal_scale", "depth_noise_scale"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ConfigError(f"TrainingDataConfig.{name} must be an interval of positive numbers")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TrainingView:
+    """``rgb`` H×W×3 uint8, ``depth`` H×W float32 metres (noisy, 0 = missing), ``label`` H×W uint8 instance ids
+    (0 = background), ``K``, ``plane`` (4,): the table plane ``n·p + d = 0`` in the camera frame (n towards the
+    camera), ground truth for the training targets."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    label: np.ndarray
+    K: Intrinsics
+    plane: np.ndarray
+
+
+# --- appearance ---------------------------------------------------------------------------------------------
+
+@lru_cache(maxsize=1)
+def _photos() -> tuple[np.ndarray, ...]:
+    from skimage import data
+
+    out = []
+    for name in ("astronaut", "coffee", "chelsea", "rocket", "hubble_deep_field", "immunohistochemistry",
+                 "colorwheel", "camera", "coins", "page", "text", "brick", "grass", "gravel", "moon"):
+        im = getattr(data, name)()
+        out.append(np.repeat(im[..., None], 3, axis=2) if im.ndim == 2 else im[..., :3])
+    return tuple(out)
+
+
+def _pattern(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
+    """One h×w×3 uint8 texture: a photo crop, stripes, smooth noise, or a label-like print on a base colour."""
+    kind = rng.integers(4)
+    base = rng.uniform(0, 255, 3)
+    if kind == 0:
+        photo = _photos()[rng.integers(len(_photos()))]
+        ph, pw = photo.shape[:2]
+        s = rng.uniform(0.2, 1.0)
+        ch, cw = max(8, int(ph * s)), max(8, int(pw * s))
+        y, x = rng.integers(0, ph - ch + 1), rng.integers(0, pw - cw + 1)
+        img = cv2.resize(photo[y:y + ch, x:x + cw], (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
+    elif kind == 1:
+        period = rng.uniform(4, 40)
+        angle = rng.uniform(0, np.pi)
+        yy, xx = np.mgrid[0:h, 0:w]
+        t = (np.cos(angle) * xx + np.sin(angle) * yy) / period
+        other = rng.uniform(0, 255, 3)
+        img = np.where((t % 1.0 < rng.uniform(0.2, 0.8))[..., None], base, other)
+    elif kind == 2:
+        small = rng.uniform(-1, 1, (int(rng.integers(2, 12)), int(rng.integers(2, 12)), 3))
+        img = base + rng.uniform(20, 90) * cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    else:
+        img = np.broadcast_to(base, (h, w, 3)).copy()
+        for _ in range(int(rng.integers(1, 6))):
+            y0, x0 = rng.integers(0, h), rng.integers(0, w)
+            y1, x1 = min(h, y0 + rng.integers(h // 8, h // 2 + 2)), min(w, x0 + rng.integers(w // 8, w // 2 + 2))
+            img[y0:y1, x0:x1] = rng.uniform(0, 255, 3)
+            for _ in range(int(rng.integers(0, 8))):  # lines of "text"
+                ty = rng.integers(y0, max(y0 + 1, y1))
+                img[ty:ty + 2, x0:x1] = rng.uniform(0, 80, 3)
+    img = img + rng.normal(0, rng.uniform(0, 8), img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _randomise_textures(model: mujoco.MjModel, rng: np.random.Generator, skip: set[int]) -> None:
+    """Overwrite every texture's texels (except ``skip``) with a random pattern, before any renderer uploads
+    them."""
+    for t in range(model.ntex):
+        if t in skip or model.tex_nchannel[t] != 3:
+            continue
+        h, w = int(model.tex_height[t]), int(model.tex_width[t])
+        adr = int(model.tex_adr[t])
+        model.tex_data[adr:adr + h * w * 3] = _pattern(rng, h, w).ravel()
+
+
+def _jitter_colours(model: mujoco.MjModel, rng: np.random.Generator) -> None:
+    rgb = model.mat_rgba[:, :3]
+    gain = rng.uniform(0.75, 1.25, (len(rgb), 1)) * rng.uniform(0.9, 1.1, (len(rgb), 3))
+    model.mat_rgba[:, :3] = np.clip(rgb * gain, 0, 1)
+    model.mat_specular[:] = rng.uniform(0.0, 0.8, model.nmat)
+    model.mat_shininess[:] = rng.uniform(0.0, 0.9, model.nmat)
+
+
+def _randomise_lights(model: mujoco.MjModel, rng: np.random.Generator, table_height: float) -> None:
+    for k in range(model.nlight):
+        az, el = rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(35, 89))
+        d = -np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        model.light_dir[k] = d
+        model.light_pos[k] = np.array([0.0, 0.0, table_height]) - rng.uniform(1.0, 2.5) * d
+        level = rng.uniform(0.2, 0.9)
+        model.light_diffuse[k] = np.clip(level * rng.uniform(0.85, 1.15, 3), 0, 1)
+    model.vis.headlight.ambient[:] = rng.uniform(0.05, 0.4)
+    model.vis.headlight.diffuse[:] = rng.uniform(0.05, 0.45)
+
+
+def _place_camera(model: mujoco.MjModel, cam: int, rng: np.random.Generator, cfg: TrainingDataConfig,
+                  table_height: float) -> tuple[np.ndarray, Intrinsics]:
+    """A random viewpoint: camera->world 4×4 and the intrinsics of the view."""
+    sc = cfg.scene
+    jitter = np.array([*rng.uniform(-0.08, 0.08, 2), 0.0])
+    pose = CameraPose(lookat=tuple(np.array([0.0, 0.0, table_height]) + jitter),
+                      distance=float(rng.uniform(*sc.camera_distance)),
+                      azimuth_deg=float(rng.uniform(*sc.camera_azimuth_deg)),
+                      elevation_deg=float(rng.uniform(*sc.camera_elevation_deg)))
+    T = pose.matrix
+    roll = rng.uniform(-0.08, 0.08)  # a slightly rolled camera
+    c, s = np.cos(roll), np.sin(roll)
+    T[:3, :3] = T[:3, :3] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    f = CameraConfig(width=cfg.width, height=cfg.height).focal_px * rng.uniform(*cfg.focal_scale)
+    model.cam_pos[cam] = T[:3, 3]
+    model.cam_quat[cam] = _rotation_quat(T[:3, :3] @ np.diag([1.0, -1.0, -1.0]))
+    model.cam_fovy[cam] = np.degrees(2.0 * np.arctan(0.5 * cfg.height / f))
+    K = Intrinsics(f, f, (cfg.width - 1) / 2.0, (cfg.height - 1) / 2.0, cfg.width, cfg.height)
+    return T, K
+
+
+# --- sensor ---------------------------------------------------------------------------------------------------
+
+def _sensor_holes(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator, p_holes: float) -> np.ndarray:
+    """Holes of a structured-light sensor beyond the noise model: blobs, dark surfaces, a far border."""
+    h, w = depth.shape
+    out = depth.copy()
+    if rng.uniform() < p_holes:
+        small = rng.uniform(size=(max(2, h // 16), max(2, w // 16)))
+        blobs = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC) > rng.uniform(0.85, 0.98)
+        out[blobs] = 0.0
+    dark = rgb.mean(axis=2) < rng.uniform(0, 40)
+    out[dark & (rng.uniform(size=(h, w)) < rng.uniform(0.2, 0.9))] = 0.0
+    if rng.uniform() < 0.3:
+        valid = out[out > 0]
+        if valid.size:
+            out[out > np.quantile(valid, rng.uniform(0.85, 0.99))] = 0.0
+    return out
+
+
+def _noise_config(rng: np.random.Generator, cfg: TrainingDataConfig) -> NoiseConfig:
+    s = rng.uniform(*cfg.depth_noise_scale)
+    return NoiseConfig(sigma_base=0.0005 * s, sigma_quadratic=0.0015 * s, edge_dropout=float(rng.uniform(0.3, 0.9)),
+                       edge_width_px=int(rng.integers(1, 3)), grazing_deg=float(rng.uniform(70, 85)),
+                       random_dropout=float(rng.uniform(0.0, 0.01)), rgb_sigma=float(rng.uniform(0.5, 5.0)))
+
+
+# --- views ----------------------------------------------------------------------------------------------------
+
+def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig()) -> list[TrainingView]:
+    """``config.views`` randomised views of the scene ``generate_scene(seed, config.scene)`` (settled once).
+    Raises :class:`EmptySceneError` when the seed yields no scene."""
+    camera = CameraConfig(width=config.width, height=config.height)
+    spec = generate_scene(seed, config.scene, camera)
+    if not spec.objects:
+        raise EmptySceneError(f"scene {seed} has no objects")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7EA1]))
+    sm = SceneModel(spec, camera)
+    sm.settle(0.5)
+    model, th = sm.model, spec.table.height
+    table_tex = {int(model.mat_texid[m, mujoco.mjtTextureRole.mjTEXROLE_RGB]) for m in range(model.nmat)
+                 if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MATERIAL, m) in ("table_mat", "floor_mat")}
+    if rng.uniform() < 0.5:
+        table_tex = set()  # the table gets a random pattern too
+    _randomise_textures(model, rng, table_tex)
+    views = []
+    with mujoco.Renderer(model, config.height, config.width) as renderer:
+        for _ in range(config.views):
+            _jitter_colours(model, rng)
+            _randomise_lights(model, rng, th)
+            T, K = _place_camera(model, sm.camera_id, rng, config, th)
+            mujoco.mj_forward(model, sm.data)
+            renderer.update_scene(sm.data, camera=sm.camera_id)
+            rgb = renderer.render().copy()
+            renderer.enable_depth_rendering()
+            depth = renderer.render().astype(np.float32)
+            renderer.disable_depth_rendering()
+            renderer.enable_segmentation_rendering()
+            seg = renderer.render()
+            renderer.disable_segmentation_rendering()
+            depth[depth >= 0.999 * camera.far] = 0.0
+            is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+            label = np.where(is_geom, sm.geom_label[np.clip(seg[..., 0], 0, None)], 0).astype(np.uint8)
+            noise = _noise_config(rng, config)
+            depth = _sensor_holes(apply_depth_noise(depth, K, noise, rng), rgb, rng, config.p_holes)
+            rgb = apply_rgb_noise(rgb, noise, rng)
+            n = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+            p = T[:3, :3].T @ (np.array([0.0, 0.0, th]) - T[:3, 3])
+            views.append(TrainingView(rgb=rgb, depth=depth, label=label, K=K,
+                                      plane=np.array([*n, -n @ p], np.float32)))
+    return views
+
+
+def write_training_shard(path, seeds, config: TrainingDataConfig = TrainingDataConfig()) -> dict:
+    """Render the views of every scene in ``seeds`` into one compressed ``.npz`` shard at ``path`` (written to a
+    temporary name and renamed, so a reader never sees half a shard). Seeds that yield no scene are counted."""
+    from pathlib import Path
+
+    rgb, depth, label, K, plane, failed = [], [], [], [], [], []
+    for s in seeds:
+        try:
+            views = training_views(int(s), config)
+        except EmptySceneError:
+            failed.append(int(s))
+            continue
+        for v in views:
+            rgb.append(v.rgb)
+            depth.append(np.round(v.depth * 1000).astype(np.uint16))
+            label.append(v.label)
+            K.append([v.K.fx, v.K.fy, v.K.cx, v.K.cy])
+            plane.append(v.plane)
+    path = Path(path)
+    tmp = path.with_name(path.name + ".part.npz")
+    np.savez_compressed(tmp, rgb=np.asarray(rgb, np.uint8), depth=np.asarray(depth, np.uint16),
+                        label=np.asarray(label, np.uint8), K=np.asarray(K, np.float32),
+                        plane=np.asarray(plane, np.float32), seeds=np.asarray(list(seeds), np.int64))
+    tmp.replace(path)
+    return {"path": str(path), "images": len(rgb), "failed_seeds": failed}
+
+
+def _shard_job(args) -> dict:
+    path, seeds, config = args
+    return write_training_shard(path, seeds, config)
+
+
+def write_training_data(out_dir, scenes: int, seed: int, *, workers: int = 1, scenes_per_shard: int = 8,
+                        config: TrainingDataConfig = TrainingDataConfig(), progress: bool = True) -> dict:
+    """Shards ``out_dir/shard_SSSSSSSS.npz`` of the scenes ``seed … seed + scenes - 1`` (``scenes_per_shard``
+    each, named by their first seed), rendered by ``workers`` processes. Shards already present are kept, so an
+    interrupted run continues where it stopped. Returns a summary."""
+    import multiprocessing as mp
+    import time
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    if scenes < 1 or workers < 1 or scenes_per_shard < 1:
+        raise ConfigError("scenes, workers and scenes_per_shard must be >= 1")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for first in range(seed, seed + scenes, scenes_per_shard):
+        path = out / f"shard_{first:08d}.npz"
+        if not path.exists():
+            jobs.append((path, range(first, min(first + scenes_per_shard, seed + scenes)), config))
+    start, images, failed = time.perf_counter(), 0, []
+    bar = tqdm(total=len(jobs), desc="training views", unit="shard", disable=not progress)
+    if workers == 1:
+        results = map(_shard_job, jobs)
+    else:
+        pool = mp.get_context("spawn").Pool(workers)
+        results = pool.imap_unordered(_shard_job, jobs)
+    for r in results:
+        images += r["images"]
+        failed += r["failed_seeds"]
+        bar.update(1)
+    bar.close()
+    if workers > 1:
+        pool.close()
+        pool.join()
+    return {"out": str(out), "shards_written": len(jobs), "images_written": images, "failed_seeds": failed,
+            "seconds": round(time.perf_counter() - start, 1)}
+
+
+__all__ = ["TRAINING_SCENES", "TrainingDataConfig", "TrainingView", "training_views", "write_training_shard",
+           "write_training_data"]
