@@ -1,0 +1,227 @@
+"""The learned segmentation network behind the perception interfaces: ``SEGMENTERS["net"]`` and ``DETECTORS["net"]``.
+
+``set_image`` runs the network once (the analogue of SAM's image embedding) and clusters the centre votes of the
+foreground pixels at each of ``bandwidths`` (fine to coarse, metres). A point prompt returns the clusters that
+contain it, one per bandwidth, smallest first, de-duplicated: where two objects' votes lie close (a flush pair, a
+stack) the fine answer holds the objects and the coarse one their union, so UncOS sees the doubt. ``generate``
+returns every distinct cluster. A cluster's score is how tightly its votes gather (the mean vote distance to its
+mode against the bandwidth) times its mean foreground probability.
+
+The top-down detector keeps only the clusters that every bandwidth agrees on (one object at every granularity) and
+whose pixels the network is sure are foreground.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+
+import cv2
+import numpy as np
+
+from eos_pomdp.camera import validate_rgbd
+from eos_pomdp.errors import ConfigError
+from eos_pomdp.perception.base import DETECTORS, SEGMENTERS
+from eos_pomdp.perception.masks import iou_matrix, resize_rgbd
+from eos_pomdp.perception.net.cluster import cluster_labels
+from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table
+
+
+@dataclasses.dataclass(frozen=True)
+class NetSegmenterConfig:
+    """``weights``: a safetensors file (``None``: the weights shipped in the package). ``max_side``: the network
+    runs at this longer side (its training resolution). ``bandwidths`` (m): mean-shift bandwidths, fine to
+    coarse. ``fg_threshold``: foreground probability above which a pixel votes. ``min_area``: smallest cluster,
+    as a fraction of the image. ``duplicate_iou``: clusters of two bandwidths this alike are one answer.
+    ``topdown_fg``: the top-down detector's least mean foreground probability."""
+
+    weights: str | None = None
+    max_side: int = 320
+    bandwidths: tuple[float, ...] = (0.01, 0.02, 0.04)
+    fg_threshold: float = 0.5
+    min_area: float = 0.0008
+    duplicate_iou: float = 0.9
+    topdown_fg: float = 0.85
+    table: TableConfig = TableConfig()
+
+    def __post_init__(self):
+        object.__setattr__(self, "bandwidths", tuple(float(b) for b in self.bandwidths))
+        if not self.bandwidths or any(b <= 0 for b in self.bandwidths) or list(self.bandwidths) != sorted(
+                self.bandwidths):
+            raise ConfigError(f"bandwidths must be positive and increasing, got {self.bandwidths}")
+        for name in ("fg_threshold", "duplicate_iou", "topdown_fg"):
+            if not 0 < getattr(self, name) < 1 + 1e-9:
+                raise ConfigError(f"NetSegmenterConfig.{name} must lie in (0, 1], got {getattr(self, name)}")
+        if self.max_side < 32 or not 0 <= self.min_area < 0.5:
+            raise ConfigError("NetSegmenterConfig.max_side must be >= 32 and min_area in [0, 0.5)")
+
+
+class _Network:
+    """The loaded network and its jit-compiled forward pass: ``(rgb, depth, K4, plane4) -> (fg prob, offsets)``."""
+
+    def __init__(self, weights: str | None):
+        import jax
+
+        from eos_pomdp.perception.net.model import input_features
+        from eos_pomdp.perception.net.weights import load_weights
+
+        self.model, self.config, self.record = load_weights(weights)
+        scale = self.config.offset_scale
+
+        def forward(model, rgb, depth, K, plane):
+            out = model(input_features(rgb, depth, K, plane))
+            return jax.nn.sigmoid(out[0]), jax.numpy.moveaxis(out[1:4], 0, -1) * scale
+
+        self._forward = jax.jit(forward)
+
+    def __call__(self, rgb, depth, K, table: TablePlane) -> tuple[np.ndarray, np.ndarray]:
+        K4 = np.array([K.fx, K.fy, K.cx, K.cy], np.float32)
+        plane = np.array([*table.normal, table.offset], np.float32)
+        fg, offset = self._forward(self.model, rgb, depth.astype(np.float32), K4, plane)
+        return np.asarray(fg), np.asarray(offset)
+
+
+_NETWORKS: dict[str | None, _Network] = {}
+
+
+def _network(weights: str | None) -> _Network:
+    """One loaded network per weights file in a process (loading and compiling cost seconds)."""
+    if weights not in _NETWORKS:
+        _NETWORKS[weights] = _Network(weights)
+    return _NETWORKS[weights]
+
+
+def _fingerprint(rgb, depth, K, table: TablePlane | None) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    for a in (rgb, depth, np.array([K.fx, K.fy, K.cx, K.cy, K.width, K.height], np.float64)):
+        h.update(np.ascontiguousarray(a).tobytes())
+    if table is not None:
+        h.update(np.asarray([*table.normal, table.offset], np.float64).tobytes())
+    return h.hexdigest()
+
+
+class NetSegmenter:
+    """The network as a promptable segmenter (see the module docstring). One image at a time."""
+
+    name = "net"
+
+    def __init__(self, config: NetSegmenterConfig = NetSegmenterConfig(), **options):
+        if options:
+            config = dataclasses.replace(config, **options)
+        if not isinstance(config, NetSegmenterConfig):
+            raise ConfigError(f"config must be a NetSegmenterConfig, got {type(config).__name__}")
+        self.config = config
+        self.network = _network(config.weights)
+        self._image: dict | None = None
+
+    def set_image(self, rgb, depth, K, *, table: TablePlane | None = None) -> None:
+        rgb, depth, K = validate_rgbd(rgb, depth, K)
+        key = _fingerprint(rgb, depth, K, table)
+        if self._image is not None and self._image["key"] == key:
+            return
+        cfg = self.config
+        rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, cfg.max_side)
+        if table is None:
+            table = fit_table(depth_w, K_w, cfg.table)
+        fg_w, offset_w = self.network(rgb_w, depth_w, K_w, table)
+        H, W = depth.shape
+        if fg_w.shape != (H, W):
+            fg = cv2.resize(fg_w, (W, H), interpolation=cv2.INTER_LINEAR)
+            offset = cv2.resize(offset_w, (W, H), interpolation=cv2.INTER_NEAREST)
+        else:
+            fg, offset = fg_w, offset_w
+        v, u = np.mgrid[0:H, 0:W]
+        xyz = np.stack([(u - K.cx) / K.fx * depth, (v - K.cy) / K.fy * depth, depth], -1)
+        voting = np.flatnonzero((fg > cfg.fg_threshold) & (depth > 0))
+        votes = (xyz + offset).reshape(-1, 3)[voting]
+        min_px = max(1, int(cfg.min_area * H * W))
+        levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]
+        masks, scores, level_of = [], [], []
+        flat_votes = np.zeros((H * W, 3))
+        flat_votes[voting] = votes
+        for i, (lab, b) in enumerate(zip(levels, cfg.bandwidths)):
+            for k in range(1, lab.max() + 1):
+                m = lab == k
+                v_k = flat_votes[m.ravel()]
+                spread = np.linalg.norm(v_k - np.median(v_k, axis=0), axis=1).mean()
+                masks.append(m)
+                scores.append(float(fg[m].mean() * np.exp(-spread / b)))
+                level_of.append(i)
+        self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W),
+                           masks=np.array(masks, bool).reshape(-1, H, W), scores=np.array(scores),
+                           level_of=np.array(level_of, int))
+
+    @property
+    def _state(self) -> dict:
+        if self._image is None:
+            raise ConfigError("call set_image before prompting the segmenter")
+        return self._image
+
+    @property
+    def table(self) -> TablePlane:
+        return self._state["table"]
+
+    def _distinct(self, idx: list[int]) -> list[int]:
+        """``idx`` (mask indices) without near-duplicates (the first of a pair kept)."""
+        st, keep = self._state, []
+        for i in idx:
+            if not keep or iou_matrix(st["masks"][[i]], st["masks"][keep]).max() < self.config.duplicate_iou:
+                keep.append(i)
+        return keep
+
+    def predict_point(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        st = self._state
+        H, W = st["shape"]
+        x, y = int(round(float(xy[0]))), int(round(float(xy[1])))
+        if not (0 <= x < W and 0 <= y < H):
+            return np.zeros((0, H, W), bool), np.zeros(0)
+        idx = [int(i) for i in np.flatnonzero(st["masks"][:, y, x])]
+        idx = self._distinct(sorted(idx, key=lambda i: st["level_of"][i]))
+        idx.sort(key=lambda i: st["masks"][i].sum())
+        return st["masks"][idx], st["scores"][idx]
+
+    def generate(self) -> tuple[np.ndarray, np.ndarray]:
+        st = self._state
+        idx = self._distinct([int(i) for i in np.argsort(-st["scores"], kind="stable")])
+        return st["masks"][idx], st["scores"][idx]
+
+    def label_image(self) -> np.ndarray:
+        """H×W int32: the single-shot segmentation of the current image (the middle bandwidth's clusters)."""
+        st = self._state
+        return st["levels"][len(self.config.bandwidths) // 2].copy()
+
+    def paired_detector(self) -> "NetTopDown":
+        """The top-down detector that reads this segmenter's clusters (the network runs once per image)."""
+        return NetTopDown(segmenter=self)
+
+
+class NetTopDown:
+    """High-precision detector on the network's clusters; given ``segmenter``, it shares that one's image."""
+
+    def __init__(self, config: NetSegmenterConfig = NetSegmenterConfig(), segmenter: NetSegmenter | None = None,
+                 **options):
+        self.segmenter = segmenter if segmenter is not None else NetSegmenter(config, **options)
+
+    def detect(self, rgb, depth, K, *, table: TablePlane | None = None) -> tuple[np.ndarray, np.ndarray]:
+        seg = self.segmenter
+        seg.set_image(rgb, depth, K, table=table)
+        st, cfg = seg._state, seg.config
+        H, W = st["shape"]
+        masks, level_of = st["masks"], st["level_of"]
+        out, scores = [], []
+        mid = len(cfg.bandwidths) // 2
+        for i in np.flatnonzero(level_of == mid):
+            others = [masks[level_of == j] for j in range(len(cfg.bandwidths)) if j != mid]
+            stable = all(len(o) and iou_matrix(masks[[i]], o).max() >= cfg.duplicate_iou for o in others)
+            if stable and st["fg"][masks[i]].mean() >= cfg.topdown_fg:
+                out.append(masks[i])
+                scores.append(st["scores"][i])
+        if not out:
+            return np.zeros((0, H, W), bool), np.zeros(0)
+        return np.stack(out), np.array(scores)
+
+
+SEGMENTERS["net"] = NetSegmenter
+DETECTORS["net"] = NetTopDown
+
+__all__ = ["NetSegmenter", "NetTopDown", "NetSegmenterConfig"]

@@ -1,0 +1,62 @@
+"""Objects from centre votes: Gaussian mean shift in metres (camera frame).
+
+Each foreground pixel with depth votes for its object's centre (its point plus the predicted offset). Votes of one
+object gather at one point, so the modes of the votes' density are the objects. The bandwidth is a length: two
+objects whose centres lie closer than about twice the bandwidth come out as one. Run at several bandwidths, the
+answers nest (fine to coarse), which is the granularity a promptable segmenter offers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def mean_shift(votes: np.ndarray, bandwidth: float, *, max_points: int = 3000, max_seeds: int = 300,
+               iterations: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Modes of the Gaussian kernel density of ``votes`` (N×3 metres) and each vote's mode.
+
+    The density is estimated on at most ``max_points`` votes and climbed from at most ``max_seeds`` of them
+    (drawn with a generator seeded by ``seed``: deterministic); modes closer than ``bandwidth`` merge, the denser
+    one kept. Returns ``modes`` M×3 (densest first) and ``assign`` (N,) int, the nearest mode of every vote."""
+    n = len(votes)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0, int)
+    rng = np.random.default_rng(seed)
+    pts = votes[rng.choice(n, max_points, replace=False)] if n > max_points else votes
+    seeds = pts[rng.choice(len(pts), max_seeds, replace=False)] if len(pts) > max_seeds else pts.copy()
+    inv = -0.5 / bandwidth ** 2
+    for _ in range(iterations):
+        w = np.exp(inv * ((seeds[:, None, :] - pts[None, :, :]) ** 2).sum(-1))
+        seeds = (w @ pts) / np.maximum(w.sum(1, keepdims=True), 1e-12)
+    density = np.exp(inv * ((seeds[:, None, :] - pts[None, :, :]) ** 2).sum(-1)).sum(1)
+    modes: list[np.ndarray] = []
+    for i in np.argsort(-density, kind="stable"):
+        if all(np.linalg.norm(seeds[i] - m) >= bandwidth for m in modes):
+            modes.append(seeds[i])
+    modes_arr = np.asarray(modes)
+    d2 = np.full(n, np.inf)
+    assign = np.zeros(n, int)
+    for k, m in enumerate(modes_arr):  # chunked nearest mode: M passes over N votes, no N×M matrix
+        dk = ((votes - m) ** 2).sum(1)
+        closer = dk < d2
+        d2[closer], assign[closer] = dk[closer], k
+    return modes_arr, assign
+
+
+def cluster_labels(votes: np.ndarray, pixels: np.ndarray, shape: tuple[int, int], bandwidth: float,
+                   min_px: int, seed: int = 0) -> np.ndarray:
+    """H×W int32 instance labels (0 = none) from the votes (N×3) of the pixels ``pixels`` (N flat indices):
+    one label per mode, clusters under ``min_px`` pixels dropped, labels 1.. in order of decreasing size."""
+    labels = np.zeros(shape[0] * shape[1], np.int32)
+    if len(votes) == 0:
+        return labels.reshape(shape)
+    _, assign = mean_shift(votes, bandwidth, seed=seed)
+    counts = np.bincount(assign)
+    order = [k for k in np.argsort(-counts, kind="stable") if counts[k] >= min_px]
+    relabel = np.zeros(len(counts), np.int32)
+    relabel[order] = np.arange(1, len(order) + 1)
+    labels[pixels] = relabel[assign]
+    return labels.reshape(shape)
+
+
+__all__ = ["mean_shift", "cluster_labels"]

@@ -1,0 +1,103 @@
+"""Network weights on disk: one safetensors file (read with numpy only: no torch) whose metadata holds the format
+version, the architecture (:class:`~eos_pomdp.perception.net.model.NetConfig` as JSON), the training record and a
+SHA-256 checksum of the tensors, verified at load.
+
+A missing, truncated or mismatched file raises :class:`~eos_pomdp.errors.CheckpointError` naming the path and
+what is wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from importlib import resources
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import numpy as np
+
+from eos_pomdp.errors import CheckpointError
+from eos_pomdp.perception.net.model import NetConfig, SegNet
+
+FORMAT = "eos_pomdp.segnet"
+FORMAT_VERSION = "1"
+
+
+def default_weights_path() -> Path:
+    """The weights shipped inside the package."""
+    return Path(str(resources.files("eos_pomdp.perception.net") / "weights" / "segnet.safetensors"))
+
+
+def _named_leaves(model: SegNet) -> list[tuple[str, object]]:
+    leaves = jax.tree_util.tree_flatten_with_path(eqx.filter(model, eqx.is_array))[0]
+    return [(jax.tree_util.keystr(path), leaf) for path, leaf in leaves]
+
+
+def _checksum(tensors: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        a = np.ascontiguousarray(tensors[name])
+        h.update(name.encode())
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save_weights(path: str | Path, model: SegNet, config: NetConfig, record: dict | None = None,
+                 dtype=np.float16) -> Path:
+    """Write ``model`` to ``path`` (tensors as ``dtype``), atomically (a temporary file renamed)."""
+    from safetensors.numpy import save_file
+
+    tensors = {name: np.asarray(leaf, dtype=dtype) for name, leaf in _named_leaves(model)}
+    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_json(),
+            "record": json.dumps(record or {}, sort_keys=True), "sha256": _checksum(tensors)}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    save_file(tensors, str(tmp), metadata=meta)
+    tmp.chmod(0o644)
+    tmp.replace(path)
+    return path
+
+
+def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dict]:
+    """``(model, config, record)`` from ``path`` (default: the shipped weights), float32 on the default device."""
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file, safe_open
+
+    path = Path(path) if path is not None else default_weights_path()
+    if not path.is_file():
+        raise CheckpointError(f"segmentation network weights not found at {path}")
+    try:
+        with safe_open(str(path), framework="numpy") as f:
+            meta = f.metadata() or {}
+        tensors = load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"{path} is not a readable safetensors file (truncated or corrupt?): {e}") from None
+    if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path} holds format {meta.get('format')!r} version {meta.get('format_version')!r};"
+                              f" expected {FORMAT!r} version {FORMAT_VERSION!r}")
+    if _checksum(tensors) != meta.get("sha256"):
+        raise CheckpointError(f"{path}: the tensors do not match the checksum in the file (corrupt file)")
+    try:
+        config = NetConfig.from_json(meta["config"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{path}: unreadable network configuration: {e}") from None
+    skeleton = SegNet(config, jax.random.key(0))
+    names = _named_leaves(skeleton)
+    if sorted(n for n, _ in names) != sorted(tensors):
+        raise CheckpointError(f"{path}: its tensors do not match the architecture {config} "
+                              f"({len(tensors)} tensors, expected {len(names)})")
+    values = []
+    for name, leaf in names:
+        if tensors[name].shape != leaf.shape:
+            raise CheckpointError(f"{path}: tensor {name} has shape {tensors[name].shape}, expected {leaf.shape}")
+        values.append(jax.numpy.asarray(tensors[name], dtype=np.float32))
+    params, static = eqx.partition(skeleton, eqx.is_array)
+    treedef = jax.tree_util.tree_structure(params)
+    model = eqx.combine(jax.tree_util.tree_unflatten(treedef, values), static)
+    return model, config, json.loads(meta.get("record", "{}"))
+
+
+__all__ = ["save_weights", "load_weights", "default_weights_path", "FORMAT", "FORMAT_VERSION"]

@@ -1,0 +1,146 @@
+"""The segmentation network: training data, a tiny CPU training run with resume, the weight file's checks, mean
+shift, and the backend's interface."""
+
+import equinox as eqx
+import jax
+import numpy as np
+import pytest
+
+from eos_pomdp.errors import CheckpointError, ConfigError
+from eos_pomdp.perception.net.cluster import cluster_labels, mean_shift
+from eos_pomdp.perception.net.model import NetConfig, SegNet
+from eos_pomdp.perception.net.train import TrainConfig, centre_targets, loss_fn, train, ShardPool
+from eos_pomdp.perception.net.weights import default_weights_path, load_weights, save_weights
+from eos_pomdp.sim.randomize import TrainingDataConfig, training_views, write_training_data
+
+TINY = NetConfig(widths=(8, 16), groups=4)
+SMALL_VIEWS = TrainingDataConfig(views=2, width=96, height=72)
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory):
+    out = tmp_path_factory.mktemp("shards")
+    summary = write_training_data(out, 2, 1_000_000, scenes_per_shard=1, config=SMALL_VIEWS, progress=False)
+    assert summary["images_written"] == 4
+    return out
+
+
+def test_training_views_are_seeded_and_labelled():
+    a, b = training_views(1_000_007, SMALL_VIEWS), training_views(1_000_007, SMALL_VIEWS)
+    assert len(a) == 2
+    for va, vb in zip(a, b):
+        assert np.array_equal(va.rgb, vb.rgb) and np.array_equal(va.depth, vb.depth)
+        assert va.rgb.shape == (72, 96, 3) and va.label.dtype == np.uint8 and va.label.max() >= 1
+        # the plane is the table: background pixels with depth lie near it, object pixels above it
+        v, u = np.mgrid[0:72, 0:96]
+        K = va.K
+        p = np.stack([(u - K.cx) / K.fx * va.depth, (v - K.cy) / K.fy * va.depth, va.depth], -1)
+        h = p @ va.plane[:3] + va.plane[3]
+        assert np.median(h[(va.label > 0) & (va.depth > 0)]) > 0.005
+
+
+def test_interrupted_shard_writing_continues(shards, tmp_path):
+    again = write_training_data(shards, 2, 1_000_000, scenes_per_shard=1, config=SMALL_VIEWS, progress=False)
+    assert again["shards_written"] == 0  # every shard is there already
+    assert len(ShardPool(shards)) == 4
+
+
+def test_centre_targets_point_at_the_centroid():
+    depth = np.full((4, 6), 1.0, np.float32)
+    label = np.zeros((4, 6), np.uint8)
+    label[1:3, 1:3] = 1
+    K = np.array([10.0, 10.0, 2.5, 1.5], np.float32)
+    offset, weight = centre_targets(depth, label, K)
+    offset, weight = np.asarray(offset), np.asarray(weight)
+    v, u = np.mgrid[0:4, 0:6]
+    xyz = np.stack([(u - 2.5) / 10, (v - 1.5) / 10, np.ones((4, 6))], -1)
+    target = xyz[1:3, 1:3].reshape(-1, 3).mean(0)
+    assert np.allclose((xyz + offset)[label == 1], target, atol=1e-6)
+    assert np.allclose(weight[label == 1], 0.25) and np.all(weight[label == 0] == 0)
+
+
+def test_tiny_training_run_learns_and_resumes_exactly(shards, tmp_path):
+    config = TrainConfig(steps=12, batch=2, lr=5e-3, warmup=2, log_every=4, checkpoint_every=4, seed=3)
+    pool = ShardPool(shards)
+    batch = {k: jax.numpy.asarray(v) for k, v in pool.sample(np.random.default_rng(0), 4).items()}
+    loss = eqx.filter_jit(lambda m: loss_fn(m, batch, jax.random.key(9), config, TINY)[0])
+    before = float(loss(SegNet(TINY, jax.random.key(3))))
+
+    straight = train(shards, tmp_path / "a", config, TINY, progress=False)
+    model, _, record = load_weights(tmp_path / "a" / "segnet.safetensors")
+    after = float(loss(model))
+    assert straight["steps"] == 12 and record["steps"] == 12 and after < before
+
+    interrupted = train(shards, tmp_path / "b", config, TINY, stop_after=5, progress=False)
+    assert interrupted["steps"] == 5
+    resumed = train(shards, tmp_path / "b", config, TINY, progress=False)
+    assert resumed["resumed_from"] == 5 and resumed["steps"] == 12
+    assert resumed["loss"] == pytest.approx(straight["loss"], rel=1e-5)
+
+
+def test_weights_round_trip_and_typed_errors(tmp_path):
+    model = SegNet(TINY, jax.random.key(0))
+    path = save_weights(tmp_path / "w.safetensors", model, TINY, {"note": "test"}, dtype=np.float32)
+    loaded, config, record = load_weights(path)
+    x = jax.random.normal(jax.random.key(1), (8, 16, 16))
+    assert config == TINY and record == {"note": "test"}
+    assert np.allclose(model(x), loaded(x))
+
+    with pytest.raises(CheckpointError, match="not found"):
+        load_weights(tmp_path / "missing.safetensors")
+    data = path.read_bytes()
+    (tmp_path / "cut.safetensors").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="cut.safetensors"):
+        load_weights(tmp_path / "cut.safetensors")
+    flipped = bytearray(data)
+    flipped[-3] ^= 0xFF  # a byte of the last tensor
+    (tmp_path / "flip.safetensors").write_bytes(bytes(flipped))
+    with pytest.raises(CheckpointError, match="checksum"):
+        load_weights(tmp_path / "flip.safetensors")
+    other = save_weights(tmp_path / "o.safetensors", SegNet(NetConfig(widths=(8, 8), groups=4), jax.random.key(0)),
+                         TINY)  # tensors of one architecture under the name of another
+    with pytest.raises(CheckpointError, match="shape|architecture"):
+        load_weights(other)
+
+
+def test_shipped_weights_load():
+    model, config, record = load_weights(default_weights_path())
+    assert record["steps"] > 0 and record["images"] >= 10_000
+    out = model(np.zeros((8, 48, 64), np.float32))
+    assert out.shape == (4, 48, 64) and np.isfinite(np.asarray(out)).all()
+
+
+def test_mean_shift_finds_separated_objects_deterministically():
+    rng = np.random.default_rng(0)
+    a = rng.normal([0, 0, 1.0], 0.003, (400, 3))
+    b = rng.normal([0.06, 0, 1.0], 0.003, (300, 3))
+    votes = np.concatenate([a, b])
+    modes, assign = mean_shift(votes, 0.01)
+    assert len(modes) == 2 and np.allclose(sorted(modes[:, 0]), [0, 0.06], atol=0.003)
+    assert len(set(assign[:400])) == 1 and len(set(assign[400:])) == 1
+    coarse, _ = mean_shift(votes, 0.08)
+    assert len(coarse) == 1  # a bandwidth wider than the gap joins them
+    again = cluster_labels(votes, np.arange(700), (10, 70), 0.01, min_px=10)
+    assert np.array_equal(again, cluster_labels(votes, np.arange(700), (10, 70), 0.01, min_px=10))
+    assert set(np.unique(again)) == {1, 2}
+
+
+def test_backend_interface(tmp_path):
+    from eos_pomdp.perception.net import NetSegmenter, NetSegmenterConfig
+
+    with pytest.raises(ConfigError):
+        NetSegmenterConfig(bandwidths=(0.04, 0.01))
+    view = training_views(1_000_003, TrainingDataConfig(views=1, width=160, height=120))[0]
+    seg = NetSegmenter(NetSegmenterConfig(max_side=160))
+    from eos_pomdp.perception.table import fit_table
+    seg.set_image(view.rgb, view.depth, view.K, table=fit_table(view.depth, view.K))
+    masks, scores = seg.generate()
+    assert masks.shape[1:] == (120, 160) and len(masks) == len(scores) and np.all(np.diff(scores) <= 0)
+    y, x = np.argwhere(masks[0])[0]
+    nested, s = seg.predict_point((x, y))
+    assert len(nested) >= 1 and all(m[y, x] for m in nested)
+    assert np.all(np.diff(nested.reshape(len(nested), -1).sum(1)) >= 0)  # smallest first
+    assert seg.label_image().shape == (120, 160)
+    detector = seg.paired_detector()
+    td, td_scores = detector.detect(view.rgb, view.depth, view.K, table=seg.table)
+    assert td.shape[1:] == (120, 160) and (td.sum(0) <= 1).all()  # disjoint
