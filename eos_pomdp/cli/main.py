@@ -14,10 +14,17 @@ from eos_pomdp.errors import EOSError
 
 # -- commands ------------------------------------------------------------------------------------------------
 def _sim_dataset(args) -> None:
-    from eos_pomdp.bench.sim_dataset import write_sim_dataset
+    if args.train:
+        from eos_pomdp.sim.randomize import TrainingDataConfig, write_training_data
 
-    summary = write_sim_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width, height=args.height,
-                                noise=not args.no_noise, progress=not args.quiet)
+        config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240)
+        summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, config=config,
+                                      progress=not args.quiet)
+    else:
+        from eos_pomdp.bench.sim_dataset import write_sim_dataset
+
+        summary = write_sim_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width or 640,
+                                    height=args.height or 480, noise=not args.no_noise, progress=not args.quiet)
     print(json.dumps(summary, indent=1))
 
 
@@ -25,9 +32,38 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes", type=int, default=20, help="number of scenes (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first scene; scene i uses seed+i (default 0)")
     p.add_argument("--out", required=True, help="output folder (rgb/, depth/, label/, camera.json, scenes.json)")
-    p.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
-    p.add_argument("--height", type=int, default=480, help="image height in pixels (default 480)")
+    p.add_argument("--width", type=int, default=None, help="image width in pixels (default 640; 320 with --train)")
+    p.add_argument("--height", type=int, default=None, help="image height in pixels (default 480; 240 with --train)")
     p.add_argument("--no-noise", action="store_true", help="render depth without the sensor-noise model")
+    p.add_argument("--train", action="store_true",
+                   help="domain-randomised training views for the segmentation network, as .npz shards "
+                        "(use fitting seeds: docs/seeds.md)")
+    p.add_argument("--views", type=int, default=8, help="with --train: views rendered per settled scene (default 8)")
+    p.add_argument("--workers", type=int, default=1, help="with --train: rendering processes (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _train(args) -> None:
+    from eos_pomdp.perception.net.model import NetConfig
+    from eos_pomdp.perception.net.train import TrainConfig, train
+
+    given = {k: getattr(args, k) for k in ("steps", "batch", "lr") if getattr(args, k) is not None}
+    config = TrainConfig(seed=args.seed, **given)
+    limit = None if args.minutes is None else 60.0 * args.minutes
+    print(json.dumps(train(args.data, args.out, config, NetConfig(), time_limit_s=limit, progress=not args.quiet),
+                     indent=1))
+
+
+def _add_train(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", choices=("segmenter",), help="what to train: the RGB-D segmentation network")
+    p.add_argument("--data", required=True, help="folder of training shards (eos-pomdp sim-dataset --train)")
+    p.add_argument("--out", required=True,
+                   help="output folder: segnet.safetensors, loss.jsonl and train_state.eqx (a run resumes from it)")
+    p.add_argument("--seed", type=int, default=0, help="initialisation and batch seed (default 0)")
+    p.add_argument("--steps", type=int, default=None, help="total optimiser steps (default: TrainConfig's)")
+    p.add_argument("--batch", type=int, default=None, help="images per step (default: TrainConfig's)")
+    p.add_argument("--lr", type=float, default=None, help="peak learning rate (default: TrainConfig's)")
+    p.add_argument("--minutes", type=float, default=None, help="stop after this long (a later run resumes)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -73,6 +109,7 @@ COMMANDS = {
              _add_demo, _demo),
     "sim-dataset": ("write a simulated tabletop dataset with ground-truth labels", _add_sim_dataset, _sim_dataset),
     "segment": ("segment one RGB-D image with UncOS: overlay PNG and JSON summary", _add_segment, _segment),
+    "train": ("train the segmentation network on simulated views (resumable)", _add_train, _train),
     "bench": ("benchmarks with JSON output", add_bench, run_bench),
 }
 

@@ -21,3 +21,4 @@ __all__ = [
     "UncOS", "UncOSConfig", "UncOSTrace",
 ]
 import eos_pomdp.perception.learned  # noqa: F401,E402  (registers sam, sam2 and grounded; no torch import)
+import eos_pomdp.perception.net  # noqa: F401,E402  (registers "net"; JAX and the weights load when one is built)

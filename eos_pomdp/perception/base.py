@@ -48,6 +48,9 @@ class TopDownDetector(Protocol):
         """``masks`` D×H×W bool (pairwise disjoint) and ``scores`` (D,) in [0, 1]."""
 
 
+DEFAULT_SEGMENTER = "embedded"
+"""The segmenter and top-down detector UncOS uses unless told otherwise."""
+
 SEGMENTERS: dict[str, Callable[..., PromptableSegmenter]] = {}
 """Promptable segmenters by name: ``SEGMENTERS[name](**options)`` builds one."""
 
@@ -65,14 +68,14 @@ def _make(registry: dict, kind: str, protocol, spec, options: dict):
     return spec
 
 
-def make_segmenter(spec: str | PromptableSegmenter = "embedded", **options) -> PromptableSegmenter:
+def make_segmenter(spec: str | PromptableSegmenter = DEFAULT_SEGMENTER, **options) -> PromptableSegmenter:
     """A segmenter from a registered name (built with ``options``) or an instance (returned as is)."""
     return _make(SEGMENTERS, "segmenter", PromptableSegmenter, spec, options)
 
 
-def make_detector(spec: str | TopDownDetector = "embedded", **options) -> TopDownDetector:
+def make_detector(spec: str | TopDownDetector = DEFAULT_SEGMENTER, **options) -> TopDownDetector:
     """A top-down detector from a registered name (built with ``options``) or an instance (returned as is)."""
     return _make(DETECTORS, "top-down detector", TopDownDetector, spec, options)
 
 
-__all__ = ["PromptableSegmenter", "TopDownDetector", "SEGMENTERS", "DETECTORS", "make_segmenter", "make_detector"]
+__all__ = ["DEFAULT_SEGMENTER", "PromptableSegmenter", "TopDownDetector", "SEGMENTERS", "DETECTORS", "make_segmenter", "make_detector"]

@@ -8,6 +8,8 @@ segmenter's hierarchy is built once per image:
 - ``cluster``: connected components of the IoM graph over the dense masks, each union one object;
 - ``per_pixel_ml``: every pixel takes the highest-scoring dense mask covering it;
 - ``topdown``: the top-down detector's masks only;
+- ``net``: the segmentation network alone, single shot (the "UCN" row): its vote clusters at the middle
+  bandwidth (:meth:`~eos_pomdp.perception.net.NetSegmenter.label_image`), whatever UncOS's segmenter is;
 - ``uncos_no_bootstrap``: UncOS choosing in each region the hypothesis of highest mean segmenter score;
 - ``uncos_no_topdown``: UncOS without top-down seeds;
 - ``uncos_no_topdown_no_depth``: UncOS without top-down seeds and without the flat-mask filter;
@@ -23,10 +25,10 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from eos_pomdp.errors import ConfigError, InputError
-from eos_pomdp.perception.masks import areas, iom_matrix, label_image
+from eos_pomdp.perception.masks import areas, iom_matrix, label_image, resize_rgbd
 from eos_pomdp.perception.uncos import UncOS, UncOSTrace
 
-METHODS = ("dense", "cluster", "per_pixel_ml", "topdown", "uncos_no_bootstrap", "uncos_no_topdown",
+METHODS = ("dense", "cluster", "per_pixel_ml", "topdown", "net", "uncos_no_bootstrap", "uncos_no_topdown",
            "uncos_no_topdown_no_depth", "uncos", "oracle_uncos")
 """Method names, in the order of the paper's Table I."""
 
@@ -75,6 +77,16 @@ def topdown_label(trace: UncOSTrace) -> np.ndarray:
     return _full_label(trace, label_image(trace.topdown, trace.shape, order))
 
 
+def net_label(uncos: UncOS, trace: UncOSTrace, rgb, depth, K) -> np.ndarray:
+    """The network's single-shot segmentation at the working resolution of ``trace``, at full resolution."""
+    from eos_pomdp.perception.net import NetSegmenter
+
+    seg = uncos.segmenter if isinstance(uncos.segmenter, NetSegmenter) else NetSegmenter()  # the network loads once
+    rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, uncos.config.work_max_side)
+    seg.set_image(rgb_w, depth_w, K_w, table=trace.table)
+    return _full_label(trace, np.where(trace.foreground, seg.label_image(), 0))
+
+
 def run_methods(uncos: UncOS, rgb, depth, K, *, methods=METHODS, seed: int = 0,
                 gt_label: np.ndarray | None = None) -> dict[str, tuple[np.ndarray, float]]:
     """Run the named methods on one image. Returns ``{name: (label H×W int32, seconds)}``; the seconds of each
@@ -98,7 +110,8 @@ def run_methods(uncos: UncOS, rgb, depth, K, *, methods=METHODS, seed: int = 0,
     simple = {"dense": lambda: dense_label(trace),
               "cluster": lambda: cluster_label(trace, uncos.config.iom_threshold),
               "per_pixel_ml": lambda: per_pixel_label(trace),
-              "topdown": lambda: topdown_label(trace)}
+              "topdown": lambda: topdown_label(trace),
+              "net": lambda: net_label(uncos, trace, rgb, depth, K)}
     for name in methods:
         if name in simple:
             out[name] = timed(name, simple[name])
@@ -119,4 +132,4 @@ def run_methods(uncos: UncOS, rgb, depth, K, *, methods=METHODS, seed: int = 0,
     return {name: out[name] for name in methods}
 
 
-__all__ = ["METHODS", "run_methods", "dense_label", "cluster_label", "per_pixel_label", "topdown_label"]
+__all__ = ["METHODS", "run_methods", "dense_label", "cluster_label", "per_pixel_label", "topdown_label", "net_label"]

@@ -75,6 +75,8 @@ def _fingerprint(depth: np.ndarray) -> str:
 class EmbeddedSegmenter:
     """The weight-free promptable segmenter (see the module docstring). Not thread-safe: one image at a time."""
 
+    name = "embedded"
+
     def __init__(self, config: EmbeddedConfig = EmbeddedConfig()):
         if not isinstance(config, EmbeddedConfig):
             raise ConfigError(f"config must be an EmbeddedConfig, got {type(config).__name__}")
@@ -190,6 +192,11 @@ class EmbeddedSegmenter:
         scores = np.array([nodes[n] for n in ids])
         keep = nms(masks, scores, self.config.nms_iou)
         return masks[keep], scores[keep]
+
+
+    def paired_detector(self) -> "EmbeddedTopDown":
+        """The top-down detector that reads this segmenter's merge tree (one tree per image)."""
+        return EmbeddedTopDown(self.config, segmenter=self)
 
 
 class EmbeddedTopDown:

@@ -37,8 +37,8 @@ from scipy.sparse.csgraph import connected_components
 
 from eos_pomdp.camera import Intrinsics, validate_rgbd
 from eos_pomdp.errors import ConfigError, EmptySceneError
-from eos_pomdp.perception.base import make_detector, make_segmenter
-from eos_pomdp.perception.embedded import EmbeddedSegmenter, EmbeddedTopDown
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER, make_detector, make_segmenter
+import eos_pomdp.perception.embedded  # noqa: F401  (registers the "embedded" segmenter and detector)
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
 from eos_pomdp.perception.masks import areas, iom_matrix, iou_matrix, is_flat, resize_masks, resize_rgbd
 from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table, object_mask
@@ -140,19 +140,19 @@ class UncOSTrace:
 
 
 class UncOS:
-    """``UncOS(config, segmenter="embedded", topdown="embedded")(rgb, depth, K, seed=0)`` ->
+    """``UncOS(config, segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER)(rgb, depth, K, seed=0)`` ->
     :class:`SegmentationHypotheses`. ``segmenter`` / ``topdown``: a registered name or an instance of
     :class:`~eos_pomdp.perception.base.PromptableSegmenter` / :class:`~eos_pomdp.perception.base.TopDownDetector`;
     ``topdown=None`` runs without seeds."""
 
-    def __init__(self, config: UncOSConfig = UncOSConfig(), segmenter="embedded", topdown="embedded"):
+    def __init__(self, config: UncOSConfig = UncOSConfig(), segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER):
         if not isinstance(config, UncOSConfig):
             raise ConfigError(f"config must be an UncOSConfig, got {type(config).__name__}")
         self.config = config
         self._flat_memo: dict = {}
         self.segmenter = make_segmenter(segmenter)
-        if topdown == "embedded" and isinstance(self.segmenter, EmbeddedSegmenter):
-            self.topdown = EmbeddedTopDown(self.segmenter.config, segmenter=self.segmenter)  # one tree per image
+        if isinstance(topdown, str) and topdown == getattr(self.segmenter, "name", None):
+            self.topdown = self.segmenter.paired_detector()  # one embedding per image for both
         else:
             self.topdown = None if topdown is None else make_detector(topdown)
 

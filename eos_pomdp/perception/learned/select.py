@@ -1,8 +1,8 @@
 """Choosing the perception and tracking backends by name, from keyword options or the command line.
 
-The CLI flags (:func:`add_backend_arguments`) map onto the registries: ``--segmenter embedded|sam|sam2`` with
+The CLI flags (:func:`add_backend_arguments`) map onto the registries: ``--segmenter net|embedded|sam|sam2`` with
 ``--checkpoint PATH`` and ``--model-config CFG`` (``SEGMENTERS[name](checkpoint=..., model_config=...)``),
-``--topdown embedded|grounded`` with ``--detector PATH`` (``DETECTORS["grounded"](detector=..., segmenter=<the
+``--topdown net|embedded|grounded`` with ``--detector PATH`` (``DETECTORS["grounded"](detector=..., segmenter=<the
 segmenter above>)``), the generator's ``--points-per-side``, ``--pred-iou-thresh``,
 ``--stability-score-thresh``, ``--min-mask-region-area`` and ``--max-background-fraction``
 (:class:`~.common.GeneratorConfig` / :class:`~.common.PromptConfig` fields),
@@ -15,10 +15,11 @@ from __future__ import annotations
 import argparse
 
 from eos_pomdp.errors import ConfigError
-from eos_pomdp.perception.base import DETECTORS, SEGMENTERS
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER, DETECTORS, SEGMENTERS
 from eos_pomdp.tracking.tracker import TRACKERS
 
-LEARNED_SEGMENTERS = ("sam", "sam2")
+LEARNED_SEGMENTERS = ("sam", "sam2")  # from a user's checkpoint
+WEIGHT_FREE_OR_SHIPPED = ("net", "embedded")  # the network with the shipped weights, the weight-free segmenter
 SETTING_FLAGS = (  # (flag, type, help): fields of GeneratorConfig and PromptConfig
     ("--points-per-side", int, "automatic masks: prompt grid points per image side"),
     ("--pred-iou-thresh", float, "automatic masks: smallest predicted IoU kept"),
@@ -36,27 +37,30 @@ def make_learned_segmenter(name: str, **options):
     return SEGMENTERS[name](**options)
 
 
-def make_perception(segmenter: str = "embedded", topdown: str = "embedded", *, checkpoint=None, model_config=None,
+def make_perception(segmenter: str = DEFAULT_SEGMENTER, topdown: str = DEFAULT_SEGMENTER, *, checkpoint=None, model_config=None,
                     detector=None, device: str = "auto", **segmenter_options):
     """The ``(segmenter, topdown)`` pair to hand to :class:`~eos_pomdp.perception.UncOS` (or
-    ``run_bench_segment``). "embedded" stays a name (UncOS then shares one merge tree between the two); a learned
+    ``run_bench_segment``). "net" and "embedded" stay names (UncOS then shares one embedding between the segmenter
+    and the detector of the same name; ``checkpoint`` with "net" builds it from those weights); a learned
     segmenter is built once and the grounded detector prompts that same instance, so each image is embedded once.
     Raises :class:`ConfigError` for inconsistent choices (a grounded detector without a learned segmenter, a
     checkpoint for the embedded one), and the backends' own errors."""
-    if segmenter == "embedded":
-        if checkpoint is not None or model_config is not None:
-            raise ConfigError("--checkpoint / --model-config need --segmenter sam or sam2")
-        seg = "embedded"
+    if segmenter in WEIGHT_FREE_OR_SHIPPED:
+        if model_config is not None or (checkpoint is not None and segmenter == "embedded"):
+            raise ConfigError("--checkpoint / --model-config need --segmenter net (weights), sam or sam2")
+        seg = segmenter if checkpoint is None else SEGMENTERS["net"](weights=checkpoint)
     else:
         seg = make_learned_segmenter(segmenter, checkpoint=checkpoint, model_config=model_config, device=device,
                                      **segmenter_options)
-    if topdown == "embedded":
+    if topdown in WEIGHT_FREE_OR_SHIPPED:
         if detector is not None:
             raise ConfigError("--detector needs --topdown grounded")
-        return seg, "embedded"
+        if not isinstance(seg, str) and topdown == getattr(seg, "name", None):
+            return seg, seg.paired_detector()
+        return seg, topdown
     if topdown != "grounded":
-        raise ConfigError(f"--topdown is 'embedded' or 'grounded', got {topdown!r}")
-    if seg == "embedded":
+        raise ConfigError(f"--topdown is one of {WEIGHT_FREE_OR_SHIPPED + ('grounded',)}, got {topdown!r}")
+    if seg in WEIGHT_FREE_OR_SHIPPED:
         raise ConfigError("--topdown grounded prompts SAM with boxes: pass --segmenter sam|sam2 --checkpoint PATH")
     return seg, DETECTORS["grounded"](detector=detector, segmenter=seg, device=device)
 
@@ -65,15 +69,18 @@ def add_backend_arguments(parser: argparse.ArgumentParser, *, tracker: bool = Fa
     """Add ``--segmenter --checkpoint --model-config --topdown --detector --device`` (and ``--tracker`` with
     ``tracker``) to a subcommand's parser."""
     g = parser.add_argument_group("perception backends (learned ones load local weights only)")
-    g.add_argument("--segmenter", choices=("embedded",) + LEARNED_SEGMENTERS, default="embedded",
-                   help="promptable segmenter (default embedded: weight-free)")
+    g.add_argument("--segmenter", choices=WEIGHT_FREE_OR_SHIPPED + LEARNED_SEGMENTERS, default=DEFAULT_SEGMENTER,
+                   help=f"promptable segmenter (default {DEFAULT_SEGMENTER}; net: the network with the weights "
+                        "shipped in the package, embedded: weight-free)")
     g.add_argument("--checkpoint", default=None, metavar="PATH",
-                   help="SAM .pth or SAM 2 .pt checkpoint for --segmenter sam|sam2 and --tracker sam2")
+                   help="weights: a .safetensors file for --segmenter net, a SAM .pth or SAM 2 .pt checkpoint for "
+                        "--segmenter sam|sam2 and --tracker sam2")
     g.add_argument("--model-config", default=None, metavar="CFG",
                    help="model config when the checkpoint is no official one: SAM preset (vit_h|vit_l|vit_b) or "
                         "JSON; SAM 2 packaged config (configs/sam2.1/sam2.1_hiera_l.yaml) or YAML file")
-    g.add_argument("--topdown", choices=("embedded", "grounded"), default="embedded",
-                   help="top-down detector (grounded: GroundingDINO boxes prompting the segmenter)")
+    g.add_argument("--topdown", choices=WEIGHT_FREE_OR_SHIPPED + ("grounded",), default=DEFAULT_SEGMENTER,
+                   help=f"top-down detector (default {DEFAULT_SEGMENTER}; grounded: GroundingDINO boxes prompting "
+                        "the segmenter)")
     g.add_argument("--detector", default=None, metavar="PATH",
                    help="GroundingDINO folder (transformers save_pretrained) for --topdown grounded")
     g.add_argument("--device", default="auto", help="torch device of learned backends (default auto: CUDA if present)")
@@ -90,7 +97,7 @@ def perception_from_args(args: argparse.Namespace):
     for flag, _, _ in SETTING_FLAGS:
         value = getattr(args, flag[2:].replace("-", "_"))
         if value is not None:
-            if args.segmenter == "embedded":
+            if args.segmenter in WEIGHT_FREE_OR_SHIPPED:
                 raise ConfigError(f"{flag} is a setting of --segmenter sam|sam2")
             options[flag[2:].replace("-", "_")] = value
     return make_perception(args.segmenter, args.topdown, checkpoint=args.checkpoint, model_config=args.model_config,
