@@ -46,18 +46,6 @@ def start(case, belief):
     return UpdateContext(belief, belief, before.rgb, before.depth, after.rgb, after.depth, before.K)
 
 
-def toy_belief():
-    """Objects 0 (a whole) and 1, 2 (its parts) in one region [[0], [1, 2]], plus confident object 3; 12×16 masks."""
-    masks = np.zeros((4, 12, 16), bool)
-    masks[0, 2:8, 2:10] = masks[1, 2:8, 2:6] = masks[2, 2:8, 6:10] = masks[3, 2:8, 12:15] = True
-    rng = np.random.default_rng(0)
-    points = [rng.normal(size=(20, 3)) * 0.01 for _ in range(4)]
-    return B.make_belief(B.BeliefConfig(max_objects=8, max_regions=2, max_hypotheses=4, max_parts=4,
-                                        points_per_object=16),
-                         points=points, masks=masks, confident=[False, False, False, True],
-                         hypotheses=[[[0], [1, 2]]], weights=[[0.5, 0.5]], intrinsics=Intrinsics(20, 20, 8, 6, 16, 12))
-
-
 def still_context(belief, depth=None, rgb=None, **fields):
     """A context on a 12×16 ``belief`` whose frames at t−1 and t are the same (``depth`` default zeros, ``rgb``
     black); its foreground is that of ``depth`` unless given."""

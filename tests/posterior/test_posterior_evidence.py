@@ -6,7 +6,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from posterior_helpers import RIGIDITY, halves, moved, start, still_context, toy_belief, two_readings
+from posterior_helpers import RIGIDITY, halves, moved, start, still_context, two_readings
+from toy_beliefs import toy_belief
 
 from eos_pomdp.camera import backproject
 from eos_pomdp.loop import EOS

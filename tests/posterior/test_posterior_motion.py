@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from posterior_helpers import RIGIDITY, run_update, start, toy_belief
+from posterior_helpers import RIGIDITY, run_update, start
 from scipy.spatial.transform import Rotation
+from toy_beliefs import toy_belief
 
 from eos_pomdp.camera import backproject
 from eos_pomdp.loop import EOS

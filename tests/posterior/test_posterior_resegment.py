@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
-from posterior_helpers import RIGIDITY, confident_pair, iou, run_update, still_context, toy_belief
+from posterior_helpers import RIGIDITY, confident_pair, iou, run_update, still_context
+from toy_beliefs import toy_belief
 
 from eos_pomdp import belief as B
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses

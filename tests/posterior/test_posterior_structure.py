@@ -7,8 +7,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from posterior_helpers import (RIGIDITY, confident, halves, iou, run_update, start, still_context, toy_belief,
-                               two_readings, updated)
+from posterior_helpers import RIGIDITY, confident, halves, iou, run_update, start, still_context, two_readings, updated
+from toy_beliefs import toy_belief
 
 from eos_pomdp import belief as B
 from eos_pomdp.camera import backproject
