@@ -50,8 +50,13 @@ def _train(args) -> None:
     given = {k: getattr(args, k) for k in ("steps", "batch", "lr") if getattr(args, k) is not None}
     config = TrainConfig(seed=args.seed, **given)
     limit = None if args.minutes is None else 60.0 * args.minutes
-    print(json.dumps(train(args.data, args.out, config, NetConfig(), time_limit_s=limit, progress=not args.quiet),
-                     indent=1))
+    from pathlib import Path
+
+    from eos_pomdp.viz.training import loss_curves
+
+    summary = train(args.data, args.out, config, NetConfig(), time_limit_s=limit, progress=not args.quiet)
+    summary["loss_png"] = str(loss_curves(Path(args.out) / "loss.jsonl", Path(args.out) / "loss.png"))
+    print(json.dumps(summary, indent=1))
 
 
 def _add_train(p: argparse.ArgumentParser) -> None:

@@ -11,24 +11,34 @@ from __future__ import annotations
 import numpy as np
 
 
-def mean_shift(votes: np.ndarray, bandwidth: float, *, max_points: int = 3000, max_seeds: int = 300,
+def mean_shift(votes: np.ndarray, bandwidth: float, *, max_points: int = 2500, max_seeds: int = 300,
                iterations: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Modes of the Gaussian kernel density of ``votes`` (N×3 metres) and each vote's mode.
 
-    The density is estimated on at most ``max_points`` votes and climbed from at most ``max_seeds`` of them
-    (drawn with a generator seeded by ``seed``: deterministic); modes closer than ``bandwidth`` merge, the denser
+    The density is estimated on at most ``max_points`` votes and climbed from one vote per occupied grid cell of
+    the bandwidth's size, at most ``max_seeds`` (drawn with a generator seeded by ``seed``: deterministic); modes
+    closer than ``bandwidth`` merge, the denser
     one kept. Returns ``modes`` M×3 (densest first) and ``assign`` (N,) int, the nearest mode of every vote."""
     n = len(votes)
     if n == 0:
         return np.zeros((0, 3)), np.zeros(0, int)
     rng = np.random.default_rng(seed)
-    pts = votes[rng.choice(n, max_points, replace=False)] if n > max_points else votes
-    seeds = pts[rng.choice(len(pts), max_seeds, replace=False)] if len(pts) > max_seeds else pts.copy()
+    pts = (votes[rng.choice(n, max_points, replace=False)] if n > max_points else votes).astype(np.float32)
+    # one seed per occupied cell of a grid of the bandwidth's size, so that a small object gets a seed too
+    _, first = np.unique(np.floor(pts / bandwidth).astype(np.int64), axis=0, return_index=True)
+    seeds = pts[np.sort(first)]
+    if len(seeds) > max_seeds:
+        seeds = seeds[rng.choice(len(seeds), max_seeds, replace=False)]
     inv = -0.5 / bandwidth ** 2
+    p2 = (pts ** 2).sum(1)
+
+    def kernel(s):  # seeds × points Gaussian weights, squared distances by one matrix product
+        return np.exp(inv * np.maximum((s ** 2).sum(1)[:, None] + p2[None, :] - 2.0 * s @ pts.T, 0.0))
+
     for _ in range(iterations):
-        w = np.exp(inv * ((seeds[:, None, :] - pts[None, :, :]) ** 2).sum(-1))
-        seeds = (w @ pts) / np.maximum(w.sum(1, keepdims=True), 1e-12)
-    density = np.exp(inv * ((seeds[:, None, :] - pts[None, :, :]) ** 2).sum(-1)).sum(1)
+        w = kernel(seeds)
+        seeds = (w @ pts) / np.maximum(w.sum(1, keepdims=True), 1e-300)
+    density = kernel(seeds).sum(1)
     modes: list[np.ndarray] = []
     for i in np.argsort(-density, kind="stable"):
         if all(np.linalg.norm(seeds[i] - m) >= bandwidth for m in modes):
