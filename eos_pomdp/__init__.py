@@ -2,7 +2,7 @@
 
     import eos_pomdp as eos
 
-    loop = eos.EOS(seed=0)                          # UncOS + belief + planner + update, weight-free by default
+    loop = eos.EOS(seed=0)                          # UncOS + belief + planner + update; no download needed
     loop.observe(rgb, depth, K)                     # rgb H×W×3 uint8, depth H×W float32 metres, K intrinsics
     result = loop.plan(jax.random.key(0))           # result.push_camera / result.push (table frame)
     loop.update(result.push_camera, rgb2, depth2)   # after the robot pushed

@@ -28,7 +28,7 @@ import numpy as np
 from eos_pomdp import belief as B
 from eos_pomdp.camera import validate_rgbd
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
-from eos_pomdp.perception import UncOS, UncOSConfig
+from eos_pomdp.perception import DEFAULT_SEGMENTER, UncOS, UncOSConfig
 from eos_pomdp.planner import PlannerConfig, PlanResult, plan, random_push
 from eos_pomdp.posterior import UpdateChain, UpdateConfig, UpdateContext, UpdateInfo, make_update
 from eos_pomdp.push import Push
@@ -56,7 +56,7 @@ class EOS:
     def __init__(self, *, belief: B.BeliefConfig = B.BeliefConfig(),
                  uncos: UncOSConfig = EMBODIED_UNCOS,
                  planner: PlannerConfig = PlannerConfig(), update: UpdateConfig = UpdateConfig(),
-                 segmenter="embedded", topdown="embedded", tracker=None, seed: int = 0):
+                 segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER, tracker=None, seed: int = 0):
         if update.uses_likelihood and belief.selection == "score":
             belief = dataclasses.replace(belief, selection="posterior")
         self.seed = int(seed)

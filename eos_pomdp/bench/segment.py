@@ -25,6 +25,7 @@ from eos_pomdp.errors import InputError
 from eos_pomdp.eval.datasets import open_dataset
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.perception.baselines import METHODS, run_methods
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
 
 log = logging.getLogger(__name__)
@@ -33,7 +34,7 @@ SCORES = ("P_n", "R_n", "F_n", "P", "R", "F")
 
 
 def run_bench_segment(data_dir: str | Path, limit: int | None = None, methods=None, json_out: str | Path | None = None,
-                      segmenter="embedded", topdown="embedded", progress: bool = True, seed: int = 0,
+                      segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER, progress: bool = True, seed: int = 0,
                       config: UncOSConfig = UncOSConfig(), resume: bool = False) -> dict:
     """Benchmark ``methods`` (default all of :data:`~eos_pomdp.perception.baselines.METHODS`) on the first
     ``limit`` frames of the dataset at ``data_dir``; frames without ground truth are an error. Writes the result to

@@ -12,6 +12,7 @@ import numpy as np
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
 from eos_pomdp.viz.segmentation import hypotheses_panel, save_png
 
@@ -52,7 +53,7 @@ def summarize(result) -> dict:
 
 
 def run_segment(rgb_path: str | Path, depth_path: str | Path, camera_path: str | Path, out_dir: str | Path = ".",
-                *, segmenter="embedded", topdown="embedded", seed: int = 0,
+                *, segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER, seed: int = 0,
                 config: UncOSConfig = UncOSConfig()) -> dict:
     """Segment one image with UncOS; write ``<out_dir>/<stem>_overlay.png`` (most likely segmentation, then each
     uncertain region's alternatives with their weights), ``<stem>_segmentation.json`` (the summary) and

@@ -1,13 +1,14 @@
 """eos_pomdp.perception: everything that looks at pixels.
 
 The table plane and foreground (:mod:`.table`), the promptable-segmenter and top-down-detector interfaces with
-their registries (:mod:`.base`), the embedded weight-free backend (:mod:`.hierarchy`, :mod:`.embedded`), UncOS
+their registries (:mod:`.base`), the segmentation network trained in the simulator, the default backend
+(:mod:`.net`), the embedded weight-free backend (:mod:`.hierarchy`, :mod:`.embedded`), UncOS
 (:mod:`.uncos`) and its result type (:mod:`.hypotheses`), and the baselines of the paper's Table I
 (:mod:`.baselines`).
 """
 
-from eos_pomdp.perception.base import (DETECTORS, SEGMENTERS, PromptableSegmenter, TopDownDetector, make_detector,
-                                       make_segmenter)
+from eos_pomdp.perception.base import (DEFAULT_SEGMENTER, DETECTORS, SEGMENTERS, PromptableSegmenter, TopDownDetector,
+                                       make_detector, make_segmenter)
 from eos_pomdp.perception.embedded import EmbeddedConfig, EmbeddedSegmenter, EmbeddedTopDown
 from eos_pomdp.perception.hierarchy import HierarchyConfig
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
@@ -15,7 +16,7 @@ from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table, foreg
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig, UncOSTrace
 
 __all__ = [
-    "DETECTORS", "SEGMENTERS", "PromptableSegmenter", "TopDownDetector", "make_detector", "make_segmenter",
+    "DEFAULT_SEGMENTER", "DETECTORS", "SEGMENTERS", "PromptableSegmenter", "TopDownDetector", "make_detector", "make_segmenter",
     "EmbeddedConfig", "EmbeddedSegmenter", "EmbeddedTopDown", "HierarchyConfig",
     "Hypothesis", "Region", "SegmentationHypotheses", "TableConfig", "TablePlane", "fit_table", "foreground_mask",
     "UncOS", "UncOSConfig", "UncOSTrace",

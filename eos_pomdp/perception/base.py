@@ -5,8 +5,9 @@ point prompts with up to three nested masks (part / object / group); :meth:`gene
 de-duplicates (like SAM's automatic mask generator). A *top-down detector* returns only masks it is sure of.
 
 Backends are chosen by name from the plain dicts :data:`SEGMENTERS` and :data:`DETECTORS` (name -> factory taking
-keyword options). The embedded, weight-free ones register themselves; learned ones (``sam``, ``sam2``) are added
-by their own modules behind the same interface and load weights from a local path only.
+keyword options). The network with weights shipped in the package (``net``, the default) and the weight-free
+``embedded`` ones register themselves; learned ones from a user's checkpoint (``sam``, ``sam2``) are added by their
+own modules behind the same interface and load weights from a local path only.
 
 All masks are at the resolution of the image given to ``set_image`` / ``detect``. Point prompts are pixel
 coordinates ``(x, y)`` = (column, row), as SAM's ``point_coords``.
@@ -48,8 +49,9 @@ class TopDownDetector(Protocol):
         """``masks`` D×H×W bool (pairwise disjoint) and ``scores`` (D,) in [0, 1]."""
 
 
-DEFAULT_SEGMENTER = "embedded"
-"""The segmenter and top-down detector UncOS uses unless told otherwise."""
+DEFAULT_SEGMENTER = "net"
+"""The segmenter and top-down detector UncOS uses unless told otherwise: the network with the shipped weights,
+chosen on development seeds (docs/seeds.md) against the weight-free "embedded" one."""
 
 SEGMENTERS: dict[str, Callable[..., PromptableSegmenter]] = {}
 """Promptable segmenters by name: ``SEGMENTERS[name](**options)`` builds one."""

@@ -4,8 +4,8 @@
 foreground pixels at each of ``bandwidths`` (fine to coarse, metres). A point prompt returns the clusters that
 contain it, one per bandwidth, smallest first, de-duplicated: where two objects' votes lie close (a flush pair, a
 stack) the fine answer holds the objects and the coarse one their union, so UncOS sees the doubt. ``generate``
-returns every distinct cluster. A cluster's score is how tightly its votes gather (the mean vote distance to its
-mode against the bandwidth) times its mean foreground probability.
+returns every distinct cluster. A cluster's score is its persistence, the share of the bandwidths that find it (a
+cluster every bandwidth agrees on is one object at every granularity), times its mean foreground probability.
 
 The top-down detector keeps only the clusters that every bandwidth agrees on (one object at every granularity) and
 whose pixels the network is sure are foreground.
@@ -136,20 +136,19 @@ class NetSegmenter:
         votes = (xyz + offset).reshape(-1, 3)[voting]
         min_px = max(1, int(cfg.min_area * H * W))
         levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]
-        masks, scores, level_of = [], [], []
-        flat_votes = np.zeros((H * W, 3))
-        flat_votes[voting] = votes
-        for i, (lab, b) in enumerate(zip(levels, cfg.bandwidths)):
-            for k in range(1, lab.max() + 1):
-                m = lab == k
-                v_k = flat_votes[m.ravel()]
-                spread = np.linalg.norm(v_k - np.median(v_k, axis=0), axis=1).mean()
-                masks.append(m)
-                scores.append(float(fg[m].mean() * np.exp(-spread / b)))
-                level_of.append(i)
-        self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W),
-                           masks=np.array(masks, bool).reshape(-1, H, W), scores=np.array(scores),
-                           level_of=np.array(level_of, int))
+        masks = np.array([lab == k for lab in levels for k in range(1, lab.max() + 1)], bool).reshape(-1, H, W)
+        level_of = np.array([i for i, lab in enumerate(levels) for _ in range(lab.max())], int)
+        self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
+                           level_of=level_of, scores=self._scores(masks, level_of, fg))
+
+    def _scores(self, masks: np.ndarray, level_of: np.ndarray, fg: np.ndarray) -> np.ndarray:
+        """Each cluster's mean foreground probability times the share of bandwidths that find it too."""
+        levels = len(self.config.bandwidths)
+        same = np.zeros(len(masks))
+        for j in range(levels):
+            if (level_of == j).any():
+                same += iou_matrix(masks, masks[level_of == j]).max(1) >= self.config.duplicate_iou
+        return np.array([fg[m].mean() for m in masks]).reshape(-1) * same / levels
 
     @property
     def _state(self) -> dict:
