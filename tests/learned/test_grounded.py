@@ -14,6 +14,7 @@ from tiny_models import FAST, H, W, scene  # noqa: E402
 from eos_pomdp.errors import CheckpointError, ConfigError  # noqa: E402
 from eos_pomdp.perception import (DETECTORS, TopDownDetector, UncOS, UncOSConfig, fit_table,  # noqa: E402
                                   foreground_mask, make_detector, make_segmenter)
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER  # noqa: E402
 from eos_pomdp.perception.learned import make_perception  # noqa: E402
 from eos_pomdp.perception.learned.grounded import GroundedSAM  # noqa: E402
 
@@ -87,4 +88,4 @@ def test_error_paths(gdino_dir, sam, tmp_path):
         make_perception("embedded", "grounded", detector=gdino_dir)
     with pytest.raises(ConfigError, match="prompt"):
         make_detector("grounded", detector=gdino_dir, segmenter=sam, prompt=" ")
-    assert make_perception() == ("embedded", "embedded")
+    assert make_perception() == (DEFAULT_SEGMENTER, DEFAULT_SEGMENTER)

@@ -13,7 +13,8 @@ from tiny_models import scene  # noqa: E402
 
 from eos_pomdp.bench.segment import run_bench_segment  # noqa: E402
 from eos_pomdp.bench.segment_image import run_segment  # noqa: E402
-from eos_pomdp.errors import ConfigError  # noqa: E402
+from eos_pomdp.errors import CheckpointError, ConfigError  # noqa: E402
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER  # noqa: E402
 from eos_pomdp.eval.datasets import DatasetWriter  # noqa: E402
 from eos_pomdp.perception.learned import add_backend_arguments, perception_from_args, tracker_from_args  # noqa: E402
 from eos_pomdp.perception.learned.sam2 import Sam2Segmenter  # noqa: E402
@@ -44,7 +45,7 @@ def test_bench_segment_with_sam_checkpoint(sam_ckpt, dataset):
     args = parse(["--segmenter", "sam", "--checkpoint", str(sam_ckpt[0]), "--model-config", str(sam_ckpt[1]),
                   *FAST_FLAGS])
     seg, topdown = perception_from_args(args)
-    assert seg.config.generator.points_per_side == 4 and topdown == "embedded"
+    assert seg.config.generator.points_per_side == 4 and topdown == DEFAULT_SEGMENTER
     result = run_bench_segment(dataset, methods=("dense", "uncos"), segmenter=seg, topdown=topdown, progress=False)
     assert result["images"] == 1
     for row in result["methods"].values():
@@ -66,7 +67,9 @@ def test_inconsistent_flags():
     with pytest.raises(ConfigError, match="--segmenter sam"):
         perception_from_args(parse(["--points-per-side", "8"]))
     with pytest.raises(ConfigError, match="need --segmenter"):
-        perception_from_args(parse(["--checkpoint", "x.pth"]))
+        perception_from_args(parse(["--segmenter", "embedded", "--checkpoint", "x.pth"]))
+    with pytest.raises(CheckpointError, match="x.safetensors"):  # the network's weights from a missing file
+        perception_from_args(parse(["--segmenter", "net", "--checkpoint", "x.safetensors"]))
     with pytest.raises(ConfigError, match="--topdown grounded"):
         perception_from_args(parse(["--detector", "gdino"]))
 

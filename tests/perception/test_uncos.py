@@ -153,8 +153,9 @@ def test_part_doubt_voices_a_seam_without_changing_the_answer():
     camera = CameraConfig(320, 240)
     with TabletopSim(generate_scene(3, camera=camera), camera=camera, noise=NoiseConfig(), seed=3) as sim:
         obs = sim.observe()
-    plain = UncOS()(obs.rgb, obs.depth, obs.K, seed=3)
-    doubt = UncOS(UncOSConfig(part_doubt=0.2))(obs.rgb, obs.depth, obs.K, seed=3)
+    plain = UncOS(segmenter="embedded", topdown="embedded")(obs.rgb, obs.depth, obs.K, seed=3)
+    doubt = UncOS(UncOSConfig(part_doubt=0.2), segmenter="embedded", topdown="embedded")(obs.rgb, obs.depth, obs.K,
+                                                                                          seed=3)
     new = doubt.regions[plain.num_regions:]
     assert len(new) >= 1 and len(doubt.confident) == len(plain.confident) - len(new)
     for region in new:
