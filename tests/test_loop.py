@@ -10,28 +10,15 @@ from eos_pomdp.errors import InputError
 from eos_pomdp.loop import EOS, run_episode
 from eos_pomdp.posterior import UpdateConfig
 from eos_pomdp.push import Push
-from eos_pomdp.sim import CameraConfig, TabletopSim, single_box, two_flush_boxes
+from eos_pomdp.sim import TabletopSim, single_box, two_flush_boxes
+from sim_pushes import CAMERA, pushed
 
-CAMERA = CameraConfig(320, 240)
 RIGIDITY = UpdateConfig.for_observation("rigidity")
-
-
-def _pushed(spec, x: float, seed: int = 0):
-    """(before, after, push in the camera frame, GT camera-frame motion of label 1 or 2 at x): a push along world
-    +y, 9 cm, of the object at world x."""
-    with TabletopSim(spec, camera=CAMERA, seed=seed) as sim:
-        before, poses0 = sim.observe(), sim.object_poses()
-        push = Push((x, -0.09, 0.0), (0.0, 1.0, 0.0), 0.09, 0.02, frame="world")
-        push_cam = push.transformed(np.linalg.inv(before.camera_pose), "camera")
-        after, poses1 = sim.push(push_cam), sim.object_poses()
-    cam, world = np.linalg.inv(before.camera_pose), before.camera_pose
-    truth = {i: cam @ poses1[i] @ np.linalg.inv(poses0[i]) @ world for i in poses0}
-    return before, after, push_cam, truth
 
 
 @pytest.fixture(scope="module")
 def single():
-    return _pushed(single_box(), 0.0)
+    return pushed(single_box(), 0.0)
 
 
 def test_update_rejects_bad_input(single):

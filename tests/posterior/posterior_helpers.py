@@ -10,24 +10,9 @@ from eos_pomdp.camera import Intrinsics
 from eos_pomdp.loop import EOS, update_context
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
 from eos_pomdp.posterior import UpdateConfig, UpdateContext, foreground_pixels
-from eos_pomdp.push import Push
-from eos_pomdp.sim import CameraConfig, TabletopSim
+from sim_pushes import CAMERA, pushed  # noqa: F401  (the update tests take them from here)
 
-CAMERA = CameraConfig(320, 240)
 RIGIDITY = UpdateConfig.for_observation("rigidity")
-
-
-def pushed(spec, x: float, seed: int = 0):
-    """(before, after, push in the camera frame, GT camera-frame motion of label 1 or 2 at x): a push along world
-    +y, 9 cm, of the object at world x."""
-    with TabletopSim(spec, camera=CAMERA, seed=seed) as sim:
-        before, poses0 = sim.observe(), sim.object_poses()
-        push = Push((x, -0.09, 0.0), (0.0, 1.0, 0.0), 0.09, 0.02, frame="world")
-        push_cam = push.transformed(np.linalg.inv(before.camera_pose), "camera")
-        after, poses1 = sim.push(push_cam), sim.object_poses()
-    cam, world = np.linalg.inv(before.camera_pose), before.camera_pose
-    truth = {i: cam @ poses1[i] @ np.linalg.inv(poses0[i]) @ world for i in poses0}
-    return before, after, push_cam, truth
 
 
 def run_update(case, config=RIGIDITY):
