@@ -15,6 +15,7 @@ coordinates ``(x, y)`` = (column, row), as SAM's ``point_coords``.
 
 from __future__ import annotations
 
+import hashlib
 from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
@@ -60,6 +61,18 @@ DETECTORS: dict[str, Callable[..., TopDownDetector]] = {}
 """Top-down detectors by name: ``DETECTORS[name](**options)`` builds one."""
 
 
+def image_key(rgb: np.ndarray, depth: np.ndarray, K, table: TablePlane | None = None) -> str:
+    """A digest of everything that determines a backend's embedding of an image: colour, depth, intrinsics and the
+    table plane given with them (a cache keyed on less would answer a new image with an old one's masks)."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (rgb, depth, np.array([K.fx, K.fy, K.cx, K.cy, K.width, K.height], np.float64)):
+        h.update(str(np.asarray(a).shape).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    if table is not None:
+        h.update(np.asarray([*table.normal, table.offset], np.float64).tobytes())
+    return h.hexdigest()
+
+
 def _make(registry: dict, kind: str, protocol, spec, options: dict):
     if isinstance(spec, str):
         if spec not in registry:
@@ -80,4 +93,4 @@ def make_detector(spec: str | TopDownDetector = DEFAULT_SEGMENTER, **options) ->
     return _make(DETECTORS, "top-down detector", TopDownDetector, spec, options)
 
 
-__all__ = ["DEFAULT_SEGMENTER", "PromptableSegmenter", "TopDownDetector", "SEGMENTERS", "DETECTORS", "make_segmenter", "make_detector"]
+__all__ = ["image_key", "DEFAULT_SEGMENTER", "PromptableSegmenter", "TopDownDetector", "SEGMENTERS", "DETECTORS", "make_segmenter", "make_detector"]

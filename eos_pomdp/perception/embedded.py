@@ -17,13 +17,12 @@ lived long on its own), and are not flat.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 
 import numpy as np
 
 from eos_pomdp.camera import validate_rgbd
 from eos_pomdp.errors import ConfigError
-from eos_pomdp.perception.base import DETECTORS, SEGMENTERS
+from eos_pomdp.perception.base import DETECTORS, SEGMENTERS, image_key
 from eos_pomdp.perception.hierarchy import HierarchyConfig, RegionHierarchy, build_hierarchy
 from eos_pomdp.perception.masks import nms, resize_rgbd, smallest_extent
 from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table, object_mask
@@ -68,10 +67,6 @@ class EmbeddedConfig:
                 raise ConfigError(f"EmbeddedConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
 
 
-def _fingerprint(depth: np.ndarray) -> str:
-    return hashlib.blake2b(np.ascontiguousarray(depth).tobytes(), digest_size=16).hexdigest()
-
-
 class EmbeddedSegmenter:
     """The weight-free promptable segmenter (see the module docstring). Not thread-safe: one image at a time."""
 
@@ -86,7 +81,7 @@ class EmbeddedSegmenter:
     # -- embedding ---------------------------------------------------------------------------------------------
     def set_image(self, rgb, depth, K, *, table: TablePlane | None = None) -> None:
         rgb, depth, K = validate_rgbd(rgb, depth, K)
-        key = _fingerprint(depth)
+        key = image_key(rgb, depth, K, table)
         if self._image is not None and self._image["key"] == key:
             return
         cfg = self.config

@@ -113,3 +113,27 @@ def test_a_tree_never_joins_objects_with_table_between_them():
     _, foreground = cv2.connectedComponents((sp > 0).astype(np.uint8), connectivity=8)  # pieces of foreground
     spans = [len(set(np.unique(foreground[seg.tree.mask(r)])) - {0}) for r in seg.tree.roots]
     assert len(spans) >= 2 and spans == [1] * len(spans)
+
+
+def test_a_new_colour_image_or_intrinsics_with_the_same_depth_is_segmented_anew(scene):
+    """The embedding is cached by everything that determines it: a second image that shares only the depth is
+    answered as a fresh segmenter answers it, not with the first image's masks."""
+    rgb, depth, _, K = scene
+    painted = rgb.copy()
+    painted[:, : rgb.shape[1] // 2] = (30, 200, 90)  # the left half of the image in one new colour
+    import dataclasses
+    other_K = dataclasses.replace(K, fx=K.fx * 1.3, fy=K.fy * 1.3)
+    for new_rgb, new_K in ((painted, K), (rgb, other_K)):
+        cached = EmbeddedSegmenter()
+        cached.set_image(rgb, depth, K)
+        cached.set_image(new_rgb, depth, new_K)
+        fresh = EmbeddedSegmenter()
+        fresh.set_image(new_rgb, depth, new_K)
+        (a, sa), (b, sb) = cached.generate(), fresh.generate()
+        assert a.shape == b.shape and np.array_equal(a, b) and np.allclose(sa, sb)
+    first = EmbeddedSegmenter()
+    first.set_image(rgb, depth, K)
+    repainted = EmbeddedSegmenter()
+    repainted.set_image(painted, depth, K)
+    assert repainted.generate()[0].shape != first.generate()[0].shape or not np.array_equal(
+        repainted.generate()[0], first.generate()[0])  # the colour matters, so the stale answer would be wrong

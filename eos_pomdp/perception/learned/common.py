@@ -9,7 +9,6 @@ Nothing is fetched from the network: checkpoints come from local paths only.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import importlib
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import numpy as np
 
 from eos_pomdp.camera import validate_rgbd
 from eos_pomdp.errors import BackendUnavailableError, CheckpointError, ConfigError
+from eos_pomdp.perception.base import image_key
 from eos_pomdp.perception.masks import iou_matrix
 from eos_pomdp.perception.table import TableConfig, TablePlane, foreground_mask
 
@@ -141,12 +141,6 @@ class PromptConfig:
                 raise ConfigError(f"PromptConfig.{name} must lie in (0, 1], got {getattr(self, name)}")
 
 
-def _fingerprint(rgb: np.ndarray, depth: np.ndarray) -> str:
-    h = hashlib.blake2b(np.ascontiguousarray(rgb).tobytes(), digest_size=16)
-    h.update(np.ascontiguousarray(depth).tobytes())
-    return h.hexdigest()
-
-
 def on_foreground(masks: np.ndarray, foreground: np.ndarray | None, max_background_fraction: float) -> np.ndarray:
     """(M,) bool: masks (M×H×W) with at most ``max_background_fraction`` of their pixels off ``foreground``
     (all True when ``foreground`` is None); empty masks are never kept."""
@@ -182,7 +176,7 @@ class SamFamilySegmenter:
         """Embed ``rgb`` (H×W×3 uint8; ``depth`` H×W metres and ``K`` are validated and, with ``table``, give the
         foreground used to drop background answers)."""
         rgb, depth, K = validate_rgbd(rgb, depth, K)
-        key = _fingerprint(rgb, depth)
+        key = image_key(rgb, depth, K)
         foreground = None if table is None else foreground_mask(depth, K, table, self.prompt.table)
         if key == self._key:
             self._foreground = foreground if foreground is not None else self._foreground

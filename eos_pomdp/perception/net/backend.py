@@ -14,20 +14,82 @@ whose pixels the network is sure are foreground.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 
 import cv2
 import numpy as np
 
 from eos_pomdp.camera import validate_rgbd
 from eos_pomdp.errors import ConfigError
-from eos_pomdp.perception.base import DETECTORS, SEGMENTERS
+from eos_pomdp.perception.base import DETECTORS, SEGMENTERS, image_key
 from eos_pomdp.perception.masks import iou_matrix, resize_rgbd
 from eos_pomdp.perception.net.cluster import cluster_labels
 from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table
 
 
 @dataclasses.dataclass(frozen=True)
+class NetSegmenterConfig:
+    """``weights``: a safetensors file (``None``: the weights shipped in the package). ``max_side``: the network
+    runs at this longer side (its training resolution). ``bandwidths`` (m): mean-shift bandwidths, fine to
+    coarse. ``fg_threshold``: foreground probability above which a pixel votes. ``min_area``: smallest cluster,
+    as a fraction of the image. ``duplicate_iou``: clusters of two bandwidths this alike are one answer.
+    ``topdown_fg``: the top-down detector's least mean foreground probability."""
+
+    weights: str | None = None
+    max_side: int = 320
+    bandwidths: tuple[float, ...] = (0.01, 0.02, 0.04)
+    fg_threshold: float = 0.5
+    min_area: float = 0.0008
+    duplicate_iou: float = 0.9
+    topdown_fg: float = 0.85
+    table: TableConfig = TableConfig()
+
+    def __post_init__(self):
+        object.__setattr__(self, "bandwidths", tuple(float(b) for b in self.bandwidths))
+        if not self.bandwidths or any(b <= 0 for b in self.bandwidths) or list(self.bandwidths) != sorted(
+                self.bandwidths):
+            raise ConfigError(f"bandwidths must be positive and increasing, got {self.bandwidths}")
+        for name in ("fg_threshold", "duplicate_iou", "topdown_fg"):
+            if not 0 < getattr(self, name) < 1 + 1e-9:
+                raise ConfigError(f"NetSegmenterConfig.{name} must lie in (0, 1], got {getattr(self, name)}")
+        if self.max_side < 32 or not 0 <= self.min_area < 0.5:
+            raise ConfigError("NetSegmenterConfig.max_side must be >= 32 and min_area in [0, 0.5)")
+
+
+class _Network:
+    """The loaded network and its jit-compiled forward pass: ``(rgb, depth, K4, plane4) -> (fg prob, offsets)``."""
+
+    def __init__(self, weights: str | None):
+        import jax
+
+        from eos_pomdp.perception.net.model import input_features
+        from eos_pomdp.perception.net.weights import load_weights
+
+        self.model, self.config, self.record = load_weights(weights)
+        scale = self.config.offset_scale
+
+        def forward(model, rgb, depth, K, plane):
+            out = model(input_features(rgb, depth, K, plane))
+            return jax.nn.sigmoid(out[0]), jax.numpy.moveaxis(out[1:4], 0, -1) * scale
+
+        self._forward = jax.jit(forward)
+
+    def __call__(self, rgb, depth, K, table: TablePlane) -> tuple[np.ndarray, np.ndarray]:
+        K4 = np.array([K.fx, K.fy, K.cx, K.cy], np.float32)
+        plane = np.array([*table.normal, table.offset], np.float32)
+        fg, offset = self._forward(self.model, rgb, depth.astype(np.float32), K4, plane)
+        return np.asarray(fg), np.asarray(offset)
+
+
+_NETWORKS: dict[str | None, _Network] = {}
+
+
+def _network(weights: str | None) -> _Network:
+    """One loaded network per weights file in a process (loading and compiling cost seconds)."""
+    if weights not in _NETWORKS:
+        _NETWORKS[weights] = _Network(weights)
+    return _NETWORKS[weights]
+
+
 class NetSegmenterConfig:
     """``weights``: a safetensors file (``None``: the weights shipped in the package). ``max_side``: the network
     runs at this longer side (its training resolution). ``bandwidths`` (m): mean-shift bandwidths, fine to
@@ -116,7 +178,7 @@ class NetSegmenter:
 
     def set_image(self, rgb, depth, K, *, table: TablePlane | None = None) -> None:
         rgb, depth, K = validate_rgbd(rgb, depth, K)
-        key = _fingerprint(rgb, depth, K, table)
+        key = image_key(rgb, depth, K, table)
         if self._image is not None and self._image["key"] == key:
             return
         cfg = self.config
