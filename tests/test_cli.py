@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from eos_pomdp.cli.main import main
 from eos_pomdp.eval import open_dataset, segmentation_metrics
@@ -26,3 +27,28 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("eos-pomdp sim-dataset: error:")
     assert np.all(np.isfinite(open_dataset(out)[0].depth))
+
+
+def test_version_and_module_entry_point():
+    import subprocess
+    import sys
+
+    import eos_pomdp
+
+    for cmd in ([sys.executable, "-m", "eos_pomdp", "--version"], [sys.executable, "-m", "eos_pomdp.cli", "--version"]):
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0 and done.stdout.strip() == f"eos-pomdp {eos_pomdp.__version__}"
+
+
+@pytest.mark.slow
+def test_train_command_trains_from_shards_and_draws_the_loss(tmp_path, capsys):
+    from eos_pomdp.perception.net.weights import load_weights
+
+    shards = tmp_path / "shards"
+    assert main(["sim-dataset", "--train", "--scenes", "1", "--seed", "1000000", "--views", "2", "--width", "96",
+                 "--height", "72", "--out", str(shards), "--quiet"]) == 0
+    out = tmp_path / "net"
+    assert main(["train", "segmenter", "--data", str(shards), "--out", str(out), "--steps", "2", "--batch", "1",
+                 "--quiet"]) == 0
+    _, _, record = load_weights(out / "segnet.safetensors")
+    assert record["steps"] == 2 and record["images"] == 2 and (out / "loss.png").stat().st_size > 0

@@ -9,6 +9,7 @@ import logging
 import sys
 
 from eos_pomdp.cli.bench import add_bench, run_bench
+from eos_pomdp import __version__
 from eos_pomdp.errors import EOSError
 
 
@@ -125,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Embodied uncertainty-aware segmentation of unknown tabletop objects (UncOS + EOS).",
     )
     parser.add_argument("--debug", action="store_true", help="show full tracebacks and debug logging")
+    parser.add_argument("--version", action="version", version=f"eos-pomdp {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (help_text, add_arguments, _) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
