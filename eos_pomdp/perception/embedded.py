@@ -188,7 +188,6 @@ class EmbeddedSegmenter:
         keep = nms(masks, scores, self.config.nms_iou)
         return masks[keep], scores[keep]
 
-
     def paired_detector(self) -> "EmbeddedTopDown":
         """The top-down detector that reads this segmenter's merge tree (one tree per image)."""
         return EmbeddedTopDown(self.config, segmenter=self)
