@@ -52,3 +52,14 @@ def test_train_command_trains_from_shards_and_draws_the_loss(tmp_path, capsys):
                  "--quiet"]) == 0
     _, _, record = load_weights(out / "segnet.safetensors")
     assert record["steps"] == 2 and record["images"] == 2 and (out / "loss.png").stat().st_size > 0
+
+
+def test_top_level_help_imports_no_heavy_package():
+    """``eos-pomdp --help`` defines no command's arguments, so it imports neither JAX nor MuJoCo nor Open3D."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom eos_pomdp.cli.main import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('jax', 'mujoco', 'open3d', 'cv2') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "COMMAND" in done.stdout and done.stdout.strip().endswith("[]")

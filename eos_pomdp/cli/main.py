@@ -120,7 +120,9 @@ COMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``command``'s arguments are defined (building a command's arguments imports what it needs,
+    so ``eos-pomdp --help`` stays quick); ``command=None`` defines every command's."""
     parser = argparse.ArgumentParser(
         prog="eos-pomdp",
         description="Embodied uncertainty-aware segmentation of unknown tabletop objects (UncOS + EOS).",
@@ -130,12 +132,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (help_text, add_arguments, _) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        add_arguments(p)
+        if command is None or name == command:
+            add_arguments(p)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    first = next((a for a in argv if not a.startswith("-")), "")  # the global flags take no values
+    parser = build_parser(first if first in COMMANDS else "")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     run = COMMANDS[args.command][2]

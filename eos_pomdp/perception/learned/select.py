@@ -16,7 +16,6 @@ import argparse
 
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.perception.base import DEFAULT_SEGMENTER, DETECTORS, SEGMENTERS
-from eos_pomdp.tracking.tracker import TRACKERS
 
 LEARNED_SEGMENTERS = ("sam", "sam2")  # from a user's checkpoint
 WEIGHT_FREE_OR_SHIPPED = ("net", "embedded")  # the network with the shipped weights, the weight-free segmenter
@@ -106,6 +105,8 @@ def perception_from_args(args: argparse.Namespace):
 
 def tracker_from_args(args: argparse.Namespace):
     """The mask tracker named by ``--tracker`` (``sam2`` built from ``--checkpoint`` / ``--model-config``)."""
+    from eos_pomdp.tracking.tracker import TRACKERS  # here: tracking imports JAX, the parsers must not
+
     name = getattr(args, "tracker", "flow")
     if name == "sam2":
         return TRACKERS["sam2"](checkpoint=args.checkpoint, model_config=args.model_config, device=args.device)
