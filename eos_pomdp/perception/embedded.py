@@ -24,8 +24,8 @@ from eos_pomdp.camera import validate_rgbd
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.perception.base import DETECTORS, SEGMENTERS, image_key
 from eos_pomdp.perception.hierarchy import HierarchyConfig, RegionHierarchy, build_hierarchy
-from eos_pomdp.perception.masks import nms, resize_rgbd, smallest_extent
-from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table, object_mask
+from eos_pomdp.perception.masks import nms, smallest_extent, working_frame
+from eos_pomdp.perception.table import TableConfig, TablePlane, object_mask
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,9 +85,7 @@ class EmbeddedSegmenter:
         if self._image is not None and self._image["key"] == key:
             return
         cfg = self.config
-        rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, cfg.max_side)
-        if table is None:
-            table = fit_table(depth_w, K_w, cfg.table)
+        rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.max_side, table, cfg.table)
         min_px = max(1, int(cfg.min_area * depth_w.size))
         fg_w = object_mask(depth_w, K_w, table, cfg.table, min_px)
         tree = build_hierarchy(rgb_w, depth_w, K_w, fg_w, cfg.hierarchy)

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics, backproject
-from eos_pomdp.perception.table import TablePlane
+from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table
 
 
 def _flat(masks: np.ndarray) -> np.ndarray:
@@ -132,5 +132,13 @@ def resize_rgbd(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, max_side: int
     return rgb_s, depth_s, K.scaled(nw, nh)
 
 
+def working_frame(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, max_side: int, table: TablePlane | None = None,
+                  config: TableConfig = TableConfig()):
+    """The frame at the working resolution (:func:`resize_rgbd`) and its table plane: ``table`` when given, else
+    the plane fitted to the working depth. Returns ``(rgb, depth, K, table)``."""
+    rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, max_side)
+    return rgb_w, depth_w, K_w, table if table is not None else fit_table(depth_w, K_w, config)
+
+
 __all__ = ["intersections", "iou_matrix", "iom_matrix", "nms", "smallest_extent", "stands_clear", "is_flat",
-           "label_image", "resize_masks", "resize_rgbd"]
+           "label_image", "resize_masks", "resize_rgbd", "working_frame"]

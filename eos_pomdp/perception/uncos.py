@@ -40,8 +40,8 @@ from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.perception.base import DEFAULT_SEGMENTER, make_detector, make_segmenter
 import eos_pomdp.perception.embedded  # noqa: F401  (registers the "embedded" segmenter and detector)
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
-from eos_pomdp.perception.masks import areas, iom_matrix, iou_matrix, is_flat, resize_masks, resize_rgbd
-from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table, object_mask
+from eos_pomdp.perception.masks import areas, iom_matrix, iou_matrix, is_flat, resize_masks, working_frame
+from eos_pomdp.perception.table import TableConfig, TablePlane, object_mask
 
 log = logging.getLogger(__name__)
 
@@ -166,8 +166,7 @@ class UncOS:
         (no plane), :class:`EmptySceneError` (nothing on the table, with ``raise_on_empty``), input errors."""
         cfg = self.config
         rgb, depth, K = validate_rgbd(rgb, depth, K)
-        rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, cfg.work_max_side)
-        table = fit_table(depth_w, K_w, cfg.table)
+        rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.work_max_side, config=cfg.table)
         min_px = self._min_px(depth_w.shape)
         fg = object_mask(depth_w, K_w, table, cfg.table, min_px)
         fg_full = object_mask(depth, K, table, cfg.table) if depth.shape != depth_w.shape else fg.copy()

@@ -18,11 +18,15 @@ training targets only: the segmenter itself fits the plane). Everything is a pur
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing as mp
+import time
 from functools import lru_cache
+from pathlib import Path
 
 import cv2
 import mujoco
 import numpy as np
+from tqdm import tqdm
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, EmptySceneError
@@ -253,8 +257,6 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
 def write_training_shard(path, seeds, config: TrainingDataConfig = TrainingDataConfig()) -> dict:
     """Render the views of every scene in ``seeds`` into one compressed ``.npz`` shard at ``path`` (written to a
     temporary name and renamed, so a reader never sees half a shard). Seeds that yield no scene are counted."""
-    from pathlib import Path
-
     rgb, depth, label, K, plane, failed = [], [], [], [], [], []
     for s in seeds:
         try:
@@ -287,12 +289,6 @@ def write_training_data(out_dir, scenes: int, seed: int, *, workers: int = 1, sc
     """Shards ``out_dir/shard_SSSSSSSS.npz`` of the scenes ``seed … seed + scenes - 1`` (``scenes_per_shard``
     each, named by their first seed), rendered by ``workers`` processes. Shards already present are kept, so an
     interrupted run continues where it stopped. Returns a summary."""
-    import multiprocessing as mp
-    import time
-    from pathlib import Path
-
-    from tqdm import tqdm
-
     if scenes < 1 or workers < 1 or scenes_per_shard < 1:
         raise ConfigError("scenes, workers and scenes_per_shard must be >= 1")
     out = Path(out_dir)

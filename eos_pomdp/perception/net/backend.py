@@ -18,12 +18,12 @@ import dataclasses
 import cv2
 import numpy as np
 
-from eos_pomdp.camera import validate_rgbd
+from eos_pomdp.camera import pixel_grid_points, validate_rgbd
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.perception.base import DETECTORS, SEGMENTERS, image_key
-from eos_pomdp.perception.masks import iou_matrix, resize_rgbd
+from eos_pomdp.perception.masks import iou_matrix, working_frame
 from eos_pomdp.perception.net.cluster import cluster_labels
-from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table
+from eos_pomdp.perception.table import TableConfig, TablePlane
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,9 +110,7 @@ class NetSegmenter:
         if self._image is not None and self._image["key"] == key:
             return
         cfg = self.config
-        rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, cfg.max_side)
-        if table is None:
-            table = fit_table(depth_w, K_w, cfg.table)
+        rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.max_side, table, cfg.table)
         fg_w, offset_w = self.network(rgb_w, depth_w, K_w, table)
         H, W = depth.shape
         if fg_w.shape != (H, W):
@@ -120,8 +118,7 @@ class NetSegmenter:
             offset = cv2.resize(offset_w, (W, H), interpolation=cv2.INTER_NEAREST)
         else:
             fg, offset = fg_w, offset_w
-        v, u = np.mgrid[0:H, 0:W]
-        xyz = np.stack([(u - K.cx) / K.fx * depth, (v - K.cy) / K.fy * depth, depth], -1)
+        xyz = pixel_grid_points(depth, K)
         voting = np.flatnonzero((fg > cfg.fg_threshold) & (depth > 0))
         votes = (xyz + offset).reshape(-1, 3)[voting]
         min_px = max(1, int(cfg.min_area * H * W))
