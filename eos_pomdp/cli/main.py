@@ -55,7 +55,8 @@ def _train(args) -> None:
 
     from eos_pomdp.viz.training import loss_curves
 
-    summary = train(args.data, args.out, config, NetConfig(), time_limit_s=limit, progress=not args.quiet)
+    summary = train(args.data, args.out, config, NetConfig(), init=args.init, time_limit_s=limit,
+                    progress=not args.quiet)
     summary["loss_png"] = str(loss_curves(Path(args.out) / "loss.jsonl", Path(args.out) / "loss.png"))
     print(json.dumps(summary, indent=1))
 
@@ -70,6 +71,8 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=None, help="images per step (default: TrainConfig's)")
     p.add_argument("--lr", type=float, default=None, help="peak learning rate (default: TrainConfig's)")
     p.add_argument("--minutes", type=float, default=None, help="stop after this long (a later run resumes)")
+    p.add_argument("--init", default=None, metavar="WEIGHTS",
+                   help="start from these weights (.safetensors: fine-tuning) instead of a random initialisation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -175,18 +175,23 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
     return TablePlane(n, float(d), T, hull)
 
 
+def over_table_mask(depth: np.ndarray, K: Intrinsics, table: TablePlane, config: TableConfig = TableConfig(),
+                    min_height: float = -np.inf) -> np.ndarray:
+    """H×W bool: valid pixels over the table's hull (within ``hull_margin``), between ``min_height`` and
+    ``max_height`` above its plane: the table and what stands on it, without the floor or furniture beyond."""
+    pts = pixel_grid_points(depth, K)
+    h = table.height(pts)
+    mask = (depth > 0) & (h > min_height) & (h < config.max_height)
+    if mask.any():
+        xy = table.to_table(pts[mask])[:, :2]
+        mask[mask] = table.inside_hull(xy, config.hull_margin)
+    return mask
+
+
 def foreground_mask(depth: np.ndarray, K: Intrinsics, table: TablePlane,
                     config: TableConfig = TableConfig()) -> np.ndarray:
     """H×W bool: valid pixels between ``min_height`` and ``max_height`` above the table, over the table's hull."""
-    pts = pixel_grid_points(depth, K)
-    valid = depth > 0
-    h = table.height(pts)
-    mask = valid & (h > config.min_height) & (h < config.max_height)
-    if mask.any():
-        xy = table.to_table(pts[mask])[:, :2]
-        keep = table.inside_hull(xy, config.hull_margin)
-        mask[mask] = keep
-    return mask
+    return over_table_mask(depth, K, table, config, config.min_height)
 
 
 def object_mask(depth: np.ndarray, K: Intrinsics, table: TablePlane, config: TableConfig = TableConfig(),
@@ -204,4 +209,4 @@ def object_mask(depth: np.ndarray, K: Intrinsics, table: TablePlane, config: Tab
     return keep[lab]
 
 
-__all__ = ["TableConfig", "TablePlane", "fit_table", "foreground_mask", "object_mask"]
+__all__ = ["TableConfig", "TablePlane", "fit_table", "over_table_mask", "foreground_mask", "object_mask"]

@@ -27,7 +27,9 @@ class SceneConfig:
     *sparse* (``sparse_groups`` well separated groups). A group is an isolated object, a flush pair, a stack of
     2–3 or a two-part object, drawn with the relative weights ``group_weights``
     (isolated, flush, stack, two_part). Shapes of single parts are drawn with ``shape_weights`` (box, cylinder,
-    convex mesh, solid of revolution: can, bottle, bowl).
+    convex mesh, solid of revolution: can, bottle, bowl). ``size_scale``: each group is scaled by a factor drawn
+    log-uniformly from this range (the sizes above are those of scale 1: parts of 4–11 cm), at most so far that the
+    group stays within ``max_group_size`` (half-width, height) metres.
     """
 
     p_clutter: float = 0.3
@@ -35,6 +37,8 @@ class SceneConfig:
     sparse_groups: tuple[int, int] = (1, 4)
     group_weights: tuple[float, float, float, float] = (0.3, 0.25, 0.2, 0.25)
     shape_weights: tuple[float, float, float, float] = (0.4, 0.25, 0.35, 0.0)
+    size_scale: tuple[float, float] = (1.0, 1.0)
+    max_group_size: tuple[float, float] = (0.13, 0.3)
     p_textured: float = 0.35  # probability that a box or cylinder part carries a procedural texture
     max_hull_vertices: int = 24  # random convex meshes sample this many points at most (MuJoCo needs <= 64)
     table_height: float = 0.75  # m
@@ -59,6 +63,9 @@ class SceneConfig:
                 raise ConfigError(f"{name} must have {n} weights, got {tuple(w)}")
             if (w < 0).any() or w.sum() <= 0:
                 raise ConfigError(f"{name} must be non-negative with a positive sum, got {tuple(w)}")
+        _check_range("size_scale", self.size_scale, 0.2, 5.0)
+        if min(self.max_group_size) <= 0:
+            raise ConfigError(f"max_group_size must be positive, got {self.max_group_size}")
         if not 4 <= self.max_hull_vertices <= 64:
             raise ConfigError(f"max_hull_vertices must be in [4, 64], got {self.max_hull_vertices}")
         _check_range("camera_distance", self.camera_distance, 0.2, 3.0)

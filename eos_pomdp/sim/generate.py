@@ -202,6 +202,30 @@ def _group_two_part(rng, cfg):
 _GROUPS = {ISOLATED: _group_isolated, FLUSH: _group_flush, STACK: _group_stack, TWO_PART: _group_two_part}
 
 
+def _part_top(part: PartSpec) -> float:
+    if part.shape == "mesh":
+        return float(np.max(np.asarray(part.vertices)[:, 2]) + part.pos[2])
+    return (part.size[2] if part.shape == "box" else part.size[1]) + part.pos[2]
+
+
+def _scaled_part(part: PartSpec, s: float) -> PartSpec:
+    return dataclasses.replace(part, size=tuple(s * v for v in part.size), pos=tuple(s * v for v in part.pos),
+                               vertices=np.asarray(part.vertices) * s if part.shape == "mesh" else ())
+
+
+def _scaled_group(rng, members, cfg: SceneConfig):
+    """``members`` scaled by a log-uniform factor of ``cfg.size_scale`` (capped by ``cfg.max_group_size``); the
+    default range (1, 1) draws nothing, so scenes of the default configuration do not change."""
+    lo, hi = cfg.size_scale
+    if lo == hi == 1.0:
+        return members
+    s = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    half = max(max(_xy_radius(p) for p in parts) + np.hypot(*pos[:2]) for parts, pos, _ in members)
+    top = max(max(_part_top(p) for p in parts) + pos[2] for parts, pos, _ in members)
+    s = min(s, max(1.0, cfg.max_group_size[0] / half), max(1.0, cfg.max_group_size[1] / top))
+    return [([_scaled_part(p, s) for p in parts], tuple(s * v for v in pos), tag) for parts, pos, tag in members]
+
+
 # --- whole scene ----------------------------------------------------------------------------------------
 
 def _sample_environment(rng, cfg: SceneConfig) -> dict:
@@ -253,6 +277,7 @@ def _sample_objects(rng, cfg: SceneConfig) -> tuple[list[ObjectSpec], bool]:
         members = _GROUPS[kind](rng, cfg)
         if len(objects) + len(members) > target:
             members = _GROUPS[ISOLATED](rng, cfg)
+        members = _scaled_group(rng, members, cfg)
         yaw = rng.uniform(0, 2 * np.pi)
         radius = max(max(_xy_radius(p) for p in parts) + np.hypot(*pos[:2]) for parts, pos, _ in members)
         centre = None

@@ -78,6 +78,22 @@ def test_tiny_training_run_learns_and_resumes_exactly(shards, tmp_path):
     assert resumed["loss"] == pytest.approx(straight["loss"], rel=1e-5)
 
 
+def test_fine_tuning_starts_from_the_given_weights(shards, tmp_path):
+    config = TrainConfig(steps=1, batch=2, lr=1e-9, warmup=0, seed=4)
+    base = train(shards, tmp_path / "base", TrainConfig(steps=6, batch=2, lr=5e-3, warmup=1, seed=3), TINY,
+                 progress=False)
+    tuned = train(shards, tmp_path / "tuned", config, TINY, init=tmp_path / "base" / "segnet.safetensors",
+                  progress=False)
+    fresh = train(shards, tmp_path / "fresh", config, TINY, progress=False)
+    assert tuned["resumed_from"] == 0 and tuned["loss"] < fresh["loss"]
+    assert tuned["loss"] == pytest.approx(base["loss"], rel=0.5)
+    _, _, record = load_weights(tmp_path / "tuned" / "segnet.safetensors")
+    assert record["init"] == "segnet.safetensors"
+    with pytest.raises(ConfigError, match="architecture"):
+        train(shards, tmp_path / "other", config, NetConfig(widths=(8, 8), groups=4),
+              init=tmp_path / "base" / "segnet.safetensors", progress=False)
+
+
 def test_weights_round_trip_and_typed_errors(tmp_path):
     model = SegNet(TINY, jax.random.key(0))
     path = save_weights(tmp_path / "w.safetensors", model, TINY, {"note": "test"}, dtype=np.float32)

@@ -26,6 +26,7 @@ SCENES = {
     "generated_clutter": lambda: generate_scene(21, SceneConfig(p_clutter=1.0)),
     "generated_meshes": lambda: generate_scene(21, SceneConfig(shape_weights=(0.0, 0.0, 1.0, 0.0))),
     "generated_revolved": lambda: generate_scene(22, SceneConfig(shape_weights=(0.0, 0.0, 0.0, 1.0))),
+    "generated_large": lambda: generate_scene(23, SceneConfig(size_scale=(2.0, 2.0))),
 }
 
 
@@ -89,3 +90,19 @@ def test_render_preview_writes_one_row_per_scene(tmp_path):
     path = render_preview(tmp_path / "p.png", seeds=(0, 1), camera=SMALL)
     img = np.asarray(Image.open(path))
     assert img.shape == (2 * 120, 3 * 160, 3) and img.std() > 10
+
+
+def _part_extent(part) -> float:
+    """The largest half-extent of a part (metres)."""
+    if part.shape == "mesh":
+        v = np.asarray(part.vertices)
+        return float((v.max(0) - v.min(0)).max() / 2)
+    return float(max(part.size))
+
+
+def test_size_scale_grows_objects_within_the_group_cap():
+    base, large = SceneConfig(p_clutter=0.0), SceneConfig(p_clutter=0.0, size_scale=(2.0, 2.0))
+    sizes = {name: [_part_extent(p) for s in range(4) for o in generate_scene(s, cfg).objects for p in o.parts]
+             for name, cfg in (("base", base), ("large", large))}
+    assert np.mean(sizes["large"]) > 1.5 * np.mean(sizes["base"])
+    assert max(sizes["large"]) <= max(large.max_group_size) + 1e-6

@@ -1,7 +1,8 @@
 """The learned segmentation network behind the perception interfaces: ``SEGMENTERS["net"]`` and ``DETECTORS["net"]``.
 
 ``set_image`` runs the network once (the analogue of SAM's image embedding) and clusters the centre votes of the
-foreground pixels at each of ``bandwidths`` (fine to coarse, metres). A point prompt returns the clusters that
+pixels that the network calls foreground and that lie over the fitted table's hull (not the floor or furniture
+beyond) at each of ``bandwidths`` (fine to coarse, metres). A point prompt returns the clusters that
 contain it, one per bandwidth, smallest first, de-duplicated: where two objects' votes lie close (a flush pair, a
 stack) the fine answer holds the objects and the coarse one their union, so UncOS sees the doubt. ``generate``
 returns every distinct cluster. A cluster's score is its persistence, the share of the bandwidths that find it (a
@@ -23,7 +24,7 @@ from eos_pomdp.errors import ConfigError
 from eos_pomdp.perception.base import DETECTORS, SEGMENTERS, image_key
 from eos_pomdp.perception.masks import iou_matrix, working_frame
 from eos_pomdp.perception.net.cluster import cluster_labels
-from eos_pomdp.perception.table import TableConfig, TablePlane
+from eos_pomdp.perception.table import TableConfig, TablePlane, over_table_mask
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +120,8 @@ class NetSegmenter:
         else:
             fg, offset = fg_w, offset_w
         xyz = pixel_grid_points(depth, K)
-        voting = np.flatnonzero((fg > cfg.fg_threshold) & (depth > 0))
+        on_table = over_table_mask(depth, K, table, cfg.table)
+        voting = np.flatnonzero((fg > cfg.fg_threshold) & on_table)
         votes = (xyz + offset).reshape(-1, 3)[voting]
         min_px = max(1, int(cfg.min_area * H * W))
         levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]

@@ -9,7 +9,8 @@ network cannot lean on colour alone) and extra depth noise.
 
 Training is resumable: ``train_state.eqx`` in the output folder holds the parameters, the optimiser state, the
 step and the key, and is rewritten (atomically) every ``checkpoint_every`` steps and at the end; a run that finds
-it continues from it. Batches are drawn by a generator seeded with ``(seed, step)`` from the shards present, so
+it continues from it. A run may instead start from trained weights (``init``: fine-tuning on new data, with a
+fresh optimiser and schedule). Batches are drawn by a generator seeded with ``(seed, step)`` from the shards present, so
 a fixed data folder gives the same run; a folder that is still being written (data generation streaming into
 training) is re-read every ``refresh_every`` steps.
 """
@@ -190,8 +191,14 @@ def make_train_step(config: TrainConfig, net: NetConfig):
 
 # --- the run --------------------------------------------------------------------------------------------------
 
-def _initial_state(config: TrainConfig, net: NetConfig):
+def _initial_state(config: TrainConfig, net: NetConfig, init: str | Path | None = None):
     model = SegNet(net, jax.random.key(config.seed))
+    if init is not None:
+        from eos_pomdp.perception.net.weights import load_weights
+
+        model, init_net, _ = load_weights(init)
+        if init_net != net:
+            raise ConfigError(f"initial weights {init} have the architecture {init_net}, expected {net}")
     opt_state = make_optimizer(config).init(eqx.filter(model, eqx.is_array))
     return model, opt_state, jnp.zeros((), jnp.int32)
 
@@ -203,10 +210,11 @@ def _save_state(path: Path, state) -> None:
 
 
 def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig(), net: NetConfig = NetConfig(),
-          *, time_limit_s: float | None = None, stop_after: int | None = None, wait_s: float = 0.0,
-          progress: bool = True) -> dict:
+          *, init: str | Path | None = None, time_limit_s: float | None = None, stop_after: int | None = None,
+          wait_s: float = 0.0, progress: bool = True) -> dict:
     """Train (or resume training) on the shards in ``data``; writes ``out/train_state.eqx``,
-    ``out/segnet.safetensors`` and ``out/loss.jsonl``; returns a summary. Stops at ``config.steps`` or after
+    ``out/segnet.safetensors`` and ``out/loss.jsonl``; returns a summary. ``init``: weights to start from (ignored
+    when a training state to resume exists). Stops at ``config.steps`` or after
     ``time_limit_s`` seconds or ``stop_after`` steps of this call (then a later call resumes). ``wait_s``: how long to wait for a first shard in a
     folder that is still being written."""
     from tqdm import tqdm
@@ -214,8 +222,9 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     state_path, log_path = out / STATE_FILE, out / LOG_FILE
-    model, opt_state, step0 = _initial_state(config, net)
-    if state_path.is_file():
+    resume = state_path.is_file()
+    model, opt_state, step0 = _initial_state(config, net, None if resume else init)
+    if resume:
         model, opt_state, step0 = eqx.tree_deserialise_leaves(state_path, (model, opt_state, step0))
     first = int(step0)
     start = time.perf_counter()
@@ -249,6 +258,7 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
     bar.close()
     _save_state(state_path, (model, opt_state, jnp.asarray(step, jnp.int32)))
     record = {"steps": step, "images": len(pool), "shards": len(pool.files), "seed": config.seed,
+              "init": None if init is None else Path(init).name,
               "train_config": json.loads(json.dumps(dataclasses.asdict(config)))}
     save_weights(out / WEIGHTS_FILE, model, net, record)
     return {"out": str(out), "steps": step, "resumed_from": first, "images": len(pool),
