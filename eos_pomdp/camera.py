@@ -9,20 +9,22 @@ Pixel coordinates follow OpenCV: pixel (u, v) has its centre at integer (u, v), 
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
 
-from eos_pomdp.errors import DepthUnitsError, EmptyDepthError, InputError
+from eos_pomdp.errors import InputError
+from eos_pomdp.io import atomic_write_json
+from eos_pomdp.validate import depth_image, integer, number, read_json, rgb_image
 
-# Tabletop RGB-D cameras see the table between ~0.2 m and ~3 m; a median above this is almost surely millimetres.
-MAX_PLAUSIBLE_MEDIAN_DEPTH_M = 10.0
+FIELDS = ("fx", "fy", "cx", "cy", "width", "height")
 
 
 @dataclasses.dataclass(frozen=True)
 class Intrinsics:
-    """Pinhole intrinsics in pixels; ``width``×``height`` is the image size."""
+    """Pinhole intrinsics in pixels; ``width``×``height`` is the image size. Validates itself: finite positive focal
+    lengths, a principal point inside the image (``-0.5 <= cx <= width - 0.5``, the image's extent in pixel-centre
+    coordinates), a whole positive size; numbers are stored as float (and int for the size)."""
 
     fx: float
     fy: float
@@ -32,10 +34,15 @@ class Intrinsics:
     height: int
 
     def __post_init__(self):
-        if not (self.fx > 0 and self.fy > 0):
-            raise InputError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
-        if not (self.width > 0 and self.height > 0):
-            raise InputError(f"image size must be positive, got {self.width}x{self.height}")
+        values = {"fx": number(self.fx, "fx", positive=True), "fy": number(self.fy, "fy", positive=True),
+                  "cx": number(self.cx, "cx"), "cy": number(self.cy, "cy"),
+                  "width": integer(self.width, "width"), "height": integer(self.height, "height")}
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+        for c, size in (("cx", "width"), ("cy", "height")):
+            if not -0.5 <= values[c] <= values[size] - 0.5:
+                raise InputError(f"{c} = {values[c]} lies outside the {values['width']}x{values['height']} image "
+                                 f"(expected -0.5 <= {c} <= {size} - 0.5 = {values[size] - 0.5})")
 
     @property
     def matrix(self) -> np.ndarray:
@@ -54,19 +61,28 @@ class Intrinsics:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Intrinsics":
-        try:
-            return cls(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]), int(d["width"]), int(d["height"]))
-        except KeyError as e:
-            raise InputError(f"camera intrinsics need fx, fy, cx, cy, width, height; missing {e}") from None
+        """From a dict with the keys fx, fy, cx, cy, width, height (others ignored)."""
+        if not isinstance(d, dict):
+            raise InputError(f"camera intrinsics must be a JSON object / dict with keys {', '.join(FIELDS)}, "
+                             f"got {type(d).__name__}")
+        if missing := [k for k in FIELDS if k not in d]:
+            raise InputError(f"camera intrinsics need {', '.join(FIELDS)}; missing {', '.join(missing)}")
+        return cls(*(d[k] for k in FIELDS))
 
     @classmethod
     def load(cls, path: str | Path) -> tuple["Intrinsics", float]:
-        """Read a camera JSON: returns the intrinsics and ``depth_scale`` (metres per depth unit, default 0.001)."""
-        d = json.loads(Path(path).read_text())
-        return cls.from_dict(d), float(d.get("depth_scale", 0.001))
+        """Read a camera JSON: returns the intrinsics and ``depth_scale`` (metres per depth unit, default 0.001).
+        Raises :class:`InputError` for a missing file, malformed JSON and missing or bad values."""
+        d = read_json(path, "camera JSON")
+        try:
+            K = cls.from_dict(d)
+            scale = number(d.get("depth_scale", 0.001), "depth_scale", positive=True)
+        except InputError as e:
+            raise InputError(f"camera JSON {path}: {e}") from None
+        return K, scale
 
     def save(self, path: str | Path, depth_scale: float = 0.001) -> None:
-        Path(path).write_text(json.dumps({**self.to_dict(), "depth_scale": depth_scale}, indent=1))
+        atomic_write_json(path, {**self.to_dict(), "depth_scale": depth_scale})
 
 
 def as_intrinsics(K) -> Intrinsics:
@@ -79,49 +95,24 @@ def as_intrinsics(K) -> Intrinsics:
         fx, fy, cx, cy, w, h = K
     except (TypeError, ValueError):
         raise InputError(
-            "K must be Intrinsics, a dict, or (fx, fy, cx, cy, width, height); a 3x3 matrix lacks the image size"
+            "K must be Intrinsics, a dict, or (fx, fy, cx, cy, width, height); a 3x3 matrix lacks the image size; "
+            f"got {type(K).__name__}"
         ) from None
-    return Intrinsics(float(fx), float(fy), float(cx), float(cy), int(w), int(h))
+    return Intrinsics(fx, fy, cx, cy, w, h)
 
 
 def validate_rgbd(rgb: np.ndarray, depth: np.ndarray, K) -> tuple[np.ndarray, np.ndarray, Intrinsics]:
-    """Check an RGB-D frame against the conventions and return ``(rgb, depth, K)``.
+    """Check an RGB-D frame against the conventions and return ``(rgb, depth, K)`` (:mod:`eos_pomdp.validate`).
 
-    Raises :class:`InputError` (wrong shape/dtype/size), :class:`DepthUnitsError` (integer or millimetre depth),
-    :class:`EmptyDepthError` (no valid pixel). NaN and inf depth are read as missing (0): sensors and
-    simulators both emit them for no return, and this is the documented convention, not a silent fix.
+    Raises :class:`InputError` (wrong shape/dtype/size, bad intrinsics), :class:`DepthUnitsError` (integer or
+    millimetre depth), :class:`EmptyDepthError` (no valid pixel). NaN and inf depth are read as missing (0): sensors
+    and simulators both emit them for no return, and this is the documented convention, not a silent fix.
     """
     K = as_intrinsics(K)
-    rgb = np.asarray(rgb)
-    depth = np.asarray(depth)
-    if rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise InputError(f"rgb must be H×W×3, got shape {rgb.shape}")
-    if rgb.dtype != np.uint8:
-        raise InputError(f"rgb must be uint8 in 0..255, got dtype {rgb.dtype}")
-    if depth.ndim != 2:
-        raise InputError(f"depth must be H×W, got shape {depth.shape}")
-    if depth.shape != rgb.shape[:2]:
-        raise InputError(f"depth shape {depth.shape} does not match rgb shape {rgb.shape[:2]}")
+    rgb = rgb_image(rgb)
+    depth = depth_image(depth, rgb.shape[:2])
     if (K.height, K.width) != depth.shape:
         raise InputError(f"intrinsics are for {K.width}x{K.height} but the image is {depth.shape[1]}x{depth.shape[0]}")
-    if np.issubdtype(depth.dtype, np.integer):
-        raise DepthUnitsError(
-            f"depth has integer dtype {depth.dtype}: pass float32 metres (e.g. depth_mm.astype(np.float32) * 0.001)"
-        )
-    if not np.issubdtype(depth.dtype, np.floating):
-        raise InputError(f"depth must be float32 metres, got dtype {depth.dtype}")
-    depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
-    if (depth < 0).any():
-        raise InputError("depth has negative values; expected metres >= 0 with 0 = missing")
-    valid = depth > 0
-    if not valid.any():
-        raise EmptyDepthError("depth has no valid (> 0) pixel")
-    median = float(np.median(depth[valid]))
-    if median > MAX_PLAUSIBLE_MEDIAN_DEPTH_M:
-        raise DepthUnitsError(
-            f"median depth is {median:.1f}, implausible in metres for a tabletop; is it in millimetres? "
-            "Multiply by 0.001 (or the camera's depth_scale)."
-        )
     return rgb, depth, K
 
 

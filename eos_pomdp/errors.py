@@ -1,4 +1,9 @@
-"""Typed errors. Every error says what was wrong and what was expected."""
+"""Typed errors. Every error says what was wrong and what was expected.
+
+Each class maps to an exit code of the ``eos-pomdp`` command line (:data:`EXIT_CODES`, :func:`exit_code`): the
+command prints ``error: <ClassName>: <message>`` on one line of stderr and exits with the code of the nearest class
+in the error's ancestry. An interrupted run (Ctrl-C) exits with :data:`INTERRUPTED`.
+"""
 
 
 class EOSError(Exception):
@@ -6,7 +11,7 @@ class EOSError(Exception):
 
 
 class InputError(EOSError, ValueError):
-    """An input array or argument has the wrong shape, dtype, range or content."""
+    """An input array, file or argument has the wrong shape, dtype, range or content."""
 
 
 class DepthUnitsError(InputError):
@@ -39,3 +44,32 @@ class CheckpointError(EOSError, FileNotFoundError):
 
 class BackendUnavailableError(EOSError, ImportError):
     """An optional backend's package is not installed; the message names what to install."""
+
+
+class OutputError(EOSError, OSError):
+    """An output path cannot be written: a folder that is a file, a read-only or missing location, a full disk."""
+
+
+#: Exit code of the command line per error class; a subclass takes the code of its nearest listed ancestor.
+EXIT_CODES: dict[type, int] = {
+    EOSError: 1,
+    InputError: 2,
+    ConfigError: 2,
+    NoTablePlaneError: 3,
+    EmptySceneError: 4,
+    CapacityError: 5,
+    CheckpointError: 6,
+    BackendUnavailableError: 7,
+    OutputError: 8,
+}
+
+#: Exit code of a run interrupted by Ctrl-C (128 + SIGINT, the shell's convention).
+INTERRUPTED = 130
+
+
+def exit_code(error: BaseException) -> int:
+    """The exit code of ``error``: that of the first class of its method resolution order in :data:`EXIT_CODES`."""
+    for cls in type(error).__mro__:
+        if cls in EXIT_CODES:
+            return EXIT_CODES[cls]
+    return 1

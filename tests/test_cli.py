@@ -25,7 +25,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert main(args) == 0
     assert main(args) == 2  # the writer refuses a folder that already holds a dataset
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("eos-pomdp sim-dataset: error:")
+    assert len(err) == 1 and err[0].startswith("error: DatasetError: ")
     assert np.all(np.isfinite(open_dataset(out)[0].depth))
 
 

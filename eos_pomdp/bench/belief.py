@@ -9,7 +9,6 @@ one *step* = hypothesis scores S + κ + most uncertain region + most likely + re
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -22,6 +21,7 @@ import numpy as np
 import eos_pomdp.belief as B
 from eos_pomdp.belief import ops, scoring
 from eos_pomdp.camera import Intrinsics
+from eos_pomdp.io import atomic_write_json
 
 BENCH_CONFIG = B.BeliefConfig(max_objects=64, max_regions=32, max_hypotheses=8, max_parts=8, points_per_object=256,
                               selection="posterior")
@@ -147,8 +147,7 @@ def run_bench_belief(json_out: str | Path | None = None, *, repeats: int = 200, 
     print(f"  top_k_worlds(k=16):                 {worlds['median_ms']:.3f} ms median")
     print("  compile (s): " + ", ".join(f"{k} {v:.3f}" for k, v in compile_s.items()))
     if json_out is not None:
-        Path(json_out).parent.mkdir(parents=True, exist_ok=True)
-        Path(json_out).write_text(json.dumps(result, indent=1))
+        atomic_write_json(json_out, result)
     return result
 
 

@@ -9,18 +9,17 @@ reads only rgb, depth and intrinsics, and pushes in the camera frame; ground tru
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
-from PIL import Image
 from tqdm import tqdm
 
 from eos_pomdp.bench.embodied import ambiguous_scenes
 from eos_pomdp.errors import EmptySceneError
 from eos_pomdp.eval.metrics import segmentation_metrics
+from eos_pomdp.io import atomic_path, atomic_write_json, atomic_write_png
 from eos_pomdp.jax_cache import enable_compilation_cache
 from eos_pomdp.loop import EOS
 from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim
@@ -70,7 +69,8 @@ def _f_n_plot(path: Path, scores: list[dict]) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
 
 
@@ -80,7 +80,6 @@ def run_demo(out_dir: str | Path = "out/demo", *, seed: int = 0, steps: int = 3,
     (the first ambiguous one from generator seed ``seed``) and seeds UncOS and the planner."""
     enable_compilation_cache()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     camera = CameraConfig(width=width, height=height)
     (index, spec), = ambiguous_scenes(1, seed, camera=camera)
     t_start = time.perf_counter()
@@ -103,8 +102,8 @@ def run_demo(out_dir: str | Path = "out/demo", *, seed: int = 0, steps: int = 3,
                 except EmptySceneError:  # nothing left to push: the belief holds no uncertain region
                     push = None
             title = f"step {t}: F={m.F * 100:.1f} F_n={m.F_n * 100:.1f}"
-            Image.fromarray(step_panel(obs.rgb, eos.belief, pred, obs.label, push=push, title=title)).save(
-                out / f"step_{t}.png")
+            atomic_write_png(out / f"step_{t}.png",
+                             step_panel(obs.rgb, eos.belief, pred, obs.label, push=push, title=title))
             render_belief(eos.belief, obs.rgb, out / f"belief_{t}.png")
             bar.update()
             if t == steps or push is None:
@@ -114,13 +113,13 @@ def run_demo(out_dir: str | Path = "out/demo", *, seed: int = 0, steps: int = 3,
             seconds.append(time.perf_counter() - t0)
             pushes.append(push.to_dict())
     bar.close()
-    Image.fromarray(_final_panel(obs.rgb, eos.most_likely(), obs.label, scores)).save(out / "final.png")
+    atomic_write_png(out / "final.png", _final_panel(obs.rgb, eos.most_likely(), obs.label, scores))
     _f_n_plot(out / "f_n.png", scores)
     summary = {"scene_seed": seed + index, "tags": list(spec.tags), "objects": len(spec.objects),
                "image": [width, height], "steps": scores, "pushes_camera_frame": pushes,
                "seconds_per_step": seconds, "seconds_total": round(time.perf_counter() - t_start, 1),
                "out": str(out)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    atomic_write_json(out / "summary.json", summary)
     return summary
 
 

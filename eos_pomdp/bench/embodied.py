@@ -19,6 +19,7 @@ from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import segmentation_metrics
+from eos_pomdp.io import atomic_path
 from eos_pomdp.loop import EOS, get_policy, run_episode
 from eos_pomdp.posterior import UpdateConfig
 
@@ -85,11 +86,11 @@ def save_episode(episode, path: str | Path, seed: int) -> None:
     (.npz), for :func:`replay_episodes`."""
     b = episode.beliefs
     pushes = [p.to_dict() if p is not None else None for p in episode.pushes]
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, rgb=np.stack([np.asarray(x.rgb) for x in b]),
-                        depth=np.stack([np.asarray(x.depth) for x in b]), label=np.stack(episode.gt),
-                        K=np.array(json.dumps(b[0].camera().to_dict())), pushes=np.array(json.dumps(pushes)),
-                        seed=np.array(seed))
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, rgb=np.stack([np.asarray(x.rgb) for x in b]),
+                            depth=np.stack([np.asarray(x.depth) for x in b]), label=np.stack(episode.gt),
+                            K=np.array(json.dumps(b[0].camera().to_dict())), pushes=np.array(json.dumps(pushes)),
+                            seed=np.array(seed))
 
 
 class _RecordedEpisode:

@@ -7,7 +7,6 @@ along x", seen by a camera above the table's front edge; its points and masks co
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import statistics
@@ -20,6 +19,7 @@ import numpy as np
 
 from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import ConfigError
+from eos_pomdp.io import atomic_write_json
 from eos_pomdp.models.reconstruction import box_object
 from eos_pomdp.models.render import PartGeometry, camera_arrays, look_at, render_depth, table_depth, tile_size
 from eos_pomdp.models.rollout import RolloutConfig
@@ -131,7 +131,7 @@ def run_bench_planner(worlds: int = 16, actions: int = 32, engine: str = "native
         "plan_cpu_seconds_median": round(statistics.median(cpu[1:]), 4),
     }
     if json_out is not None:
-        Path(json_out).write_text(json.dumps(out, indent=1))
+        atomic_write_json(json_out, out)
     return out
 
 

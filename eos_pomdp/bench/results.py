@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from eos_pomdp.errors import ConfigError, EOSError, InputError
+from eos_pomdp.io import atomic_write_json, atomic_write_text
 
 
 def jsonl_path(json_out: str | Path) -> Path:
@@ -67,7 +68,6 @@ class SceneLog:
             if resume:
                 raise ConfigError("resume needs a results file (--json OUT)")
             return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         if resume and self.path.exists():
             run_before, rows, size = read_rows(self.path)
             if run_before != self.run:
@@ -76,7 +76,7 @@ class SceneLog:
             os.truncate(self.path, size)  # the torn last line goes, so that appends start on a fresh line
             self.done = {_key(r["scene"]): r for r in rows}
         else:
-            self.path.write_text(json.dumps({"run": self.run}) + "\n")
+            atomic_write_text(self.path, json.dumps({"run": self.run}) + "\n")
 
     def add(self, row: dict) -> dict:
         """Record one scene's row (appended, flushed and synced to the file); returns it as read back from JSON."""
@@ -123,9 +123,32 @@ def failed(rows: list[dict]) -> list[dict]:
 
 
 def write_json(path: str | Path, result: dict) -> None:
-    """Write a benchmark's summary to ``path`` (folders made as needed)."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(result, indent=2))
+    """Write a benchmark's summary to ``path``, atomically (folders made as needed)."""
+    atomic_write_json(path, result, indent=2)
 
 
-__all__ = ["SceneLog", "failed", "jsonl_path", "read_rows", "succeeded", "write_json"]
+def format_figures(result: dict, title: str) -> str:
+    """A benchmark's figures as a two-column table under ``title``: nested dicts flattened to dotted names, floats
+    to 4 significant digits."""
+    rows = list(_flatten(result))
+    width = max((len(name) for name, _ in rows), default=0)
+    return "\n".join([title] + [f"  {name:<{width}}  {_shown(value)}" for name, value in rows])
+
+
+def _flatten(result: dict, prefix: str = ""):
+    for name, value in result.items():
+        if isinstance(value, dict) and value:
+            yield from _flatten(value, f"{prefix}{name}.")
+        else:
+            yield f"{prefix}{name}", value
+
+
+def _shown(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_shown(v) for v in value)
+    return "-" if value is None else str(value)
+
+
+__all__ = ["SceneLog", "failed", "format_figures", "jsonl_path", "read_rows", "succeeded", "write_json"]

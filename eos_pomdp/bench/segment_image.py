@@ -9,28 +9,30 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from PIL import Image
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
+from eos_pomdp.io import atomic_paths
 from eos_pomdp.perception.base import DEFAULT_SEGMENTER
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
-from eos_pomdp.viz.segmentation import hypotheses_panel, save_png
+from eos_pomdp.validate import input_file
+from eos_pomdp.viz.segmentation import hypotheses_panel
 
 
 def read_rgbd(rgb_path: str | Path, depth_path: str | Path, camera_path: str | Path):
     """Read a colour image, a 16-bit depth PNG and a camera JSON (intrinsics + ``depth_scale``, metres per unit).
-    Returns ``(rgb H×W×3 uint8, depth H×W float32 metres, K)``. Raises :class:`FileNotFoundError` or
-    :class:`InputError`."""
-    for p in (rgb_path, depth_path, camera_path):
-        if not Path(p).is_file():
-            raise FileNotFoundError(f"no such file: {p}")
+    Returns ``(rgb H×W×3 uint8, depth H×W float32 metres, K)``. Raises :class:`InputError` (a missing or unreadable
+    file, malformed camera JSON)."""
+    rgb_path, depth_path = input_file(rgb_path, "colour image"), input_file(depth_path, "depth image")
+    K, scale = Intrinsics.load(camera_path)
     bgr = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
     if bgr is None:
-        raise InputError(f"cannot read the colour image {rgb_path}")
+        raise InputError(f"cannot read the colour image {rgb_path} (expected a PNG or JPEG file)")
     raw = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
     if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
-        raise InputError(f"{depth_path}: depth must be a single-channel 16-bit PNG")
-    K, scale = Intrinsics.load(camera_path)
+        got = "an unreadable file" if raw is None else f"{raw.dtype} with shape {raw.shape}"
+        raise InputError(f"{depth_path}: depth must be a single-channel 16-bit PNG, got {got}")
     return np.ascontiguousarray(bgr[:, :, ::-1]), raw.astype(np.float32) * np.float32(scale), K
 
 
@@ -54,11 +56,12 @@ def summarize(result) -> dict:
 
 def run_segment(rgb_path: str | Path, depth_path: str | Path, camera_path: str | Path, out_dir: str | Path = ".",
                 *, segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER, seed: int = 0,
-                config: UncOSConfig = UncOSConfig()) -> dict:
+                config: UncOSConfig = UncOSConfig(raise_on_empty=True)) -> dict:
     """Segment one image with UncOS; write ``<out_dir>/<stem>_overlay.png`` (most likely segmentation, then each
     uncertain region's alternatives with their weights), ``<stem>_segmentation.json`` (the summary) and
     ``<stem>_hypotheses.npz`` (the full result, :meth:`SegmentationHypotheses.load`). Returns the summary with
-    the written paths and the seconds taken."""
+    the written paths and the seconds taken. The three files are written together (:func:`eos_pomdp.io.atomic_paths`)
+    or not at all; a table with nothing on it raises :class:`~eos_pomdp.errors.EmptySceneError`."""
     rgb, depth, K = read_rgbd(rgb_path, depth_path, camera_path)
     t = time.perf_counter()
     result = UncOS(config, segmenter=segmenter, topdown=topdown)(rgb, depth, K, seed=seed)
@@ -67,10 +70,12 @@ def run_segment(rgb_path: str | Path, depth_path: str | Path, camera_path: str |
     stem = Path(rgb_path).stem.replace("-color", "")
     paths = {"overlay": out / f"{stem}_overlay.png", "summary": out / f"{stem}_segmentation.json",
              "hypotheses": out / f"{stem}_hypotheses.npz"}
-    save_png(paths["overlay"], hypotheses_panel(rgb, result))
-    result.save(paths["hypotheses"])
     summary = {**summarize(result), "seconds": round(seconds, 3), "files": {k: str(v) for k, v in paths.items()}}
-    paths["summary"].write_text(json.dumps(summary, indent=1))
+    panel = hypotheses_panel(rgb, result)
+    with atomic_paths(*paths.values()) as (overlay, summary_json, hypotheses):
+        Image.fromarray(panel).save(overlay, format="PNG")
+        result.save(hypotheses)
+        summary_json.write_text(json.dumps(summary, indent=1))
     return summary
 
 

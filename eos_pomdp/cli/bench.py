@@ -6,9 +6,13 @@ import argparse
 import json
 
 
-def _write_json(result: dict, path: str | None) -> None:
-    from eos_pomdp.bench.results import write_json
+def _report(result: dict, path: str | None, title: str | None = None) -> None:
+    """Print ``result`` as a table (unless ``title`` is None: the benchmark printed its own) and write it as JSON to
+    ``path`` when given."""
+    from eos_pomdp.bench.results import format_figures, write_json
 
+    if title is not None:
+        print(format_figures(result, title))
     if path:
         write_json(path, result)
         print(f"wrote {path}")
@@ -40,7 +44,7 @@ def _add_bench_segment(p: argparse.ArgumentParser) -> None:
 def _bench_belief(args) -> None:
     from eos_pomdp.bench.belief import run_bench_belief
 
-    _write_json(run_bench_belief(repeats=args.repeats), args.json)
+    _report(run_bench_belief(repeats=args.repeats), args.json)
 
 
 def _add_bench_belief(p: argparse.ArgumentParser) -> None:
@@ -51,8 +55,9 @@ def _add_bench_belief(p: argparse.ArgumentParser) -> None:
 def _bench_planner(args) -> None:
     from eos_pomdp.bench.planner import run_bench_planner
 
-    _write_json(run_bench_planner(worlds=args.worlds, actions=args.actions, engine=args.engine, repeats=args.repeats,
-                                  seed=args.seed, collision=args.collision, share=not args.no_share), args.json)
+    result = run_bench_planner(worlds=args.worlds, actions=args.actions, engine=args.engine, repeats=args.repeats,
+                               seed=args.seed, collision=args.collision, share=not args.no_share)
+    _report(result, args.json, f"planner bench: one plan, {args.worlds} worlds × {args.actions} pushes")
 
 
 def _add_bench_planner(p: argparse.ArgumentParser) -> None:
@@ -72,7 +77,8 @@ def _add_bench_planner(p: argparse.ArgumentParser) -> None:
 def _bench_tracking(args) -> None:
     from eos_pomdp.bench.tracking import run_tracking_bench
 
-    _write_json(run_tracking_bench(scenes=args.scenes, seed=args.seed, width=args.width, height=args.height), args.json)
+    result = run_tracking_bench(scenes=args.scenes, seed=args.seed, width=args.width, height=args.height)
+    _report(result, args.json, f"tracking bench: {args.scenes} scenes, one push each")
 
 
 def _add_bench_tracking(p: argparse.ArgumentParser) -> None:

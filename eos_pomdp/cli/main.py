@@ -1,5 +1,10 @@
 """The command line: ``eos-pomdp <command> ...`` (argument parsing only; the work is done in :mod:`eos_pomdp.bench`).
-Errors are one clear line; ``--debug`` shows the traceback. The ``bench`` subcommands are in :mod:`.bench`."""
+The ``bench`` subcommands are in :mod:`.bench`.
+
+An error of the library (:class:`~eos_pomdp.errors.EOSError`) is one line on stderr, ``error: <ClassName>:
+<message>``, and the exit code of its class (:data:`eos_pomdp.errors.EXIT_CODES`); Ctrl-C is ``error: interrupted``
+and exit code 130; ``--debug`` shows the traceback instead. Output locations are checked before the work starts,
+and every file is written atomically (:mod:`eos_pomdp.io`), so a failed or interrupted run leaves no partial file."""
 
 from __future__ import annotations
 
@@ -8,9 +13,10 @@ import json
 import logging
 import sys
 
-from eos_pomdp.cli.bench import add_bench, run_bench
 from eos_pomdp import __version__
-from eos_pomdp.errors import EOSError
+from eos_pomdp.cli.bench import add_bench, run_bench
+from eos_pomdp.errors import INTERRUPTED, EOSError, exit_code
+from eos_pomdp.io import check_output_file, check_output_folder
 
 
 # -- commands ------------------------------------------------------------------------------------------------
@@ -137,23 +143,42 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+#: Arguments that name what a command writes: folders, and files (checked before the work starts).
+OUTPUT_FOLDERS = ("out", "panels", "record")
+OUTPUT_FILES = ("json",)
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    for name, check in [(n, check_output_folder) for n in OUTPUT_FOLDERS] + [(n, check_output_file)
+                                                                           for n in OUTPUT_FILES]:
+        if getattr(args, name, None) is not None:
+            check(getattr(args, name), f"--{name}")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run ``eos-pomdp`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code (argparse exits with 2 on
+    a usage error)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     first = next((a for a in argv if not a.startswith("-")), "")  # the global flags take no values
-    parser = build_parser(first if first in COMMANDS else "")
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    run = COMMANDS[args.command][2]
+    debug = "--debug" in argv  # until the arguments are parsed
     try:
-        run(args)
-    except (EOSError, FileNotFoundError, NotADirectoryError, PermissionError) as e:
-        if args.debug:
+        args = build_parser(first if first in COMMANDS else "").parse_args(argv)
+        debug = args.debug
+        logging.basicConfig(level=logging.DEBUG if debug else logging.WARNING,
+                            format="%(levelname)s %(name)s: %(message)s")
+        _check_outputs(args)
+        COMMANDS[args.command][2](args)
+    except EOSError as e:
+        if debug:
             raise
-        print(f"eos-pomdp {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        message = " ".join(str(e).split())  # one line
+        print(f"error: {type(e).__name__}: {message}", file=sys.stderr)
+        return exit_code(e)
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        if debug:
+            raise
+        print("error: interrupted", file=sys.stderr)
+        return INTERRUPTED
     return 0
 
 

@@ -46,7 +46,8 @@ import cv2
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics, as_intrinsics, validate_rgbd
-from eos_pomdp.errors import InputError
+from eos_pomdp.errors import InputError, OutputError
+from eos_pomdp.io import atomic_path, atomic_write_text
 
 LAYOUTS = ("project", "ocid", "plain")
 """Names of the layouts :func:`open_dataset` recognises (see the module docstring)."""
@@ -248,7 +249,7 @@ class DatasetWriter:
     def close(self) -> None:
         """Write ``scenes.json`` (one spec or null per frame). Idempotent."""
         if not self._closed:
-            (self.root / "scenes.json").write_text("[\n" + ",\n".join(self._specs) + "\n]\n")
+            atomic_write_text(self.root / "scenes.json", "[\n" + ",\n".join(self._specs) + "\n]\n")
             self._closed = True
 
 
@@ -261,8 +262,9 @@ def _json_default(obj):
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), img):
-        raise DatasetError(f"could not write {path}")
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            raise OutputError(f"could not write {path}")
 
 
 def _read_png(path: Path, what: str) -> np.ndarray:

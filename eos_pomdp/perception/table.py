@@ -15,6 +15,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from eos_pomdp.camera import Intrinsics, backproject, pixel_grid_points
 from eos_pomdp.errors import ConfigError, NoTablePlaneError
+from eos_pomdp.validate import table_distance
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +119,8 @@ def _least_squares_plane(points: np.ndarray, normal: np.ndarray) -> tuple[np.nda
 
 
 def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfig()) -> TablePlane:
-    """Fit the table plane to a (validated) depth image. Raises :class:`NoTablePlaneError`."""
+    """Fit the table plane to a (validated) depth image. Raises :class:`NoTablePlaneError`, and
+    :class:`DepthUnitsError` when the plane lies too far for depth in metres (:func:`eos_pomdp.validate.table_distance`)."""
     import open3d as o3d  # here, so that importing perception does not need Open3D (GPU hosts run the planner)
 
     pts = backproject(depth, K)
@@ -166,6 +168,7 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
                 n, d, inl = n_new, d_new, pts_all[sel]
                 break
             n, d, inl = n_new, d_new, pts_all[sel]
+    table_distance(d)
     T = _table_frame(n, d, inl)
     xy = (inl @ T[:3, :3].T + T[:3, 3])[:, :2]
     try:

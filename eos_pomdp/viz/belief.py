@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 
 import eos_pomdp.belief as B
 from eos_pomdp.errors import InputError
+from eos_pomdp.io import atomic_path
 
 # Object i gets colour i of a fixed 20-colour cycle, so a shared object keeps its colour across hypotheses.
 _PALETTE = np.array([
@@ -94,7 +95,8 @@ def render_belief(belief: B.FactoredBelief, rgb: np.ndarray | None = None, path:
     fig.canvas.draw()
     image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
     if path is not None:
-        fig.savefig(path, format="png")
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
     return image
 
 

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from PIL import Image
+
+from eos_pomdp.io import atomic_write_png
 
 _PALETTE = np.array([
     (230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240),
@@ -70,9 +71,8 @@ def hypotheses_panel(rgb: np.ndarray, result, max_regions: int = 4, max_hypothes
 
 
 def save_png(path: str | Path, img: np.ndarray) -> None:
-    """Write an H×W×3 uint8 image as PNG, creating the folder."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(img).save(path)
+    """Write an H×W×3 uint8 image as PNG, atomically, creating the folder."""
+    atomic_write_png(path, img)
 
 
 __all__ = ["overlay_masks", "hypotheses_panel", "save_png"]

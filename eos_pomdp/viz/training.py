@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
+from eos_pomdp.io import atomic_path, atomic_write_png
 from eos_pomdp.sim.preview import depth_image, overlay_labels
 
 
@@ -28,7 +28,7 @@ def training_grid(path: str | Path, seeds, config=None, columns: int = 4, scale:
         tiles.append(np.zeros_like(tiles[0]))
     rows = [np.concatenate(tiles[i:i + columns], axis=1) for i in range(0, len(tiles), columns)]
     path = Path(path)
-    Image.fromarray(np.concatenate(rows, axis=0)).save(path)
+    atomic_write_png(path, np.concatenate(rows, axis=0))
     return path
 
 
@@ -53,7 +53,8 @@ def loss_curves(log_path: str | Path, png_path: str | Path) -> Path:
     ax.legend()
     fig.tight_layout()
     png_path = Path(png_path)
-    fig.savefig(png_path)
+    with atomic_path(png_path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
     return png_path
 

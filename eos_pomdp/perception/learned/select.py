@@ -73,7 +73,7 @@ def add_backend_arguments(parser: argparse.ArgumentParser, *, tracker: bool = Fa
                         "shipped in the package, embedded: weight-free)")
     g.add_argument("--checkpoint", default=None, metavar="PATH",
                    help="weights: a .safetensors file for --segmenter net, a SAM .pth or SAM 2 .pt checkpoint for "
-                        "--segmenter sam|sam2 and --tracker sam2")
+                        "--segmenter sam|sam2" + (" and --tracker sam2" if tracker else ""))
     g.add_argument("--model-config", default=None, metavar="CFG",
                    help="model config when the checkpoint is no official one: SAM preset (vit_h|vit_l|vit_b) or "
                         "JSON; SAM 2 packaged config (configs/sam2.1/sam2.1_hiera_l.yaml) or YAML file")
