@@ -54,6 +54,8 @@ class OutputError(EOSError, OSError):
 EXIT_CODES: dict[type, int] = {
     EOSError: 1,
     InputError: 2,
+    DepthUnitsError: 2,
+    EmptyDepthError: 2,
     ConfigError: 2,
     NoTablePlaneError: 3,
     EmptySceneError: 4,

@@ -49,7 +49,7 @@ def check_output_file(path: str | Path, flag: str = "output file") -> Path:
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{flag} {path} is a folder; expected a file name")
-    check_output_folder(path.parent, f"the folder of {flag} {path}")
+    check_output_folder(path.parent, f"{flag} {path}: its folder")
     return path
 
 

@@ -1,8 +1,11 @@
+import json
+
 import numpy as np
 import pytest
 
 from eos_pomdp.camera import Intrinsics, as_intrinsics, backproject, pixel_grid_points, project, validate_rgbd
 from eos_pomdp.errors import DepthUnitsError, EmptyDepthError, InputError
+from eos_pomdp.validate import MAX_TABLE_DISTANCE_M, table_distance
 
 K = Intrinsics(100.0, 100.0, 79.5, 59.5, 160, 120)
 
@@ -65,3 +68,46 @@ def test_intrinsics_forms_and_round_trip(tmp_path):
     rng = np.random.default_rng(1)
     pts = np.c_[rng.uniform(-0.2, 0.2, (50, 2)), rng.uniform(0.5, 1.0, 50)]
     np.testing.assert_allclose(project(pts, half), (project(pts, K) + 0.5) / 2 - 0.5, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"fx": float("inf")}, "fx must be finite"),
+        ({"fy": -1.0}, "fy must be > 0"),
+        ({"cx": float("nan")}, "cx must be finite"),
+        ({"cy": 120.0}, "cy = 120.0 lies outside"),
+        ({"fx": "100"}, "fx must be a number, got str"),
+        ({"width": True}, "width must be a number, got bool"),
+        ({"height": 0}, "height must be >= 1"),
+    ],
+)
+def test_intrinsics_validate_themselves(changes, message):
+    with pytest.raises(InputError, match=message):
+        Intrinsics(**{**K.to_dict(), **changes})
+
+
+def test_intrinsics_store_plain_numbers_and_accept_integral_floats():
+    k = Intrinsics(np.float32(100), np.int64(100), 79.5, 59.5, 160.0, np.int32(120))
+    assert k == K and type(k.fx) is float and type(k.width) is int and type(k.height) is int
+
+
+def test_camera_json_errors_name_the_file_and_the_problem(tmp_path):
+    path = tmp_path / "camera.json"
+    for text, message in (('{"fx": 1', "not valid JSON"), ("[]", "must be a JSON object"),
+                          (json.dumps({**K.to_dict(), "depth_scale": "0.001"}), "depth_scale must be a number"),
+                          (json.dumps({"fx": 100}), "missing fy, cx, cy, width, height")):
+        path.write_text(text)
+        with pytest.raises(InputError, match=message) as raised:
+            Intrinsics.load(path)
+        assert str(path) in str(raised.value)
+    with pytest.raises(InputError, match="no such file"):
+        Intrinsics.load(tmp_path / "nope.json")
+
+
+def test_the_table_distance_names_the_likely_unit():
+    assert table_distance(0.7) == 0.7
+    for metres, unit in ((700.0, "millimetres"), (70.0, "centimetres"), (3.5, "wrong depth scale")):
+        with pytest.raises(DepthUnitsError, match=unit):
+            table_distance(metres)
+    assert table_distance(MAX_TABLE_DISTANCE_M) == MAX_TABLE_DISTANCE_M

@@ -63,3 +63,76 @@ def test_top_level_help_imports_no_heavy_package():
             "print(sorted(m for m in ('jax', 'mujoco', 'open3d', 'cv2') if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and "COMMAND" in done.stdout and done.stdout.strip().endswith("[]")
+
+
+@pytest.mark.parametrize("bench, module, function", [("planner", "eos_pomdp.bench.planner", "run_bench_planner"),
+                                                     ("tracking", "eos_pomdp.bench.tracking", "run_tracking_bench")])
+def test_bench_prints_a_table_and_writes_json_with_json(bench, module, function, tmp_path, capsys, monkeypatch):
+    import importlib
+    import json
+
+    figures = {"engine": "native", "plan_seconds_median": 0.123456, "moved": {"count": 3, "iou_mean": None}}
+    monkeypatch.setattr(importlib.import_module(module), function, lambda **kwargs: figures)
+    assert main(["bench", bench]) == 0
+    table = capsys.readouterr().out
+    assert "plan_seconds_median  0.1235" in table and "moved.count" in table and "moved.iou_mean" in table
+    out = tmp_path / "r" / "bench.json"
+    assert main(["bench", bench, "--json", str(out)]) == 0
+    assert json.loads(out.read_text()) == figures and "moved.count" in capsys.readouterr().out
+
+
+def test_segment_help_names_only_its_own_flags(capsys):
+    with pytest.raises(SystemExit):
+        main(["segment", "--help"])
+    text = capsys.readouterr().out
+    assert "--segmenter" in text and "--tracker" not in text
+
+
+def test_mujoco_warnings_go_to_logging_not_to_a_file_in_the_working_directory(tmp_path, monkeypatch, caplog):
+    import mujoco
+
+    import eos_pomdp.sim  # noqa: F401  (installs the handler)
+
+    monkeypatch.chdir(tmp_path)
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='.1'/></body>"
+                                           "</worldbody></mujoco>")
+    data = mujoco.MjData(model)
+    data.qpos[:] = np.nan
+    with caplog.at_level("WARNING", logger="eos_pomdp.mujoco"):
+        mujoco.mj_step(model, data)
+    assert any("unstable" in r.getMessage() for r in caplog.records)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_atomic_writes_replace_whole_files_or_leave_them_as_they_were(tmp_path):
+    from eos_pomdp.errors import OutputError
+    from eos_pomdp.io import atomic_paths, atomic_write_json, check_output_folder
+
+    a, b = tmp_path / "a.json", tmp_path / "sub" / "b.npz"
+    atomic_write_json(a, {"v": 1})
+    with pytest.raises(RuntimeError):
+        with atomic_paths(a, b) as (ta, tb):
+            ta.write_text("half")
+            np.savez(tb, x=np.zeros(2))
+            raise RuntimeError("stopped")
+    assert a.read_text().strip() == '{\n "v": 1\n}' and not b.exists()
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["a.json"]
+    with atomic_paths(a, b) as (ta, tb):
+        ta.write_text("new")
+        np.savez(tb, x=np.ones(2))
+    assert a.read_text() == "new" and np.load(b)["x"].sum() == 2
+    with pytest.raises(OutputError, match="is a file"):
+        check_output_folder(a / "deeper", "--out")
+    assert check_output_folder(tmp_path / "new" / "folder") and not (tmp_path / "new").exists()
+
+
+def test_readme_lists_the_exit_code_of_every_error_class():
+    import re
+    from pathlib import Path
+
+    from eos_pomdp.errors import EXIT_CODES, INTERRUPTED
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    section = readme.split("## Errors and exit codes", 1)[1].split("\n## ", 1)[0]
+    listed = {name: int(code) for name, code in re.findall(r"^\| `(\w+)`.*\| (\d+) \|$", section, re.M)}
+    assert listed == {cls.__name__: code for cls, code in EXIT_CODES.items()} | {"KeyboardInterrupt": INTERRUPTED}
