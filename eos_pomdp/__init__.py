@@ -19,7 +19,8 @@ What a robot script needs, by stage of the loop (observe → plan → act → up
   ``PlannerConfig``;
 - act and update: ``Push`` (start, direction, distance, height, frame), ``update`` (belief, push, new frame →
   posterior belief; pure);
-- inputs and errors: ``Intrinsics``, ``backproject``, ``validate_rgbd``; every error is an ``EOSError``;
+- inputs and errors: ``Intrinsics``, ``backproject``, ``validate_rgbd`` (the checks: :mod:`eos_pomdp.validate`);
+  every error is an ``EOSError``, with a command-line exit code per class (``eos_pomdp.errors.EXIT_CODES``);
 - to try it without a robot: ``TabletopSim`` and ``generate_scene`` (the simulated tabletop with ground truth),
   ``segmentation_metrics`` (scores against ground truth).
 
@@ -44,6 +45,7 @@ from eos_pomdp.errors import (  # noqa: E402
     EOSError,
     InputError,
     NoTablePlaneError,
+    OutputError,
 )
 from eos_pomdp.push import Push  # noqa: E402
 
@@ -90,5 +92,5 @@ def __dir__():
 __all__ = [
     "Intrinsics", "Push", "backproject", "validate_rgbd",
     "EOSError", "InputError", "DepthUnitsError", "EmptyDepthError", "NoTablePlaneError", "EmptySceneError",
-    "CapacityError", "ConfigError", "CheckpointError", "BackendUnavailableError", *_LAZY,
+    "CapacityError", "ConfigError", "CheckpointError", "BackendUnavailableError", "OutputError", *_LAZY,
 ]

@@ -49,6 +49,8 @@ def scene(tmp_path_factory):
     _write_depth(root / "random_depth.png", np.random.default_rng(0).uniform(0.3, 2.0, depth.shape))
     cv2.imwrite(str(root / "depth8.png"), np.full(depth.shape, 100, np.uint8))
     (root / "not_an_image.png").write_text("this is text")
+    (root / "episodes").mkdir()
+    (root / "episodes" / "000.npz").write_bytes(b"PK not a zip")
     K.save(root / "camera.json", depth_scale=0.001)
     for name, text in {"truncated.json": '{"fx": 138.5, "fy": 138.5, "cx": 79', "list.json": "[1, 2, 3]",
                        "bad.safetensors": "garbage"}.items():
@@ -130,6 +132,10 @@ CLI_CASES = [
      OutputError, 8),
     ("bench compare of malformed JSON", lambda s, t: ["bench", "compare", str(s.root / "truncated.json"),
                                                       str(s.root / "truncated.json")], InputError, 2),
+    ("bench compare of a missing file", lambda s, t: ["bench", "compare", str(t / "a.json"), str(t / "b.json")],
+     InputError, 2),
+    ("bench replay of a corrupt episode", lambda s, t: ["bench", "replay", "--frames", str(s.root / "episodes"),
+                                                        "--quiet"], InputError, 2),
     ("bench replay of an empty folder", lambda s, t: ["bench", "replay", "--frames", str(t), "--quiet"],
      InputError, 2),
     ("bench segment of a missing dataset", lambda s, t: ["bench", "segment", "--data", str(t / "nope"), "--quiet",

@@ -16,7 +16,7 @@ import re
 from pathlib import Path
 
 from eos_pomdp.bench.results import jsonl_path, read_rows
-from eos_pomdp.errors import InputError
+from eos_pomdp.validate import read_json
 
 #: Keys whose values are timings, not figures.
 TIMING = re.compile(r"second|time|(^|_)s$|_ms$")
@@ -66,12 +66,7 @@ def _equal(a, b, tolerance: float) -> bool:
 
 def _documents(path: Path) -> dict:
     """The summary of a result file, and its per-scene rows keyed by scene when they are beside it."""
-    if not path.is_file():
-        raise FileNotFoundError(f"no such file: {path}")
-    try:
-        doc = {"summary": json.loads(path.read_text())}
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path} is not a JSON result file: {e}") from None
+    doc = {"summary": read_json(path, "result file")}
     rows = jsonl_path(path)
     if rows.is_file() and rows != path:
         run, scene_rows, _ = read_rows(rows)

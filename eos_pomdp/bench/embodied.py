@@ -10,6 +10,7 @@ same random policy and key), so they share one run and differ only in the answer
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -101,11 +102,15 @@ class _RecordedEpisode:
         from eos_pomdp.camera import Intrinsics
         from eos_pomdp.push import Push
 
-        with np.load(path) as z:
-            self.rgb, self.depth, self.label = z["rgb"], z["depth"], z["label"]
-            self.K = Intrinsics.from_dict(json.loads(str(z["K"])))
-            self.pushes = tuple(Push.from_dict(p) if p is not None else None for p in json.loads(str(z["pushes"])))
-            self.seed = int(z["seed"])
+        try:
+            with np.load(path) as z:
+                self.rgb, self.depth, self.label = z["rgb"], z["depth"], z["label"]
+                self.K = Intrinsics.from_dict(json.loads(str(z["K"])))
+                self.pushes = tuple(Push.from_dict(p) if p is not None else None
+                                    for p in json.loads(str(z["pushes"])))
+                self.seed = int(z["seed"])
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+            raise InputError(f"{path} is not a recorded episode (bench embodied --record): {e}") from None
         self._next = 0
 
     def observe(self) -> SimpleNamespace:

@@ -48,6 +48,7 @@ import numpy as np
 from eos_pomdp.camera import Intrinsics, as_intrinsics, validate_rgbd
 from eos_pomdp.errors import InputError, OutputError
 from eos_pomdp.io import atomic_path, atomic_write_text
+from eos_pomdp.validate import read_json
 
 LAYOUTS = ("project", "ocid", "plain")
 """Names of the layouts :func:`open_dataset` recognises (see the module docstring)."""
@@ -316,7 +317,7 @@ def _open_project(root: Path, override) -> Dataset:
         raise DatasetError(f"{root / 'rgb'}: frame files must be named NNNNNN.png, found {bad[:3]}")
     specs: list = [None] * len(names)
     if (root / "scenes.json").is_file():
-        specs = json.loads((root / "scenes.json").read_text())
+        specs = read_json(root / "scenes.json", "scene specifications")
         if not isinstance(specs, list) or len(specs) != len(names):
             raise DatasetError(f"{root / 'scenes.json'} must list one spec per frame ({len(names)}), got {len(specs)}")
     entries = []

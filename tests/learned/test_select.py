@@ -90,5 +90,5 @@ def test_cli_bench_segment_and_segment_with_tiny_checkpoints(sam_ckpt, sam2_ckpt
     assert (tmp_path / "seg" / "000000_overlay.png").is_file()
     assert main(["segment", "--rgb", str(dataset / "rgb" / "000000.png"), "--depth",
                  str(dataset / "depth" / "000000.png"), "--camera", str(dataset / "camera.json"),
-                 "--segmenter", "sam", "--checkpoint", str(tmp_path / "missing.pth")]) == 2
+                 "--segmenter", "sam", "--checkpoint", str(tmp_path / "missing.pth")]) == 6  # CheckpointError
     assert "missing.pth" in capsys.readouterr().err.strip().splitlines()[-1]
