@@ -26,7 +26,8 @@ from eos_pomdp.eval.datasets import DatasetError
 from eos_pomdp.validate import prng_key
 from perception.synth import render
 
-BOXES = [((-0.1, -0.05, 0.0), (0.0, 0.05, 0.08), (200, 40, 40)), ((0.05, -0.05, 0.0), (0.12, 0.04, 0.06), (40, 200, 40))]
+BOXES = [((-0.1, -0.05, 0.0), (0.0, 0.05, 0.08), (200, 40, 40)),
+         ((0.05, -0.05, 0.0), (0.12, 0.04, 0.06), (40, 200, 40))]
 EMBEDDED = ["--segmenter", "embedded", "--topdown", "embedded"]
 
 
@@ -263,3 +264,23 @@ def test_an_int_seed_is_taken_as_the_key_it_names():
     key = prng_key(3)
     assert jax.numpy.array_equal(jax.random.key_data(key), jax.random.key_data(jax.random.key(3)))
     assert prng_key(key) is key
+
+
+def test_a_read_only_output_folder_is_found_before_the_work(scene, tmp_path, capsys, monkeypatch):
+    """A folder the user may not write in (simulated: the probe file is refused, as for a non-root user on a
+    read-only folder) stops the command before it reads or computes anything."""
+    import eos_pomdp.io
+    from eos_pomdp.perception.uncos import UncOS
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    def never(*args, **kwargs):
+        raise AssertionError("the computation started")
+
+    monkeypatch.setattr(eos_pomdp.io.tempfile, "TemporaryFile", refuse)
+    monkeypatch.setattr(UncOS, "__call__", never)
+    assert main(_segment(scene, tmp_path)) == 8
+    assert capsys.readouterr().err.strip() == (f"error: OutputError: --out {tmp_path / 'out'}: cannot write in "
+                                               f"{tmp_path} (Permission denied)")
+    assert _files(tmp_path) == []

@@ -65,8 +65,10 @@ def test_top_level_help_imports_no_heavy_package():
     assert done.returncode == 0 and "COMMAND" in done.stdout and done.stdout.strip().endswith("[]")
 
 
-@pytest.mark.parametrize("bench, module, function", [("planner", "eos_pomdp.bench.planner", "run_bench_planner"),
-                                                     ("tracking", "eos_pomdp.bench.tracking", "run_tracking_bench")])
+@pytest.mark.parametrize("bench, module, function", [
+    ("planner", "eos_pomdp.bench.planner", "run_bench_planner"),
+    ("tracking", "eos_pomdp.bench.tracking", "run_tracking_bench"),
+])
 def test_bench_prints_a_table_and_writes_json_with_json(bench, module, function, tmp_path, capsys, monkeypatch):
     import importlib
     import json

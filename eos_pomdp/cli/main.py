@@ -149,10 +149,10 @@ OUTPUT_FILES = ("json",)
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
-    for name, check in [(n, check_output_folder) for n in OUTPUT_FOLDERS] + [(n, check_output_file)
-                                                                           for n in OUTPUT_FILES]:
-        if getattr(args, name, None) is not None:
-            check(getattr(args, name), f"--{name}")
+    for names, check in ((OUTPUT_FOLDERS, check_output_folder), (OUTPUT_FILES, check_output_file)):
+        for name in names:
+            if getattr(args, name, None) is not None:
+                check(getattr(args, name), f"--{name}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,7 @@ import cv2
 import mujoco
 import numpy as np
 
-import eos_pomdp.mujoco_log  # noqa: F401  (MuJoCo's warnings to logging, not MUJOCO_LOG.TXT)
+import eos_pomdp.mujoco_log  # noqa: F401  (MuJoCo's warnings go to logging)
 from eos_pomdp.errors import CapacityError, ConfigError, InputError
 from eos_pomdp.models.reconstruction import ObjectModel, box_object, hull_planes
 

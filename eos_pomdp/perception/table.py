@@ -120,7 +120,8 @@ def _least_squares_plane(points: np.ndarray, normal: np.ndarray) -> tuple[np.nda
 
 def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfig()) -> TablePlane:
     """Fit the table plane to a (validated) depth image. Raises :class:`NoTablePlaneError`, and
-    :class:`DepthUnitsError` when the plane lies too far for depth in metres (:func:`eos_pomdp.validate.table_distance`)."""
+    :class:`DepthUnitsError` when the plane lies too far for depth in metres
+    (:func:`eos_pomdp.validate.table_distance`)."""
     import open3d as o3d  # here, so that importing perception does not need Open3D (GPU hosts run the planner)
 
     pts = backproject(depth, K)

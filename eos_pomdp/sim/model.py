@@ -11,7 +11,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-import eos_pomdp.mujoco_log  # noqa: F401  (MuJoCo's warnings to logging, not MUJOCO_LOG.TXT)
+import eos_pomdp.mujoco_log  # noqa: F401  (MuJoCo's warnings go to logging)
 from eos_pomdp.sim.config import CameraConfig, PusherConfig
 from eos_pomdp.sim.spec import SceneSpec, TextureSpec
 
