@@ -102,6 +102,8 @@ class _RecordedEpisode:
         from eos_pomdp.camera import Intrinsics
         from eos_pomdp.push import Push
 
+        if not zipfile.is_zipfile(path):
+            raise InputError(f"{path} is not a recorded episode: not an .npz archive (bench embodied --record)")
         try:
             with np.load(path) as z:
                 self.rgb, self.depth, self.label = z["rgb"], z["depth"], z["label"]
@@ -109,7 +111,7 @@ class _RecordedEpisode:
                 self.pushes = tuple(Push.from_dict(p) if p is not None else None
                                     for p in json.loads(str(z["pushes"])))
                 self.seed = int(z["seed"])
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+        except (OSError, ValueError, KeyError) as e:
             raise InputError(f"{path} is not a recorded episode (bench embodied --record): {e}") from None
         self._next = 0
 
