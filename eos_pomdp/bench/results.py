@@ -129,7 +129,7 @@ def write_json(path: str | Path, result: dict) -> None:
 
 def format_figures(result: dict, title: str) -> str:
     """A benchmark's figures as a two-column table under ``title``: nested dicts flattened to dotted names, floats
-    to 4 significant digits."""
+    to 4 significant digits (whole numbers from 10⁴)."""
     rows = list(_flatten(result))
     width = max((len(name) for name, _ in rows), default=0)
     return "\n".join([title] + [f"  {name:<{width}}  {_shown(value)}" for name, value in rows])
@@ -145,7 +145,7 @@ def _flatten(result: dict, prefix: str = ""):
 
 def _shown(value) -> str:
     if isinstance(value, float):
-        return f"{value:.4g}"
+        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
     if isinstance(value, (list, tuple)):
         return ", ".join(_shown(v) for v in value)
     return "-" if value is None else str(value)
