@@ -10,6 +10,7 @@ same random policy and key), so they share one run and differ only in the answer
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -19,6 +20,7 @@ from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import segmentation_metrics
+from eos_pomdp.io import atomic_path
 from eos_pomdp.loop import EOS, get_policy, run_episode
 from eos_pomdp.posterior import UpdateConfig
 
@@ -85,11 +87,11 @@ def save_episode(episode, path: str | Path, seed: int) -> None:
     (.npz), for :func:`replay_episodes`."""
     b = episode.beliefs
     pushes = [p.to_dict() if p is not None else None for p in episode.pushes]
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, rgb=np.stack([np.asarray(x.rgb) for x in b]),
-                        depth=np.stack([np.asarray(x.depth) for x in b]), label=np.stack(episode.gt),
-                        K=np.array(json.dumps(b[0].camera().to_dict())), pushes=np.array(json.dumps(pushes)),
-                        seed=np.array(seed))
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, rgb=np.stack([np.asarray(x.rgb) for x in b]),
+                            depth=np.stack([np.asarray(x.depth) for x in b]), label=np.stack(episode.gt),
+                            K=np.array(json.dumps(b[0].camera().to_dict())), pushes=np.array(json.dumps(pushes)),
+                            seed=np.array(seed))
 
 
 class _RecordedEpisode:
@@ -100,11 +102,17 @@ class _RecordedEpisode:
         from eos_pomdp.camera import Intrinsics
         from eos_pomdp.push import Push
 
-        with np.load(path) as z:
-            self.rgb, self.depth, self.label = z["rgb"], z["depth"], z["label"]
-            self.K = Intrinsics.from_dict(json.loads(str(z["K"])))
-            self.pushes = tuple(Push.from_dict(p) if p is not None else None for p in json.loads(str(z["pushes"])))
-            self.seed = int(z["seed"])
+        if not zipfile.is_zipfile(path):
+            raise InputError(f"{path} is not a recorded episode: not an .npz archive (bench embodied --record)")
+        try:
+            with np.load(path) as z:
+                self.rgb, self.depth, self.label = z["rgb"], z["depth"], z["label"]
+                self.K = Intrinsics.from_dict(json.loads(str(z["K"])))
+                self.pushes = tuple(Push.from_dict(p) if p is not None else None
+                                    for p in json.loads(str(z["pushes"])))
+                self.seed = int(z["seed"])
+        except (OSError, ValueError, KeyError) as e:
+            raise InputError(f"{path} is not a recorded episode (bench embodied --record): {e}") from None
         self._next = 0
 
     def observe(self) -> SimpleNamespace:

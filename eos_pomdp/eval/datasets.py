@@ -46,7 +46,9 @@ import cv2
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics, as_intrinsics, validate_rgbd
-from eos_pomdp.errors import InputError
+from eos_pomdp.errors import InputError, OutputError
+from eos_pomdp.io import atomic_path, atomic_write_text
+from eos_pomdp.validate import read_json
 
 LAYOUTS = ("project", "ocid", "plain")
 """Names of the layouts :func:`open_dataset` recognises (see the module docstring)."""
@@ -248,7 +250,7 @@ class DatasetWriter:
     def close(self) -> None:
         """Write ``scenes.json`` (one spec or null per frame). Idempotent."""
         if not self._closed:
-            (self.root / "scenes.json").write_text("[\n" + ",\n".join(self._specs) + "\n]\n")
+            atomic_write_text(self.root / "scenes.json", "[\n" + ",\n".join(self._specs) + "\n]\n")
             self._closed = True
 
 
@@ -261,8 +263,9 @@ def _json_default(obj):
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), img):
-        raise DatasetError(f"could not write {path}")
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            raise OutputError(f"could not write {path}")
 
 
 def _read_png(path: Path, what: str) -> np.ndarray:
@@ -314,7 +317,7 @@ def _open_project(root: Path, override) -> Dataset:
         raise DatasetError(f"{root / 'rgb'}: frame files must be named NNNNNN.png, found {bad[:3]}")
     specs: list = [None] * len(names)
     if (root / "scenes.json").is_file():
-        specs = json.loads((root / "scenes.json").read_text())
+        specs = read_json(root / "scenes.json", "scene specifications")
         if not isinstance(specs, list) or len(specs) != len(names):
             raise DatasetError(f"{root / 'scenes.json'} must list one spec per frame ({len(names)}), got {len(specs)}")
     entries = []
