@@ -21,7 +21,8 @@ class Push:
     ``distance``: metres travelled from ``start``.
     ``height``: metres of the tip above the table plane during the push.
     ``frame``: ``"table"`` (z up, origin on the table plane) or ``"camera"`` (x right, y down, z forward)
-    or ``"world"`` (the simulator's frame, whose table top is z = table height).
+    or ``"world"`` (the simulator's frame, whose table top is z = table height) or ``"base"`` (the robot's base
+    frame, see :class:`~eos_pomdp.frames.Extrinsics`).
     """
 
     start: np.ndarray
@@ -42,8 +43,8 @@ class Push:
             raise InputError("push direction must be non-zero")
         if not (MIN_PUSH_DISTANCE_M <= float(self.distance) <= MAX_PUSH_DISTANCE_M):
             raise InputError(f"push distance {self.distance} m outside [{MIN_PUSH_DISTANCE_M}, {MAX_PUSH_DISTANCE_M}] m")
-        if self.frame not in ("table", "camera", "world"):
-            raise InputError(f"push frame must be 'table', 'camera' or 'world', got {self.frame!r}")
+        if self.frame not in ("table", "camera", "world", "base"):
+            raise InputError(f"push frame must be 'table', 'camera', 'world' or 'base', got {self.frame!r}")
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "direction", direction / norm)
         object.__setattr__(self, "distance", float(self.distance))

@@ -1,9 +1,11 @@
-"""eos_pomdp.planner: candidate pushes, the expected depth discrepancy across worlds, greedy ``plan``, and the
-random-push baseline."""
+"""eos_pomdp.planner: candidate pushes, the expected depth discrepancy across worlds, greedy ``plan``, push
+constraints (workspace, table edge, clearance), and the random-push baseline."""
 
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
-from eos_pomdp.planner.plan import (PlannerConfig, PlanResult, PlanTimings, depth_discrepancy, plan, plan_on_models,
-                                    random_push)
+from eos_pomdp.planner.constraints import Feasibility, InfeasiblePushError, PushConstraints, Workspace, table_hull
+from eos_pomdp.planner.plan import (MIN_GAIN_M, PlannerConfig, PlanResult, PlanTimings, depth_discrepancy, plan,
+                                    plan_on_models, random_push)
 
-__all__ = ["CandidateConfig", "Candidates", "PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan",
-           "plan_on_models", "random_push", "sample_candidates"]
+__all__ = ["CandidateConfig", "Candidates", "Feasibility", "InfeasiblePushError", "MIN_GAIN_M", "PlanResult",
+           "PlanTimings", "PlannerConfig", "PushConstraints", "Workspace", "depth_discrepancy", "plan",
+           "plan_on_models", "random_push", "sample_candidates", "table_hull"]

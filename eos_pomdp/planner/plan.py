@@ -22,14 +22,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics
-from eos_pomdp.errors import ConfigError
+from eos_pomdp.errors import ConfigError, InputError
+from eos_pomdp.frames import Extrinsics
 from eos_pomdp.models.reconstruction import ObjectModel
 from eos_pomdp.models.rollout import RolloutConfig, WorldModel, belief_worlds
 from eos_pomdp.models.simulate import PushBatch
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
+from eos_pomdp.planner.constraints import InfeasiblePushError, PushConstraints, table_hull
 from eos_pomdp.push import Push
 
 log = logging.getLogger(__name__)
+
+#: The stopping rule's default threshold on the best push's expected gain, its depth discrepancy (m, a mean over
+#: the rendered pixels and the worlds): 1e-5 m is worlds that disagree by 1 cm over 0.1 % of the rendered image
+#: (about 5 pixels at 80×60), less than one small object's edge shifting by a pixel. A push predicted to tell the
+#: worlds apart by no more than that is not worth making; a belief without an uncertain region gives 0.
+MIN_GAIN_M = 1e-5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,16 +49,23 @@ class PlannerConfig:
     often a discrepancy the real scene does not bear out);
     ``min_motion``: displacement (m) that counts as moving an object; ``candidates``: how candidates are drawn;
     ``rollout``: the world models that predict each candidate's outcome (worlds, render size, physics engine,
-    reconstruction), the same ones the update's observation model uses."""
+    reconstruction), the same ones the update's observation model uses; ``constraints``: what a push must satisfy
+    (workspace, table edge, clearance; off by default, see :mod:`eos_pomdp.planner.constraints`); ``min_gain``:
+    the stopping rule, the expected gain (m of depth discrepancy) a push must exceed to be worth making (default
+    :data:`MIN_GAIN_M`)."""
 
     actions: int = 8
     min_motion: float = 0.005
     candidates: CandidateConfig = CandidateConfig()
     rollout: RolloutConfig = RolloutConfig()
+    constraints: PushConstraints = PushConstraints()
+    min_gain: float = MIN_GAIN_M
 
     def __post_init__(self):
         if self.actions < 1:
             raise ConfigError("PlannerConfig needs actions >= 1")
+        if not (np.isfinite(self.min_gain) and self.min_gain >= 0):
+            raise ConfigError(f"PlannerConfig.min_gain must be a finite depth discrepancy >= 0 m, got {self.min_gain}")
         physics = self.rollout.physics
         if self.candidates.pusher_radius != physics.pusher_radius:
             raise ConfigError("CandidateConfig.pusher_radius and PhysicsConfig.pusher_radius must be equal")
@@ -83,7 +98,10 @@ class PlanResult:
     list); ``region``: the target region (-1 if none). ``depth`` (W, K, H, W) float32 predicted depth, or ``None``.
     ``simulated_rows``: physics rollouts run (fewer than W·K when rows share a simulation). ``unstable`` (K,) bool:
     the push's simulation went unstable in some world (never chosen while another is stable), ``None`` for
-    :func:`random_push`.
+    :func:`random_push`. ``feasible`` (K,) bool: the candidate satisfies ``PlannerConfig.constraints`` (an
+    infeasible one is never chosen). ``push_base``: the push in the robot's base frame (``None`` unless ``plan``
+    was given extrinsics). ``worth_pushing``: the stopping rule, :attr:`gain` > ``PlannerConfig.min_gain`` (always
+    True for :func:`random_push`, which does not judge).
     """
 
     push: Push
@@ -99,6 +117,15 @@ class PlanResult:
     depth: np.ndarray | None = None
     simulated_rows: int = 0
     unstable: np.ndarray | None = None
+    feasible: np.ndarray | None = None
+    push_base: Push | None = None
+    worth_pushing: bool = True
+
+    @property
+    def gain(self) -> float:
+        """The expected gain of the chosen push: its objective, the predicted depth discrepancy across the worlds
+        (m, what the planner maximises); NaN for :func:`random_push`."""
+        return float("nan") if self.objective is None else float(self.objective[self.index])
 
 
 @jax.jit
@@ -110,7 +137,8 @@ def depth_discrepancy(depth: jax.Array) -> jax.Array:
 def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarray, targets: np.ndarray,
                    obstacles: np.ndarray, camera_from_table: np.ndarray, K: Intrinsics,
                    config: PlannerConfig = PlannerConfig(), *, candidates: Candidates | None = None,
-                   keep_depth: bool = False) -> PlanResult:
+                   keep_depth: bool = False, base_from_table: np.ndarray | None = None,
+                   table_hull: np.ndarray | None = None) -> PlanResult:
     """Plan on plain arrays.
 
     ``objects``: n reconstructed objects; ``worlds``: (W, n) bool membership; ``targets``: indices of the objects
@@ -118,6 +146,8 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
     ``camera_from_table`` (4×4) and ``K`` (full-resolution intrinsics; rendering at the size of ``config.rollout``).
     ``candidates``: pushes to evaluate instead of sampled ones; ``keep_depth``: return the predicted depth too. The
     outcomes come from :class:`~eos_pomdp.models.rollout.WorldModel`, the world models the update also uses.
+    ``base_from_table`` (4×4) and ``table_hull`` (M×2 table-frame xy) serve ``config.constraints``; raises
+    :class:`~eos_pomdp.planner.constraints.InfeasiblePushError` when they reject every candidate.
     """
     t0 = time.perf_counter()
     with WorldModel(objects, worlds, camera_from_table, K, config.rollout) as model:
@@ -135,13 +165,18 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
                  len(cand))
     objective = np.asarray(depth_discrepancy(out.depth))
     moves_all = (out.motion.max(axis=-1) > config.min_motion).all(axis=0)
-    # lexicographic: stable first, then moving in every world, then the objective (objective << 1 m)
-    index = int(np.argmax(objective + moves_all - 2.0 * unstable))
+    feasibility = config.constraints.check(cand, objects, targets, pusher_radius=config.candidates.pusher_radius,
+                                           base_from_table=base_from_table, table_hull=table_hull)
+    feasible = feasibility.feasible
+    if not feasible.any():
+        raise InfeasiblePushError(f"no candidate push satisfies the planner's constraints: {feasibility.explain()}")
+    # lexicographic: feasible only, stable first, then moving in every world, then the objective (objective << 1 m)
+    index = int(np.argmax(np.where(feasible, objective + moves_all - 2.0 * unstable, -np.inf)))
     t4 = time.perf_counter()
     timings = PlanTimings(0.0, t1 - t0, t2 - t1, out.physics, out.render + (t4 - t3), t4 - t0)
     return PlanResult(cand.as_push(index), None, index, cand, objective, moves_all, np.asarray(worlds, bool),
                       np.arange(len(objects)), -1, timings, out.depth if keep_depth else None, out.simulated_rows,
-                      unstable)
+                      unstable, feasible, worth_pushing=bool(objective[index] > config.min_gain))
 
 
 def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
@@ -164,25 +199,38 @@ def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
 
 
 def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, depth: np.ndarray | None = None,
-         candidates: Candidates | None = None, keep_depth: bool = False) -> PlanResult:
+         candidates: Candidates | None = None, keep_depth: bool = False, extrinsics: Extrinsics | None = None
+         ) -> PlanResult:
     """The push that best tells the belief's likely worlds apart (paper's greedy selection).
 
     ``belief``: a :class:`~eos_pomdp.belief.FactoredBelief`; ``key``: a ``jax.random`` key; ``depth``: the
     observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so that
     reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in
-    :func:`plan_on_models`. Raises :class:`EmptySceneError` when nothing can be pushed.
+    :func:`plan_on_models`; ``extrinsics``: the robot's :class:`~eos_pomdp.frames.Extrinsics`, for
+    ``push_base`` and a base-frame workspace. Raises :class:`EmptySceneError` when nothing can be pushed (its
+    subclass :class:`~eos_pomdp.planner.constraints.InfeasiblePushError` when the constraints reject every
+    candidate). ``result.worth_pushing`` is the stopping rule.
     """
     t0 = time.perf_counter()
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
     objects, worlds, targets, obstacles, used, region = _belief_inputs(belief, config, depth)
+    hull = None
+    if config.constraints.table_margin is not None:
+        if depth is None:
+            raise InputError("PushConstraints.table_margin needs the observed depth: pass depth= or a belief with a frame")
+        hull = table_hull(depth, belief.camera(), np.asarray(belief.table_from_camera),
+                          config.constraints.table_tolerance)
+    base_from_table = None if extrinsics is None else extrinsics.base_from_table(belief.camera_from_table)
     t1 = time.perf_counter()
     res = plan_on_models(key, objects, worlds, targets, obstacles, belief.camera_from_table, belief.camera(), config,
-                         candidates=candidates, keep_depth=keep_depth)
+                         candidates=candidates, keep_depth=keep_depth, base_from_table=base_from_table,
+                         table_hull=hull)
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
-    return dataclasses.replace(res, push_camera=res.push.transformed(belief.camera_from_table, "camera"),
-                               objects=used, region=region, timings=timings)
+    push_camera = res.push.transformed(belief.camera_from_table, "camera")
+    return dataclasses.replace(res, push_camera=push_camera, objects=used, region=region, timings=timings,
+                               push_base=None if extrinsics is None else extrinsics.to_base(push_camera))
 
 
 def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig()) -> PlanResult:
@@ -199,4 +247,5 @@ def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig())
                       -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
 
 
-__all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models", "random_push"]
+__all__ = ["MIN_GAIN_M", "PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models",
+           "random_push"]
