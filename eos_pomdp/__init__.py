@@ -15,8 +15,11 @@ What a robot script needs, by stage of the loop (observe → plan → act → up
 - perceive: ``UncOS`` / ``UncOSConfig`` (one RGB-D image → ``SegmentationHypotheses``), ``fit_table``;
 - believe: ``belief_from`` (segmentation + frame → ``FactoredBelief``), ``BeliefConfig``, ``most_likely`` (the
   belief's most likely segmentation as H×W int32 labels);
-- plan: ``plan`` (→ ``PlanResult``: the push in the table and camera frames), ``random_push`` (the baseline),
-  ``PlannerConfig``;
+- plan: ``plan`` (→ ``PlanResult``: the push in the table and camera frames, and in the robot's base frame
+  given ``Extrinsics``; ``.gain`` and ``.worth_pushing``, the stopping rule), ``random_push`` (the baseline),
+  ``PlannerConfig``, ``PushConstraints`` / ``Workspace`` (feasibility; ``InfeasiblePushError`` when nothing is);
+- grasp and resume: ``object_confidence`` (per most likely object, the probability that it is whole and alone),
+  ``save_belief`` / ``load_belief`` (atomic ``.npz``; ``BeliefFileError``);
 - act and update: ``Push`` (start, direction, distance, height, frame), ``update`` (belief, push, new frame →
   posterior belief; pure);
 - inputs and errors: ``Intrinsics``, ``backproject``, ``validate_rgbd``; every error is an ``EOSError``;
@@ -65,6 +68,14 @@ _LAZY = {
     "random_push": ("eos_pomdp.planner", "random_push"),
     "PlannerConfig": ("eos_pomdp.planner", "PlannerConfig"),
     "PlanResult": ("eos_pomdp.planner", "PlanResult"),
+    "PushConstraints": ("eos_pomdp.planner.constraints", "PushConstraints"),
+    "Workspace": ("eos_pomdp.planner.constraints", "Workspace"),
+    "InfeasiblePushError": ("eos_pomdp.planner.constraints", "InfeasiblePushError"),
+    "Extrinsics": ("eos_pomdp.frames", "Extrinsics"),
+    "object_confidence": ("eos_pomdp.belief", "object_confidence"),
+    "save_belief": ("eos_pomdp.belief.io", "save_belief"),
+    "load_belief": ("eos_pomdp.belief.io", "load_belief"),
+    "BeliefFileError": ("eos_pomdp.belief.io", "BeliefFileError"),
     "most_likely": ("eos_pomdp.belief", "most_likely_labels"),
     "TabletopSim": ("eos_pomdp.sim", "TabletopSim"),
     "generate_scene": ("eos_pomdp.sim", "generate_scene"),

@@ -82,7 +82,9 @@ class Extrinsics:
         return cls(matrix)
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps({"base_from_camera": self.base_from_camera.tolist()}, indent=1))
+        """Write the JSON :meth:`load` reads, one matrix row a line."""
+        rows = ",\n  ".join(json.dumps(row) for row in self.base_from_camera.tolist())
+        Path(path).write_text(f'{{"base_from_camera": [\n  {rows}\n]}}\n')
 
     @property
     def camera_from_base(self) -> np.ndarray:

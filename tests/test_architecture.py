@@ -17,7 +17,7 @@ PACKAGE = ROOT / "eos_pomdp"
 
 #: The product: what a robot script runs. The lab (benchmarks, command line, pictures) builds on it, never the reverse.
 PRODUCT = ("perception", "belief", "models", "planner", "tracking", "posterior", "loop", "sim", "eval", "camera",
-           "push", "errors", "jax_cache")
+           "push", "frames", "errors", "jax_cache")
 LAB = ("eos_pomdp.bench", "eos_pomdp.cli", "eos_pomdp.viz")
 
 #: Import names whose distribution is named otherwise (the longest matching dotted prefix wins).

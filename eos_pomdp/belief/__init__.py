@@ -3,8 +3,9 @@
 Build one with :func:`from_segmentation` (or :func:`make_belief`), query it with :func:`hypothesis_scores`,
 :func:`region_uncertainty`, :func:`most_uncertain_region`, :func:`most_likely_world` (its labels:
 :func:`most_likely_labels`, which ``eos.most_likely`` is), :func:`top_k_worlds`, update it with
-:func:`update_wholeness` and :func:`reweight`. Every operation works under ``jax.vmap`` over beliefs stacked with
-``jax.tree.map(jnp.stack, *beliefs)`` (same config).
+:func:`update_wholeness` and :func:`reweight`; :func:`object_confidence` says how sure it is of each most likely
+object. Every operation works under ``jax.vmap`` over beliefs stacked with ``jax.tree.map(jnp.stack, *beliefs)``
+(same config).
 
 This module is the one place where the operations are compiled. The image-sized fields (``masks``,
 ``region_area``) bypass the compiled call — no scoring or reweighting math reads them, and XLA would copy them into
@@ -19,7 +20,9 @@ from __future__ import annotations
 import functools
 
 import jax
+import numpy as np
 
+from eos_pomdp.belief import confidence as _confidence
 from eos_pomdp.belief import ops as _ops
 from eos_pomdp.belief import scoring as _scoring
 from eos_pomdp.belief.build import check_capacity, from_segmentation, lift_object, make_belief, subsample_points
@@ -53,6 +56,7 @@ most_uncertain_region = _compile(_scoring.most_uncertain_region)
 selection_objective = _compile(_scoring.selection_objective)
 most_likely_world = _compile(_scoring.most_likely_world)
 top_k_worlds = _compile(_scoring.top_k_worlds, static_argnames=("k",))
+whole_and_alone = _compile(_confidence.whole_and_alone)
 update_wholeness = _compile(_ops.update_wholeness, returns_belief=True)
 reweight = _compile(_ops.reweight, returns_belief=True)
 
@@ -62,11 +66,21 @@ def most_likely_labels(belief: FactoredBelief):
     region); label i+1 is object i of the belief, 0 is background."""
     return label_image(belief, most_likely_world(belief).active)
 
+
+def object_confidence(belief: FactoredBelief) -> dict[int, float]:
+    """{label: probability} for the objects of :func:`most_likely_labels` (label i+1 = object i): the probability
+    that the object is whole and alone, the posterior mass of the hypotheses holding its mask as one object (see
+    :func:`~eos_pomdp.belief.confidence.whole_and_alone`)."""
+    active = np.asarray(most_likely_world(belief).active)
+    mass = np.asarray(whole_and_alone(belief))
+    return {int(i) + 1: float(mass[i]) for i in np.flatnonzero(active)}
+
+
 __all__ = [
     "BeliefConfig", "FactoredBelief", "World", "WholenessInfo", "ReweightInfo",
     "from_segmentation", "make_belief", "lift_object", "subsample_points", "check_capacity",
     "hypothesis_scores", "region_uncertainty", "most_uncertain_region", "selection_objective", "most_likely_world",
-    "top_k_worlds", "update_wholeness", "reweight", "most_likely_labels",
+    "top_k_worlds", "update_wholeness", "reweight", "most_likely_labels", "whole_and_alone", "object_confidence",
     "label_image", "world_masks", "replace_object", "add_objects", "add_hypothesis", "add_region",
     "join_regions", "merge_hypotheses", "remove",
     "refresh_region_areas",

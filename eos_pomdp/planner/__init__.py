@@ -1,11 +1,11 @@
 """eos_pomdp.planner: candidate pushes, the expected depth discrepancy across worlds, greedy ``plan``, push
-constraints (workspace, table edge, clearance), and the random-push baseline."""
+constraints (workspace, table edge, clearance), the stopping rule, and the random-push baseline."""
 
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
 from eos_pomdp.planner.constraints import Feasibility, InfeasiblePushError, PushConstraints, Workspace, table_hull
-from eos_pomdp.planner.plan import (MIN_GAIN_M, PlannerConfig, PlanResult, PlanTimings, depth_discrepancy, plan,
-                                    plan_on_models, random_push)
+from eos_pomdp.planner.plan import (MIN_ENTROPY_NATS, MIN_GAIN_M, PlannerConfig, PlanResult, PlanTimings,
+                                    depth_discrepancy, plan, plan_on_models, random_push)
 
-__all__ = ["CandidateConfig", "Candidates", "Feasibility", "InfeasiblePushError", "MIN_GAIN_M", "PlanResult",
-           "PlanTimings", "PlannerConfig", "PushConstraints", "Workspace", "depth_discrepancy", "plan",
+__all__ = ["CandidateConfig", "Candidates", "Feasibility", "InfeasiblePushError", "MIN_ENTROPY_NATS", "MIN_GAIN_M",
+           "PlanResult", "PlanTimings", "PlannerConfig", "PushConstraints", "Workspace", "depth_discrepancy", "plan",
            "plan_on_models", "random_push", "sample_candidates", "table_hull"]

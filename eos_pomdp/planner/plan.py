@@ -36,8 +36,14 @@ log = logging.getLogger(__name__)
 #: The stopping rule's default threshold on the best push's expected gain, its depth discrepancy (m, a mean over
 #: the rendered pixels and the worlds): 1e-5 m is worlds that disagree by 1 cm over 0.1 % of the rendered image
 #: (about 5 pixels at 80×60), less than one small object's edge shifting by a pixel. A push predicted to tell the
-#: worlds apart by no more than that is not worth making; a belief without an uncertain region gives 0.
+#: worlds apart by no more than that is not worth making; a belief without an uncertain region gives 0. (Measured with
+#: the default configuration: 0.2–0.4 mm for the chosen push on two flush boxes, ``bench.planner.flush_boxes_belief``,
+#: and 5–11 mm on the two real images of ``real_ucn_dev`` at 320×240.)
 MIN_GAIN_M = 1e-5
+#: The stopping rule's default threshold on the uncertainty left: the largest entropy (nats) of a region's
+#: hypothesis weights. 0.199 nats is a region 95 % sure of one of two readings; the depth discrepancy weighs the
+#: likely worlds alike, so without this a region of weights 0.99 / 0.01 would be pushed for ever.
+MIN_ENTROPY_NATS = float(-(0.95 * np.log(0.95) + 0.05 * np.log(0.05)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,9 +56,10 @@ class PlannerConfig:
     ``min_motion``: displacement (m) that counts as moving an object; ``candidates``: how candidates are drawn;
     ``rollout``: the world models that predict each candidate's outcome (worlds, render size, physics engine,
     reconstruction), the same ones the update's observation model uses; ``constraints``: what a push must satisfy
-    (workspace, table edge, clearance; off by default, see :mod:`eos_pomdp.planner.constraints`); ``min_gain``:
-    the stopping rule, the expected gain (m of depth discrepancy) a push must exceed to be worth making (default
-    :data:`MIN_GAIN_M`)."""
+    (workspace, table edge, clearance; off by default, see :mod:`eos_pomdp.planner.constraints`); ``min_gain`` and
+    ``min_entropy``: the stopping rule, the expected gain (m of depth discrepancy) a push must exceed and the
+    uncertainty (nats) that must be left for a push to be worth making (defaults :data:`MIN_GAIN_M`,
+    :data:`MIN_ENTROPY_NATS`)."""
 
     actions: int = 8
     min_motion: float = 0.005
@@ -60,12 +67,15 @@ class PlannerConfig:
     rollout: RolloutConfig = RolloutConfig()
     constraints: PushConstraints = PushConstraints()
     min_gain: float = MIN_GAIN_M
+    min_entropy: float = MIN_ENTROPY_NATS
 
     def __post_init__(self):
         if self.actions < 1:
             raise ConfigError("PlannerConfig needs actions >= 1")
         if not (np.isfinite(self.min_gain) and self.min_gain >= 0):
             raise ConfigError(f"PlannerConfig.min_gain must be a finite depth discrepancy >= 0 m, got {self.min_gain}")
+        if not (np.isfinite(self.min_entropy) and self.min_entropy >= 0):
+            raise ConfigError(f"PlannerConfig.min_entropy must be a finite entropy >= 0 nats, got {self.min_entropy}")
         physics = self.rollout.physics
         if self.candidates.pusher_radius != physics.pusher_radius:
             raise ConfigError("CandidateConfig.pusher_radius and PhysicsConfig.pusher_radius must be equal")
@@ -100,8 +110,10 @@ class PlanResult:
     the push's simulation went unstable in some world (never chosen while another is stable), ``None`` for
     :func:`random_push`. ``feasible`` (K,) bool: the candidate satisfies ``PlannerConfig.constraints`` (an
     infeasible one is never chosen). ``push_base``: the push in the robot's base frame (``None`` unless ``plan``
-    was given extrinsics). ``worth_pushing``: the stopping rule, :attr:`gain` > ``PlannerConfig.min_gain`` (always
-    True for :func:`random_push`, which does not judge).
+    was given extrinsics). ``entropy``: the largest entropy (nats) of a region's hypothesis weights (0 without a
+    region; NaN from :func:`plan_on_models`, which has no belief). ``worth_pushing``: the stopping rule,
+    :attr:`gain` > ``PlannerConfig.min_gain`` and (from :func:`plan`) ``entropy`` > ``PlannerConfig.min_entropy``;
+    always True for :func:`random_push`, which does not judge.
     """
 
     push: Push
@@ -119,6 +131,7 @@ class PlanResult:
     unstable: np.ndarray | None = None
     feasible: np.ndarray | None = None
     push_base: Push | None = None
+    entropy: float = float("nan")
     worth_pushing: bool = True
 
     @property
@@ -229,8 +242,19 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
     push_camera = res.push.transformed(belief.camera_from_table, "camera")
+    entropy = _largest_entropy(belief)
     return dataclasses.replace(res, push_camera=push_camera, objects=used, region=region, timings=timings,
-                               push_base=None if extrinsics is None else extrinsics.to_base(push_camera))
+                               push_base=None if extrinsics is None else extrinsics.to_base(push_camera),
+                               entropy=entropy, worth_pushing=res.worth_pushing and entropy > config.min_entropy)
+
+
+def _largest_entropy(belief) -> float:
+    """The largest entropy (nats) of a valid region's hypothesis weights; 0 without a region."""
+    valid = np.asarray(belief.hyp_valid) & np.asarray(belief.region_valid)[:, None]
+    w = np.where(valid, np.exp(np.asarray(belief.log_weight, np.float64)), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = -np.where(w > 0, w * np.log(w), 0.0).sum(axis=1)
+    return float(h.max(initial=0.0))
 
 
 def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig()) -> PlanResult:
@@ -247,5 +271,5 @@ def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig())
                       -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
 
 
-__all__ = ["MIN_GAIN_M", "PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models",
+__all__ = ["MIN_ENTROPY_NATS", "MIN_GAIN_M", "PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models",
            "random_push"]

@@ -4,6 +4,7 @@ before the choice, and the stopping rule; on "one box" versus "two flush boxes a
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -13,8 +14,8 @@ from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.frames import Extrinsics
 from eos_pomdp.models import box_object
 from eos_pomdp.models.rollout import RolloutConfig
-from eos_pomdp.planner import (MIN_GAIN_M, InfeasiblePushError, PlannerConfig, PushConstraints, Workspace, plan,
-                               table_hull)
+from eos_pomdp.planner import (MIN_ENTROPY_NATS, MIN_GAIN_M, InfeasiblePushError, PlannerConfig, PushConstraints,
+                               Workspace, plan, table_hull)
 from eos_pomdp.planner.candidates import Candidates
 from eos_pomdp.push import Push
 
@@ -151,14 +152,20 @@ def test_the_table_hull_comes_from_the_depth_and_bounds_the_pushes(scene):
 
 # -- stopping rule ------------------------------------------------------------------------------------------------
 def test_the_stopping_rule_says_when_nothing_is_worth_pushing(scene):
-    belief, depth, _ = scene
+    belief, depth, _ = scene  # one region, weights 0.5 / 0.5: log 2 nats
     res = plan(belief, jax.random.key(2), CONFIG, depth=depth)
     assert res.gain == res.objective[res.index] > MIN_GAIN_M and res.worth_pushing
+    assert res.entropy == pytest.approx(np.log(2), abs=1e-5) and np.log(2) > MIN_ENTROPY_NATS
     strict = dataclasses.replace(CONFIG, min_gain=float(res.objective.max()))
     assert not plan(belief, jax.random.key(2), strict, depth=depth).worth_pushing
+    # evidence for the two cubes: 99 % sure, the worlds still differ but the region is settled
+    sure, _ = B.reweight(belief, jnp.zeros(belief.log_weight.shape).at[0, 1].set(np.log(99.0)))
+    settled = plan(sure, jax.random.key(2), CONFIG, depth=depth)
+    assert settled.gain > MIN_GAIN_M and settled.entropy < MIN_ENTROPY_NATS and not settled.worth_pushing
     resolved = B.merge_hypotheses(belief, 0, 0, 1)  # one reading left: no uncertain region
     assert resolved.num_regions == 0
     done = plan(resolved, jax.random.key(2), CONFIG, depth=depth)
-    assert done.gain == 0.0 and not done.worth_pushing
-    with pytest.raises(ConfigError):
-        PlannerConfig(min_gain=-1.0)
+    assert done.gain == 0.0 and done.entropy == 0.0 and not done.worth_pushing
+    for bad in (dict(min_gain=-1.0), dict(min_entropy=float("inf"))):
+        with pytest.raises(ConfigError):
+            PlannerConfig(**bad)
