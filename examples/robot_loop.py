@@ -18,7 +18,6 @@ import argparse
 from pathlib import Path
 
 import jax
-import numpy as np
 
 import eos_pomdp as eos
 from eos_pomdp.eval import open_dataset

@@ -3,8 +3,9 @@ constraints (workspace, table edge, clearance), the stopping rule, and the rando
 
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
 from eos_pomdp.planner.constraints import Feasibility, InfeasiblePushError, PushConstraints, Workspace, table_hull
-from eos_pomdp.planner.plan import (MIN_ENTROPY_NATS, MIN_GAIN_M, PlannerConfig, PlanResult, PlanTimings,
-                                    depth_discrepancy, plan, plan_on_models, random_push)
+from eos_pomdp.planner.plan import (PlannerConfig, PlanResult, PlanTimings, depth_discrepancy, plan, plan_on_models,
+                                    random_push)
+from eos_pomdp.planner.stopping import MIN_ENTROPY_NATS, MIN_GAIN_M
 
 __all__ = ["CandidateConfig", "Candidates", "Feasibility", "InfeasiblePushError", "MIN_ENTROPY_NATS", "MIN_GAIN_M",
            "PlanResult", "PlanTimings", "PlannerConfig", "PushConstraints", "Workspace", "depth_discrepancy", "plan",

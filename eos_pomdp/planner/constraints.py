@@ -109,6 +109,16 @@ class PushConstraints:
     def needs_extrinsics(self) -> bool:
         return self.workspace is not None and self.workspace.frame == "base"
 
+    def table_hull_of(self, belief, depth: np.ndarray | None) -> np.ndarray | None:
+        """The table hull ``table_margin`` needs (see :func:`table_hull`), from ``depth`` (H×W m, the belief's
+        camera); ``None`` when ``table_margin`` is off. Raises :class:`~eos_pomdp.errors.InputError` without depth."""
+        if self.table_margin is None:
+            return None
+        if depth is None:
+            raise InputError("PushConstraints.table_margin needs the observed depth: pass depth= or a belief with a "
+                             "frame")
+        return table_hull(depth, belief.camera(), np.asarray(belief.table_from_camera), self.table_tolerance)
+
     def check(self, candidates: Candidates, objects: list[ObjectModel], targets: np.ndarray, *,
               pusher_radius: float, base_from_table: np.ndarray | None = None,
               table_hull: np.ndarray | None = None) -> Feasibility:

@@ -22,28 +22,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics
-from eos_pomdp.errors import ConfigError, InputError
+from eos_pomdp.errors import ConfigError
 from eos_pomdp.frames import Extrinsics
 from eos_pomdp.models.reconstruction import ObjectModel
 from eos_pomdp.models.rollout import RolloutConfig, WorldModel, belief_worlds
 from eos_pomdp.models.simulate import PushBatch
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
-from eos_pomdp.planner.constraints import InfeasiblePushError, PushConstraints, table_hull
+from eos_pomdp.planner.constraints import InfeasiblePushError, PushConstraints
+from eos_pomdp.planner.stopping import MIN_ENTROPY_NATS, MIN_GAIN_M, largest_entropy
 from eos_pomdp.push import Push
 
 log = logging.getLogger(__name__)
-
-#: The stopping rule's default threshold on the best push's expected gain, its depth discrepancy (m, a mean over
-#: the rendered pixels and the worlds): 1e-5 m is worlds that disagree by 1 cm over 0.1 % of the rendered image
-#: (about 5 pixels at 80×60), less than one small object's edge shifting by a pixel. A push predicted to tell the
-#: worlds apart by no more than that is not worth making; a belief without an uncertain region gives 0. (Measured with
-#: the default configuration: 0.2–0.4 mm for the chosen push on two flush boxes, ``bench.planner.flush_boxes_belief``,
-#: and 5–11 mm on the two real images of ``real_ucn_dev`` at 320×240.)
-MIN_GAIN_M = 1e-5
-#: The stopping rule's default threshold on the uncertainty left: the largest entropy (nats) of a region's
-#: hypothesis weights. 0.199 nats is a region 95 % sure of one of two readings; the depth discrepancy weighs the
-#: likely worlds alike, so without this a region of weights 0.99 / 0.01 would be pushed for ever.
-MIN_ENTROPY_NATS = float(-(0.95 * np.log(0.95) + 0.05 * np.log(0.05)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,9 +46,8 @@ class PlannerConfig:
     ``rollout``: the world models that predict each candidate's outcome (worlds, render size, physics engine,
     reconstruction), the same ones the update's observation model uses; ``constraints``: what a push must satisfy
     (workspace, table edge, clearance; off by default, see :mod:`eos_pomdp.planner.constraints`); ``min_gain`` and
-    ``min_entropy``: the stopping rule, the expected gain (m of depth discrepancy) a push must exceed and the
-    uncertainty (nats) that must be left for a push to be worth making (defaults :data:`MIN_GAIN_M`,
-    :data:`MIN_ENTROPY_NATS`)."""
+    ``min_entropy``: the stopping rule (:mod:`eos_pomdp.planner.stopping`), the expected gain (m of depth
+    discrepancy) a push must exceed and the uncertainty (nats) that must be left for a push to be worth making."""
 
     actions: int = 8
     min_motion: float = 0.005
@@ -228,12 +216,7 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
     objects, worlds, targets, obstacles, used, region = _belief_inputs(belief, config, depth)
-    hull = None
-    if config.constraints.table_margin is not None:
-        if depth is None:
-            raise InputError("PushConstraints.table_margin needs the observed depth: pass depth= or a belief with a frame")
-        hull = table_hull(depth, belief.camera(), np.asarray(belief.table_from_camera),
-                          config.constraints.table_tolerance)
+    hull = config.constraints.table_hull_of(belief, depth)
     base_from_table = None if extrinsics is None else extrinsics.base_from_table(belief.camera_from_table)
     t1 = time.perf_counter()
     res = plan_on_models(key, objects, worlds, targets, obstacles, belief.camera_from_table, belief.camera(), config,
@@ -242,19 +225,11 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
     push_camera = res.push.transformed(belief.camera_from_table, "camera")
-    entropy = _largest_entropy(belief)
+    entropy = largest_entropy(belief)
     return dataclasses.replace(res, push_camera=push_camera, objects=used, region=region, timings=timings,
                                push_base=None if extrinsics is None else extrinsics.to_base(push_camera),
                                entropy=entropy, worth_pushing=res.worth_pushing and entropy > config.min_entropy)
 
-
-def _largest_entropy(belief) -> float:
-    """The largest entropy (nats) of a valid region's hypothesis weights; 0 without a region."""
-    valid = np.asarray(belief.hyp_valid) & np.asarray(belief.region_valid)[:, None]
-    w = np.where(valid, np.exp(np.asarray(belief.log_weight, np.float64)), 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h = -np.where(w > 0, w * np.log(w), 0.0).sum(axis=1)
-    return float(h.max(initial=0.0))
 
 
 def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig()) -> PlanResult:
@@ -271,5 +246,4 @@ def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig())
                       -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
 
 
-__all__ = ["MIN_ENTROPY_NATS", "MIN_GAIN_M", "PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models",
-           "random_push"]
+__all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models", "random_push"]

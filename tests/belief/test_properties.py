@@ -24,7 +24,7 @@ CONFIG = B.BeliefConfig(max_objects=40, max_regions=3, max_hypotheses=4, max_par
                         history=4, selection="posterior")
 R, HM = CONFIG.max_regions, CONFIG.max_hypotheses
 SHAPE = (10, 12)
-EXAMPLES = settings(max_examples=15, deadline=None)
+EXAMPLES = settings(max_examples=15, deadline=None, database=None)
 
 
 @st.composite
@@ -49,7 +49,8 @@ def beliefs(draw):
         m[y:y + rng.integers(2, 5), x:x + rng.integers(2, 5)] = True
     points = [rng.normal(size=(int(rng.integers(3, 12)), 3)) for _ in range(n)]
     belief = B.make_belief(CONFIG, points=points, masks=masks, confident=[True] * confident + [False] * (n - confident),
-                           hypotheses=hypotheses, weights=weights, intrinsics=Intrinsics(12.0, 12.0, 6, 5, *SHAPE[::-1]))
+                           hypotheses=hypotheses, weights=weights,
+                           intrinsics=Intrinsics(12.0, 12.0, 6, 5, SHAPE[1], SHAPE[0]))
     wholeness = draw(st.lists(st.floats(0.0, 1.0), min_size=CONFIG.max_objects, max_size=CONFIG.max_objects))
     return belief.replace(wholeness=jnp.where(belief.object_valid, jnp.asarray(wholeness, jnp.float32), 0.0))
 
@@ -75,8 +76,9 @@ def test_reweighting_keeps_the_weights_normalised(belief, log_likelihood):
     assert np.isneginf(lw[~valid]).all()
     ruled_out = ~np.isfinite(np.asarray(info.log_evidence)) & np.asarray(belief.region_valid)
     np.testing.assert_array_equal(lw[ruled_out], np.asarray(belief.log_weight)[ruled_out])  # kept as they were
-    ess = np.asarray(info.ess)[np.asarray(belief.region_valid)]
-    assert ((ess >= 1 - 1e-4) & (ess <= np.asarray(belief.hyp_valid).sum(1)[np.asarray(belief.region_valid)] + 1e-4)).all()
+    regions = np.asarray(belief.region_valid)
+    ess, count = np.asarray(info.ess)[regions], np.asarray(belief.hyp_valid).sum(1)[regions]
+    assert ((ess >= 1 - 1e-4) & (ess <= count + 1e-4)).all()
 
 
 @EXAMPLES
@@ -168,7 +170,7 @@ def batched(name):
     return jax.jit(jax.vmap(traceable))
 
 
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=8, deadline=None, database=None)
 @given(st.lists(beliefs(), min_size=BATCH, max_size=BATCH), st.lists(log_likelihoods, min_size=BATCH, max_size=BATCH))
 def test_vmap_over_a_stacked_batch_equals_a_loop(batch, log_likelihoods_):
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *[b.without_images() for b in batch])

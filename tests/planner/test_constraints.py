@@ -30,8 +30,9 @@ def scene():
 def lines_candidates(lines, height=0.02, distance=0.055):
     """Candidates for (start xy, direction xy) lines (table frame)."""
     n = len(lines)
-    return Candidates(np.array([[x, y, 0.0] for (x, y), _ in lines]), np.array([[dx, dy, 0.0] for _, (dx, dy) in lines]),
-                      np.full(n, distance), np.full(n, height), np.zeros(n, int), np.full(n, 0.04))
+    start = np.array([[x, y, 0.0] for (x, y), _ in lines])
+    direction = np.array([[dx, dy, 0.0] for _, (dx, dy) in lines])
+    return Candidates(start, direction, np.full(n, distance), np.full(n, height), np.zeros(n, int), np.full(n, 0.04))
 
 
 def xy_lines(centres):
