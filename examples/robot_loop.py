@@ -49,7 +49,8 @@ def robot_program(rgb, depth, K, execute, extrinsics, workspace, *, steps, seed,
     out.mkdir(parents=True, exist_ok=True)
     eos.save_belief(out / "belief.npz", belief)
     sure = sorted(label for label, p in confidence.items() if p > 0.9)
-    print(f"{len(confidence)} objects, {len(sure)} of them whole and alone with probability > 0.9: labels {sure}")
+    print(f"{len(confidence)} objects segmented, {len(sure)} of them whole and alone with probability > 0.9: "
+          f"labels {sure}")
     return labels, confidence
 
 
