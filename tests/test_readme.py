@@ -86,6 +86,15 @@ def test_shell_blocks_run_only_the_package(tmp_path):
         runnable_blocks(f"{MARKER}\ntext\n```python\n```\n")
 
 
+def test_the_files_the_readme_names_are_in_the_repository():
+    text = README.read_text()
+    links = re.findall(r"\]\(([^)#:]+)(?:#[^)]*)?\)", text)  # relative markdown links
+    paths = re.findall(r"\b((?:examples|docs)/[\w./-]+\.\w+)", text)  # files named in the text and the code
+    assert links and paths
+    missing = sorted({p for p in links + paths if not (ROOT / p).exists()})
+    assert not missing, f"the README names files a clone does not have: {missing}"
+
+
 @pytest.mark.parametrize("line, language, code", BLOCKS, ids=[f"line{n}-{lang}" for n, lang, _ in BLOCKS])
 def test_runnable_block(line, language, code, tmp_path):
     (tmp_path / "examples").symlink_to(ROOT / "examples")

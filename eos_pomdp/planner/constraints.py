@@ -142,32 +142,26 @@ class PushConstraints:
             inside = [(p[:, :2] @ eq[:, :2].T + eq[:, 2]).max(axis=1) <= -self.table_margin for p in (start, end)]
             table = inside[0] & inside[1]
         if self.clearance is not None:
-            others = [i for i in range(len(objects)) if i not in set(np.asarray(targets).tolist())]
             reach = pusher_radius + self.clearance
-            clear = np.array([all(objects[o].height <= h or
-                                  _segment_polygon_distance(a[:2], b[:2], objects[o].vertices_table[:, :2]) >= reach
-                                  for o in others)
-                              for a, b, h in zip(start, end, candidates.height)], bool).reshape(-1)
+            # an object lower than the tip is passed over; a target may be swept along
+            feet = [(objects[o].height, ConvexHull(objects[o].vertices_table[:, :2]))
+                    for o in np.setdiff1d(np.arange(len(objects)), np.asarray(targets, np.int64))]
+            clear = np.array([all(top <= h or _segment_polygon_distance(a[:2], b[:2], hull) >= reach
+                                  for top, hull in feet) for a, b, h in zip(start, end, candidates.height)], bool)
         return Feasibility(workspace, table, clear)
 
 
-def _segment_polygon_distance(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> float:
-    """Distance (m) between the segment a–b and the convex hull of ``points`` (N×2); 0 where they meet."""
-    hull = ConvexHull(points)
-    eq, poly = hull.equations, points[hull.vertices]
-    # Cyrus–Beck: the part of the segment inside every half-plane n·x + c <= 0
+def _segment_polygon_distance(a: np.ndarray, b: np.ndarray, hull: ConvexHull) -> float:
+    """Distance (m) between the segment a–b (2-vectors) and a convex polygon; 0 where they meet."""
+    eq = hull.equations  # n·x + c <= 0 inside
+    # Cyrus–Beck clipping: the part a + t(b − a), t in [0, 1], inside every half-plane
     num, den = -(eq[:, :2] @ a + eq[:, 2]), eq[:, :2] @ (b - a)
-    if ((np.abs(den) < 1e-12) & (num < 0)).any():
-        t0, t1 = 1.0, 0.0
-    else:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = num / den
-        t0 = max(0.0, *t[den < -1e-12]) if (den < -1e-12).any() else 0.0
-        t1 = min(1.0, *t[den > 1e-12]) if (den > 1e-12).any() else 1.0
-    if t0 <= t1:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num / den
+    if np.max(t[den < 0], initial=0.0) <= np.min(t[den > 0], initial=1.0) and not (num[den == 0] < 0).any():
         return 0.0
-    edges = np.stack([poly, np.roll(poly, -1, axis=0)], axis=1)  # (M, 2, 2)
-    return float(min(_point_segment_distance(np.array([a, b]), edges[:, 0], edges[:, 1]).min(),
+    poly = hull.points[hull.vertices]
+    return float(min(_point_segment_distance(np.array([a, b]), poly, np.roll(poly, -1, axis=0)).min(),
                      _point_segment_distance(poly, a[None], b[None]).min()))
 
 
