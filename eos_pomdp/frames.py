@@ -29,7 +29,7 @@ from eos_pomdp.push import Push
 ORTHONORMAL_TOLERANCE = 1e-4
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class Extrinsics:
     """``base_from_camera``: 4×4 float64 rigid transform, camera-frame points to the robot's base frame (metres).
 
