@@ -59,6 +59,12 @@ def test_box_seen_from_above_is_an_object_not_a_flat_label():
     assert label.max() == 1 and best_iou(label == 1, obs.label)[1] > 0.9
 
 
+def test_flat_mask_test_applies_to_appearance_based_segmenters_only():
+    assert UncOS(segmenter="net", topdown="net").flat_filter is False
+    assert UncOS(segmenter="embedded", topdown="embedded").flat_filter is True
+    assert UncOS(UncOSConfig(flat_filter=True), segmenter="net", topdown="net").flat_filter is True
+
+
 def test_synthetic_flush_boxes_with_seam_are_ambiguous():
     boxes = [synth.box(-0.04, 0.0, 0.08, 0.1, 0.1), synth.box(0.0405, 0.0, 0.08, 0.1, 0.1)]
     rgb, depth, label, K = synth.render(boxes, 320, 240, noise=0.001)
