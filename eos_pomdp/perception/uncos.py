@@ -60,9 +60,8 @@ class UncOSConfig:
     equivalence test (0.8). ``sample_granularity``: draw a prompt's answer in proportion to its score raised to
     ``granularity_power`` (True) or take the best (False). ``raise_on_empty``: raise :class:`EmptySceneError`
     when nothing stands on the table, instead of returning an empty result (logged).
-    ``flat_filter``: apply the flat-mask test (``None``: unless the segmenter's masks follow 3-D shape — its
-    ``shape_aware`` attribute, True for the network, whose votes put a label or a face with its object and never
-    propose them alone; the test would only drop thin objects that touch others).
+    ``flat_filter``: apply the flat-mask test (on, as in the paper; off, a network's masks keep thin objects
+    that touch others, but its fragments of large textured objects on real images stay too).
     ``part_doubt`` (beyond the paper; ``None`` = off): a confident mask whose finer answer at its innermost pixel
     cuts it into two solid pieces (each at least ``part_min_share`` of it, neither flat) becomes a region with
     both readings, the split weighted ``part_doubt`` — the doubt a seam leaves that the prompts never voiced, for
@@ -85,7 +84,7 @@ class UncOSConfig:
     sample_granularity: bool = True
     granularity_power: float = 2.0
     raise_on_empty: bool = False
-    flat_filter: bool | None = None
+    flat_filter: bool = True
     part_doubt: float | None = None
     part_min_share: float = 0.15
     table: TableConfig = TableConfig()
@@ -192,7 +191,7 @@ class UncOS:
         if self.topdown is not None:
             td, td_scores = self.topdown.detect(rgb_w, depth_w, K_w, table=table)
             td = td & fg[None]
-            ok = np.array([m.sum() >= min_px and not (self.flat_filter and self._flat(m, depth_w, K_w, table))
+            ok = np.array([m.sum() >= min_px and not (cfg.flat_filter and self._flat(m, depth_w, K_w, table))
                            for m in td], bool)
             td, td_scores = td[ok] if len(td) else empty, np.asarray(td_scores)[ok] if len(td) else np.zeros(0)
         else:
@@ -212,13 +211,6 @@ class UncOS:
             self._flat_memo[key] = is_flat(mask, depth, K, table, self.config.min_thickness, self.config.min_points)
         return self._flat_memo[key]
 
-    @property
-    def flat_filter(self) -> bool:
-        """Whether the flat-mask test applies (``UncOSConfig.flat_filter``, resolved for this segmenter)."""
-        if self.config.flat_filter is not None:
-            return self.config.flat_filter
-        return not getattr(self.segmenter, "shape_aware", False)
-
     # -- stages 2-4 ----------------------------------------------------------------------------------------------
     def hypotheses(self, trace: UncOSTrace, *, seed: int = 0, use_topdown: bool = True,
                    flat_filter: bool | None = None) -> SegmentationHypotheses:
@@ -227,7 +219,7 @@ class UncOS:
         configuration's choice)."""
         rng = np.random.default_rng(seed)
         if flat_filter is None:
-            flat_filter = self.flat_filter
+            flat_filter = self.config.flat_filter
         dense = trace.dense[~trace.dense_flat] if flat_filter else trace.dense
         scores = trace.dense_scores[~trace.dense_flat] if flat_filter else trace.dense_scores
         seeds = trace.topdown if use_topdown else trace.topdown[:0]

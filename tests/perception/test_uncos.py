@@ -59,10 +59,17 @@ def test_box_seen_from_above_is_an_object_not_a_flat_label():
     assert label.max() == 1 and best_iou(label == 1, obs.label)[1] > 0.9
 
 
-def test_flat_mask_test_applies_to_appearance_based_segmenters_only():
-    assert UncOS(segmenter="net", topdown="net").flat_filter is False
-    assert UncOS(segmenter="embedded", topdown="embedded").flat_filter is True
-    assert UncOS(UncOSConfig(flat_filter=True), segmenter="net", topdown="net").flat_filter is True
+def test_flat_mask_test_can_be_switched_off(labelled_box):
+    # The weight-free segmenter cuts by colour, so the sticker comes out as a mask of its own: the flat-mask test
+    # is what keeps it from being an object.
+    obs = labelled_box
+    counts = {}
+    for flat_filter in (True, False):
+        u = UncOS(UncOSConfig(flat_filter=flat_filter), segmenter="embedded", topdown="embedded")
+        res = u(obs.rgb, obs.depth, obs.K, seed=0)
+        counts[flat_filter] = max([res.most_likely().max()] + [h.num_objects + len(res.confident)
+                                                               for r in res.regions for h in r.hypotheses])
+    assert counts[True] == 1 and counts[False] > 1
 
 
 def test_synthetic_flush_boxes_with_seam_are_ambiguous():

@@ -95,7 +95,6 @@ class NetSegmenter:
     """The network as a promptable segmenter (see the module docstring). One image at a time."""
 
     name = "net"
-    shape_aware = True  # masks are modes of 3-D centre votes: a label or a face never comes out alone
 
     def __init__(self, config: NetSegmenterConfig = NetSegmenterConfig(), **options):
         if options:
