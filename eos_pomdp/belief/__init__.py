@@ -1,10 +1,10 @@
-"""The factored 3-D belief (paper: B = (C⁺, U⁺)) as a JAX pytree of fixed capacity, with compiled operations.
+"""The factored 3-D belief (paper: B = (C⁺, U⁺)) as a JAX pytree of bucketed capacity, with compiled operations.
 
 Build one with :func:`from_segmentation` (or :func:`make_belief`), query it with :func:`hypothesis_scores`,
 :func:`region_uncertainty`, :func:`most_uncertain_region`, :func:`most_likely_world` (its labels:
 :func:`most_likely_labels`, which ``eos.most_likely`` is), :func:`top_k_worlds`, update it with
 :func:`update_wholeness` and :func:`reweight`. Every operation works under ``jax.vmap`` over beliefs stacked with
-``jax.tree.map(jnp.stack, *beliefs)`` (same config).
+``jax.tree.map(jnp.stack, *beliefs)`` (same config and capacity: :func:`grow` pads beliefs to a common one).
 
 This module is the one place where the operations are compiled. The image-sized fields (``masks``,
 ``region_area``) bypass the compiled call — no scoring or reweighting math reads them, and XLA would copy them into
@@ -23,8 +23,8 @@ import jax
 from eos_pomdp.belief import ops as _ops
 from eos_pomdp.belief import scoring as _scoring
 from eos_pomdp.belief.build import check_capacity, from_segmentation, lift_object, make_belief, subsample_points
-from eos_pomdp.belief.config import BeliefConfig
-from eos_pomdp.belief.ops import (ReweightInfo, WholenessInfo, add_hypothesis, add_objects, add_region,
+from eos_pomdp.belief.config import BeliefConfig, Capacity, bucket
+from eos_pomdp.belief.ops import (ReweightInfo, WholenessInfo, add_hypothesis, add_objects, add_region, grow,
                                   join_regions, merge_hypotheses, refresh_region_areas, remove, replace_object)
 from eos_pomdp.belief.scoring import World, label_image, world_masks
 from eos_pomdp.belief.state import FactoredBelief
@@ -63,7 +63,7 @@ def most_likely_labels(belief: FactoredBelief):
     return label_image(belief, most_likely_world(belief).active)
 
 __all__ = [
-    "BeliefConfig", "FactoredBelief", "World", "WholenessInfo", "ReweightInfo",
+    "BeliefConfig", "Capacity", "bucket", "grow", "FactoredBelief", "World", "WholenessInfo", "ReweightInfo",
     "from_segmentation", "make_belief", "lift_object", "subsample_points", "check_capacity",
     "hypothesis_scores", "region_uncertainty", "most_uncertain_region", "selection_objective", "most_likely_world",
     "top_k_worlds", "update_wholeness", "reweight", "most_likely_labels",

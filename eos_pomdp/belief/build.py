@@ -1,4 +1,5 @@
-"""Building a :class:`FactoredBelief`: lift masks to table-frame point clouds, de-duplicate objects, pad to capacity.
+"""Building a :class:`FactoredBelief`: lift masks to table-frame point clouds, de-duplicate objects, pad to the
+capacity buckets the scene needs.
 
 Host-side (numpy, Open3D); the result is a pytree of ``jax.Array`` ready for the compiled operations.
 """
@@ -10,10 +11,10 @@ from collections.abc import Sequence
 import jax.numpy as jnp
 import numpy as np
 
-from eos_pomdp.belief.config import BeliefConfig
+from eos_pomdp.belief.config import BeliefConfig, Capacity
 from eos_pomdp.belief.state import FactoredBelief
 from eos_pomdp.camera import Intrinsics, as_intrinsics, backproject, validate_rgbd
-from eos_pomdp.errors import CapacityError, InputError
+from eos_pomdp.errors import InputError
 from eos_pomdp.perception.hypotheses import SegmentationHypotheses
 from eos_pomdp.perception.table import TablePlane, fit_table
 
@@ -48,21 +49,13 @@ def _table_points(depth: np.ndarray, K: Intrinsics, mask: np.ndarray, table_from
     return pts @ T[:3, :3].T + T[:3, 3]
 
 
-def check_capacity(config: BeliefConfig, num_objects: int, hypotheses: Sequence[Sequence[Sequence[int]]]) -> None:
-    """Raise :class:`CapacityError` naming the :class:`BeliefConfig` field to raise if the scene does not fit."""
-    def fail(what: str, n: int, field: str):
-        raise CapacityError(f"scene has {n} {what} > BeliefConfig.{field}={getattr(config, field)}; raise {field}")
-
-    if num_objects > config.max_objects:
-        fail("distinct objects", num_objects, "max_objects")
-    if len(hypotheses) > config.max_regions:
-        fail("uncertain regions", len(hypotheses), "max_regions")
-    for hyps in hypotheses:
-        if len(hyps) > config.max_hypotheses:
-            fail("hypotheses in one region", len(hyps), "max_hypotheses")
-        for objs in hyps:
-            if len(objs) > config.max_parts:
-                fail("objects in one hypothesis", len(objs), "max_parts")
+def check_capacity(config: BeliefConfig, num_objects: int, hypotheses: Sequence[Sequence[Sequence[int]]],
+                   image_shape: tuple[int, int] = (480, 640)) -> Capacity:
+    """The capacity (buckets) a scene of ``num_objects`` objects and these ``hypotheses`` (per region, per
+    hypothesis, object indices) needs; raises :class:`CapacityError` naming the :class:`BeliefConfig` limit to
+    raise, the value needed and its cost, if the scene does not fit."""
+    return config.capacity(num_objects, len(hypotheses), max((len(o) for h in hypotheses for o in h), default=1),
+                           max((len(h) for h in hypotheses), default=1), image_shape)
 
 
 def make_belief(config: BeliefConfig, *, points: Sequence[np.ndarray], masks: np.ndarray, confident: Sequence[bool],
@@ -75,7 +68,8 @@ def make_belief(config: BeliefConfig, *, points: Sequence[np.ndarray], masks: np
     ``confident``: n bools; ``hypotheses[r][j]``: object indices (into the n objects) of hypothesis j of region r;
     ``weights[r][j]``: its bootstrap weight (> 0 in total per region; normalised here);
     ``region_area[r]``: H×W bool (default: the union of its hypotheses' masks);
-    ``table_from_camera``: 4×4 (default identity). Raises :class:`CapacityError` / :class:`InputError`.
+    ``table_from_camera``: 4×4 (default identity). The arrays are padded to the scene's capacity buckets
+    (:meth:`BeliefConfig.capacity`). Raises :class:`CapacityError` / :class:`InputError`.
     """
     c = config
     masks = np.asarray(masks, bool)
@@ -83,14 +77,14 @@ def make_belief(config: BeliefConfig, *, points: Sequence[np.ndarray], masks: np
     if masks.ndim != 3 or len(masks) != n or len(confident) != n:
         raise InputError(f"need one mask (n×H×W) and one confident flag per object; got {n} point sets, "
                          f"masks {masks.shape}, {len(confident)} flags")
-    check_capacity(c, n, hypotheses)
+    cap = check_capacity(c, n, hypotheses, masks.shape[1:])
     if len(weights) != len(hypotheses) or any(len(w) != len(h) for w, h in zip(weights, hypotheses)):
         raise InputError("weights must give one weight per hypothesis of every region")
     K = as_intrinsics(intrinsics)
     H, W = masks.shape[1:]
     if (K.height, K.width) != (H, W):
         raise InputError(f"intrinsics are for {K.width}x{K.height} but the masks are {W}x{H}")
-    O, P, R, Hm, Kp, T = c.max_objects, c.points_per_object, c.max_regions, c.max_hypotheses, c.max_parts, c.history
+    (O, R, Hm, Kp), P, T = cap, c.points_per_object, c.history
 
     pts = np.zeros((O, P, 3), np.float32)
     pvalid = np.zeros((O, P), bool)
@@ -191,7 +185,7 @@ def from_segmentation(result: SegmentationHypotheses, rgb: np.ndarray, depth: np
         hyp_slices.append(rows)
     unique, index = _deduplicate(masks, config.dedup_iou)
     hypotheses = [[[index[p] for p in row] for row in rows] for rows in hyp_slices]
-    check_capacity(config, len(unique), hypotheses)
+    check_capacity(config, len(unique), hypotheses, depth.shape)
 
     table = table or getattr(result, "table", None) or fit_table(depth, K)
     T = table.table_from_camera

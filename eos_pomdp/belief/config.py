@@ -1,26 +1,55 @@
-"""The belief's fixed capacities and the parameters of the paper's scores, in one frozen (hashable, static) config."""
+"""The belief's capacities and the parameters of the paper's scores, in one frozen (hashable, static) config."""
 
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
-from eos_pomdp.errors import ConfigError
+from eos_pomdp.errors import CapacityError, ConfigError
 
 #: How the most likely hypothesis of a region is chosen (see :class:`BeliefConfig`).
 SELECTIONS = ("score", "posterior")
+#: The smallest bucket of each bucketed capacity (objects, regions, parts per hypothesis).
+SMALLEST_BUCKET = {"max_objects": 8, "max_regions": 2, "max_parts": 2}
+#: Rough cost of one object slot beyond its image mask (points, flags, scores, history; bytes, P = 256, T = 16).
+_SLOT_BYTES = 256 * 13 + 16 * 8 + 64
+
+
+def bucket(n: int, smallest: int = 1, largest: int | None = None) -> int:
+    """The capacity bucket of ``n``: the smallest power of two >= max(n, ``smallest``), capped at ``largest``
+    (the caller checks ``n`` against ``largest``)."""
+    size = max(int(smallest), 1)
+    while size < n:
+        size *= 2
+    return size if largest is None else min(size, largest)
+
+
+class Capacity(NamedTuple):
+    """The padded sizes of one belief's arrays: O objects, R regions, Hmax hypotheses per region, K parts per
+    hypothesis (a belief's capacity is read from its array shapes, :attr:`FactoredBelief.capacity`)."""
+
+    objects: int
+    regions: int
+    hypotheses: int
+    parts: int
 
 
 @dataclasses.dataclass(frozen=True)
 class BeliefConfig:
     """Capacities (padded array sizes) and score parameters of a :class:`~eos_pomdp.belief.FactoredBelief`.
 
-    Capacities — every belief built with one config has the same array shapes, so one compiled function serves
-    every scene and every step; a scene that does not fit raises :class:`~eos_pomdp.errors.CapacityError`
-    naming the field to raise:
+    Capacities — a belief's arrays are padded to a few fixed sizes (buckets), chosen from the scene when the belief
+    is built and grown to the next bucket when the embodied loop adds objects or regions beyond them, so the
+    compiled functions see few distinct shapes (one compilation per bucket, then none for new scenes of that
+    bucket). Objects, regions and parts are bucketed in powers of two from :data:`SMALLEST_BUCKET` up to the
+    limits below (objects 8/16/32/64/128, regions 2/4/8/16/32, parts 2/4/8/16); with ``buckets=False`` every belief
+    has the limits as its sizes (one shape for every scene). A scene over a limit raises
+    :class:`~eos_pomdp.errors.CapacityError` naming the field, the value needed and the cost of raising it:
 
     - ``max_objects`` O: distinct objects (confident + every object of every hypothesis, de-duplicated).
     - ``max_regions`` R: uncertain regions.
-    - ``max_hypotheses`` Hmax: hypotheses per region (the embodied loop may add splits: leave headroom).
+    - ``max_hypotheses`` Hmax: hypotheses per region (not bucketed; the embodied loop may add splits: leave
+      headroom).
     - ``max_parts`` K: objects per hypothesis.
     - ``points_per_object`` P: points kept per object (farthest-point subsampled, table frame).
     - ``history`` T: per-step wholeness scores kept for inspection (the running average itself is exact, whatever T).
@@ -48,10 +77,10 @@ class BeliefConfig:
     ``dedup_iou``: two masks with at least this IoU are one object (1.0 = identical masks only).
     """
 
-    max_objects: int = 32
-    max_regions: int = 8
+    max_objects: int = 128
+    max_regions: int = 32
     max_hypotheses: int = 8
-    max_parts: int = 8
+    max_parts: int = 16
     points_per_object: int = 256
     history: int = 16
     lam: float = 0.1
@@ -61,6 +90,7 @@ class BeliefConfig:
     selection: str = "posterior"
     weight_coef: float = 1.0
     dedup_iou: float = 1.0
+    buckets: bool = True
 
     def __post_init__(self):
         for name in ("max_objects", "max_regions", "max_hypotheses", "max_parts", "points_per_object", "history"):
@@ -80,6 +110,19 @@ class BeliefConfig:
         if not 0 < self.dedup_iou <= 1:
             raise ConfigError(f"BeliefConfig.dedup_iou must lie in (0, 1], got {self.dedup_iou}")
 
+    def capacity(self, objects: int, regions: int, parts: int, hypotheses: int = 1,
+                 image_shape: tuple[int, int] = (480, 640)) -> Capacity:
+        """The capacity of a belief of ``objects`` objects, ``regions`` regions, at most ``parts`` objects per
+        hypothesis and ``hypotheses`` per region: their buckets (the limits with ``buckets=False``). Raises
+        :class:`CapacityError` over a limit (:func:`capacity_error`, its cost at ``image_shape``)."""
+        needed = {"max_objects": objects, "max_regions": regions, "max_hypotheses": hypotheses, "max_parts": parts}
+        for field, n in needed.items():
+            if n > getattr(self, field):
+                raise capacity_error(self, field, n, image_shape)
+        size = {field: bucket(n, SMALLEST_BUCKET[field], getattr(self, field)) if self.buckets else getattr(self, field)
+                for field, n in needed.items() if field in SMALLEST_BUCKET}
+        return Capacity(size["max_objects"], size["max_regions"], self.max_hypotheses, size["max_parts"])
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -92,4 +135,24 @@ class BeliefConfig:
         return cls(**d)
 
 
-__all__ = ["BeliefConfig", "SELECTIONS"]
+_WHAT = {"max_objects": "distinct objects", "max_regions": "uncertain regions",
+         "max_hypotheses": "hypotheses in one region", "max_parts": "objects in one hypothesis"}
+
+
+def capacity_error(config: BeliefConfig, field: str, needed: int, image_shape: tuple[int, int] = (480, 640)
+                   ) -> CapacityError:
+    """The :class:`CapacityError` of a scene that needs ``needed`` of ``field``, over ``config``'s limit: it names
+    the field, the value to raise it to, and what raising it costs (memory per slot at ``image_shape``; one more
+    compilation of the belief operations and the planner per new bucket)."""
+    limit, to = getattr(config, field), bucket(needed, SMALLEST_BUCKET.get(field, 1))
+    h, w = image_shape
+    per = {"max_objects": _SLOT_BYTES + h * w, "max_regions": h * w + 16 * config.max_hypotheses * config.max_parts,
+           "max_hypotheses": 8 * config.max_regions * config.max_parts,
+           "max_parts": 4 * config.max_regions * config.max_hypotheses}[field]
+    return CapacityError(
+        f"the scene has {needed} {_WHAT[field]}, over BeliefConfig.{field}={limit}; raise {field} to {to} "
+        f"(about {per * (to - limit) / 2**20:.1f} MiB more per belief at {w}x{h}, and a first scene of the new "
+        f"bucket compiles the belief operations and the planner once more: about 10 s on a CPU)")
+
+
+__all__ = ["BeliefConfig", "Capacity", "SELECTIONS", "SMALLEST_BUCKET", "bucket", "capacity_error"]

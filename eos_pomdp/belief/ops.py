@@ -2,9 +2,9 @@
 and the small structural hooks of the embodied loop (refresh a tracked object, add objects, hypotheses, regions).
 
 ``update_wholeness`` and ``reweight`` are pure and traceable, ``(belief, …) -> (belief, info)``;
-:mod:`eos_pomdp.belief` exports their compiled versions. The structural hooks run on the host (they check
-capacities and raise :class:`CapacityError`) and return a new belief of the same capacities, so the compiled
-functions do not retrace.
+:mod:`eos_pomdp.belief` exports their compiled versions. The structural hooks run on the host and return a belief
+of the same capacity, or of the next capacity bucket (:func:`grow`) when what they add does not fit (raising
+:class:`CapacityError` over the config's limits), so the compiled functions see one shape per bucket.
 """
 
 from __future__ import annotations
@@ -17,9 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.belief.build import subsample_points
+from eos_pomdp.belief.config import Capacity, capacity_error
 from eos_pomdp.belief.scoring import hypothesis_scores, region_uncertainty
 from eos_pomdp.belief.state import FactoredBelief
-from eos_pomdp.errors import CapacityError, InputError
+from eos_pomdp.errors import InputError
 
 
 @jax.tree_util.register_dataclass
@@ -91,14 +92,58 @@ def _set(field: jax.Array, index, value) -> jax.Array:
     an eager scatter compiles anew for every shape (seconds per update in a scene of 30 objects)."""
     out = np.array(field)
     out[index] = np.asarray(value)
-    return jnp.asarray(out)
+    return jax.device_put(out)
+
+
+#: Per field: its padding value and the capacity of each of its axes (None: not a capacity axis).
+_PADDING = {
+    "points": (0.0, ("objects", None, None)), "point_valid": (False, ("objects", None)),
+    "masks": (False, ("objects", None, None)), "object_valid": (False, ("objects",)),
+    "confident": (False, ("objects",)), "wholeness": (0.0, ("objects",)), "score_sum": (0.0, ("objects",)),
+    "weight_sum": (0.0, ("objects",)), "score_history": (0.0, ("objects", None)),
+    "weight_history": (0.0, ("objects", None)), "perceived": (np.nan, ("objects",)),
+    "region_valid": (False, ("regions",)), "region_area": (False, ("regions", None, None)),
+    "members": (-1, ("regions", "hypotheses", "parts")), "hyp_valid": (False, ("regions", "hypotheses")),
+    "log_weight": (-np.inf, ("regions", "hypotheses")),
+}
+
+
+def grow(belief: FactoredBelief, capacity: Capacity) -> FactoredBelief:
+    """The same belief padded to a capacity at least as large in every size (e.g. the next bucket, or a common
+    capacity to stack beliefs of different buckets); new slots are invalid. Raises :class:`InputError` for a
+    smaller capacity."""
+    have = belief.capacity
+    if any(c < h for c, h in zip(capacity, have)):
+        raise InputError(f"cannot shrink a belief of capacity {have} to {capacity}")
+    if capacity == have:
+        return belief
+    want = capacity._asdict()
+    changes = {}
+    for name, (fill, axes) in _PADDING.items():
+        field = getattr(belief, name)
+        if field is None:
+            continue
+        widths = [(0, 0 if axis is None else want[axis] - field.shape[k]) for k, axis in enumerate(axes)]
+        changes[name] = jax.device_put(np.pad(np.asarray(field), widths, constant_values=fill))
+    return belief.replace(**changes)
+
+
+def _grown(belief: FactoredBelief, field: str, needed: int) -> FactoredBelief:
+    """``belief`` grown so that its ``field`` capacity ("objects", "regions" or "parts") holds ``needed``: the
+    bucket of ``needed`` (raises :class:`CapacityError` over the config's limit)."""
+    have = belief.capacity
+    if needed <= getattr(have, field):
+        return belief
+    sizes = {"objects": 0, "regions": 0, "parts": 1} | {field: needed}
+    fitted = belief.config.capacity(sizes["objects"], sizes["regions"], sizes["parts"], image_shape=belief.image_shape)
+    return grow(belief, have._replace(**{field: getattr(fitted, field)}))
 
 
 def replace_object(belief: FactoredBelief, index: int, *, points=None, point_valid=None, mask=None) -> FactoredBelief:
     """A belief with object ``index``'s ``points`` [P,3] (table frame, metres), ``point_valid`` [P] and/or
     ``mask`` [H,W] replaced — e.g. after tracking it into the new frame (see :func:`~eos_pomdp.belief.lift_object`).
     Its scores are kept. To replace every object at once use ``belief.replace(points=…, masks=…)``."""
-    if not 0 <= index < belief.config.max_objects or not bool(belief.object_valid[index]):
+    if not 0 <= index < belief.capacity.objects or not bool(np.asarray(belief.object_valid)[index]):
         raise InputError(f"object {index} is not a valid object of the belief")
     changes = {}
     for name, value in (("points", points), ("point_valid", point_valid), ("masks", mask)):
@@ -116,15 +161,13 @@ def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.
     """Put n new objects in free slots: ``points`` n arrays N_i×3 (table frame, subsampled to P), ``masks`` n×H×W
     bool; ``confident``: confident objects (outside every region) rather than hypothesised ones. Wholeness starts at
     p0 with an empty history; ``perceived`` is NaN until a ``fresh`` update step looks at them.
-    Returns the belief and the new objects' indices [n]. Raises :class:`CapacityError` if slots run out."""
+    Returns the belief (grown to the next bucket if slots run out) and the new objects' indices [n]. Raises
+    :class:`CapacityError` over ``max_objects``."""
     masks = np.asarray(masks, bool)
     if masks.ndim != 3 or len(masks) != len(points) or masks.shape[1:] != belief.image_shape:
         raise InputError(f"need one {belief.image_shape} mask per point set; got {len(points)} sets, masks {masks.shape}")
+    belief = _grown(belief, "objects", belief.num_objects + len(points))
     free = np.flatnonzero(~np.asarray(belief.object_valid))
-    if len(points) > len(free):
-        c = belief.config
-        raise CapacityError(f"belief holds {c.max_objects - len(free)} objects and {len(points)} more do not fit "
-                            f"BeliefConfig.max_objects={c.max_objects}; raise max_objects")
     idx = free[: len(points)]
     pts, pvalid = zip(*(subsample_points(p, belief.config.points_per_object) for p in points)) if len(idx) else ((), ())
     new = belief.replace(
@@ -141,14 +184,10 @@ def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.
 
 def _check_members(belief: FactoredBelief, objects: Sequence[int]) -> list[int]:
     objects = [int(i) for i in objects]
-    c = belief.config
     if not objects:
         raise InputError("a hypothesis needs at least one object")
-    if len(objects) > c.max_parts:
-        raise CapacityError(f"hypothesis has {len(objects)} objects > BeliefConfig.max_parts={c.max_parts}; "
-                            "raise max_parts")
     valid = np.asarray(belief.object_valid)
-    if any(not (0 <= i < c.max_objects and valid[i]) for i in objects):
+    if any(not (0 <= i < len(valid) and valid[i]) for i in objects):
         raise InputError(f"hypothesis names objects {objects} that are not valid objects of the belief")
     return objects
 
@@ -156,19 +195,19 @@ def _check_members(belief: FactoredBelief, objects: Sequence[int]) -> list[int]:
 def add_hypothesis(belief: FactoredBelief, region: int, objects: Sequence[int], weight: float) -> FactoredBelief:
     """Add hypothesis ``objects`` (indices of valid objects, e.g. from :func:`add_objects`) to ``region`` with
     probability ``weight`` in (0, 1); the region's other hypotheses keep their ratios and share 1 − weight.
-    Raises :class:`CapacityError` when the region already holds ``max_hypotheses``."""
+    The belief grows to the next parts bucket for a hypothesis of more objects than it holds. Raises
+    :class:`CapacityError` when the region already holds ``max_hypotheses`` (or over ``max_parts``)."""
     c = belief.config
-    if not (0 <= region < c.max_regions and bool(belief.region_valid[region])):
-        raise InputError(f"region {region} is not a valid region of the belief")
+    _valid_regions(belief, [region])
     if not 0 < weight < 1:
         raise InputError(f"the new hypothesis's weight must lie in (0, 1), got {weight}")
     objects = _check_members(belief, objects)
-    free = np.flatnonzero(~np.asarray(belief.hyp_valid[region]))
+    free = np.flatnonzero(~np.asarray(belief.hyp_valid)[region])
     if not len(free):
-        raise CapacityError(f"region {region} already holds BeliefConfig.max_hypotheses={c.max_hypotheses} "
-                            "hypotheses; raise max_hypotheses")
+        raise capacity_error(c, "max_hypotheses", c.max_hypotheses + 1, belief.image_shape)
+    belief = _grown(belief, "parts", len(objects))
     j = int(free[0])
-    row = np.full(c.max_parts, -1, np.int32)
+    row = np.full(belief.capacity.parts, -1, np.int32)
     row[: len(objects)] = objects
     log_weight = np.where(np.asarray(belief.hyp_valid[region]),
                           np.asarray(belief.log_weight[region]) + np.float32(np.log1p(-weight)), -np.inf)
@@ -186,30 +225,30 @@ def add_region(belief: FactoredBelief, hypotheses: Sequence[Sequence[int]], weig
                ) -> tuple[FactoredBelief, int]:
     """Open a new uncertain region with ``hypotheses`` (object indices each) and ``weights`` (normalised here),
     e.g. when a confident object turns out not to move rigidly: ``[[whole], [part_a, part_b]]``. Its objects stop
-    being confident. Returns the belief and the region's index. Raises :class:`CapacityError`."""
+    being confident. Returns the belief (grown to the next bucket of regions or parts where it must) and the
+    region's index. Raises :class:`CapacityError` over the config's limits."""
     c = belief.config
-    free = np.flatnonzero(~np.asarray(belief.region_valid))
-    if not len(free):
-        raise CapacityError(f"belief already holds BeliefConfig.max_regions={c.max_regions} regions; raise max_regions")
     if len(hypotheses) > c.max_hypotheses:
-        raise CapacityError(f"region has {len(hypotheses)} hypotheses > BeliefConfig.max_hypotheses="
-                            f"{c.max_hypotheses}; raise max_hypotheses")
+        raise capacity_error(c, "max_hypotheses", len(hypotheses), belief.image_shape)
     w = np.asarray(weights, np.float64)
     if len(w) != len(hypotheses) or not (np.all(w >= 0) and w.sum() > 0):
         raise InputError(f"need one weight >= 0 per hypothesis with a positive sum, got {list(weights)}")
-    r = int(free[0])
-    members = np.full((c.max_hypotheses, c.max_parts), -1, np.int32)
+    hypotheses = [_check_members(belief, objs) for objs in hypotheses]
+    belief = _grown(belief, "regions", belief.num_regions + 1)
+    belief = _grown(belief, "parts", max(map(len, hypotheses), default=1))
+    cap = belief.capacity
+    r = int(np.flatnonzero(~np.asarray(belief.region_valid))[0])
+    members = np.full((cap.hypotheses, cap.parts), -1, np.int32)
     for j, objs in enumerate(hypotheses):
-        objs = _check_members(belief, objs)
         members[j, : len(objs)] = objs
     with np.errstate(divide="ignore"):
-        lw = np.full(c.max_hypotheses, -np.inf, np.float32)
+        lw = np.full(cap.hypotheses, -np.inf, np.float32)
         lw[: len(w)] = np.log(w / w.sum())
     used = np.unique(members[members >= 0])
     return belief.replace(
         region_valid=_set(belief.region_valid, r, True),
         members=_set(belief.members, r, members),
-        hyp_valid=_set(belief.hyp_valid, r, np.arange(c.max_hypotheses) < len(hypotheses)),
+        hyp_valid=_set(belief.hyp_valid, r, np.arange(cap.hypotheses) < len(hypotheses)),
         log_weight=_set(belief.log_weight, r, lw),
         region_area=_set(belief.region_area, r, np.asarray(belief.masks)[used].any(axis=0)),
         confident=_set(belief.confident, used, False),
@@ -235,11 +274,9 @@ def merge_hypotheses(belief: FactoredBelief, region: int, keep: int, drop: int) 
     """A belief whose ``region`` holds hypothesis ``drop``'s probability in hypothesis ``keep`` (two readings that
     came to say the same): ``drop`` is removed, with every object no hypothesis or confident slot still holds. A
     region left with one hypothesis is resolved: its objects become confident and the region's slot frees."""
-    c = belief.config
-    if not (0 <= region < c.max_regions and bool(belief.region_valid[region])):
-        raise InputError(f"region {region} is not a valid region of the belief")
+    _valid_regions(belief, [region])
     hyp_valid = np.array(belief.hyp_valid)
-    if keep == drop or not all(0 <= j < c.max_hypotheses and hyp_valid[region, j] for j in (keep, drop)):
+    if keep == drop or not all(0 <= j < hyp_valid.shape[1] and hyp_valid[region, j] for j in (keep, drop)):
         raise InputError(f"hypotheses {keep} and {drop} are not two valid hypotheses of region {region}")
     members, log_weight = np.array(belief.members), np.array(belief.log_weight)
     log_weight[region, keep] = np.logaddexp(log_weight[region, keep], log_weight[region, drop])
@@ -298,7 +335,8 @@ def remove(belief: FactoredBelief, *, objects: Sequence[int] = (), regions: Sequ
 def _valid_regions(belief: FactoredBelief, regions: Sequence[int]) -> np.ndarray:
     """``regions`` as sorted distinct indices [n] int64; raises :class:`InputError` unless each is a valid region."""
     regions = np.array(sorted({int(r) for r in regions}), np.int64)
-    if any(not (0 <= r < belief.config.max_regions and bool(belief.region_valid[r])) for r in regions):
+    valid = np.asarray(belief.region_valid)
+    if any(not (0 <= r < len(valid) and valid[r]) for r in regions):
         raise InputError(f"regions {regions.tolist()} are not all valid regions of the belief")
     return regions
 
@@ -311,6 +349,6 @@ def _without_regions(belief: FactoredBelief, regions: np.ndarray) -> FactoredBel
         region_area=_set(belief.region_area, regions, False))
 
 
-__all__ = ["WholenessInfo", "ReweightInfo", "update_wholeness", "reweight", "replace_object", "add_objects",
+__all__ = ["WholenessInfo", "ReweightInfo", "update_wholeness", "reweight", "grow", "replace_object", "add_objects",
            "add_hypothesis", "add_region", "join_regions", "merge_hypotheses", "remove",
            "refresh_region_areas"]

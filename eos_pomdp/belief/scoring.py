@@ -79,7 +79,7 @@ def most_uncertain_region(belief: FactoredBelief) -> tuple[jax.Array, jax.Array]
         # empty slots stay -inf; an invalid region's row (all -inf) comes out NaN, which _entropy skips
         key = _entropy(jax.nn.log_softmax(selection_objective(belief), axis=-1))
     else:
-        key = kappa + _entropy(belief.log_weight) / (jnp.log(belief.config.max_hypotheses) + 1.0)
+        key = kappa + _entropy(belief.log_weight) / (jnp.log(belief.log_weight.shape[-1]) + 1.0)
     key = jnp.where(belief.region_valid, key, -jnp.inf)
     r = jnp.argmax(key).astype(jnp.int32)
     any_region = belief.region_valid.any()

@@ -1,9 +1,10 @@
-"""The factored 3-D belief B = (C⁺, U⁺) as one immutable JAX pytree of fixed capacity.
+"""The factored 3-D belief B = (C⁺, U⁺) as one immutable JAX pytree of bucketed capacity.
 
 Objects live in one de-duplicated table (a mask that appears as confident, or in several hypotheses, is one
 object, with one point cloud and one wholeness score). Regions point into that table: hypothesis j of region r is
-the set of objects ``members[r, j, :]`` (-1 = padding). Padded slots are marked invalid, so every belief built with
-one :class:`BeliefConfig` has the same shapes and one compiled function serves every scene and step.
+the set of objects ``members[r, j, :]`` (-1 = padding). Padded slots are marked invalid, and the padded sizes are a
+few buckets (:class:`~eos_pomdp.belief.config.BeliefConfig`), so one compiled function serves every scene and
+step of a bucket.
 
 Frames and units: ``points`` are metres in the table frame (z up, origin on the plane, see
 :mod:`eos_pomdp.perception.table`); ``table_from_camera`` maps camera-frame points there; ``intrinsics`` are
@@ -20,7 +21,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from eos_pomdp.belief.config import BeliefConfig
+from eos_pomdp.belief.config import BeliefConfig, Capacity
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
 
@@ -36,8 +37,9 @@ IMAGE_FIELDS = ("masks", "region_area") + FRAME_FIELDS
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class FactoredBelief:
-    """A factored belief over 3-D segmentations. O = max_objects, P = points_per_object, T = history,
-    R = max_regions, Hmax = max_hypotheses, K = max_parts (all from ``config``); H×W = image size.
+    """A factored belief over 3-D segmentations. O objects, R regions, Hmax hypotheses, K parts: the belief's
+    :attr:`capacity` (buckets up to ``config``'s limits); P = points_per_object, T = history (``config``);
+    H×W = image size.
 
     Objects:
       ``points`` [O,P,3] float32, table frame, metres; ``point_valid`` [O,P] bool;
@@ -113,6 +115,12 @@ class FactoredBelief:
         return np.linalg.inv(np.asarray(self.table_from_camera, np.float64))
 
     @property
+    def capacity(self) -> Capacity:
+        """The padded sizes (O, R, Hmax, K) of this belief's arrays (a stacked belief's leading axes aside)."""
+        R, Hmax, K = (int(s) for s in self.members.shape[-3:])
+        return Capacity(int(self.object_valid.shape[-1]), R, Hmax, K)
+
+    @property
     def num_objects(self) -> int:
         return int(np.asarray(self.object_valid).sum())
 
@@ -135,13 +143,13 @@ class FactoredBelief:
         from eos_pomdp.belief import hypothesis_scores, region_uncertainty
 
         S, kappa = np.asarray(hypothesis_scores(self)), np.asarray(region_uncertainty(self))
-        c = self.config
+        c, cap = self.config, self.capacity
         conf = np.asarray(self.confident) & np.asarray(self.object_valid)
         whole = np.asarray(self.wholeness)
         npts = np.asarray(self.point_valid).sum(axis=1)
         lines = [
-            f"FactoredBelief: {self.num_objects}/{c.max_objects} objects ({int(conf.sum())} confident), "
-            f"{self.num_regions}/{c.max_regions} regions, step {int(self.step)}; "
+            f"FactoredBelief: {self.num_objects}/{cap.objects} objects ({int(conf.sum())} confident), "
+            f"{self.num_regions}/{cap.regions} regions, step {int(self.step)}; "
             f"λ={c.lam} δ={c.delta} p0={c.p0} selection={c.selection}",
             "  confident: " + (", ".join(f"o{i}(s={whole[i]:.2f}, {npts[i]} pts)" for i in np.flatnonzero(conf)) or "-"),
         ]
@@ -177,7 +185,7 @@ class FactoredBelief:
         if "perceived" not in fields:  # saved before the field existed: no look counted yet
             log.warning("%s holds no FactoredBelief.perceived (saved by an earlier version): NaN for every object",
                         path)
-            fields["perceived"] = jnp.full(config.max_objects, jnp.nan, jnp.float32)
+            fields["perceived"] = jnp.full(fields["object_valid"].shape, jnp.nan, jnp.float32)
         return cls(**fields, config=config)
 
 

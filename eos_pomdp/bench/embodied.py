@@ -16,6 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from eos_pomdp.belief import BeliefConfig
+from eos_pomdp.bench.compiles import CompileCounter
 from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import segmentation_metrics
@@ -188,9 +189,12 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         bar = tqdm(total=len(scene_list) * len(by_push), desc="embodied", unit="episode")
     panels_dir = Path(panels_dir) if panels_dir is not None else None
 
+    counter = CompileCounter().start()
+
     def scene_row(scene) -> dict:
         n, j, spec = scene
         results = {}
+        counter.take()
         for group in by_push.values():
             first = get_policy(group[0])
             answers = tuple(get_policy(m).answer for m in group)
@@ -209,9 +213,13 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
             out[m] = {"F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)}
             if panels_dir is not None and n < panels:
                 _save_panels(ep, j, m, panels_dir)
-        return {"methods": out}
+        compilations, seconds, _ = counter.take()
+        return {"methods": out, "compilations": compilations, "compile_seconds": round(seconds, 2)}
 
-    rows = log.rows(((j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)), scene_row)
+    try:
+        rows = log.rows(((j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)), scene_row)
+    finally:
+        counter.stop()
     if bar is not None:
         bar.close()
     by_method = {m: [{"scene": r["scene"]} | r["methods"][m] for r in succeeded(rows)] for m in methods}

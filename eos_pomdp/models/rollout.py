@@ -303,8 +303,8 @@ def hypothesis_log_likelihoods(belief: B.FactoredBelief, prediction: WorldPredic
     gets its region's worst simulated value (it was not among the likely, and is not rewarded for being unseen);
     a region whose worlds all chose the same hypothesis gets 0 everywhere (the observation does not tell its
     hypotheses apart)."""
-    c = belief.config
-    out = np.zeros((c.max_regions, c.max_hypotheses), np.float32)
+    cap = belief.capacity
+    out = np.zeros((cap.regions, cap.hypotheses), np.float32)
     ll = np.asarray(world_log_likelihood, np.float64)
     for r in np.flatnonzero(np.asarray(belief.region_valid)):
         picks = prediction.choice[:, r]

@@ -61,6 +61,14 @@ class UpdateContext:
     def replace(self, **changes) -> UpdateContext:
         return dataclasses.replace(self, **changes)
 
+    def fitted(self) -> UpdateContext:
+        """The context with ``transforms``/``scores``/``weights`` padded to the belief's object capacity (after a
+        step grew the belief to a larger bucket; new slots: identity, 0, 0)."""
+        if self.scores is None:
+            return self
+        transforms, scores, weights = fit_objects(self.belief, self.transforms, self.scores, self.weights)
+        return self.replace(transforms=transforms, scores=scores, weights=weights)
+
     def require_foreground(self) -> np.ndarray:
         """``foreground``, which the ``perceive`` step sets; raises :class:`InputError` before it."""
         if self.foreground is None:
@@ -128,8 +136,20 @@ class UpdateChain:
         infos = []
         for step in self.steps:
             ctx, info = step(ctx)
+            ctx = ctx.fitted()
             infos.append(info)
         return ctx, UpdateInfo(self.names, tuple(infos))
+
+
+def fit_objects(belief: B.FactoredBelief, transforms: np.ndarray, scores: np.ndarray, weights: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-object ``transforms`` (n, 4, 4), ``scores`` (n,) and ``weights`` (n,) padded to the belief's object
+    capacity O >= n (identity, 0, 0 in the new slots): a step that adds objects may grow the belief."""
+    pad = belief.capacity.objects - len(scores)
+    if pad <= 0:
+        return transforms, scores, weights
+    return (np.concatenate([transforms, np.tile(np.eye(4), (pad, 1, 1))]), np.pad(scores, (0, pad)),
+            np.pad(weights, (0, pad)))
 
 
 def chain(*steps: UpdateStep) -> UpdateChain:
@@ -216,6 +236,6 @@ def moved_as_one(ctx: UpdateContext, comotion: CoMotionConfig, register: Registe
     return False
 
 
-__all__ = ["UpdateContext", "UpdateStep", "UpdateChain", "UpdateInfo", "Skipped", "chain", "camera_points",
+__all__ = ["UpdateContext", "UpdateStep", "UpdateChain", "UpdateInfo", "Skipped", "chain", "fit_objects", "camera_points",
            "to_table", "flow_displacement", "step_score", "best_step_score", "touching", "motion_gap",
            "moved_as_one"]

@@ -187,7 +187,7 @@ def _fresh_probabilities(ctx: UpdateContext, config: FreshConfig) -> np.ndarray:
     slots)."""
     b = ctx.belief
     valid = np.flatnonzero(np.asarray(b.object_valid))
-    p = np.full(b.config.max_objects, np.nan)
+    p = np.full(b.capacity.objects, np.nan)
     p[valid] = fresh_object_probabilities(np.asarray(b.masks)[valid], ctx.fresh, config.iou)
     return p
 

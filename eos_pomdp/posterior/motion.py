@@ -79,7 +79,7 @@ def track(ctx: UpdateContext, *, tracker: MaskTracker) -> tuple[UpdateContext, T
 def register(ctx: UpdateContext, config: RegisterConfig) -> tuple[UpdateContext, RegisterInfo]:
     """Step scores, displacement weights and refined transforms of every tracked object → ``ctx.scores``,
     ``ctx.weights``, ``ctx.transforms`` (identity, 0 and 0 for an unmoved object)."""
-    O = ctx.belief.config.max_objects
+    O = ctx.belief.capacity.objects
     transforms, scores, weights = np.tile(np.eye(4), (O, 1, 1)), np.zeros(O), np.zeros(O)
     tr = ctx.track
     prev_masks = np.asarray(ctx.belief.masks)

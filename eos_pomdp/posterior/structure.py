@@ -38,8 +38,9 @@ from eos_pomdp.errors import CapacityError
 from eos_pomdp.perception.masks import iou_matrix
 from eos_pomdp.posterior.config import (CoMotionConfig, FuseConfig, JoinConfig, MergeConfig, RegisterConfig,
                                         SplitConfig, WholenessConfig)
-from eos_pomdp.posterior.context import (UpdateContext, best_step_score, camera_points, flow_displacement,
-                                         motion_gap, moved_as_one, step_score, to_table, touching)
+from eos_pomdp.posterior.context import (UpdateContext, best_step_score, camera_points, fit_objects,
+                                         flow_displacement, motion_gap, moved_as_one, step_score, to_table,
+                                         touching)
 from eos_pomdp.tracking import MaskTracker, apply_transform, fuse_points, seen_agreement, split_mask_by_motion
 
 
@@ -150,6 +151,7 @@ def split(ctx: UpdateContext, config: SplitConfig, *, register: RegisterConfig, 
             b = _add_split(added, int(i), [int(j) for j in idx], config.odds)
         except CapacityError:
             continue  # no room: the parts are not added (objects of no world would only hide foreground)
+        transforms, scores, weights = fit_objects(b, transforms, scores, weights)  # b may have grown
         # The whole, as its hypotheses claim it, is both parts where they are now.
         pts, pvalid = B.subsample_points(to_table(b, np.concatenate(next_pts)), b.config.points_per_object)
         b = B.replace_object(b, int(i), points=pts, point_valid=pvalid, mask=pt.masks_next.any(axis=0))
@@ -248,6 +250,7 @@ def join(ctx: UpdateContext, config: JoinConfig, *, register: RegisterConfig, co
         perceived = np.array(added.perceived)
         perceived[ab] = 0.0
         b = added.replace(perceived=jnp.asarray(perceived))
+        transforms, scores, weights = fit_objects(b, transforms, scores, weights)  # b may have grown
         transforms[ab], scores[ab], weights[ab] = T, s, max(weights[pa], weights[pb])
         joins.append((pa, pb, int(ab)))
     return ctx.replace(belief=b, scores=scores, weights=weights, transforms=transforms), JoinInfo(tuple(joins))

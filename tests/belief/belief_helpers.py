@@ -10,7 +10,7 @@ from eos_pomdp.belief import BeliefConfig, make_belief
 from eos_pomdp.camera import Intrinsics
 
 SMALL = BeliefConfig(max_objects=12, max_regions=4, max_hypotheses=4, max_parts=3, points_per_object=16, history=4,
-                     selection="score")  # the paper's rule, which most tests check
+                     selection="score", buckets=False)  # the paper's rule, which most tests check; fixed shapes
 
 
 def box(shape, y0, y1, x0, x1):
@@ -42,5 +42,5 @@ def random_belief(seed: int, config: BeliefConfig = RANDOM, shape=(12, 16)):
     K = Intrinsics(20.0, 20.0, W / 2, H / 2, W, H)
     belief = make_belief(config, points=points, masks=np.stack(masks), confident=[True] + [False] * (len(masks) - 1),
                          hypotheses=hyps, weights=weights, intrinsics=K)
-    wholeness = np.where(np.asarray(belief.object_valid), rng.uniform(0.1, 0.9, config.max_objects), 0.0)
+    wholeness = np.where(np.asarray(belief.object_valid), rng.uniform(0.1, 0.9, belief.capacity.objects), 0.0)
     return belief.replace(wholeness=jnp.asarray(wholeness, jnp.float32))

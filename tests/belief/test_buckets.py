@@ -1,0 +1,96 @@
+"""Capacity buckets: a belief's shapes are the buckets its scene needs, grow when the loop adds beyond them, and
+one compilation serves every belief of a bucket."""
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from belief_helpers import box
+
+import eos_pomdp.belief as B
+from eos_pomdp.bench.compiles import CompileCounter
+from eos_pomdp.camera import Intrinsics
+from eos_pomdp.errors import CapacityError, InputError
+
+SHAPE = (24, 32)
+K = Intrinsics(30.0, 30.0, 16.0, 12.0, SHAPE[1], SHAPE[0])
+CONFIG = B.BeliefConfig(points_per_object=16, history=4)  # the default limits and buckets
+
+
+def fragments(n: int, regions: int = 1, seed: int = 0, config: B.BeliefConfig = CONFIG) -> B.FactoredBelief:
+    """A belief of ``n`` objects: ``regions`` regions of two readings each (one object, or it and the next as
+    two), the other objects confident — a fragmented segmentation of many small pieces."""
+    rng = np.random.default_rng(seed)
+    masks = rng.random((n, *SHAPE)) < 0.05
+    hyps = [[[2 * r], [2 * r, 2 * r + 1]] for r in range(regions)]
+    in_region = {o for h in hyps for objs in h for o in objs}
+    return B.make_belief(config, points=[rng.normal(size=(20, 3)) for _ in range(n)], masks=masks,
+                         confident=[o not in in_region for o in range(n)], hypotheses=hyps,
+                         weights=[[0.5, 0.5]] * regions, intrinsics=K)
+
+
+def test_buckets_are_powers_of_two_from_the_smallest_up_to_the_limit():
+    assert [B.bucket(n, 8, 128) for n in (0, 1, 8, 9, 17, 33, 89, 128)] == [8, 8, 8, 16, 32, 64, 128, 128]
+    assert CONFIG.capacity(89, 3, 5) == B.Capacity(128, 4, CONFIG.max_hypotheses, 8)
+    assert dataclasses.replace(CONFIG, buckets=False).capacity(3, 1, 1) == B.Capacity(128, 32, 8, 16)
+
+
+def test_a_scene_of_89_fragments_builds_and_scores():
+    b = fragments(89, regions=3)
+    assert b.capacity == B.Capacity(128, 4, CONFIG.max_hypotheses, 2)
+    assert b.num_objects == 89 and b.points.shape == (128, 16, 3) and b.masks.shape == (128, *SHAPE)
+    S = np.asarray(B.hypothesis_scores(b))
+    assert np.isfinite(S[:3, :2]).all() and b.summary().startswith("FactoredBelief: 89/128 objects")
+    labels = np.asarray(B.most_likely_labels(b))
+    assert labels.max() <= 89 and labels.shape == SHAPE
+
+
+def test_one_compilation_per_bucket():
+    B.hypothesis_scores(fragments(9)), B.most_likely_world(fragments(9))  # the 16-object bucket, compiled
+    with CompileCounter() as counter:
+        for n in (10, 13, 16):  # other scenes of the same bucket
+            b = fragments(n, seed=n)
+            B.hypothesis_scores(b), B.most_likely_world(b)
+    assert counter.count == 0, counter.by_name
+    with CompileCounter() as counter:
+        B.hypothesis_scores(fragments(17))  # the next bucket compiles anew
+    assert counter.count >= 1
+
+
+def test_adding_beyond_a_bucket_grows_the_belief_to_the_next_and_keeps_its_content():
+    b = fragments(8, regions=2)
+    assert b.capacity.objects == 8 and b.capacity.regions == 2
+    before = np.asarray(B.hypothesis_scores(b))
+    grown, idx = B.add_objects(b, [np.zeros((5, 3))] * 3, np.stack([box(SHAPE, 0, 3, 0, 3)] * 3))
+    assert grown.capacity.objects == 16 and idx.tolist() == [8, 9, 10] and grown.num_objects == 11
+    np.testing.assert_allclose(np.asarray(B.hypothesis_scores(grown))[:2], before, rtol=1e-6)
+    for name in ("points", "masks", "wholeness", "confident"):
+        np.testing.assert_array_equal(np.asarray(getattr(grown, name))[:8], np.asarray(getattr(b, name)), name)
+    grown, r = B.add_region(grown, [[8], [9, 10, 0]], [0.5, 0.5])  # a third region, of three parts
+    assert (r, grown.capacity.regions, grown.capacity.parts) == (2, 4, 4)
+    assert grown.region_hypotheses(2) == [[8], [9, 10, 0]] and grown.region_hypotheses(0) == b.region_hypotheses(0)
+    with pytest.raises(InputError, match="shrink"):
+        B.grow(grown, b.capacity)
+
+
+def test_over_the_largest_bucket_the_error_names_the_limit_the_value_needed_and_the_cost():
+    small = dataclasses.replace(CONFIG, max_objects=16)
+    with pytest.raises(CapacityError, match=r"20 distinct objects, over BeliefConfig.max_objects=16; raise "
+                                            r"max_objects to 32 \(about [0-9.]+ MiB more per belief at 32x24"):
+        fragments(20, config=small)
+    b = fragments(16, config=small)
+    with pytest.raises(CapacityError, match="max_objects=16; raise max_objects to 32"):
+        B.add_objects(b, [np.zeros((5, 3))], box(SHAPE, 0, 3, 0, 3)[None])
+
+
+def test_stacked_beliefs_of_two_buckets_after_grow_vmap_like_single_calls():
+    import jax
+
+    a, b = fragments(5), fragments(12, seed=1)
+    common = B.Capacity(*np.maximum(a.capacity, b.capacity))
+    a, b = B.grow(a, common), B.grow(b, common)
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), a.without_images(), b.without_images())
+    batched = np.asarray(jax.vmap(B.scoring.hypothesis_scores)(stacked))
+    np.testing.assert_allclose(batched[0], np.asarray(B.hypothesis_scores(a)), rtol=1e-6)
+    np.testing.assert_allclose(batched[1], np.asarray(B.hypothesis_scores(b)), rtol=1e-6)
