@@ -20,6 +20,9 @@ What a robot script needs, by stage of the loop (observe → plan → act → up
 - act and update: ``Push`` (start, direction, distance, height, frame), ``update`` (belief, push, new frame →
   posterior belief; pure);
 - inputs and errors: ``Intrinsics``, ``backproject``, ``validate_rgbd``; every error is an ``EOSError``;
+- seeds and keys: a ``seed`` argument is an int (``EOS(seed=)``, ``run_episode(seed=)``, UncOS's ``seed=``); a
+  ``key`` argument (``plan``, ``random_push``, ``EOS.plan``) is a ``jax.random`` key, and an int there means
+  ``jax.random.key(int)``;
 - to try it without a robot: ``TabletopSim`` and ``generate_scene`` (the simulated tabletop with ground truth),
   ``segmentation_metrics`` (scores against ground truth).
 

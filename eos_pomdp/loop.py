@@ -87,11 +87,12 @@ class EOS:
         self._belief = B.from_segmentation(seg, rgb, depth, K, self.belief_config)
         return self._belief
 
-    def plan(self, key: jax.Array) -> PlanResult:
-        """The planner's push for the current belief (``.push`` table frame, ``.push_camera`` camera frame)."""
+    def plan(self, key: jax.Array | int) -> PlanResult:
+        """The planner's push for the current belief (``.push`` table frame, ``.push_camera`` camera frame);
+        ``key``: a ``jax.random`` key, or an int seed (``jax.random.key(seed)``)."""
         return plan(self.belief, key, self.planner_config)
 
-    def random_push(self, key: jax.Array) -> PlanResult:
+    def random_push(self, key: jax.Array | int) -> PlanResult:
         """The baseline: a random feasible push on a random object of the belief (not only the uncertain region)."""
         return random_push(self.belief, key, self.planner_config)
 

@@ -59,7 +59,8 @@ class PartGeometry:
             planes[i, : len(p)] = p
             verts[i] = v[np.minimum(np.arange(max_vertices), len(v) - 1)]
             owner[i] = o
-        return PartGeometry(jnp.asarray(planes, jnp.float32), jnp.asarray(verts, jnp.float32), jnp.asarray(owner))
+        # device_put of float32 host arrays: jnp.asarray would compile a conversion for every new shape
+        return PartGeometry(*jax.device_put((planes.astype(np.float32), verts.astype(np.float32), owner)))
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -107,9 +108,10 @@ def table_depth(camera_from_table: np.ndarray, K: Intrinsics) -> np.ndarray:
 
 
 def tile_size(vertices_table: list[np.ndarray], camera_from_table: np.ndarray, K: Intrinsics,
-              margin: float = 1.3, multiple: int = 4) -> int:
+              margin: float = 1.3, smallest: int = 8) -> int:
     """Tile (pixels) covering every part's projection at rest, × ``margin`` for its motion, rounded up to a
-    ``multiple`` (so that nearby sizes share a compilation). ``vertices_table``: (V_i, 3) table-frame vertices."""
+    bucket: ``smallest`` × 2^k or × 1.5·2^k (8, 12, 16, 24, 32, 48, …), so that scenes share a few compilations
+    (the tile is a static size) at most 1.5× the tile they need. ``vertices_table``: (V_i, 3) table-frame vertices."""
     T = np.asarray(camera_from_table, np.float64)
     extent = 1.0
     for v in vertices_table:
@@ -118,7 +120,10 @@ def tile_size(vertices_table: list[np.ndarray], camera_from_table: np.ndarray, K
             raise InputError("a part lies behind the camera")
         uv = np.stack([K.fx * c[:, 0] / c[:, 2], K.fy * c[:, 1] / c[:, 2]], axis=1)
         extent = max(extent, float((uv.max(0) - uv.min(0)).max()))
-    return int(np.ceil(extent * margin / multiple) * multiple)
+    need, size = extent * margin, smallest
+    while size < need:
+        size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3  # 2^k → 1.5·2^k → 2^(k+1)
+    return size
 
 
 def render_depth(poses: jax.Array, parts: jax.Array, geometry: PartGeometry, camera_from_table: jax.Array,

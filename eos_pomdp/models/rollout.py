@@ -42,8 +42,8 @@ class RolloutConfig:
     ``worlds``: top-K worlds of a belief simulated (8: on ``bench embodied --scenes 40 --methods eos``, 8 worlds
     against 16 gave ΔF_n +8.4 against +8.4 on seed 0 and +6.1 against +4.5 on seed 500, and 4.5 s per step against
     7.6 s); ``width``×``height``: render resolution (pixels); ``engine``: physics engine name (``None``: by
-    hardware); ``parts_multiple``: the per-world part capacity is rounded up to this multiple (fewer distinct
-    compilations); ``interaction_gap``: objects within this gap (m) of an object a push may move may move too, and
+    hardware); ``smallest_bucket``: the renderer's capacities (objects, parts, parts per world) are powers of
+    two from this one, so that scenes share a few compilations; ``interaction_gap``: objects within this gap (m) of an object a push may move may move too, and
     rows that differ only in objects out of reach share one simulation (``None``: every row simulated);
     ``contact_margin``: an object within the pusher's radius plus this (m) of its path may be moved;
     ``physics``/``reconstruction``: the physics and reconstruction configs."""
@@ -52,15 +52,15 @@ class RolloutConfig:
     width: int = 80
     height: int = 60
     engine: str | None = None
-    parts_multiple: int = 8
+    smallest_bucket: int = 8
     interaction_gap: float | None = 0.05
     contact_margin: float = 0.005
     physics: PhysicsConfig = PhysicsConfig()
     reconstruction: ReconstructionConfig = ReconstructionConfig()
 
     def __post_init__(self):
-        if self.worlds < 1 or self.width < 8 or self.height < 8 or self.parts_multiple < 1:
-            raise ConfigError("RolloutConfig needs worlds, parts_multiple >= 1 and an image >= 8×8")
+        if self.worlds < 1 or self.width < 8 or self.height < 8 or self.smallest_bucket < 1:
+            raise ConfigError("RolloutConfig needs worlds, smallest_bucket >= 1 and an image >= 8×8")
         if self.contact_margin < 0:
             raise ConfigError(f"RolloutConfig.contact_margin must be >= 0, got {self.contact_margin}")
 
@@ -120,12 +120,9 @@ class WorldModel:
         self.objects, self.worlds, self.config = objects, worlds, config
         scene = BatchedScene(objects, worlds, config.physics)
         V = config.reconstruction.max_vertices
-        owner = np.asarray(scene.part_object)
-        most = max(int(scene.worlds[w][owner].sum()) for w in range(len(worlds)))
-        M = int(np.ceil(most / config.parts_multiple) * config.parts_multiple)
         self.sim = PushSimulator(scene, camera_from_table, K.scaled(config.width, config.height),
-                                 engine=config.engine, max_parts_per_world=M, max_planes=2 * V - 4,
-                                 max_vertices=max(V, 8))
+                                 engine=config.engine, max_planes=2 * V - 4, max_vertices=max(V, 8),
+                                 smallest=config.smallest_bucket)
         self.build_seconds = time.perf_counter() - t0
 
     def rollout(self, pushes: PushBatch) -> Rollout:

@@ -14,16 +14,17 @@ import dataclasses
 import functools
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from eos_pomdp.belief.config import bucket
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import CapacityError, InputError
 from eos_pomdp.models.engines import PhysicsEngine, make_engine
 from eos_pomdp.models.render import PartGeometry, camera_arrays, render_depth, table_depth, tile_size
 from eos_pomdp.models.scene import BatchedScene
 
-
+#: Rows rendered per compiled call: a batch of any size is cut into chunks of this many (the last one padded).
+RENDER_ROWS = 16
 
 @functools.partial(jax.jit, static_argnames=("width", "height", "tile"))
 def _render_batch(poses, parts, geometry, camera_from_table, intrinsics, background, *, width, height, tile):
@@ -62,30 +63,31 @@ class PushSimulator:
     ``camera_from_table`` (4×4) and ``K`` (the low-resolution intrinsics, e.g. ``Intrinsics.scaled(80, 60)``)
     describe the observing camera. ``max_parts_per_world``: render capacity M (parts drawn per row; default the
     most any world has). ``max_planes``/``max_vertices``: per-part capacities (default: the reconstruction's).
-    The renderer sees the objects and parts padded to a ``multiple`` of 8, so that equal capacities and tile give
-    the same compiled renderer for scenes of similar size.
+    The renderer sees the objects, the parts and the parts per world padded to power-of-two buckets of at least
+    ``smallest``, a bucketed tile (:func:`~eos_pomdp.models.render.tile_size`) and the rows in chunks of
+    :data:`RENDER_ROWS`, so that one compiled renderer serves every scene of a bucket whatever its numbers of
+    worlds, pushes and objects.
     """
 
     def __init__(self, scene: BatchedScene, camera_from_table: np.ndarray, K: Intrinsics, *,
                  engine: str | PhysicsEngine | None = None, max_parts_per_world: int | None = None,
-                 max_planes: int = 28, max_vertices: int = 16, tile: int | None = None, multiple: int = 8):
+                 max_planes: int = 28, max_vertices: int = 16, tile: int | None = None, smallest: int = 8):
         self.scene = scene
         self.engine = engine if hasattr(engine, "rollout") else make_engine(engine, scene)
         self.K = K
         self.camera_from_table = np.asarray(camera_from_table, np.float64)
-        slots = lambda n: int(np.ceil(n / multiple) * multiple)  # noqa: E731
         self.geometry = PartGeometry.from_parts(scene.part_planes, scene.part_vertices, scene.part_object,
                                                 max_planes=max_planes, max_vertices=max_vertices,
-                                                max_parts=slots(len(scene.part_object)))
+                                                max_parts=bucket(len(scene.part_object), smallest))
         self._owner = np.asarray(scene.part_object)
         most = int(scene.worlds[:, self._owner].sum(axis=1).max())
-        self.max_parts_per_world = max(most if max_parts_per_world is None else max_parts_per_world, 1)
+        self.max_parts_per_world = bucket(most if max_parts_per_world is None else max_parts_per_world, smallest)
         rest = [scene.part_vertices[i] + scene.objects[o].position for i, o in enumerate(scene.part_object)]
         self.tile = tile or tile_size(rest, self.camera_from_table, K)
-        self._object_slots = slots(scene.n_objects)
-        self._background = jnp.asarray(table_depth(self.camera_from_table, K))
-        self._camera = jnp.asarray(self.camera_from_table, jnp.float32)
-        self._intrinsics = jnp.asarray(camera_arrays(K))
+        self._object_slots = bucket(scene.n_objects, smallest)
+        self._background = jax.device_put(table_depth(self.camera_from_table, K))
+        self._camera = jax.device_put(self.camera_from_table.astype(np.float32))
+        self._intrinsics = jax.device_put(camera_arrays(K))
 
     def initial_state(self, active: np.ndarray) -> WorldState:
         """Rows at rest: the objects ``active`` (B, N) bool of each row at their reconstructed poses, others parked
@@ -96,7 +98,7 @@ class PushSimulator:
         qpos = self.scene.world_qpos(active)
         return WorldState(qpos, np.zeros((len(active), self.scene.mj_model.nv)), active)
 
-    def step(self, state: WorldState, push: PushBatch) -> tuple[WorldState, jax.Array]:
+    def step(self, state: WorldState, push: PushBatch) -> tuple[WorldState, np.ndarray]:
         """Simulate one push per row; returns the new state and the depth images (B, H, W) float32 metres."""
         state = self.advance(state, push)
         return state, self.render(state)
@@ -116,16 +118,24 @@ class PushSimulator:
         qvel[:, vidx] = np.where(active[..., None], qvel[:, vidx], 0.0)
         return WorldState(qpos, qvel, active)
 
-    def render(self, state: WorldState) -> jax.Array:
-        """(B, H, W) float32 depth of every row from the observing camera (0 = nothing, not even the table)."""
+    def render(self, state: WorldState) -> np.ndarray:
+        """(B, H, W) float32 depth of every row from the observing camera (0 = nothing, not even the table),
+        rendered :data:`RENDER_ROWS` rows at a time (the last chunk padded with empty rows)."""
         poses = self.scene.object_poses(np.asarray(state.qpos))
-        poses = np.concatenate([poses, np.zeros((len(poses), self._object_slots - poses.shape[1], 7))], axis=1)
-        poses[..., 3] += poses[..., 3:].sum(-1) == 0  # padding slots: identity quaternions
-        poses = jnp.asarray(poses, jnp.float32)
-        parts = jnp.asarray(self.row_parts(np.asarray(state.active, bool)))
-        depth = _render_batch(poses, parts, self.geometry, self._camera, self._intrinsics, self._background,
-                              width=self.K.width, height=self.K.height, tile=self.tile)
-        return depth.reshape(len(poses), self.K.height, self.K.width)
+        B = len(poses)
+        pad = -B % RENDER_ROWS
+        poses = np.concatenate([poses, np.zeros((B, self._object_slots - poses.shape[1], 7))], axis=1)
+        poses = np.concatenate([poses, np.zeros((pad, *poses.shape[1:]))])
+        poses[..., 3] += poses[..., 3:].sum(-1) == 0  # padding slots and rows: identity quaternions
+        parts = np.concatenate([self.row_parts(np.asarray(state.active, bool)),
+                                np.full((pad, self.max_parts_per_world), -1, np.int32)])
+        chunks = [_render_batch(*jax.device_put((poses[i:i + RENDER_ROWS].astype(np.float32),
+                                                 parts[i:i + RENDER_ROWS])),
+                                self.geometry, self._camera, self._intrinsics, self._background,
+                                width=self.K.width, height=self.K.height, tile=self.tile)
+                  for i in range(0, B + pad, RENDER_ROWS)]
+        depth = np.concatenate([np.asarray(c) for c in chunks] or [np.zeros((0, self.K.height * self.K.width))])
+        return depth[:B].reshape(B, self.K.height, self.K.width)
 
     def row_parts(self, active: np.ndarray) -> np.ndarray:
         """(B, M) int32 indices of the parts of each row's active objects, ``-1``-padded (raises
@@ -140,4 +150,4 @@ class PushSimulator:
         return np.pad(out, ((0, 0), (0, M - out.shape[1])), constant_values=-1)
 
 
-__all__ = ["PushBatch", "PushSimulator", "WorldState"]
+__all__ = ["RENDER_ROWS", "PushBatch", "PushSimulator", "WorldState"]

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics
-from eos_pomdp.errors import ConfigError
+from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.models.reconstruction import ObjectModel
 from eos_pomdp.models.rollout import RolloutConfig, WorldModel, belief_worlds
 from eos_pomdp.models.simulate import PushBatch
@@ -101,10 +101,11 @@ class PlanResult:
     unstable: np.ndarray | None = None
 
 
-@jax.jit
-def depth_discrepancy(depth: jax.Array) -> jax.Array:
-    """(K,) the objective of each push from depth (W, K, H, W): mean over pixels and worlds of |D − mean_w D|."""
-    return jnp.mean(jnp.abs(depth - depth.mean(axis=0, keepdims=True)), axis=(0, 2, 3))
+def depth_discrepancy(depth: np.ndarray) -> np.ndarray:
+    """(K,) the objective of each push from depth (W, K, H, W): mean over pixels and worlds of |D − mean_w D|
+    (numpy: W varies with the belief, and a compiled version would compile once per number of worlds)."""
+    depth = np.asarray(depth, np.float32)
+    return np.mean(np.abs(depth - depth.mean(axis=0, keepdims=True)), axis=(0, 2, 3))
 
 
 def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarray, targets: np.ndarray,
@@ -144,6 +145,29 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
                       unstable)
 
 
+def as_key(key) -> jax.Array:
+    """A ``jax.random`` key from what the planner's callers pass: a key (typed, ``jax.random.key``, or a legacy
+    ``jax.random.PRNGKey`` uint32 pair) as it is, or an int seed as ``jax.random.key(seed)``. Raises
+    :class:`InputError` for anything else."""
+    if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+        return jax.random.key(int(key))
+    if isinstance(key, jax.Array) and (jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) and key.shape == ()
+                                       or key.dtype == jnp.uint32 and key.shape == (2,)):
+        return key
+    shape = getattr(key, "shape", None)
+    raise InputError(f"expected a jax.random key (jax.random.key(seed)) or an int seed, got {type(key).__name__}"
+                     + (f" of shape {shape} and dtype {key.dtype}" if shape is not None else ""))
+
+
+def _one_belief(belief) -> None:
+    """Raise :class:`InputError` for a batched belief (leading axes, as ``stack_beliefs`` or ``jax.tree.map``
+    of ``jnp.stack`` make): the planner reconstructs and simulates one scene at a time."""
+    if np.ndim(belief.object_valid) != 1:
+        raise InputError(f"plan takes one belief; this one is batched (object_valid has shape "
+                         f"{tuple(belief.object_valid.shape)}): plan each belief of a stack_beliefs / jax.vmap batch "
+                         f"on its own (jax.tree.map(lambda x: x[i], beliefs))")
+
+
 def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
     """Objects, worlds, targets and obstacles of a belief, reconstructed (host side)."""
     from eos_pomdp import belief as B
@@ -163,16 +187,19 @@ def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
     return worlds.objects, worlds.membership, targets, obstacles, used, region
 
 
-def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, depth: np.ndarray | None = None,
+def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), *, depth: np.ndarray | None = None,
          candidates: Candidates | None = None, keep_depth: bool = False) -> PlanResult:
     """The push that best tells the belief's likely worlds apart (paper's greedy selection).
 
-    ``belief``: a :class:`~eos_pomdp.belief.FactoredBelief`; ``key``: a ``jax.random`` key; ``depth``: the
+    ``belief``: one :class:`~eos_pomdp.belief.FactoredBelief` (not a batch of them: :class:`InputError`); ``key``:
+    a ``jax.random`` key, or an int seed meaning ``jax.random.key(seed)`` (:func:`as_key`); ``depth``: the
     observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so that
     reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in
     :func:`plan_on_models`. Raises :class:`EmptySceneError` when nothing can be pushed.
     """
     t0 = time.perf_counter()
+    _one_belief(belief)
+    key = as_key(key)
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
     objects, worlds, targets, obstacles, used, region = _belief_inputs(belief, config, depth)
@@ -185,11 +212,13 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
                                objects=used, region=region, timings=timings)
 
 
-def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig()) -> PlanResult:
+def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig()) -> PlanResult:
     """Baseline: one feasible candidate push on a random object the belief holds (any hypothesis of any region, or
     a confident object), drawn at random, not simulated: neither EOS's choice of region nor its choice of push.
-    ``region`` is -1 (none targeted)."""
+    ``region`` is -1 (none targeted). ``belief`` and ``key`` as in :func:`plan`."""
     t0 = time.perf_counter()
+    _one_belief(belief)
+    key = as_key(key)
     objects, worlds, _, obstacles, used, _ = _belief_inputs(belief, config, None)
     t1 = time.perf_counter()
     cand = sample_candidates(key, objects, np.arange(len(objects)), obstacles, 1, config.candidates)
@@ -199,4 +228,4 @@ def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig())
                       -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
 
 
-__all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models", "random_push"]
+__all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "as_key", "depth_discrepancy", "plan", "plan_on_models", "random_push"]

@@ -7,13 +7,14 @@ import jax
 import numpy as np
 import pytest
 
+import jax.numpy as jnp
+
+from eos_pomdp.bench.compiles import CompileCounter
 from eos_pomdp.bench.planner import flush_boxes_belief
-from eos_pomdp.errors import ConfigError, EmptySceneError
+from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.models import box_object
 from eos_pomdp.models.rollout import RolloutConfig
-from eos_pomdp.models.simulate import _render_batch
-from eos_pomdp.planner import (CandidateConfig, PlannerConfig, depth_discrepancy, plan, plan_on_models, random_push,
-                               sample_candidates)
+from eos_pomdp.planner import CandidateConfig, PlannerConfig, plan, plan_on_models, random_push, sample_candidates
 from eos_pomdp.planner.candidates import Candidates
 
 CONFIG = PlannerConfig(actions=16, rollout=RolloutConfig(worlds=4, engine="native"))
@@ -59,13 +60,39 @@ def test_plan_picks_a_direction_nearer_y_than_x(scene):
     assert res.timings.total > 0
 
 
-def test_second_plan_does_not_recompile(scene):
+def test_second_plan_and_another_scene_of_the_bucket_do_not_recompile(scene):
     belief, _, _ = scene
     plan(belief, jax.random.key(2), CONFIG)
-    sizes = _render_batch._cache_size(), depth_discrepancy._cache_size()
-    res = plan(belief, jax.random.key(3), CONFIG)
-    assert (_render_batch._cache_size(), depth_discrepancy._cache_size()) == sizes
+    with CompileCounter() as counter:
+        res = plan(belief, jax.random.key(3), CONFIG)
+    assert counter.count == 0, counter.by_name
     assert res.timings.total < 20.0
+    other, _, _ = flush_boxes_belief(2)  # other boxes, more objects and worlds: the same belief bucket
+    assert other.capacity == belief.capacity and other.num_objects != belief.num_objects
+    with CompileCounter() as counter:
+        plan(other, jax.random.key(4), CONFIG)
+    # another camera: the boxes look smaller, and only the renderer compiles, for its smaller tile bucket
+    assert set(counter.by_name) <= {"jit(_render_batch)"} and counter.count <= 1, counter.by_name
+
+
+def test_an_int_key_is_its_jax_key_and_other_keys_are_typed_errors(scene):
+    belief, _, _ = scene
+    by_int, by_key = plan(belief, 7, CONFIG), plan(belief, jax.random.key(7), CONFIG)
+    np.testing.assert_array_equal(by_int.objective, by_key.objective)
+    assert by_int.index == by_key.index
+    np.testing.assert_array_equal(random_push(belief, 7, CONFIG).push.start,
+                                  random_push(belief, jax.random.key(7), CONFIG).push.start)
+    for bad in ("7", 7.0, None, jnp.zeros(3)):
+        with pytest.raises(InputError, match="jax.random key"):
+            plan(belief, bad, CONFIG)
+
+
+def test_a_batched_belief_is_a_typed_error_naming_vmap(scene):
+    belief, _, _ = scene
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), belief, belief)
+    for fn in (plan, random_push):
+        with pytest.raises(InputError, match="batched.*stack_beliefs / jax.vmap"):
+            fn(stacked, jax.random.key(0), CONFIG)
 
 
 def test_candidates_are_feasible_and_deterministic():
