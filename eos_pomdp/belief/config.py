@@ -9,8 +9,10 @@ from eos_pomdp.errors import CapacityError, ConfigError
 
 #: How the most likely hypothesis of a region is chosen (see :class:`BeliefConfig`).
 SELECTIONS = ("score", "posterior")
-#: The smallest bucket of each bucketed capacity (objects, regions, parts per hypothesis).
-SMALLEST_BUCKET = {"max_objects": 8, "max_regions": 2, "max_parts": 2}
+#: The smallest bucket of each bucketed capacity (objects, regions, parts per hypothesis): large enough for most
+#: tabletop scenes, so that they share one set of compilations (a set costs ~10 s on a CPU, while the compiled
+#: operations on 32 objects run in well under a millisecond, as on 8).
+SMALLEST_BUCKET = {"max_objects": 32, "max_regions": 8, "max_parts": 8}
 #: Rough cost of one object slot beyond its image mask (points, flags, scores, history; bytes, P = 256, T = 16).
 _SLOT_BYTES = 256 * 13 + 16 * 8 + 64
 
@@ -42,7 +44,7 @@ class BeliefConfig:
     is built and grown to the next bucket when the embodied loop adds objects or regions beyond them, so the
     compiled functions see few distinct shapes (one compilation per bucket, then none for new scenes of that
     bucket). Objects, regions and parts are bucketed in powers of two from :data:`SMALLEST_BUCKET` up to the
-    limits below (objects 8/16/32/64/128, regions 2/4/8/16/32, parts 2/4/8/16); with ``buckets=False`` every belief
+    limits below (objects 32/64/128, regions 8/16/32, parts 8/16); with ``buckets=False`` every belief
     has the limits as its sizes (one shape for every scene). A scene over a limit raises
     :class:`~eos_pomdp.errors.CapacityError` naming the field, the value needed and the cost of raising it:
 

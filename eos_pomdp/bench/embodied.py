@@ -59,7 +59,8 @@ def _summary(rows: list[dict], steps: int) -> dict:
 
 def format_table(result: dict) -> str:
     """The benchmark's table as text."""
-    lines = [f"embodied benchmark: {result['scenes']} scenes, {result['steps']} pushes, "
+    lines = [f"embodied benchmark: {result['scenes']} scenes ({len(result.get('failed', []))} failed), "
+             f"{result['steps']} pushes, "
              f"observation={result.get('observation')}",
              f"{'method':<12} {'F (per step)':<30} {'F_n (per step)':<30} {'ΔF':>12} {'ΔF_n':>12} {'s/step':>7}"]
     for name, m in result["methods"].items():
@@ -67,6 +68,12 @@ def format_table(result: dict) -> str:
         fn = " ".join(f"{v:.1f}" for v in m["F_n"])
         lines.append(f"{name:<12} {f:<30} {fn:<30} {m['dF_mean']:+6.1f}±{m['dF_se']:<4.1f} "
                      f"{m['dF_n_mean']:+6.1f}±{m['dF_n_se']:<4.1f} {m['seconds_per_step']:7.2f}")
+    comp = result.get("compilations")
+    if comp:
+        lines.append(f"JAX compilations per scene: {' '.join(str(n) for n in comp['per_scene'])} "
+                     f"(total {comp['total']}, {comp['seconds']:.1f} s)")
+    for f in result.get("failed", []):
+        lines.append(f"failed: scene {f['scene']}: {f['error']}")
     return "\n".join(lines)
 
 
@@ -160,8 +167,10 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     first method is saved there (:func:`save_episode`, for :func:`replay_episodes`). Each scene's figures are one
     row of ``json_out``'s ``.jsonl`` as it finishes (:mod:`eos_pomdp.bench.results`; ``resume``: scenes already
     there are not run again), and the summary is computed from the rows; a scene that fails is a row with its
-    error. Returns ``{"scenes" (that ran to the end), "steps", "observation", "image", "failed" ([{"scene",
-    "error"}]), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
+    error. Each row also holds the scene's JAX ``compilations`` and ``compile_seconds``
+    (:class:`~eos_pomdp.bench.compiles.CompileCounter`). Returns ``{"scenes" (that ran to the end), "steps",
+    "observation", "image", "failed" ([{"scene", "error"}]), "compilations" ({"per_scene", "scene_ids", "total",
+    "seconds"}), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
     "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
     "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
@@ -224,6 +233,10 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         bar.close()
     by_method = {m: [{"scene": r["scene"]} | r["methods"][m] for r in succeeded(rows)] for m in methods}
     result = _result(by_method, steps, observation, width, height, failed(rows))
+    ran = [r for r in succeeded(rows) if "compilations" in r]
+    result["compilations"] = {"per_scene": [r["compilations"] for r in ran], "scene_ids": [r["scene"] for r in ran],
+                              "total": sum(r["compilations"] for r in ran),
+                              "seconds": round(sum(r["compile_seconds"] for r in ran), 2)}
     print(format_table(result))
     if json_out is not None:
         write_json(json_out, result)

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eos_pomdp.belief.config import bucket
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import CapacityError, InputError
 
@@ -108,10 +109,10 @@ def table_depth(camera_from_table: np.ndarray, K: Intrinsics) -> np.ndarray:
 
 
 def tile_size(vertices_table: list[np.ndarray], camera_from_table: np.ndarray, K: Intrinsics,
-              margin: float = 1.3, smallest: int = 8) -> int:
-    """Tile (pixels) covering every part's projection at rest, × ``margin`` for its motion, rounded up to a
-    bucket: ``smallest`` × 2^k or × 1.5·2^k (8, 12, 16, 24, 32, 48, …), so that scenes share a few compilations
-    (the tile is a static size) at most 1.5× the tile they need. ``vertices_table``: (V_i, 3) table-frame vertices."""
+              margin: float = 1.3, smallest: int = 16) -> int:
+    """Tile (pixels) covering every part's projection at rest, × ``margin`` for its motion, rounded up to a power
+    of two of at least ``smallest`` (the tile is a static size: scenes then share a few compilations).
+    ``vertices_table``: (V_i, 3) table-frame vertices."""
     T = np.asarray(camera_from_table, np.float64)
     extent = 1.0
     for v in vertices_table:
@@ -120,10 +121,7 @@ def tile_size(vertices_table: list[np.ndarray], camera_from_table: np.ndarray, K
             raise InputError("a part lies behind the camera")
         uv = np.stack([K.fx * c[:, 0] / c[:, 2], K.fy * c[:, 1] / c[:, 2]], axis=1)
         extent = max(extent, float((uv.max(0) - uv.min(0)).max()))
-    need, size = extent * margin, smallest
-    while size < need:
-        size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3  # 2^k → 1.5·2^k → 2^(k+1)
-    return size
+    return bucket(int(np.ceil(extent * margin)), smallest)
 
 
 def render_depth(poses: jax.Array, parts: jax.Array, geometry: PartGeometry, camera_from_table: jax.Array,

@@ -42,8 +42,8 @@ class RolloutConfig:
     ``worlds``: top-K worlds of a belief simulated (8: on ``bench embodied --scenes 40 --methods eos``, 8 worlds
     against 16 gave ΔF_n +8.4 against +8.4 on seed 0 and +6.1 against +4.5 on seed 500, and 4.5 s per step against
     7.6 s); ``width``×``height``: render resolution (pixels); ``engine``: physics engine name (``None``: by
-    hardware); ``smallest_bucket``: the renderer's capacities (objects, parts, parts per world) are powers of
-    two from this one, so that scenes share a few compilations; ``interaction_gap``: objects within this gap (m) of an object a push may move may move too, and
+    hardware); ``smallest_bucket``: the renderer's parts per world are padded to powers of two from this one, so
+    that scenes share a few compilations; ``interaction_gap``: objects within this gap (m) of an object a push may move may move too, and
     rows that differ only in objects out of reach share one simulation (``None``: every row simulated);
     ``contact_margin``: an object within the pusher's radius plus this (m) of its path may be moved;
     ``physics``/``reconstruction``: the physics and reconstruction configs."""
@@ -52,7 +52,7 @@ class RolloutConfig:
     width: int = 80
     height: int = 60
     engine: str | None = None
-    smallest_bucket: int = 8
+    smallest_bucket: int = 16
     interaction_gap: float | None = 0.05
     contact_margin: float = 0.005
     physics: PhysicsConfig = PhysicsConfig()

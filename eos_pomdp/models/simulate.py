@@ -25,6 +25,8 @@ from eos_pomdp.models.scene import BatchedScene
 
 #: Rows rendered per compiled call: a batch of any size is cut into chunks of this many (the last one padded).
 RENDER_ROWS = 16
+#: The smallest bucket of the renderer's object slots and parts (gathered from, not rendered: padding is cheap).
+CHEAP_SLOTS = 32
 
 @functools.partial(jax.jit, static_argnames=("width", "height", "tile"))
 def _render_batch(poses, parts, geometry, camera_from_table, intrinsics, background, *, width, height, tile):
@@ -63,7 +65,8 @@ class PushSimulator:
     ``camera_from_table`` (4×4) and ``K`` (the low-resolution intrinsics, e.g. ``Intrinsics.scaled(80, 60)``)
     describe the observing camera. ``max_parts_per_world``: render capacity M (parts drawn per row; default the
     most any world has). ``max_planes``/``max_vertices``: per-part capacities (default: the reconstruction's).
-    The renderer sees the objects, the parts and the parts per world padded to power-of-two buckets of at least
+    The renderer sees the objects and the parts padded to power-of-two buckets of at least :data:`CHEAP_SLOTS`
+    (padding them costs next to nothing), the parts per world (what rendering costs) to powers of two of at least
     ``smallest``, a bucketed tile (:func:`~eos_pomdp.models.render.tile_size`) and the rows in chunks of
     :data:`RENDER_ROWS`, so that one compiled renderer serves every scene of a bucket whatever its numbers of
     worlds, pushes and objects.
@@ -71,20 +74,20 @@ class PushSimulator:
 
     def __init__(self, scene: BatchedScene, camera_from_table: np.ndarray, K: Intrinsics, *,
                  engine: str | PhysicsEngine | None = None, max_parts_per_world: int | None = None,
-                 max_planes: int = 28, max_vertices: int = 16, tile: int | None = None, smallest: int = 8):
+                 max_planes: int = 28, max_vertices: int = 16, tile: int | None = None, smallest: int = 16):
         self.scene = scene
         self.engine = engine if hasattr(engine, "rollout") else make_engine(engine, scene)
         self.K = K
         self.camera_from_table = np.asarray(camera_from_table, np.float64)
         self.geometry = PartGeometry.from_parts(scene.part_planes, scene.part_vertices, scene.part_object,
                                                 max_planes=max_planes, max_vertices=max_vertices,
-                                                max_parts=bucket(len(scene.part_object), smallest))
+                                                max_parts=bucket(len(scene.part_object), CHEAP_SLOTS))
         self._owner = np.asarray(scene.part_object)
         most = int(scene.worlds[:, self._owner].sum(axis=1).max())
         self.max_parts_per_world = bucket(most if max_parts_per_world is None else max_parts_per_world, smallest)
         rest = [scene.part_vertices[i] + scene.objects[o].position for i, o in enumerate(scene.part_object)]
         self.tile = tile or tile_size(rest, self.camera_from_table, K)
-        self._object_slots = bucket(scene.n_objects, smallest)
+        self._object_slots = bucket(scene.n_objects, CHEAP_SLOTS)
         self._background = jax.device_put(table_depth(self.camera_from_table, K))
         self._camera = jax.device_put(self.camera_from_table.astype(np.float32))
         self._intrinsics = jax.device_put(camera_arrays(K))
@@ -150,4 +153,4 @@ class PushSimulator:
         return np.pad(out, ((0, 0), (0, M - out.shape[1])), constant_values=-1)
 
 
-__all__ = ["RENDER_ROWS", "PushBatch", "PushSimulator", "WorldState"]
+__all__ = ["CHEAP_SLOTS", "RENDER_ROWS", "PushBatch", "PushSimulator", "WorldState"]

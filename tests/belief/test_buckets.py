@@ -32,13 +32,14 @@ def fragments(n: int, regions: int = 1, seed: int = 0, config: B.BeliefConfig = 
 
 def test_buckets_are_powers_of_two_from_the_smallest_up_to_the_limit():
     assert [B.bucket(n, 8, 128) for n in (0, 1, 8, 9, 17, 33, 89, 128)] == [8, 8, 8, 16, 32, 64, 128, 128]
-    assert CONFIG.capacity(89, 3, 5) == B.Capacity(128, 4, CONFIG.max_hypotheses, 8)
+    assert CONFIG.capacity(89, 3, 5) == B.Capacity(128, 8, CONFIG.max_hypotheses, 8)
+    assert CONFIG.capacity(33, 9, 9) == B.Capacity(64, 16, CONFIG.max_hypotheses, 16)
     assert dataclasses.replace(CONFIG, buckets=False).capacity(3, 1, 1) == B.Capacity(128, 32, 8, 16)
 
 
 def test_a_scene_of_89_fragments_builds_and_scores():
     b = fragments(89, regions=3)
-    assert b.capacity == B.Capacity(128, 4, CONFIG.max_hypotheses, 2)
+    assert b.capacity == B.Capacity(128, 8, CONFIG.max_hypotheses, 8)
     assert b.num_objects == 89 and b.points.shape == (128, 16, 3) and b.masks.shape == (128, *SHAPE)
     S = np.asarray(B.hypothesis_scores(b))
     assert np.isfinite(S[:3, :2]).all() and b.summary().startswith("FactoredBelief: 89/128 objects")
@@ -47,29 +48,30 @@ def test_a_scene_of_89_fragments_builds_and_scores():
 
 
 def test_one_compilation_per_bucket():
-    B.hypothesis_scores(fragments(9)), B.most_likely_world(fragments(9))  # the 16-object bucket, compiled
+    B.hypothesis_scores(fragments(9)), B.most_likely_world(fragments(9))  # the 32-object bucket, compiled
     with CompileCounter() as counter:
-        for n in (10, 13, 16):  # other scenes of the same bucket
-            b = fragments(n, seed=n)
+        for n in (3, 13, 32):  # other scenes of the same bucket
+            b = fragments(n, regions=n % 3 + 1, seed=n)
             B.hypothesis_scores(b), B.most_likely_world(b)
     assert counter.count == 0, counter.by_name
     with CompileCounter() as counter:
-        B.hypothesis_scores(fragments(17))  # the next bucket compiles anew
+        B.hypothesis_scores(fragments(33))  # the next bucket compiles anew
     assert counter.count >= 1
 
 
 def test_adding_beyond_a_bucket_grows_the_belief_to_the_next_and_keeps_its_content():
-    b = fragments(8, regions=2)
-    assert b.capacity.objects == 8 and b.capacity.regions == 2
+    b = fragments(32, regions=8)
+    assert b.capacity.objects == 32 and b.capacity.regions == 8
     before = np.asarray(B.hypothesis_scores(b))
     grown, idx = B.add_objects(b, [np.zeros((5, 3))] * 3, np.stack([box(SHAPE, 0, 3, 0, 3)] * 3))
-    assert grown.capacity.objects == 16 and idx.tolist() == [8, 9, 10] and grown.num_objects == 11
-    np.testing.assert_allclose(np.asarray(B.hypothesis_scores(grown))[:2], before, rtol=1e-6)
+    assert grown.capacity.objects == 64 and idx.tolist() == [32, 33, 34] and grown.num_objects == 35
+    np.testing.assert_allclose(np.asarray(B.hypothesis_scores(grown))[:8], before, rtol=1e-6)
     for name in ("points", "masks", "wholeness", "confident"):
-        np.testing.assert_array_equal(np.asarray(getattr(grown, name))[:8], np.asarray(getattr(b, name)), name)
-    grown, r = B.add_region(grown, [[8], [9, 10, 0]], [0.5, 0.5])  # a third region, of three parts
-    assert (r, grown.capacity.regions, grown.capacity.parts) == (2, 4, 4)
-    assert grown.region_hypotheses(2) == [[8], [9, 10, 0]] and grown.region_hypotheses(0) == b.region_hypotheses(0)
+        np.testing.assert_array_equal(np.asarray(getattr(grown, name))[:32], np.asarray(getattr(b, name)), name)
+    nine = list(range(20, 29))  # confident objects of b
+    grown, r = B.add_region(grown, [[32], nine], [0.5, 0.5])  # a ninth region, of nine parts
+    assert (r, grown.capacity.regions, grown.capacity.parts) == (8, 16, 16)
+    assert grown.region_hypotheses(8) == [[32], nine] and grown.region_hypotheses(0) == b.region_hypotheses(0)
     with pytest.raises(InputError, match="shrink"):
         B.grow(grown, b.capacity)
 
@@ -87,7 +89,7 @@ def test_over_the_largest_bucket_the_error_names_the_limit_the_value_needed_and_
 def test_stacked_beliefs_of_two_buckets_after_grow_vmap_like_single_calls():
     import jax
 
-    a, b = fragments(5), fragments(12, seed=1)
+    a, b = fragments(5), fragments(40, seed=1)
     common = B.Capacity(*np.maximum(a.capacity, b.capacity))
     a, b = B.grow(a, common), B.grow(b, common)
     stacked = jax.tree.map(lambda *x: jnp.stack(x), a.without_images(), b.without_images())
