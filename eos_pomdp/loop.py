@@ -65,6 +65,7 @@ class EOS:
         self.uncos = UncOS(uncos, segmenter=segmenter, topdown=topdown)
         self.chain = make_update(update, segment=self.uncos, tracker=tracker or FlowTracker(), world=planner.rollout)
         self._belief: B.FactoredBelief | None = None
+        self.last_plan: PlanResult | None = None
         self.last_update: UpdateContext | None = None
         self.last_info: UpdateInfo | None = None
 
@@ -89,12 +90,15 @@ class EOS:
 
     def plan(self, key: jax.Array | int) -> PlanResult:
         """The planner's push for the current belief (``.push`` table frame, ``.push_camera`` camera frame);
-        ``key``: a ``jax.random`` key, or an int seed (``jax.random.key(seed)``)."""
-        return plan(self.belief, key, self.planner_config)
+        ``key``: a ``jax.random`` key, or an int seed (``jax.random.key(seed)``). Also kept as ``last_plan``."""
+        self.last_plan = plan(self.belief, key, self.planner_config)
+        return self.last_plan
 
     def random_push(self, key: jax.Array | int) -> PlanResult:
-        """The baseline: a random feasible push on a random object of the belief (not only the uncertain region)."""
-        return random_push(self.belief, key, self.planner_config)
+        """The baseline: a random feasible push on a random object of the belief (not only the uncertain region).
+        Also kept as ``last_plan``."""
+        self.last_plan = random_push(self.belief, key, self.planner_config)
+        return self.last_plan
 
     def update(self, push: Push | None, rgb, depth) -> tuple[UpdateContext, UpdateInfo]:
         """Update the belief after ``push`` (frame "table" or "camera"; None if unknown) from the new frame (same
@@ -178,7 +182,8 @@ class Episode:
     """One episode of ``steps`` pushes. Per step t = 0..steps (t = 0 before any push): ``labels[t]`` H×W int32 (the
     policy's answer), ``gt[t]`` H×W ground-truth labels from the simulator; per push: ``pushes`` (camera frame, None
     when no feasible push was found), ``seconds`` (update + plan of that step, s), ``rgb`` (frames t = 0..steps)
-    and ``beliefs`` (the belief at each t) for panels."""
+    and ``beliefs`` (the belief at each t) for panels; ``buckets``: the shape buckets the episode's compiled code
+    ran with (each belief's capacity, each plan's :attr:`~eos_pomdp.planner.PlanResult.buckets`)."""
 
     policy: str
     labels: tuple[np.ndarray, ...]
@@ -187,6 +192,7 @@ class Episode:
     seconds: tuple[float, ...]
     rgb: tuple[np.ndarray, ...]
     beliefs: tuple[B.FactoredBelief, ...]
+    buckets: frozenset[tuple[int, ...]] = frozenset()
 
 
 def _answer(eos: EOS, policy: Policy) -> np.ndarray:
@@ -235,8 +241,10 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     eos.observe(obs.rgb, obs.depth, obs.K)
     labels = {a: [_answer(eos, dataclasses.replace(policy, answer=a))] for a in kinds}
     gt, made, seconds, rgbs, beliefs = [obs.label.astype(np.int32)], [], [], [obs.rgb], [eos.belief]
+    buckets: set[tuple[int, ...]] = set()
     for t in range(steps if pushes is None else len(pushes)):
         t0 = time.perf_counter()
+        eos.last_plan = None
         push = _choose(eos, policy, step_keys(seed, t)) if pushes is None else pushes[t]
         t_plan = time.perf_counter() - t0
         obs = env.push(push) if push is not None else env.observe()
@@ -249,9 +257,12 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
         gt.append(obs.label.astype(np.int32))
         rgbs.append(obs.rgb)
         beliefs.append(eos.belief)
+        if eos.last_plan is not None:
+            buckets.add(eos.last_plan.buckets)
     name = {policy.answer: policy.name}
+    buckets |= {tuple(b.capacity) for b in beliefs}
     episodes = {a: Episode(name.get(a, f"{policy.name}+{a}"), tuple(labels[a]), tuple(gt), tuple(made),
-                           tuple(seconds), tuple(rgbs), tuple(beliefs)) for a in kinds}
+                           tuple(seconds), tuple(rgbs), tuple(beliefs), frozenset(buckets)) for a in kinds}
     return episodes if answers else episodes[policy.answer]
 
 

@@ -209,9 +209,9 @@ def add_hypothesis(belief: FactoredBelief, region: int, objects: Sequence[int], 
     j = int(free[0])
     row = np.full(belief.capacity.parts, -1, np.int32)
     row[: len(objects)] = objects
-    log_weight = np.where(np.asarray(belief.hyp_valid[region]),
-                          np.asarray(belief.log_weight[region]) + np.float32(np.log1p(-weight)), -np.inf)
-    area = np.asarray(belief.region_area[region]) | np.asarray(belief.masks)[objects].any(axis=0)
+    log_weight = np.where(np.asarray(belief.hyp_valid)[region],
+                          np.asarray(belief.log_weight)[region] + np.float32(np.log1p(-weight)), -np.inf)
+    area = np.asarray(belief.region_area)[region] | np.asarray(belief.masks)[objects].any(axis=0)
     log_weight[j] = np.log(weight)
     return belief.replace(
         members=_set(belief.members, (region, j), row),
@@ -289,9 +289,9 @@ def merge_hypotheses(belief: FactoredBelief, region: int, keep: int, drop: int) 
         region_valid[region], hyp_valid[region], members[region] = False, False, -1
         log_weight[region] = -np.inf
     held = set(np.unique(members[region_valid][hyp_valid[region_valid]]).tolist()) | set(np.flatnonzero(confident))
-    b = belief.replace(members=jnp.asarray(members), hyp_valid=jnp.asarray(hyp_valid),
-                       log_weight=jnp.asarray(log_weight), region_valid=jnp.asarray(region_valid),
-                       confident=jnp.asarray(confident),
+    b = belief.replace(members=jax.device_put(members), hyp_valid=jax.device_put(hyp_valid),
+                       log_weight=jax.device_put(log_weight), region_valid=jax.device_put(region_valid),
+                       confident=jax.device_put(confident),
                        region_area=_set(belief.region_area, region, False) if not region_valid[region]
                        else belief.region_area)
     gone = [int(o) for o in dropped if int(o) not in held]
@@ -304,9 +304,9 @@ def refresh_region_areas(belief: FactoredBelief) -> FactoredBelief:
     masks = np.asarray(belief.masks)
     area = np.array(belief.region_area)
     for r in np.flatnonzero(np.asarray(belief.region_valid)):
-        objs = members[r][np.asarray(belief.hyp_valid[r])]
+        objs = members[r][np.asarray(belief.hyp_valid)[r]]
         area[r] = masks[np.unique(objs[objs >= 0])].any(axis=0)
-    return belief.replace(region_area=jnp.asarray(area))
+    return belief.replace(region_area=jax.device_put(area))
 
 
 def remove(belief: FactoredBelief, *, objects: Sequence[int] = (), regions: Sequence[int] = ()) -> FactoredBelief:

@@ -131,7 +131,7 @@ class FactoredBelief:
     def hypothesis_slots(self, r: int) -> list[tuple[int, list[int]]]:
         """Host-side: (slot j in ``hyp_valid[r]`` / ``log_weight[r]``, object indices) of every valid hypothesis of
         region ``r``."""
-        members, valid = np.asarray(self.members[r]), np.asarray(self.hyp_valid[r])
+        members, valid = np.asarray(self.members)[r], np.asarray(self.hyp_valid)[r]
         return [(int(j), [int(i) for i in members[j] if i >= 0]) for j in np.flatnonzero(valid)]
 
     def region_hypotheses(self, r: int) -> list[list[int]]:
@@ -155,7 +155,7 @@ class FactoredBelief:
         ]
         for r in np.flatnonzero(np.asarray(self.region_valid)):
             lines.append(f"  region {r}: κ={int(kappa[r])}")
-            lw = np.asarray(self.log_weight[r])
+            lw = np.asarray(self.log_weight)[r]
             for j, objs in self.hypothesis_slots(int(r)):
                 parts = " ".join(f"o{i}(s={whole[i]:.2f})" for i in objs)
                 lines.append(f"    h{j}: S={S[r, j]:+.3f} w={np.exp(lw[j]):.3f} |h|={len(objs)}  {parts}")

@@ -70,8 +70,9 @@ def format_table(result: dict) -> str:
                      f"{m['dF_n_mean']:+6.1f}±{m['dF_n_se']:<4.1f} {m['seconds_per_step']:7.2f}")
     comp = result.get("compilations")
     if comp:
-        lines.append(f"JAX compilations per scene: {' '.join(str(n) for n in comp['per_scene'])} "
-                     f"(total {comp['total']}, {comp['seconds']:.1f} s)")
+        per = " ".join(f"{n}{'*' if new else ''}" for n, new in zip(comp["per_scene"], comp["new_bucket"]))
+        lines.append(f"JAX compilations per scene (* a new shape bucket): {per}; total {comp['total']} "
+                     f"({comp['seconds']:.1f} s), {comp['in_seen_buckets']} in scenes of buckets seen before")
     for f in result.get("failed", []):
         lines.append(f"failed: scene {f['scene']}: {f['error']}")
     return "\n".join(lines)
@@ -167,10 +168,10 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     first method is saved there (:func:`save_episode`, for :func:`replay_episodes`). Each scene's figures are one
     row of ``json_out``'s ``.jsonl`` as it finishes (:mod:`eos_pomdp.bench.results`; ``resume``: scenes already
     there are not run again), and the summary is computed from the rows; a scene that fails is a row with its
-    error. Each row also holds the scene's JAX ``compilations`` and ``compile_seconds``
-    (:class:`~eos_pomdp.bench.compiles.CompileCounter`). Returns ``{"scenes" (that ran to the end), "steps",
-    "observation", "image", "failed" ([{"scene", "error"}]), "compilations" ({"per_scene", "scene_ids", "total",
-    "seconds"}), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
+    error. Each row also holds the scene's JAX ``compilations``, ``compile_seconds``
+    (:class:`~eos_pomdp.bench.compiles.CompileCounter`) and the shape ``buckets`` its episodes ran with. Returns ``{"scenes" (that ran to the end), "steps",
+    "observation", "image", "failed" ([{"scene", "error"}]), "compilations" (:func:`compilations_summary`),
+    "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
     "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
     "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
@@ -223,7 +224,9 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
             if panels_dir is not None and n < panels:
                 _save_panels(ep, j, m, panels_dir)
         compilations, seconds, _ = counter.take()
-        return {"methods": out, "compilations": compilations, "compile_seconds": round(seconds, 2)}
+        buckets = sorted({b for ep in results.values() for b in ep.buckets})
+        return {"methods": out, "compilations": compilations, "compile_seconds": round(seconds, 2),
+                "buckets": [list(b) for b in buckets]}
 
     try:
         rows = log.rows(((j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)), scene_row)
@@ -233,14 +236,27 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         bar.close()
     by_method = {m: [{"scene": r["scene"]} | r["methods"][m] for r in succeeded(rows)] for m in methods}
     result = _result(by_method, steps, observation, width, height, failed(rows))
-    ran = [r for r in succeeded(rows) if "compilations" in r]
-    result["compilations"] = {"per_scene": [r["compilations"] for r in ran], "scene_ids": [r["scene"] for r in ran],
-                              "total": sum(r["compilations"] for r in ran),
-                              "seconds": round(sum(r["compile_seconds"] for r in ran), 2)}
+    result["compilations"] = compilations_summary(succeeded(rows))
     print(format_table(result))
     if json_out is not None:
         write_json(json_out, result)
     return result
+
+
+def compilations_summary(rows: list[dict]) -> dict:
+    """The JAX compilations of scene rows in run order: ``per_scene``, ``scene_ids``, ``new_bucket`` (per scene:
+    it used a shape bucket no earlier scene had), ``total``, ``seconds``, and ``in_seen_buckets`` — the
+    compilations of scenes whose buckets had all been seen (the target: 0)."""
+    ran = [r for r in rows if "compilations" in r]
+    seen, new = set(), []
+    for r in ran:
+        buckets = {tuple(b) for b in r.get("buckets", [])}
+        new.append(bool(buckets - seen) or not buckets)
+        seen |= buckets
+    return {"per_scene": [r["compilations"] for r in ran], "scene_ids": [r["scene"] for r in ran],
+            "new_bucket": new, "total": sum(r["compilations"] for r in ran),
+            "seconds": round(sum(r["compile_seconds"] for r in ran), 2),
+            "in_seen_buckets": sum(r["compilations"] for r, n in zip(ran, new) if not n)}
 
 
 def _result(rows: dict, steps: int, observation: str, width: int, height: int, failures: list) -> dict:
@@ -249,5 +265,5 @@ def _result(rows: dict, steps: int, observation: str, width: int, height: int, f
             "methods": {m: _summary(r, steps) for m, r in rows.items() if r}}
 
 
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "format_table", "replay_episodes", "run_bench_embodied",
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "compilations_summary", "format_table", "replay_episodes", "run_bench_embodied",
            "save_episode"]

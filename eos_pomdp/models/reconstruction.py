@@ -195,7 +195,7 @@ def _violation_fraction(vertices: np.ndarray, obs: DepthView, config: Reconstruc
     K = obs.K.scaled(depth.shape[1], depth.shape[0])
     geom = PartGeometry.from_parts([hull_planes(vertices)], [vertices], [0], max_planes=_plane_capacity(config),
                                    max_vertices=config.max_vertices)
-    tile = tile_size([vertices], obs.camera_from_table, K, margin=1.1)
+    tile = tile_size([vertices], obs.camera_from_table, K, margin=1.1, smallest=64)  # one tile: one hull, cheap
     hull_depth = np.asarray(_render_one(
         jnp.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]]), jnp.array([0]), geom,
         jnp.asarray(obs.camera_from_table, jnp.float32), jnp.asarray(camera_arrays(K)),

@@ -73,7 +73,8 @@ class Rollout:
     each object's displacement (0 for objects not in the world); ``unstable`` (W, K) bool: the row's physics went
     unstable (it is rendered at rest and moves nothing); ``simulated_rows``: physics rollouts run (fewer than W·K
     when rows share a simulation); ``build``/``physics``/``render``: seconds spent building the scene and engine,
-    in the physics and rendering."""
+    in the physics and rendering; ``buckets``: the renderer's shape buckets
+    (:attr:`~eos_pomdp.models.simulate.PushSimulator.buckets`)."""
 
     depth: np.ndarray
     motion: np.ndarray
@@ -82,6 +83,7 @@ class Rollout:
     build: float
     physics: float
     render: float
+    buckets: tuple[int, ...] = ()
 
 
 def interaction_sets(objects: list[ObjectModel], pushes: PushBatch, active: np.ndarray, push_of_row: np.ndarray,
@@ -152,7 +154,7 @@ class WorldModel:
         motion = np.where(full, shift, 0.0).reshape(Wn, Kn, len(self.objects))
         t3 = time.perf_counter()
         return Rollout(np.asarray(depth), motion, unstable.reshape(Wn, Kn), simulated, self.build_seconds, t2 - t1,
-                       t3 - t2)
+                       t3 - t2, sim.buckets)
 
     def close(self) -> None:
         self.sim.engine.close()

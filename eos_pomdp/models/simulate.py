@@ -92,6 +92,12 @@ class PushSimulator:
         self._camera = jax.device_put(self.camera_from_table.astype(np.float32))
         self._intrinsics = jax.device_put(camera_arrays(K))
 
+    @property
+    def buckets(self) -> tuple[int, int, int, int]:
+        """The renderer's shape buckets (object slots, parts, parts per world, tile): what its compilation
+        depends on besides the render size."""
+        return self._object_slots, int(self.geometry.planes.shape[0]), self.max_parts_per_world, self.tile
+
     def initial_state(self, active: np.ndarray) -> WorldState:
         """Rows at rest: the objects ``active`` (B, N) bool of each row at their reconstructed poses, others parked
         (``scene.worlds[w]`` is world w's row)."""

@@ -83,7 +83,8 @@ class PlanResult:
     list); ``region``: the target region (-1 if none). ``depth`` (W, K, H, W) float32 predicted depth, or ``None``.
     ``simulated_rows``: physics rollouts run (fewer than W·K when rows share a simulation). ``unstable`` (K,) bool:
     the push's simulation went unstable in some world (never chosen while another is stable), ``None`` for
-    :func:`random_push`.
+    :func:`random_push`. ``buckets``: the shape buckets its compiled code ran with, the belief's capacity then the
+    renderer's (:attr:`~eos_pomdp.models.rollout.Rollout.buckets`), so that a caller can tell a new bucket.
     """
 
     push: Push
@@ -99,6 +100,7 @@ class PlanResult:
     depth: np.ndarray | None = None
     simulated_rows: int = 0
     unstable: np.ndarray | None = None
+    buckets: tuple[int, ...] = ()
 
 
 def depth_discrepancy(depth: np.ndarray) -> np.ndarray:
@@ -142,7 +144,7 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
     timings = PlanTimings(0.0, t1 - t0, t2 - t1, out.physics, out.render + (t4 - t3), t4 - t0)
     return PlanResult(cand.as_push(index), None, index, cand, objective, moves_all, np.asarray(worlds, bool),
                       np.arange(len(objects)), -1, timings, out.depth if keep_depth else None, out.simulated_rows,
-                      unstable)
+                      unstable, out.buckets)
 
 
 def as_key(key) -> jax.Array:
@@ -209,7 +211,8 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
     return dataclasses.replace(res, push_camera=res.push.transformed(belief.camera_from_table, "camera"),
-                               objects=used, region=region, timings=timings)
+                               objects=used, region=region, timings=timings,
+                               buckets=tuple(belief.capacity) + res.buckets)
 
 
 def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig()) -> PlanResult:
@@ -225,7 +228,7 @@ def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerCon
     t2 = time.perf_counter()
     push = cand.as_push(0)
     return PlanResult(push, push.transformed(belief.camera_from_table, "camera"), 0, cand, None, None, worlds, used,
-                      -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
+                      -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0), buckets=tuple(belief.capacity))
 
 
 __all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "as_key", "depth_discrepancy", "plan", "plan_on_models", "random_push"]

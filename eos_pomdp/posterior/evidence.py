@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 
 from eos_pomdp import belief as B
@@ -93,8 +93,8 @@ def fuse(ctx: UpdateContext, config: FuseConfig, *, seed: int) -> tuple[UpdateCo
             replaced.append(int(i))
         points[i], pvalid[i] = B.subsample_points(to_table(b, points_t), P)
         masks[i] = mask
-    b = B.refresh_region_areas(b.replace(points=jnp.asarray(points), point_valid=jnp.asarray(pvalid),
-                                         masks=jnp.asarray(masks)))
+    b = B.refresh_region_areas(b.replace(points=jax.device_put(np.asarray(points, np.float32)),
+                                         point_valid=jax.device_put(pvalid), masks=jax.device_put(masks)))
     return ctx.replace(belief=b), FuseInfo(tuple(fused), tuple(replaced))
 
 
@@ -225,7 +225,7 @@ def fresh(ctx: UpdateContext, config: FreshConfig) -> tuple[UpdateContext, Evide
     out, info = ctx, EvidenceInfo()
     if ctx.belief.num_regions and ctx.weights is not None and (ctx.weights > 0).any():
         out, info = _reweighted(ctx, fresh_log_likelihoods(ctx, config, p))
-    return out.replace(belief=out.belief.replace(perceived=jnp.asarray(p, jnp.float32))), info
+    return out.replace(belief=out.belief.replace(perceived=jax.device_put(np.asarray(p, np.float32)))), info
 
 
 # -- coverage ---------------------------------------------------------------------------------------------------
@@ -239,7 +239,7 @@ def coverage_log_likelihoods(ctx: UpdateContext, config: CoverageConfig) -> np.n
     masks = np.asarray(b.masks) & ctx.require_foreground()[None]
     valid = np.asarray(b.object_valid)
     for r in np.flatnonzero(np.asarray(b.region_valid)):
-        cols, hyps = np.flatnonzero(np.asarray(b.hyp_valid[r])), b.region_hypotheses(int(r))
+        cols, hyps = np.flatnonzero(np.asarray(b.hyp_valid)[r]), b.region_hypotheses(int(r))
         outside = masks[valid & ~np.isin(np.arange(len(valid)), sum(hyps, []))].any(axis=0)
         cover = np.stack([masks[objs].any(axis=0) for objs in hyps]) & ~outside
         whole = cover.any(axis=0).sum()

@@ -22,7 +22,7 @@ import dataclasses
 from collections.abc import Callable
 
 import cv2
-import jax.numpy as jnp
+import jax
 import numpy as np
 
 from eos_pomdp import belief as B
@@ -144,7 +144,7 @@ def refresh(ctx: UpdateContext, config: RefreshConfig) -> tuple[UpdateContext, R
     take = iou[np.arange(len(objects)), best] >= 0
     masks[objects[take]] = fresh[best[take]]
     refreshed = tuple(int(i) for i in objects[take])
-    return (ctx.replace(belief=B.refresh_region_areas(b.replace(masks=jnp.asarray(masks))), refreshed=refreshed),
+    return (ctx.replace(belief=B.refresh_region_areas(b.replace(masks=jax.device_put(masks))), refreshed=refreshed),
             RefreshInfo(refreshed))
 
 

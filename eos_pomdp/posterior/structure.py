@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 
 import cv2
-import jax.numpy as jnp
+import jax
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from skimage.morphology import convex_hull_image
@@ -71,13 +71,13 @@ def _add_split(belief: B.FactoredBelief, whole: int, parts: list[int], odds: flo
     parent (the evidence for the split is in the scores; the odds say that UncOS did not read it so); a confident
     ``whole`` opens a region ``[[whole], parts]`` with weights 1 : ``odds``. Raises :class:`CapacityError` when no
     hypothesis had room (the parts would be objects of no world)."""
-    if bool(belief.confident[whole]):
+    if bool(np.asarray(belief.confident)[whole]):
         return B.add_region(belief, [[whole], parts], [1 / (1 + odds), odds / (1 + odds)])[0]
     proposed = False
     for r in np.flatnonzero(np.asarray(belief.region_valid)):
         for j, objs in belief.hypothesis_slots(int(r)):
             if whole in objs:
-                w = odds * float(np.exp(belief.log_weight[r, j]))
+                w = odds * float(np.exp(np.asarray(belief.log_weight)[r, j]))
                 new = [o for o in objs if o != whole] + parts
                 try:
                     belief = B.add_hypothesis(belief, int(r), new, min(max(w / (1 + w), 1e-6), 1 - 1e-6))
@@ -167,13 +167,13 @@ def split(ctx: UpdateContext, config: SplitConfig, *, register: RegisterConfig, 
 def _unit_readings(belief: B.FactoredBelief, o: int) -> tuple[int | None, list[tuple[list[int], float]]] | None:
     """(region, [(objects, weight)]) of the unit of the belief that holds object ``o``: its region and the region's
     readings, or for a confident object (region None) the one reading ``[o]``; None when nothing holds it."""
-    if bool(belief.confident[o]):
+    if bool(np.asarray(belief.confident)[o]):
         return None, [([o], 1.0)]
     held = (np.asarray(belief.members) == o).any(axis=(1, 2)) & np.asarray(belief.region_valid)
     if not held.any():
         return None
     r = int(np.flatnonzero(held)[0])
-    lw = np.asarray(belief.log_weight[r], np.float64)
+    lw = np.asarray(belief.log_weight, np.float64)[r]
     return r, [(objs, float(np.exp(lw[j]))) for j, objs in belief.hypothesis_slots(r)]
 
 
@@ -249,7 +249,7 @@ def join(ctx: UpdateContext, config: JoinConfig, *, register: RegisterConfig, co
         # UncOS never made one object of the two pieces (it put them in two units): the look counted so far
         perceived = np.array(added.perceived)
         perceived[ab] = 0.0
-        b = added.replace(perceived=jnp.asarray(perceived))
+        b = added.replace(perceived=jax.device_put(perceived))
         transforms, scores, weights = fit_objects(b, transforms, scores, weights)  # b may have grown
         transforms[ab], scores[ab], weights[ab] = T, s, max(weights[pa], weights[pb])
         joins.append((pa, pb, int(ab)))
@@ -281,8 +281,8 @@ def merge(ctx: UpdateContext, config: MergeConfig) -> tuple[UpdateContext, Merge
     merged = []
     for r in np.flatnonzero(np.asarray(b.region_valid)):
         r = int(r)
-        while bool(b.region_valid[r]):
-            lw = np.asarray(b.log_weight[r])
+        while bool(np.asarray(b.region_valid)[r]):
+            lw = np.asarray(b.log_weight)[r]
             hyps = b.hypothesis_slots(r)
             pair = next(((i, j) for k, (i, hi) in enumerate(hyps) for j, hj in hyps[k + 1:]
                          if same_reading(masks, hi, hj, config.iou)), None)
