@@ -4,8 +4,8 @@ each capacity bucket, nothing compiles again.
 The step is the loop's own (``EOS.plan`` → the simulator pushes → ``EOS.update``: tracking, registration, the
 rigidity scores, UncOS on the new frame, the structural steps), made cheap only in its sizes: 160×120 images, 2
 candidate pushes in 2 worlds rendered at 40×30. Compilations are counted from JAX's compile events
-(:class:`~eos_pomdp.bench.compiles.CompileCounter`); a scene's bucket is its belief's capacity before and after its
-update.
+(:class:`~eos_pomdp.bench.compiles.CompileCounter`); a scene's buckets are the shape buckets its episode ran with
+(:attr:`~eos_pomdp.loop.Episode.buckets`: the beliefs' capacities and the planner's renderer buckets).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import pytest
 
 from eos_pomdp.bench.compiles import CompileCounter
 from eos_pomdp.bench.embodied import ambiguous_scenes
-from eos_pomdp.loop import EOS
+from eos_pomdp.loop import EOS, run_episode
 from eos_pomdp.models.rollout import RolloutConfig
 from eos_pomdp.planner import PlannerConfig
 from eos_pomdp.sim import CameraConfig, TabletopSim, two_flush_boxes
@@ -25,9 +25,10 @@ from eos_pomdp.sim import CameraConfig, TabletopSim, two_flush_boxes
 CAMERA = CameraConfig(160, 120)
 PLANNER = PlannerConfig(actions=2, rollout=RolloutConfig(worlds=2, width=40, height=30, engine="native"))
 STEPS, WARM_UP, SCENES = 50, 10, 10
-#: Resident memory may grow this much from the end of the warm-up to the last step (allocator noise; a leak of one
-#: belief's frame per step, 160×120×(3 + 4 + 32) bytes, is ~0.7 MiB a step: 29 MiB over the 40 steps).
-RSS_MARGIN_MIB = 24
+#: Resident memory after the warm-up: its trend (median step growth × steps) stays under TREND_MARGIN_MIB — a leak of
+#: one belief's frame and masks per step, 160×120×(3 + 4 + 32) bytes, would be 29 MiB over the 40 steps — and its
+#: total growth, one-off jumps included (~20 MiB measured once in a run), under TOTAL_MARGIN_MIB.
+TREND_MARGIN_MIB, TOTAL_MARGIN_MIB = 8, 48
 
 
 def resident_mib() -> float:
@@ -50,31 +51,32 @@ def step(eos: EOS, sim: TabletopSim, t: int) -> None:
 @pytest.mark.slow
 def test_memory_stays_flat_and_new_scenes_of_a_seen_bucket_compile_nothing():
     eos = EOS(planner=PLANNER, seed=0)
-    rss = []
-    with TabletopSim(two_flush_boxes(), camera=CAMERA, seed=0) as sim:
+    rss, compiled = [], []
+    with TabletopSim(two_flush_boxes(), camera=CAMERA, seed=0) as sim, CompileCounter() as counter:
         obs = sim.observe()
         eos.observe(obs.rgb, obs.depth, obs.K)
         for t in range(STEPS):
+            counter.take()
             step(eos, sim, t)
             rss.append(resident_mib())
-    growth = rss[-1] - rss[WARM_UP - 1]
-    assert growth < RSS_MARGIN_MIB, f"resident memory grew {growth:.1f} MiB over {STEPS - WARM_UP} steps: {rss}"
+            compiled.append(counter.take()[0])
+    # The trend (the median step's growth, over the steps after the warm-up) must be flat; a one-off jump (a lazy
+    # buffer, a new allocator arena, a compilation) does not move the median, a leak of every step does.
+    deltas = np.diff(rss[WARM_UP - 1:])
+    trend, total = float(np.median(deltas)) * len(deltas), rss[-1] - rss[WARM_UP - 1]
+    report = f"MiB per step {np.round(rss, 1).tolist()}, compilations per step {compiled}"
+    assert trend < TREND_MARGIN_MIB and total < TOTAL_MARGIN_MIB, report
 
-    seen, per_scene = {eos.belief.capacity}, []
+    seen, per_scene = set(), []
     with CompileCounter() as counter:
         for j, spec in ambiguous_scenes(SCENES, 700, camera=CAMERA):
             counter.take()
-            loop = EOS(planner=PLANNER, seed=j)
             with TabletopSim(spec, camera=CAMERA, seed=j) as sim:
-                obs = sim.observe()
-                loop.observe(obs.rgb, obs.depth, obs.K)
-                buckets = {loop.belief.capacity}
-                step(loop, sim, 0)
-                buckets.add(loop.belief.capacity)
+                episode = run_episode(sim, "eos", steps=1, seed=j, eos=EOS(planner=PLANNER, seed=j))
             count, _, names = counter.take()
-            per_scene.append((j, sorted(buckets), count, names))
-            new = buckets - seen
-            seen |= buckets
-            assert new or count == 0, f"scene {j} of seen buckets {sorted(buckets)} compiled {count}: {names}"
+            new = episode.buckets - seen
+            seen |= episode.buckets
+            per_scene.append((j, count, bool(new)))
+            assert new or count == 0, f"scene {j} of seen buckets {sorted(episode.buckets)} compiled {count}: {names}"
     assert len(per_scene) == SCENES
-    assert len(seen) <= 4, per_scene  # few buckets: typical scenes share the smallest
+    assert sum(new for _, _, new in per_scene) <= 4, per_scene  # few buckets: typical scenes share the smallest

@@ -24,9 +24,10 @@ import numpy as np
 from scipy.cluster.vq import kmeans2
 from scipy.spatial import ConvexHull, QhullError
 
+from eos_pomdp.belief.config import bucket
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, InputError
-from eos_pomdp.models.render import PartGeometry, camera_arrays, render_depth, tile_size
+from eos_pomdp.models.render import PartGeometry, camera_arrays, render_depth
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,7 +196,8 @@ def _violation_fraction(vertices: np.ndarray, obs: DepthView, config: Reconstruc
     K = obs.K.scaled(depth.shape[1], depth.shape[0])
     geom = PartGeometry.from_parts([hull_planes(vertices)], [vertices], [0], max_planes=_plane_capacity(config),
                                    max_vertices=config.max_vertices)
-    tile = tile_size([vertices], obs.camera_from_table, K, margin=1.1, smallest=64)  # one tile: one hull, cheap
+    # one tile covering the whole check image: one compilation per check size, whatever the object (one hull: cheap)
+    tile = bucket(max(K.width, K.height))
     hull_depth = np.asarray(_render_one(
         jnp.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]]), jnp.array([0]), geom,
         jnp.asarray(obs.camera_from_table, jnp.float32), jnp.asarray(camera_arrays(K)),

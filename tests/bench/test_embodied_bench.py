@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from eos_pomdp.bench.embodied import replay_episodes, run_bench_embodied
-from eos_pomdp.errors import InputError
+from eos_pomdp.bench.embodied import compilations_summary, format_table, replay_episodes, run_bench_embodied
+from eos_pomdp.errors import CapacityError, InputError
 
 
 @pytest.mark.slow
@@ -28,3 +28,29 @@ def test_bench_writes_the_table_json(tmp_path):
     assert again["F_n_per_scene"][0] == pytest.approx(r["methods"]["random"]["F_n_per_scene"][0])
     with pytest.raises(InputError):
         replay_episodes(tmp_path / "panels", progress=False)
+
+
+def test_compilations_summary_counts_the_scenes_of_buckets_seen_before():
+    a, b = [32, 8, 8, 8], [64, 8, 8, 8]
+    rows = [{"scene": s, "compilations": n, "compile_seconds": n / 10, "buckets": k}
+            for s, n, k in ((0, 90, [a]), (1, 0, [a]), (2, 12, [a, b]), (3, 2, [b]))]
+    summary = compilations_summary(rows)
+    assert summary["new_bucket"] == [True, False, True, False]
+    assert (summary["total"], summary["in_seen_buckets"]) == (104, 2)
+    table = format_table({"scenes": 4, "steps": 1, "observation": "rigidity", "methods": {}, "failed": [],
+                          "compilations": summary})
+    assert "90* 0 12* 2; total 104 (10.4 s), 2 in scenes of buckets seen before" in table
+
+
+def test_a_scene_that_fails_is_a_failure_row_counted_in_the_summary(monkeypatch, tmp_path):
+    import eos_pomdp.bench.embodied as embodied
+
+    def fails(*args, **kwargs):
+        raise CapacityError("the scene has 300 distinct objects, over BeliefConfig.max_objects=128")
+
+    monkeypatch.setattr(embodied, "run_episode", fails)
+    r = run_bench_embodied(scenes=2, seed=0, steps=1, methods=("eos",), progress=False, width=160, height=120,
+                           json_out=tmp_path / "bench.json")
+    assert r["scenes"] == 0 and len(r["failed"]) == 2 and r["compilations"]["per_scene"] == []
+    assert all(f["error"].startswith("CapacityError: the scene has 300") for f in r["failed"])
+    assert "(2 failed)" in format_table(r) and "failed: scene" in format_table(r)

@@ -107,7 +107,7 @@ def test_a_split_that_no_hypothesis_has_room_for_adds_no_objects(flush):
     roomy, _ = two_readings(flush, top, boxes & ~top)
     assert 0 in [whole for whole, _, _ in roomy.splits]  # the trigger proposes splitting the one-object reading
     full = two_readings(flush, top, boxes & ~top, B.BeliefConfig(max_hypotheses=2))[0].belief
-    held = np.isin(np.arange(full.config.max_objects), np.asarray(full.members)[np.asarray(full.region_valid)])
+    held = np.isin(np.arange(full.capacity.objects), np.asarray(full.members)[np.asarray(full.region_valid)])
     assert not (np.asarray(full.object_valid) & ~held & ~np.asarray(full.confident)).any()
 
 
