@@ -59,7 +59,7 @@ def confident_pair(config=B.BeliefConfig(max_objects=4, max_regions=1, max_hypot
 
 def moved(b, scores, shifts):
     """A context on ``b`` where object i moved by ``shifts[i]`` (m, along x) with step score ``scores[i]``."""
-    O = b.config.max_objects
+    O = b.capacity.objects
     T = np.tile(np.eye(4), (O, 1, 1))
     T[: len(shifts), 0, 3] = shifts
     weights = np.zeros(O)

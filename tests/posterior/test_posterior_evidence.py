@@ -127,7 +127,7 @@ def test_a_fresh_look_at_a_moved_region_replaces_the_look_counted_before():
     assert fresh_object_probabilities(masks[:2, :, ::-1], seg, 0.7).tolist() == [0.0, 0.0]  # nothing matches
 
     def context(belief, objects):
-        weights = np.zeros(b.config.max_objects)
+        weights = np.zeros(b.capacity.objects)
         weights[objects] = 0.02
         return still_context(belief, fresh=seg, weights=weights)
 
