@@ -169,11 +169,11 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     row of ``json_out``'s ``.jsonl`` as it finishes (:mod:`eos_pomdp.bench.results`; ``resume``: scenes already
     there are not run again), and the summary is computed from the rows; a scene that fails is a row with its
     error. Each row also holds the scene's JAX ``compilations``, ``compile_seconds``
-    (:class:`~eos_pomdp.bench.compiles.CompileCounter`) and the shape ``buckets`` its episodes ran with. Returns ``{"scenes" (that ran to the end), "steps",
-    "observation", "image", "failed" ([{"scene", "error"}]), "compilations" (:func:`compilations_summary`),
-    "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
-    "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
-    "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
+    (:class:`~eos_pomdp.bench.compiles.CompileCounter`) and the shape ``buckets`` its episodes ran with. Returns
+    ``{"scenes" (that ran to the end), "steps", "observation", "image", "failed" ([{"scene", "error"}]),
+    "compilations" (:func:`compilations_summary`), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se",
+    "dF_n_mean", "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes",
+    "scene_ids", "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
     from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim
 
@@ -265,5 +265,6 @@ def _result(rows: dict, steps: int, observation: str, width: int, height: int, f
             "methods": {m: _summary(r, steps) for m, r in rows.items() if r}}
 
 
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "compilations_summary", "format_table", "replay_episodes", "run_bench_embodied",
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "compilations_summary", "format_table", "replay_episodes",
+           "run_bench_embodied",
            "save_episode"]

@@ -231,4 +231,5 @@ def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerCon
                       -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0), buckets=tuple(belief.capacity))
 
 
-__all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "as_key", "depth_discrepancy", "plan", "plan_on_models", "random_push"]
+__all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "as_key", "depth_discrepancy", "plan", "plan_on_models",
+           "random_push"]

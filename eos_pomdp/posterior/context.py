@@ -236,6 +236,7 @@ def moved_as_one(ctx: UpdateContext, comotion: CoMotionConfig, register: Registe
     return False
 
 
-__all__ = ["UpdateContext", "UpdateStep", "UpdateChain", "UpdateInfo", "Skipped", "chain", "fit_objects", "camera_points",
+__all__ = ["UpdateContext", "UpdateStep", "UpdateChain", "UpdateInfo", "Skipped", "chain", "fit_objects",
+           "camera_points",
            "to_table", "flow_displacement", "step_score", "best_step_score", "touching", "motion_gap",
            "moved_as_one"]
