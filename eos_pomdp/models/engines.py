@@ -13,11 +13,11 @@ import os
 from typing import Callable, Protocol
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
+from eos_pomdp.belief.config import bucket
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.models.scene import BatchedScene
 
@@ -107,8 +107,13 @@ class MjxEngine:
         self._d0 = mjx.make_data(self.mx, impl="jax")
 
     def rollout(self, qpos, qvel, path):
-        return _mjx_rollout(self.mx, self._d0, jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32),
-                            jnp.asarray(path, jnp.float32))
+        """The rows padded to a power-of-two bucket (at least 16; the padding repeats row 0), so that the numbers of
+        worlds and pushes of a plan, and the rows that share a simulation, do not each compile anew."""
+        n = len(qpos)
+        rows = np.minimum(np.arange(bucket(n, 16)), n - 1)
+        take = lambda a: jax.device_put(np.asarray(a, np.float32)[rows])  # noqa: E731
+        qpos_out, qvel_out = _mjx_rollout(self.mx, self._d0, take(qpos), take(qvel), take(path))
+        return np.asarray(qpos_out)[:n], np.asarray(qvel_out)[:n]
 
     def close(self) -> None:
         """Nothing to release (the compiled function is shared)."""
