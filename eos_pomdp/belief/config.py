@@ -111,6 +111,8 @@ class BeliefConfig:
             raise ConfigError(f"BeliefConfig.weight_coef must be >= 0, got {self.weight_coef}")
         if not 0 < self.dedup_iou <= 1:
             raise ConfigError(f"BeliefConfig.dedup_iou must lie in (0, 1], got {self.dedup_iou}")
+        if not isinstance(self.buckets, bool):
+            raise ConfigError(f"BeliefConfig.buckets must be True or False, got {self.buckets!r}")
 
     def capacity(self, objects: int, regions: int, parts: int, hypotheses: int = 1,
                  image_shape: tuple[int, int] = (480, 640)) -> Capacity:
