@@ -5,7 +5,8 @@ The step is the loop's own (``EOS.plan`` → the simulator pushes → ``EOS.upda
 rigidity scores, UncOS on the new frame, the structural steps), made cheap only in its sizes: 160×120 images, 2
 candidate pushes in 2 worlds rendered at 40×30. Compilations are counted from JAX's compile events
 (:class:`~eos_pomdp.bench.compiles.CompileCounter`); a scene's buckets are the shape buckets its episode ran with
-(:attr:`~eos_pomdp.loop.Episode.buckets`: the beliefs' capacities and the planner's renderer buckets).
+(:attr:`~eos_pomdp.loop.Episode.buckets`: the beliefs' capacities and the planner's renderer buckets). About 100 s
+on two CPU cores, hence ``slow``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import pytest
 
 from eos_pomdp.bench.compiles import CompileCounter
 from eos_pomdp.bench.embodied import ambiguous_scenes
+from eos_pomdp.errors import EmptySceneError
 from eos_pomdp.loop import EOS, run_episode
 from eos_pomdp.models.rollout import RolloutConfig
 from eos_pomdp.planner import PlannerConfig
@@ -38,8 +40,6 @@ def resident_mib() -> float:
 
 def step(eos: EOS, sim: TabletopSim, t: int) -> None:
     """One loop step: plan a push (none when nothing can be pushed), make it, update the belief."""
-    from eos_pomdp.errors import EmptySceneError
-
     try:
         push = eos.plan(t).push_camera
     except EmptySceneError:
