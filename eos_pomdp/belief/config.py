@@ -9,10 +9,10 @@ from eos_pomdp.errors import CapacityError, ConfigError
 
 #: How the most likely hypothesis of a region is chosen (see :class:`BeliefConfig`).
 SELECTIONS = ("score", "posterior")
-#: The smallest bucket of each bucketed capacity (objects, regions, parts per hypothesis): large enough for most
+#: The smallest bucket of each capacity (objects, regions, hypotheses per region, parts per hypothesis): enough for most
 #: tabletop scenes, so that they share one set of compilations (a set costs ~10 s on a CPU, while the compiled
 #: operations on 32 objects run in well under a millisecond, as on 8).
-SMALLEST_BUCKET = {"max_objects": 32, "max_regions": 8, "max_parts": 8}
+SMALLEST_BUCKET = {"max_objects": 32, "max_regions": 8, "max_hypotheses": 8, "max_parts": 8}
 #: Rough cost of one object slot beyond its image mask (points, flags, scores, history; bytes, P = 256, T = 16).
 _SLOT_BYTES = 256 * 13 + 16 * 8 + 64
 
@@ -43,15 +43,14 @@ class BeliefConfig:
     Capacities — a belief's arrays are padded to a few fixed sizes (buckets), chosen from the scene when the belief
     is built and grown to the next bucket when the embodied loop adds objects or regions beyond them, so the
     compiled functions see few distinct shapes (one compilation per bucket, then none for new scenes of that
-    bucket). Objects, regions and parts are bucketed in powers of two from :data:`SMALLEST_BUCKET` up to the
-    limits below (objects 32/64/128, regions 8/16/32, parts 8/16); with ``buckets=False`` every belief
+    bucket). Every capacity is bucketed in powers of two from :data:`SMALLEST_BUCKET` up to the limits below
+    (objects 32/64/128, regions 8/16/32, hypotheses 8/16/32, parts 8/16); with ``buckets=False`` every belief
     has the limits as its sizes (one shape for every scene). A scene over a limit raises
     :class:`~eos_pomdp.errors.CapacityError` naming the field, the value needed and the cost of raising it:
 
     - ``max_objects`` O: distinct objects (confident + every object of every hypothesis, de-duplicated).
     - ``max_regions`` R: uncertain regions.
-    - ``max_hypotheses`` Hmax: hypotheses per region (not bucketed; the embodied loop may add splits: leave
-      headroom).
+    - ``max_hypotheses`` Hmax: hypotheses per region (the embodied loop may add splits).
     - ``max_parts`` K: objects per hypothesis.
     - ``points_per_object`` P: points kept per object (farthest-point subsampled, table frame).
     - ``history`` T: per-step wholeness scores kept for inspection (the running average itself is exact, whatever T).
@@ -81,7 +80,7 @@ class BeliefConfig:
 
     max_objects: int = 128
     max_regions: int = 32
-    max_hypotheses: int = 8
+    max_hypotheses: int = 32
     max_parts: int = 16
     points_per_object: int = 256
     history: int = 16
@@ -124,8 +123,8 @@ class BeliefConfig:
             if n > getattr(self, field):
                 raise capacity_error(self, field, n, image_shape)
         size = {field: bucket(n, SMALLEST_BUCKET[field], getattr(self, field)) if self.buckets else getattr(self, field)
-                for field, n in needed.items() if field in SMALLEST_BUCKET}
-        return Capacity(size["max_objects"], size["max_regions"], self.max_hypotheses, size["max_parts"])
+                for field, n in needed.items()}
+        return Capacity(size["max_objects"], size["max_regions"], size["max_hypotheses"], size["max_parts"])
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.belief.build import subsample_points
-from eos_pomdp.belief.config import Capacity, capacity_error
+from eos_pomdp.belief.config import Capacity
 from eos_pomdp.belief.scoring import hypothesis_scores, region_uncertainty
 from eos_pomdp.belief.state import FactoredBelief
 from eos_pomdp.errors import InputError
@@ -129,13 +129,14 @@ def grow(belief: FactoredBelief, capacity: Capacity) -> FactoredBelief:
 
 
 def _grown(belief: FactoredBelief, field: str, needed: int) -> FactoredBelief:
-    """``belief`` grown so that its ``field`` capacity ("objects", "regions" or "parts") holds ``needed``: the
-    bucket of ``needed`` (raises :class:`CapacityError` over the config's limit)."""
+    """``belief`` grown so that its ``field`` capacity (a :class:`Capacity` name) holds ``needed``: the bucket of
+    ``needed`` (raises :class:`CapacityError` over the config's limit)."""
     have = belief.capacity
     if needed <= getattr(have, field):
         return belief
-    sizes = {"objects": 0, "regions": 0, "parts": 1} | {field: needed}
-    fitted = belief.config.capacity(sizes["objects"], sizes["regions"], sizes["parts"], image_shape=belief.image_shape)
+    sizes = {"objects": 0, "regions": 0, "hypotheses": 1, "parts": 1} | {field: needed}
+    fitted = belief.config.capacity(sizes["objects"], sizes["regions"], sizes["parts"], sizes["hypotheses"],
+                                    image_shape=belief.image_shape)
     return grow(belief, have._replace(**{field: getattr(fitted, field)}))
 
 
@@ -195,17 +196,15 @@ def _check_members(belief: FactoredBelief, objects: Sequence[int]) -> list[int]:
 def add_hypothesis(belief: FactoredBelief, region: int, objects: Sequence[int], weight: float) -> FactoredBelief:
     """Add hypothesis ``objects`` (indices of valid objects, e.g. from :func:`add_objects`) to ``region`` with
     probability ``weight`` in (0, 1); the region's other hypotheses keep their ratios and share 1 − weight.
-    The belief grows to the next parts bucket for a hypothesis of more objects than it holds. Raises
-    :class:`CapacityError` when the region already holds ``max_hypotheses`` (or over ``max_parts``)."""
-    c = belief.config
+    The belief grows to the next bucket of hypotheses or parts where it must. Raises :class:`CapacityError` when
+    the region already holds ``max_hypotheses`` (or over ``max_parts``)."""
     _valid_regions(belief, [region])
     if not 0 < weight < 1:
         raise InputError(f"the new hypothesis's weight must lie in (0, 1), got {weight}")
     objects = _check_members(belief, objects)
-    free = np.flatnonzero(~np.asarray(belief.hyp_valid)[region])
-    if not len(free):
-        raise capacity_error(c, "max_hypotheses", c.max_hypotheses + 1, belief.image_shape)
+    belief = _grown(belief, "hypotheses", int(np.asarray(belief.hyp_valid)[region].sum()) + 1)
     belief = _grown(belief, "parts", len(objects))
+    free = np.flatnonzero(~np.asarray(belief.hyp_valid)[region])
     j = int(free[0])
     row = np.full(belief.capacity.parts, -1, np.int32)
     row[: len(objects)] = objects
@@ -227,14 +226,12 @@ def add_region(belief: FactoredBelief, hypotheses: Sequence[Sequence[int]], weig
     e.g. when a confident object turns out not to move rigidly: ``[[whole], [part_a, part_b]]``. Its objects stop
     being confident. Returns the belief (grown to the next bucket of regions or parts where it must) and the
     region's index. Raises :class:`CapacityError` over the config's limits."""
-    c = belief.config
-    if len(hypotheses) > c.max_hypotheses:
-        raise capacity_error(c, "max_hypotheses", len(hypotheses), belief.image_shape)
     w = np.asarray(weights, np.float64)
     if len(w) != len(hypotheses) or not (np.all(w >= 0) and w.sum() > 0):
         raise InputError(f"need one weight >= 0 per hypothesis with a positive sum, got {list(weights)}")
     hypotheses = [_check_members(belief, objs) for objs in hypotheses]
     belief = _grown(belief, "regions", belief.num_regions + 1)
+    belief = _grown(belief, "hypotheses", len(hypotheses))
     belief = _grown(belief, "parts", max(map(len, hypotheses), default=1))
     cap = belief.capacity
     r = int(np.flatnonzero(~np.asarray(belief.region_valid))[0])

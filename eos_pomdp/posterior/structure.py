@@ -240,7 +240,9 @@ def join(ctx: UpdateContext, config: JoinConfig, *, register: RegisterConfig, co
                             voxel_size=fuse.voxel)
         try:
             added, (ab,) = B.add_objects(b, [to_table(b, fused)], mask[None])
-            readings = joined_readings(first, second, pa, pb, int(ab), config.odds, b.config)
+            # readings within the belief's current bucket: a join does not grow the belief's hypotheses or parts
+            within = dataclasses.replace(b.config, max_parts=b.capacity.parts, max_hypotheses=b.capacity.hypotheses)
+            readings = joined_readings(first, second, pa, pb, int(ab), config.odds, within)
             if not any(int(ab) in objs for objs, _ in readings):
                 continue  # no room for the joined reading
             added, _ = B.join_regions(added, [r for r in (ra, rb) if r is not None], *zip(*readings))

@@ -32,14 +32,14 @@ def fragments(n: int, regions: int = 1, seed: int = 0, config: B.BeliefConfig = 
 
 def test_buckets_are_powers_of_two_from_the_smallest_up_to_the_limit():
     assert [B.bucket(n, 8, 128) for n in (0, 1, 8, 9, 17, 33, 89, 128)] == [8, 8, 8, 16, 32, 64, 128, 128]
-    assert CONFIG.capacity(89, 3, 5) == B.Capacity(128, 8, CONFIG.max_hypotheses, 8)
-    assert CONFIG.capacity(33, 9, 9) == B.Capacity(64, 16, CONFIG.max_hypotheses, 16)
-    assert dataclasses.replace(CONFIG, buckets=False).capacity(3, 1, 1) == B.Capacity(128, 32, 8, 16)
+    assert CONFIG.capacity(89, 3, 5) == B.Capacity(128, 8, 8, 8)
+    assert CONFIG.capacity(33, 9, 9, hypotheses=9) == B.Capacity(64, 16, 16, 16)
+    assert dataclasses.replace(CONFIG, buckets=False).capacity(3, 1, 1) == B.Capacity(128, 32, 32, 16)
 
 
 def test_a_scene_of_89_fragments_builds_and_scores():
     b = fragments(89, regions=3)
-    assert b.capacity == B.Capacity(128, 8, CONFIG.max_hypotheses, 8)
+    assert b.capacity == B.Capacity(128, 8, 8, 8)
     assert b.num_objects == 89 and b.points.shape == (128, 16, 3) and b.masks.shape == (128, *SHAPE)
     S = np.asarray(B.hypothesis_scores(b))
     assert np.isfinite(S[:3, :2]).all() and b.summary().startswith("FactoredBelief: 89/128 objects")
@@ -72,6 +72,9 @@ def test_adding_beyond_a_bucket_grows_the_belief_to_the_next_and_keeps_its_conte
     grown, r = B.add_region(grown, [[32], nine], [0.5, 0.5])  # a ninth region, of nine parts
     assert (r, grown.capacity.regions, grown.capacity.parts) == (8, 16, 16)
     assert grown.region_hypotheses(8) == [[32], nine] and grown.region_hypotheses(0) == b.region_hypotheses(0)
+    for _ in range(7):  # region 0 holds 2 readings: the ninth grows the hypotheses to the next bucket
+        grown = B.add_hypothesis(grown, 0, [20], 0.1)
+    assert grown.capacity.hypotheses == 16 and len(grown.region_hypotheses(0)) == 9
     with pytest.raises(InputError, match="shrink"):
         B.grow(grown, b.capacity)
 
