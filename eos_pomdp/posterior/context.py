@@ -62,12 +62,16 @@ class UpdateContext:
         return dataclasses.replace(self, **changes)
 
     def fitted(self) -> UpdateContext:
-        """The context with ``transforms``/``scores``/``weights`` padded to the belief's object capacity (after a
-        step grew the belief to a larger bucket; new slots: identity, 0, 0)."""
-        if self.scores is None:
-            return self
-        transforms, scores, weights = fit_objects(self.belief, self.transforms, self.scores, self.weights)
-        return self.replace(transforms=transforms, scores=scores, weights=weights)
+        """The context after a step grew the belief to a larger bucket: ``prior`` padded to the belief's capacity
+        (:func:`~eos_pomdp.belief.grow`: new slots invalid), ``transforms``/``scores``/``weights`` to its object
+        capacity (new slots: identity, 0, 0), so that the later steps index both alike."""
+        ctx = self
+        if ctx.prior.capacity != ctx.belief.capacity:
+            ctx = ctx.replace(prior=B.grow(ctx.prior, ctx.belief.capacity))
+        if ctx.scores is None:
+            return ctx
+        transforms, scores, weights = fit_objects(ctx.belief, ctx.transforms, ctx.scores, ctx.weights)
+        return ctx.replace(transforms=transforms, scores=scores, weights=weights)
 
     def require_foreground(self) -> np.ndarray:
         """``foreground``, which the ``perceive`` step sets; raises :class:`InputError` before it."""

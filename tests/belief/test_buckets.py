@@ -99,3 +99,17 @@ def test_stacked_beliefs_of_two_buckets_after_grow_vmap_like_single_calls():
     batched = np.asarray(jax.vmap(B.scoring.hypothesis_scores)(stacked))
     np.testing.assert_allclose(batched[0], np.asarray(B.hypothesis_scores(a)), rtol=1e-6)
     np.testing.assert_allclose(batched[1], np.asarray(B.hypothesis_scores(b)), rtol=1e-6)
+
+
+def test_an_update_step_that_grows_the_belief_leaves_the_later_steps_a_context_of_one_capacity():
+    from eos_pomdp.posterior import UpdateContext
+
+    prior = fragments(32, regions=2)
+    grown, idx = B.add_objects(prior, [np.zeros((5, 3))], box(SHAPE, 0, 3, 0, 3)[None])  # what a split does
+    frame = np.zeros((*SHAPE, 3), np.uint8), np.full(SHAPE, 0.8, np.float32)
+    ctx = UpdateContext(grown, prior, *frame, *frame, K, scores=np.ones(32), weights=np.full(32, 0.02),
+                        transforms=np.tile(np.eye(4), (32, 1, 1))).fitted()
+    assert ctx.prior.capacity == ctx.belief.capacity == grown.capacity and grown.capacity.objects == 64
+    assert not np.asarray(ctx.prior.object_valid)[idx].any()  # the new object was not in the prior
+    assert ctx.scores.shape == ctx.weights.shape == (64,) and ctx.transforms.shape == (64, 4, 4)
+    assert ctx.scores[idx[0]] == 0 and ctx.weights[:32].tolist() == [0.02] * 32
