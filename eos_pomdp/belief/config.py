@@ -50,7 +50,8 @@ class BeliefConfig:
 
     - ``max_objects`` O: distinct objects (confident + every object of every hypothesis, de-duplicated).
     - ``max_regions`` R: uncertain regions.
-    - ``max_hypotheses`` Hmax: hypotheses per region (the embodied loop may add splits).
+    - ``max_hypotheses`` Hmax: hypotheses per region (the embodied loop's splits fill the bucket the scene was
+      built with, and do not grow it).
     - ``max_parts`` K: objects per hypothesis.
     - ``points_per_object`` P: points kept per object (farthest-point subsampled, table frame).
     - ``history`` T: per-step wholeness scores kept for inspection (the running average itself is exact, whatever T).

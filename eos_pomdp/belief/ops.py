@@ -20,7 +20,7 @@ from eos_pomdp.belief.build import subsample_points
 from eos_pomdp.belief.config import Capacity
 from eos_pomdp.belief.scoring import hypothesis_scores, region_uncertainty
 from eos_pomdp.belief.state import FactoredBelief
-from eos_pomdp.errors import InputError
+from eos_pomdp.errors import CapacityError, InputError
 
 
 @jax.tree_util.register_dataclass
@@ -196,15 +196,18 @@ def _check_members(belief: FactoredBelief, objects: Sequence[int]) -> list[int]:
 def add_hypothesis(belief: FactoredBelief, region: int, objects: Sequence[int], weight: float) -> FactoredBelief:
     """Add hypothesis ``objects`` (indices of valid objects, e.g. from :func:`add_objects`) to ``region`` with
     probability ``weight`` in (0, 1); the region's other hypotheses keep their ratios and share 1 − weight.
-    The belief grows to the next bucket of hypotheses or parts where it must. Raises :class:`CapacityError` when
-    the region already holds ``max_hypotheses`` (or over ``max_parts``)."""
+    The belief grows to the next parts bucket for a hypothesis of more objects than it holds; the hypotheses of a
+    region do not grow here (the loop's splits fill the bucket the scene was built with, as headroom, and stop):
+    raises :class:`CapacityError` when the region's slots are full (or over ``max_parts``)."""
     _valid_regions(belief, [region])
     if not 0 < weight < 1:
         raise InputError(f"the new hypothesis's weight must lie in (0, 1), got {weight}")
     objects = _check_members(belief, objects)
-    belief = _grown(belief, "hypotheses", int(np.asarray(belief.hyp_valid)[region].sum()) + 1)
-    belief = _grown(belief, "parts", len(objects))
     free = np.flatnonzero(~np.asarray(belief.hyp_valid)[region])
+    if not len(free):
+        raise CapacityError(f"region {region} holds {belief.capacity.hypotheses} hypotheses, all the slots of its "
+                            "bucket (a region's hypotheses grow only when a belief is built or a region added)")
+    belief = _grown(belief, "parts", len(objects))
     j = int(free[0])
     row = np.full(belief.capacity.parts, -1, np.int32)
     row[: len(objects)] = objects

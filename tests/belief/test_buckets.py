@@ -72,9 +72,12 @@ def test_adding_beyond_a_bucket_grows_the_belief_to_the_next_and_keeps_its_conte
     grown, r = B.add_region(grown, [[32], nine], [0.5, 0.5])  # a ninth region, of nine parts
     assert (r, grown.capacity.regions, grown.capacity.parts) == (8, 16, 16)
     assert grown.region_hypotheses(8) == [[32], nine] and grown.region_hypotheses(0) == b.region_hypotheses(0)
-    for _ in range(7):  # region 0 holds 2 readings: the ninth grows the hypotheses to the next bucket
+    for _ in range(6):  # region 0 holds 2 readings: splits fill its bucket of 8, and stop there
         grown = B.add_hypothesis(grown, 0, [20], 0.1)
-    assert grown.capacity.hypotheses == 16 and len(grown.region_hypotheses(0)) == 9
+    with pytest.raises(CapacityError, match="region 0 holds 8 hypotheses, all the slots of its bucket"):
+        B.add_hypothesis(grown, 0, [20], 0.1)
+    wide, r = B.add_region(grown, [[o] for o in range(20, 29)], [1.0] * 9)  # a region of nine readings grows it
+    assert wide.capacity.hypotheses == 16 and len(wide.region_hypotheses(r)) == 9
     with pytest.raises(InputError, match="shrink"):
         B.grow(grown, b.capacity)
 

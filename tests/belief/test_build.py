@@ -150,7 +150,7 @@ def test_split_by_motion_hooks(two_boxes):
     full = b
     for _ in range(SMALL.max_hypotheses - 3):
         full = B.add_hypothesis(full, 0, [2], 0.1)
-    with pytest.raises(CapacityError, match="max_hypotheses"):
+    with pytest.raises(CapacityError, match="region 0 holds 4 hypotheses, all the slots of its bucket"):
         B.add_hypothesis(full, 0, [2], 0.1)
     with pytest.raises(CapacityError, match="max_objects"):
         B.add_objects(b, [np.zeros((2, 3))] * 5, np.zeros((5, 24, 32), bool))
