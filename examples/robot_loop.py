@@ -23,16 +23,13 @@ import eos_pomdp as eos
 from eos_pomdp.eval import open_dataset
 from eos_pomdp.push import Push
 
-#: Room for the fragments of a real image.
-REAL_CAPACITY = eos.BeliefConfig(max_objects=64, max_hypotheses=16, max_parts=16)
 
-
-def robot_program(rgb, depth, K, execute, extrinsics, workspace, *, steps, seed, out, capacity=eos.BeliefConfig()):
+def robot_program(rgb, depth, K, execute, extrinsics, workspace, *, steps, seed, out):
     """The README's robot script: returns the labels and the per-object confidence."""
     planner = eos.PlannerConfig(constraints=eos.PushConstraints(workspace=workspace, table_margin=0.03,
                                                                 clearance=0.01))
     segmentation = eos.UncOS()(rgb, depth, K, seed=seed)
-    belief = eos.belief_from(segmentation, rgb, depth, K, capacity)
+    belief = eos.belief_from(segmentation, rgb, depth, K)
     for step in range(steps):
         result = eos.plan(belief, jax.random.key(seed + step), planner, extrinsics=extrinsics)
         if not result.worth_pushing:  # the stopping rule
@@ -68,7 +65,7 @@ def main() -> None:
         extrinsics = eos.Extrinsics.load(args.image / "base_from_camera.json")
         workspace = eos.Workspace((0.2, -0.5, -0.05), (1.0, 0.5, 0.4))  # base frame, metres
         robot_program(frame.rgb, frame.depth, frame.K, lambda push: (frame.rgb, frame.depth), extrinsics, workspace,
-                      capacity=REAL_CAPACITY, **run)
+                      **run)
         return
 
     from eos_pomdp.bench.embodied import ambiguous_scenes

@@ -18,12 +18,12 @@ import logging
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics
-from eos_pomdp.errors import ConfigError
+from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.frames import Extrinsics
+from eos_pomdp.validate import prng_key
 from eos_pomdp.models.reconstruction import ObjectModel
 from eos_pomdp.models.rollout import RolloutConfig, WorldModel, belief_worlds
 from eos_pomdp.models.simulate import PushBatch
@@ -102,6 +102,8 @@ class PlanResult:
     region; NaN from :func:`plan_on_models`, which has no belief). ``worth_pushing``: the stopping rule,
     :attr:`gain` > ``PlannerConfig.min_gain`` and (from :func:`plan`) ``entropy`` > ``PlannerConfig.min_entropy``;
     always True for :func:`random_push`, which does not judge.
+    ``buckets``: the shape buckets its compiled code ran with, the belief's capacity then the renderer's
+    (:attr:`~eos_pomdp.models.rollout.Rollout.buckets`), so that a caller can tell a new bucket.
     """
 
     push: Push
@@ -121,6 +123,7 @@ class PlanResult:
     push_base: Push | None = None
     entropy: float = float("nan")
     worth_pushing: bool = True
+    buckets: tuple[int, ...] = ()
 
     @property
     def gain(self) -> float:
@@ -129,10 +132,11 @@ class PlanResult:
         return float("nan") if self.objective is None else float(self.objective[self.index])
 
 
-@jax.jit
-def depth_discrepancy(depth: jax.Array) -> jax.Array:
-    """(K,) the objective of each push from depth (W, K, H, W): mean over pixels and worlds of |D − mean_w D|."""
-    return jnp.mean(jnp.abs(depth - depth.mean(axis=0, keepdims=True)), axis=(0, 2, 3))
+def depth_discrepancy(depth: np.ndarray) -> np.ndarray:
+    """(K,) the objective of each push from depth (W, K, H, W): mean over pixels and worlds of |D − mean_w D|
+    (numpy: W varies with the belief, and a compiled version would compile once per number of worlds)."""
+    depth = np.asarray(depth, np.float32)
+    return np.mean(np.abs(depth - depth.mean(axis=0, keepdims=True)), axis=(0, 2, 3))
 
 
 def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarray, targets: np.ndarray,
@@ -177,7 +181,17 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
     timings = PlanTimings(0.0, t1 - t0, t2 - t1, out.physics, out.render + (t4 - t3), t4 - t0)
     return PlanResult(cand.as_push(index), None, index, cand, objective, moves_all, np.asarray(worlds, bool),
                       np.arange(len(objects)), -1, timings, out.depth if keep_depth else None, out.simulated_rows,
-                      unstable, feasible, worth_pushing=bool(objective[index] > config.min_gain))
+                      unstable, feasible, worth_pushing=bool(objective[index] > config.min_gain),
+                      buckets=out.buckets)
+
+
+def _one_belief(belief) -> None:
+    """Raise :class:`InputError` for a batched belief (leading axes, as ``stack_beliefs`` or ``jax.tree.map``
+    of ``jnp.stack`` make): the planner reconstructs and simulates one scene at a time."""
+    if np.ndim(belief.object_valid) != 1:
+        raise InputError(f"plan takes one belief; this one is batched (object_valid has shape "
+                         f"{tuple(belief.object_valid.shape)}): plan each belief of a stack_beliefs / jax.vmap batch "
+                         f"on its own (jax.tree.map(lambda x: x[i], beliefs))")
 
 
 def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
@@ -199,12 +213,13 @@ def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
     return worlds.objects, worlds.membership, targets, obstacles, used, region
 
 
-def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, depth: np.ndarray | None = None,
+def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), *, depth: np.ndarray | None = None,
          candidates: Candidates | None = None, keep_depth: bool = False, extrinsics: Extrinsics | None = None
          ) -> PlanResult:
     """The push that best tells the belief's likely worlds apart (paper's greedy selection).
 
-    ``belief``: a :class:`~eos_pomdp.belief.FactoredBelief`; ``key``: a ``jax.random`` key; ``depth``: the
+    ``belief``: one :class:`~eos_pomdp.belief.FactoredBelief` (not a batch of them: :class:`InputError`); ``key``:
+    a ``jax.random`` key, or an int seed meaning ``jax.random.key(seed)`` (:func:`eos_pomdp.validate.prng_key`); ``depth``: the
     observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so that
     reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in
     :func:`plan_on_models`; ``extrinsics``: the robot's :class:`~eos_pomdp.frames.Extrinsics`, for
@@ -213,6 +228,8 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
     candidate). ``result.worth_pushing`` is the stopping rule.
     """
     t0 = time.perf_counter()
+    _one_belief(belief)
+    key = prng_key(key)
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
     objects, worlds, targets, obstacles, used, region = _belief_inputs(belief, config, depth)
@@ -228,22 +245,26 @@ def plan(belief, key: jax.Array, config: PlannerConfig = PlannerConfig(), *, dep
     entropy = largest_entropy(belief)
     return dataclasses.replace(res, push_camera=push_camera, objects=used, region=region, timings=timings,
                                push_base=None if extrinsics is None else extrinsics.to_base(push_camera),
-                               entropy=entropy, worth_pushing=res.worth_pushing and entropy > config.min_entropy)
+                               entropy=entropy, worth_pushing=res.worth_pushing and entropy > config.min_entropy,
+                               buckets=tuple(belief.capacity) + res.buckets)
 
 
 
-def random_push(belief, key: jax.Array, config: PlannerConfig = PlannerConfig()) -> PlanResult:
+def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig()) -> PlanResult:
     """Baseline: one feasible candidate push on a random object the belief holds (any hypothesis of any region, or
     a confident object), drawn at random, not simulated: neither EOS's choice of region nor its choice of push.
-    ``region`` is -1 (none targeted)."""
+    ``region`` is -1 (none targeted). ``belief`` and ``key`` as in :func:`plan`."""
     t0 = time.perf_counter()
+    _one_belief(belief)
+    key = prng_key(key)
     objects, worlds, _, obstacles, used, _ = _belief_inputs(belief, config, None)
     t1 = time.perf_counter()
     cand = sample_candidates(key, objects, np.arange(len(objects)), obstacles, 1, config.candidates)
     t2 = time.perf_counter()
     push = cand.as_push(0)
     return PlanResult(push, push.transformed(belief.camera_from_table, "camera"), 0, cand, None, None, worlds, used,
-                      -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0))
+                      -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0), buckets=tuple(belief.capacity))
 
 
-__all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models", "random_push"]
+__all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models",
+           "random_push"]

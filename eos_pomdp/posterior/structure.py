@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 
 import cv2
-import jax.numpy as jnp
+import jax
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from skimage.morphology import convex_hull_image
@@ -38,8 +38,9 @@ from eos_pomdp.errors import CapacityError
 from eos_pomdp.perception.masks import iou_matrix
 from eos_pomdp.posterior.config import (CoMotionConfig, FuseConfig, JoinConfig, MergeConfig, RegisterConfig,
                                         SplitConfig, WholenessConfig)
-from eos_pomdp.posterior.context import (UpdateContext, best_step_score, camera_points, flow_displacement,
-                                         motion_gap, moved_as_one, step_score, to_table, touching)
+from eos_pomdp.posterior.context import (UpdateContext, best_step_score, camera_points, fit_objects,
+                                         flow_displacement, motion_gap, moved_as_one, step_score, to_table,
+                                         touching)
 from eos_pomdp.tracking import MaskTracker, apply_transform, fuse_points, seen_agreement, split_mask_by_motion
 
 
@@ -70,13 +71,13 @@ def _add_split(belief: B.FactoredBelief, whole: int, parts: list[int], odds: flo
     parent (the evidence for the split is in the scores; the odds say that UncOS did not read it so); a confident
     ``whole`` opens a region ``[[whole], parts]`` with weights 1 : ``odds``. Raises :class:`CapacityError` when no
     hypothesis had room (the parts would be objects of no world)."""
-    if bool(belief.confident[whole]):
+    if bool(np.asarray(belief.confident)[whole]):
         return B.add_region(belief, [[whole], parts], [1 / (1 + odds), odds / (1 + odds)])[0]
     proposed = False
     for r in np.flatnonzero(np.asarray(belief.region_valid)):
         for j, objs in belief.hypothesis_slots(int(r)):
             if whole in objs:
-                w = odds * float(np.exp(belief.log_weight[r, j]))
+                w = odds * float(np.exp(np.asarray(belief.log_weight)[r, j]))
                 new = [o for o in objs if o != whole] + parts
                 try:
                     belief = B.add_hypothesis(belief, int(r), new, min(max(w / (1 + w), 1e-6), 1 - 1e-6))
@@ -150,6 +151,7 @@ def split(ctx: UpdateContext, config: SplitConfig, *, register: RegisterConfig, 
             b = _add_split(added, int(i), [int(j) for j in idx], config.odds)
         except CapacityError:
             continue  # no room: the parts are not added (objects of no world would only hide foreground)
+        transforms, scores, weights = fit_objects(b, transforms, scores, weights)  # b may have grown
         # The whole, as its hypotheses claim it, is both parts where they are now.
         pts, pvalid = B.subsample_points(to_table(b, np.concatenate(next_pts)), b.config.points_per_object)
         b = B.replace_object(b, int(i), points=pts, point_valid=pvalid, mask=pt.masks_next.any(axis=0))
@@ -165,13 +167,13 @@ def split(ctx: UpdateContext, config: SplitConfig, *, register: RegisterConfig, 
 def _unit_readings(belief: B.FactoredBelief, o: int) -> tuple[int | None, list[tuple[list[int], float]]] | None:
     """(region, [(objects, weight)]) of the unit of the belief that holds object ``o``: its region and the region's
     readings, or for a confident object (region None) the one reading ``[o]``; None when nothing holds it."""
-    if bool(belief.confident[o]):
+    if bool(np.asarray(belief.confident)[o]):
         return None, [([o], 1.0)]
     held = (np.asarray(belief.members) == o).any(axis=(1, 2)) & np.asarray(belief.region_valid)
     if not held.any():
         return None
     r = int(np.flatnonzero(held)[0])
-    lw = np.asarray(belief.log_weight[r], np.float64)
+    lw = np.asarray(belief.log_weight, np.float64)[r]
     return r, [(objs, float(np.exp(lw[j]))) for j, objs in belief.hypothesis_slots(r)]
 
 
@@ -238,7 +240,9 @@ def join(ctx: UpdateContext, config: JoinConfig, *, register: RegisterConfig, co
                             voxel_size=fuse.voxel)
         try:
             added, (ab,) = B.add_objects(b, [to_table(b, fused)], mask[None])
-            readings = joined_readings(first, second, pa, pb, int(ab), config.odds, b.config)
+            # readings within the belief's current bucket: a join does not grow the belief's hypotheses or parts
+            within = dataclasses.replace(b.config, max_parts=b.capacity.parts, max_hypotheses=b.capacity.hypotheses)
+            readings = joined_readings(first, second, pa, pb, int(ab), config.odds, within)
             if not any(int(ab) in objs for objs, _ in readings):
                 continue  # no room for the joined reading
             added, _ = B.join_regions(added, [r for r in (ra, rb) if r is not None], *zip(*readings))
@@ -247,7 +251,8 @@ def join(ctx: UpdateContext, config: JoinConfig, *, register: RegisterConfig, co
         # UncOS never made one object of the two pieces (it put them in two units): the look counted so far
         perceived = np.array(added.perceived)
         perceived[ab] = 0.0
-        b = added.replace(perceived=jnp.asarray(perceived))
+        b = added.replace(perceived=jax.device_put(perceived))
+        transforms, scores, weights = fit_objects(b, transforms, scores, weights)  # b may have grown
         transforms[ab], scores[ab], weights[ab] = T, s, max(weights[pa], weights[pb])
         joins.append((pa, pb, int(ab)))
     return ctx.replace(belief=b, scores=scores, weights=weights, transforms=transforms), JoinInfo(tuple(joins))
@@ -278,8 +283,8 @@ def merge(ctx: UpdateContext, config: MergeConfig) -> tuple[UpdateContext, Merge
     merged = []
     for r in np.flatnonzero(np.asarray(b.region_valid)):
         r = int(r)
-        while bool(b.region_valid[r]):
-            lw = np.asarray(b.log_weight[r])
+        while bool(np.asarray(b.region_valid)[r]):
+            lw = np.asarray(b.log_weight)[r]
             hyps = b.hypothesis_slots(r)
             pair = next(((i, j) for k, (i, hi) in enumerate(hyps) for j, hj in hyps[k + 1:]
                          if same_reading(masks, hi, hj, config.iou)), None)
