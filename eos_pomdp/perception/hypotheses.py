@@ -14,9 +14,8 @@ import json
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-
 from eos_pomdp.errors import InputError
+from eos_pomdp.eval.matching import matched_overlap, region_objects
 from eos_pomdp.perception.table import TablePlane
 
 
@@ -51,18 +50,6 @@ class Region:
     @property
     def weights(self) -> np.ndarray:
         return np.array([h.weight for h in self.hypotheses])
-
-
-def _matched_f(masks: np.ndarray, gt_masks: np.ndarray) -> float:
-    """Sum of pixel F of Hungarian-matched pairs of two mask stacks over the larger count (1 if both empty)."""
-    if len(masks) == 0 or len(gt_masks) == 0:
-        return float(len(masks) == len(gt_masks))
-    a = masks.reshape(len(masks), -1).astype(np.float32)
-    b = gt_masks.reshape(len(gt_masks), -1).astype(np.float32)
-    inter = a @ b.T
-    f = 2 * inter / np.maximum(a.sum(1)[:, None] + b.sum(1)[None, :], 1)
-    r, c = linear_sum_assignment(f, maximize=True)
-    return float(f[r, c].sum() / max(len(masks), len(gt_masks)))
 
 
 def _label_image(masks: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
@@ -139,11 +126,8 @@ class SegmentationHypotheses:
             raise InputError(f"gt_label shape {gt.shape} differs from the segmentation's {self.shape}")
         choice = []
         for region in self.regions:
-            ids, inside = np.unique(gt[region.area], return_counts=True)
-            total = np.bincount(gt.ravel())[ids]
-            ids = ids[(ids > 0) & (inside >= 0.5 * total)]  # objects mostly inside the region
-            gt_masks = np.stack([(gt == i) & region.area for i in ids]) if len(ids) else np.zeros((0, *self.shape))
-            scores = [_matched_f(h.masks, gt_masks) for h in region.hypotheses]
+            gt_masks = region_objects(gt, region.area)
+            scores = [matched_overlap(h.masks, gt_masks, "f") for h in region.hypotheses]
             choice.append(int(np.argmax(scores)))
         return tuple(choice)
 
