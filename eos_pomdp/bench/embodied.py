@@ -19,6 +19,7 @@ import numpy as np
 from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
+from eos_pomdp.eval.calibration import brier_score, region_posterior_pairs, reliability
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.io import atomic_path
 from eos_pomdp.loop import EOS, get_policy, run_episode
@@ -58,16 +59,46 @@ def _summary(rows: list[dict], steps: int) -> dict:
             "scenes": n, "scene_ids": [r["scene"] for r in rows], "F_n_per_scene": Fn.round(2).tolist()}
 
 
+def posterior_calibration(episode) -> dict:
+    """``{"step", "p", "hit"}``: one entry per uncertain region at every step t = 0..K of ``episode`` — the
+    probability of the region's most likely hypothesis and whether it is the one closest to the ground truth
+    (:func:`~eos_pomdp.eval.calibration.region_posterior_pairs`; the ground truth is read for scoring only)."""
+    out = {"step": [], "p": [], "hit": []}
+    for t, (b, gt) in enumerate(zip(episode.beliefs, episode.gt)):
+        for p, hit in region_posterior_pairs(b, gt):
+            out["step"].append(t)
+            out["p"].append(p)
+            out["hit"].append(hit)
+    return out
+
+
+def _calibration_summary(rows: list[dict]) -> dict:
+    """ECE (10 bins), Brier score, the number of (region, step) pairs and the reliability diagram, pooled over the
+    steps and scenes of ``rows`` (None where a method has no belief answer or no uncertain region)."""
+    p = [v for r in rows if "calibration" in r for v in r["calibration"]["p"]]
+    hit = [v for r in rows if "calibration" in r for v in r["calibration"]["hit"]]
+    if not p:
+        return {"ece": None, "brier": None, "calibration_pairs": 0, "reliability": None}
+    rel = reliability(p, hit)
+    return {"ece": rel.ece, "brier": brier_score(p, hit), "calibration_pairs": len(p), "reliability": rel.to_dict()}
+
+
+def _shown(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
 def format_table(result: dict) -> str:
     """The benchmark's table as text."""
     lines = [f"embodied benchmark: {result['scenes']} scenes, {result['steps']} pushes, "
              f"observation={result.get('observation')}",
-             f"{'method':<12} {'F (per step)':<30} {'F_n (per step)':<30} {'ΔF':>12} {'ΔF_n':>12} {'s/step':>7}"]
+             f"{'method':<12} {'F (per step)':<30} {'F_n (per step)':<30} {'ΔF':>12} {'ΔF_n':>12} {'s/step':>7} "
+             f"{'ECE':>6} {'Brier':>6}"]
     for name, m in result["methods"].items():
         f = " ".join(f"{v:.1f}" for v in m["F"])
         fn = " ".join(f"{v:.1f}" for v in m["F_n"])
         lines.append(f"{name:<12} {f:<30} {fn:<30} {m['dF_mean']:+6.1f}±{m['dF_se']:<4.1f} "
-                     f"{m['dF_n_mean']:+6.1f}±{m['dF_n_se']:<4.1f} {m['seconds_per_step']:7.2f}")
+                     f"{m['dF_n_mean']:+6.1f}±{m['dF_n_se']:<4.1f} {m['seconds_per_step']:7.2f} "
+                     f"{_shown(m.get('ece'), '6.3f'):>6} {_shown(m.get('brier'), '6.3f'):>6}")
     return "\n".join(lines)
 
 
@@ -170,7 +201,9 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     error. Returns ``{"scenes" (that ran to the end), "steps", "observation", "image", "failed" ([{"scene",
     "error"}]), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se", "dF_n_mean",
     "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes", "scene_ids",
-    "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations)}}}``."""
+    "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations), "ece", "brier",
+    "calibration_pairs", "reliability" (the region posteriors' calibration pooled over steps and scenes, see
+    :func:`posterior_calibration`; None for a method that answers without the belief)}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
     from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim
 
@@ -215,6 +248,8 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         for m, ep in results.items():
             f = [segmentation_metrics(p, g) for p, g in zip(ep.labels, ep.gt)]
             out[m] = {"F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)}
+            if get_policy(m).answer == "belief":
+                out[m]["calibration"] = posterior_calibration(ep)
             if panels_dir is not None and n < panels:
                 _save_panels(ep, j, m, panels_dir)
         return {"methods": out}
@@ -233,8 +268,8 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
 def _result(rows: dict, steps: int, observation: str, width: int, height: int, failures: list) -> dict:
     return {"scenes": len(next(iter(rows.values()))), "steps": steps, "observation": observation,
             "image": f"{width}x{height}", "failed": failures,
-            "methods": {m: _summary(r, steps) for m, r in rows.items() if r}}
+            "methods": {m: _summary(r, steps) | _calibration_summary(r) for m, r in rows.items() if r}}
 
 
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "format_table", "replay_episodes", "run_bench_embodied",
-           "save_episode"]
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "format_table", "posterior_calibration", "replay_episodes",
+           "run_bench_embodied", "save_episode"]

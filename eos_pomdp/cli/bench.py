@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 
 def _report(result: dict, path: str | None, title: str | None = None) -> None:
@@ -92,10 +93,23 @@ def _add_bench_tracking(p: argparse.ArgumentParser) -> None:
 def _bench_embodied(args) -> None:
     from eos_pomdp.bench.embodied import run_bench_embodied
 
-    run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
-                       json_out=args.json, observation=args.observation, panels_dir=args.panels,
-                       progress=not args.quiet, width=args.width, height=args.height, record_dir=args.record,
-                       resume=args.resume)
+    result = run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
+                                json_out=args.json, observation=args.observation, panels_dir=args.panels,
+                                progress=not args.quiet, width=args.width, height=args.height,
+                                record_dir=args.record, resume=args.resume)
+    _reliability_png(result, args.reliability or (args.json and Path(args.json).with_suffix(".reliability.png")))
+
+
+def _reliability_png(result: dict, path) -> None:
+    """Draw the region posteriors' reliability diagram of every method that has one to ``path`` (None: nothing)."""
+    from eos_pomdp.eval.calibration import Reliability
+    from eos_pomdp.viz.calibration import reliability_diagram
+
+    diagrams = {m: Reliability.from_dict(r["reliability"]) for m, r in result["methods"].items()
+                if r.get("reliability")}
+    if path and diagrams:
+        title = f"region posteriors: {result['scenes']} scenes, steps 0..{result['steps']}"
+        print(f"wrote {reliability_diagram(path, diagrams, title)}")
 
 
 def _update_setting(text: str) -> tuple[str, object]:
@@ -209,6 +223,9 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
     p.add_argument("--panels", default=None, metavar="DIR", help="save per-step PNG panels of a few scenes in DIR")
     p.add_argument("--record", default=None, metavar="DIR",
                    help="save every episode of the first method in DIR (frames, pushes) for bench replay")
+    p.add_argument("--reliability", default=None, metavar="PNG",
+                   help="draw the region posteriors' reliability diagram to PNG (default with --json OUT: "
+                        "OUT's .reliability.png)")
 
 
 def _csv(choices):
