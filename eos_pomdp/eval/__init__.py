@@ -1,4 +1,13 @@
-"""eos_pomdp.eval: segmentation metrics and RGB-D dataset readers/writers (benchmarks build on these)."""
+"""eos_pomdp.eval: segmentation metrics, calibration of the region posteriors and RGB-D dataset readers/writers
+(benchmarks build on these)."""
+
+from eos_pomdp.eval.calibration import (
+    Reliability,
+    brier_score,
+    expected_calibration_error,
+    region_posterior_pairs,
+    reliability,
+)
 
 from eos_pomdp.eval.datasets import (
     LAYOUTS,
@@ -24,4 +33,5 @@ __all__ = [
     "DEFAULT_BOUNDARY_TOLERANCE", "DEFAULT_F_THRESHOLD",
     "open_dataset", "Dataset", "Frame", "DatasetWriter", "DatasetError", "LAYOUTS",
     "OCID_DEFAULT_INTRINSICS", "fit_intrinsics_from_organized_cloud",
+    "Reliability", "reliability", "expected_calibration_error", "brier_score", "region_posterior_pairs",
 ]

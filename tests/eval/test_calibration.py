@@ -113,9 +113,9 @@ def test_bench_embodied_reports_calibration_that_pools_over_its_scene_rows(tmp_p
     record = rows[0]["methods"]["random"]["calibration"]
     assert len(record["p"]) == len(record["hit"]) == len(record["step"]) == m["calibration_pairs"]
     assert set(record["step"]) <= {0, 1}
-    if m["calibration_pairs"]:
-        assert 0 <= m["ece"] <= 1 and 0 <= m["brier"] <= 1
-        assert sum(m["reliability"]["count"]) == m["calibration_pairs"]
+    assert m["calibration_pairs"] > 0  # this scene's belief has uncertain regions
+    assert 0 <= m["ece"] <= 1 and 0 <= m["brier"] <= 1
+    assert sum(m["reliability"]["count"]) == m["calibration_pairs"]
     # Two partial runs pool like one: the summary of the rows equals the pooled pairs' figures.
     twice = _calibration_summary([rows[0]["methods"]["random"]] * 2)
     assert twice["calibration_pairs"] == 2 * m["calibration_pairs"]
