@@ -21,7 +21,7 @@ from eos_pomdp.belief import ops, scoring
 from eos_pomdp.camera import Intrinsics
 
 CONFIG = B.BeliefConfig(max_objects=40, max_regions=3, max_hypotheses=4, max_parts=3, points_per_object=8,
-                        history=4, selection="posterior")
+                        history=4, selection="posterior", buckets=False)  # one fixed shape: the ops, not the buckets
 R, HM = CONFIG.max_regions, CONFIG.max_hypotheses
 SHAPE = (10, 12)
 EXAMPLES = settings(max_examples=15, deadline=None, database=None)

@@ -63,7 +63,7 @@ def test_segment_command_writes_overlay_and_summary(tmp_path):
     png = cv2.imread(s["files"]["overlay"])
     assert png is not None and png.shape[1] == 320
     assert json.loads(open(s["files"]["summary"]).read())["shape"] == [240, 320]
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(InputError, match="no such file"):
         run_segment(tmp_path / "missing.png", tmp_path / "a-depth.png", tmp_path / "camera.json", tmp_path)
 
 
