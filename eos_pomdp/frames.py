@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from eos_pomdp.errors import InputError
+from eos_pomdp.io import atomic_write_text
 from eos_pomdp.push import Push
+from eos_pomdp.validate import read_json
 
 #: Tolerance of the orthonormality test of the rotation (|RᵀR − I| and |det R − 1|): a calibration stored with six
 #: decimals passes, a scaled or sheared matrix (or one in millimetres) does not.
@@ -71,20 +73,17 @@ class Extrinsics:
     @classmethod
     def load(cls, path: str | Path) -> "Extrinsics":
         """Read ``{"base_from_camera": [[4 numbers] × 4]}`` from a JSON file."""
-        path = Path(path)
+        data = read_json(path, "extrinsics JSON")
         try:
-            data = json.loads(path.read_text())
             matrix = data["base_from_camera"]
-        except FileNotFoundError:
-            raise InputError(f"extrinsics file {path} does not exist") from None
-        except (OSError, json.JSONDecodeError, TypeError, KeyError) as e:
+        except (TypeError, KeyError) as e:
             raise InputError(f"{path} is not an extrinsics JSON with a 'base_from_camera' 4×4 matrix ({e})") from None
         return cls(matrix)
 
     def save(self, path: str | Path) -> None:
-        """Write the JSON :meth:`load` reads, one matrix row a line."""
+        """Write the JSON :meth:`load` reads, one matrix row a line (atomically)."""
         rows = ",\n  ".join(json.dumps(row) for row in self.base_from_camera.tolist())
-        Path(path).write_text(f'{{"base_from_camera": [\n  {rows}\n]}}\n')
+        atomic_write_text(path, f'{{"base_from_camera": [\n  {rows}\n]}}\n')
 
     @property
     def camera_from_base(self) -> np.ndarray:

@@ -8,12 +8,12 @@ over ``path``, so a reader never sees half a file and an interrupted save leaves
 from __future__ import annotations
 
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 from eos_pomdp.belief.state import FactoredBelief
-from eos_pomdp.errors import ConfigError, InputError
+from eos_pomdp.errors import ConfigError, InputError, OutputError
+from eos_pomdp.io import atomic_path
 
 
 class BeliefFileError(InputError):
@@ -27,18 +27,12 @@ def save_belief(path: str | Path, belief: FactoredBelief) -> Path:
     if not path.parent.is_dir():
         raise BeliefFileError(f"cannot save the belief to {path}: folder {path.parent} does not exist")
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as e:
-        raise BeliefFileError(f"cannot save the belief to {path}: {e.strerror}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
             belief.save(f)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    except OutputError as e:
+        raise BeliefFileError(f"cannot save the belief to {path}: {e}") from None
     return path
 
 

@@ -124,20 +124,23 @@ def grow(belief: FactoredBelief, capacity: Capacity) -> FactoredBelief:
         if field is None:
             continue
         widths = [(0, 0 if axis is None else want[axis] - field.shape[k]) for k, axis in enumerate(axes)]
+        if not any(w for _, w in widths):
+            continue  # this field's sizes did not change: keep the array
         changes[name] = jax.device_put(np.pad(np.asarray(field), widths, constant_values=fill))
     return belief.replace(**changes)
 
 
-def _grown(belief: FactoredBelief, field: str, needed: int) -> FactoredBelief:
-    """``belief`` grown so that its ``field`` capacity (a :class:`Capacity` name) holds ``needed``: the bucket of
-    ``needed`` (raises :class:`CapacityError` over the config's limit)."""
+def _grown(belief: FactoredBelief, **needed: int) -> FactoredBelief:
+    """``belief`` grown (once) so that each named capacity (a :class:`Capacity` field) holds its ``needed`` count:
+    the bucket of that count (raises :class:`CapacityError` over the config's limit)."""
     have = belief.capacity
-    if needed <= getattr(have, field):
+    short = {field: n for field, n in needed.items() if n > getattr(have, field)}
+    if not short:
         return belief
-    sizes = {"objects": 0, "regions": 0, "hypotheses": 1, "parts": 1} | {field: needed}
+    sizes = {"objects": 0, "regions": 0, "hypotheses": 1, "parts": 1} | short
     fitted = belief.config.capacity(sizes["objects"], sizes["regions"], sizes["parts"], sizes["hypotheses"],
                                     image_shape=belief.image_shape)
-    return grow(belief, have._replace(**{field: getattr(fitted, field)}))
+    return grow(belief, have._replace(**{field: getattr(fitted, field) for field in short}))
 
 
 def replace_object(belief: FactoredBelief, index: int, *, points=None, point_valid=None, mask=None) -> FactoredBelief:
@@ -167,7 +170,7 @@ def add_objects(belief: FactoredBelief, points: Sequence[np.ndarray], masks: np.
     masks = np.asarray(masks, bool)
     if masks.ndim != 3 or len(masks) != len(points) or masks.shape[1:] != belief.image_shape:
         raise InputError(f"need one {belief.image_shape} mask per point set; got {len(points)} sets, masks {masks.shape}")
-    belief = _grown(belief, "objects", belief.num_objects + len(points))
+    belief = _grown(belief, objects=belief.num_objects + len(points))
     free = np.flatnonzero(~np.asarray(belief.object_valid))
     idx = free[: len(points)]
     pts, pvalid = zip(*(subsample_points(p, belief.config.points_per_object) for p in points)) if len(idx) else ((), ())
@@ -207,7 +210,7 @@ def add_hypothesis(belief: FactoredBelief, region: int, objects: Sequence[int], 
     if not len(free):
         raise CapacityError(f"region {region} holds {belief.capacity.hypotheses} hypotheses, all the slots of its "
                             "bucket (a region's hypotheses grow only when a belief is built or a region added)")
-    belief = _grown(belief, "parts", len(objects))
+    belief = _grown(belief, parts=len(objects))
     j = int(free[0])
     row = np.full(belief.capacity.parts, -1, np.int32)
     row[: len(objects)] = objects
@@ -233,9 +236,8 @@ def add_region(belief: FactoredBelief, hypotheses: Sequence[Sequence[int]], weig
     if len(w) != len(hypotheses) or not (np.all(w >= 0) and w.sum() > 0):
         raise InputError(f"need one weight >= 0 per hypothesis with a positive sum, got {list(weights)}")
     hypotheses = [_check_members(belief, objs) for objs in hypotheses]
-    belief = _grown(belief, "regions", belief.num_regions + 1)
-    belief = _grown(belief, "hypotheses", len(hypotheses))
-    belief = _grown(belief, "parts", max(map(len, hypotheses), default=1))
+    belief = _grown(belief, regions=belief.num_regions + 1, hypotheses=len(hypotheses),
+                    parts=max(map(len, hypotheses), default=1))
     cap = belief.capacity
     r = int(np.flatnonzero(~np.asarray(belief.region_valid))[0])
     members = np.full((cap.hypotheses, cap.parts), -1, np.int32)

@@ -240,7 +240,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         bar = tqdm(total=len(scene_list) * len(by_push), desc="embodied", unit="episode")
     panels_dir = Path(panels_dir) if panels_dir is not None else None
 
-    counter = CompileCounter().start()
+    counter = CompileCounter()
 
     def scene_row(scene) -> dict:
         n, j, spec = scene
@@ -271,10 +271,8 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         return {"methods": out, "compilations": compilations, "compile_seconds": round(seconds, 2),
                 "buckets": [list(b) for b in buckets]}
 
-    try:
+    with counter:
         rows = log.rows(((j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)), scene_row)
-    finally:
-        counter.stop()
     if bar is not None:
         bar.close()
     by_method = {m: [{"scene": r["scene"]} | r["methods"][m] for r in succeeded(rows)] for m in methods}

@@ -14,6 +14,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.matching import matched_overlap, region_objects
 from eos_pomdp.perception.table import TablePlane

@@ -180,10 +180,11 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
 
 
 def over_table_mask(depth: np.ndarray, K: Intrinsics, table: TablePlane, config: TableConfig = TableConfig(),
-                    min_height: float = -np.inf) -> np.ndarray:
+                    min_height: float = -np.inf, points: np.ndarray | None = None) -> np.ndarray:
     """H×W bool: valid pixels over the table's hull (within ``hull_margin``), between ``min_height`` and
-    ``max_height`` above its plane: the table and what stands on it, without the floor or furniture beyond."""
-    pts = pixel_grid_points(depth, K)
+    ``max_height`` above its plane: the table and what stands on it, without the floor or furniture beyond.
+    ``points``: the H×W×3 :func:`~eos_pomdp.camera.pixel_grid_points` of ``depth`` when the caller has them."""
+    pts = pixel_grid_points(depth, K) if points is None else points
     h = table.height(pts)
     mask = (depth > 0) & (h > min_height) & (h < config.max_height)
     if mask.any():

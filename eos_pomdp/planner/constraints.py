@@ -28,7 +28,7 @@ import dataclasses
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from eos_pomdp.camera import Intrinsics, pixel_grid_points
+from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.models.reconstruction import ObjectModel
 from eos_pomdp.planner.candidates import Candidates
@@ -178,7 +178,9 @@ def table_hull(depth: np.ndarray, K: Intrinsics, table_from_camera: np.ndarray, 
     camera ``K``) within ``tolerance`` (m) of the plane z = 0 of ``table_from_camera``, every ``stride``-th pixel.
     Raises :class:`~eos_pomdp.errors.InputError` when too few pixels lie on the plane."""
     depth = np.asarray(depth, np.float32)
-    pts = pixel_grid_points(depth, K)[::stride, ::stride][depth[::stride, ::stride] > 0]
+    every = np.zeros(depth.shape, bool)
+    every[::stride, ::stride] = True
+    pts = backproject(depth, K, every)
     T = np.asarray(table_from_camera, np.float64)
     table = pts @ T[:3, :3].T + T[:3, 3]
     xy = table[np.abs(table[:, 2]) < tolerance, :2]

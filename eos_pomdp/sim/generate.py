@@ -202,6 +202,11 @@ def _group_two_part(rng, cfg):
 _GROUPS = {ISOLATED: _group_isolated, FLUSH: _group_flush, STACK: _group_stack, TWO_PART: _group_two_part}
 
 
+def _group_radius(members) -> float:
+    """The xy radius (m) of a group around its origin."""
+    return max(max(_xy_radius(p) for p in parts) + np.hypot(*pos[:2]) for parts, pos, _ in members)
+
+
 def _part_top(part: PartSpec) -> float:
     if part.shape == "mesh":
         return float(np.max(np.asarray(part.vertices)[:, 2]) + part.pos[2])
@@ -220,7 +225,7 @@ def _scaled_group(rng, members, cfg: SceneConfig):
     if lo == hi == 1.0:
         return members
     s = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
-    half = max(max(_xy_radius(p) for p in parts) + np.hypot(*pos[:2]) for parts, pos, _ in members)
+    half = _group_radius(members)
     top = max(max(_part_top(p) for p in parts) + pos[2] for parts, pos, _ in members)
     s = min(s, max(1.0, cfg.max_group_size[0] / half), max(1.0, cfg.max_group_size[1] / top))
     return [([_scaled_part(p, s) for p in parts], tuple(s * v for v in pos), tag) for parts, pos, tag in members]
@@ -279,7 +284,7 @@ def _sample_objects(rng, cfg: SceneConfig) -> tuple[list[ObjectSpec], bool]:
             members = _GROUPS[ISOLATED](rng, cfg)
         members = _scaled_group(rng, members, cfg)
         yaw = rng.uniform(0, 2 * np.pi)
-        radius = max(max(_xy_radius(p) for p in parts) + np.hypot(*pos[:2]) for parts, pos, _ in members)
+        radius = _group_radius(members)
         centre = None
         for _ in range(200):
             c = rng.uniform(-1, 1, 2) * np.asarray(half)

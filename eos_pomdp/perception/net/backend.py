@@ -120,24 +120,27 @@ class NetSegmenter:
         else:
             fg, offset = fg_w, offset_w
         xyz = pixel_grid_points(depth, K)
-        on_table = over_table_mask(depth, K, table, cfg.table)
+        on_table = over_table_mask(depth, K, table, cfg.table, points=xyz)
         voting = np.flatnonzero((fg > cfg.fg_threshold) & on_table)
         votes = (xyz + offset).reshape(-1, 3)[voting]
         min_px = max(1, int(cfg.min_area * H * W))
         levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]
         masks = np.array([lab == k for lab in levels for k in range(1, lab.max() + 1)], bool).reshape(-1, H, W)
         level_of = np.array([i for i, lab in enumerate(levels) for _ in range(lab.max())], int)
+        persistence = self._persistence(masks, level_of)
+        fg_mean = np.array([fg[m].mean() for m in masks]).reshape(-1)
         self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
-                           level_of=level_of, scores=self._scores(masks, level_of, fg))
+                           level_of=level_of, persistence=persistence, fg_mean=fg_mean,
+                           scores=fg_mean * persistence / len(cfg.bandwidths))
 
-    def _scores(self, masks: np.ndarray, level_of: np.ndarray, fg: np.ndarray) -> np.ndarray:
-        """Each cluster's mean foreground probability times the share of bandwidths that find it too."""
-        levels = len(self.config.bandwidths)
-        same = np.zeros(len(masks))
-        for j in range(levels):
+    def _persistence(self, masks: np.ndarray, level_of: np.ndarray) -> np.ndarray:
+        """For each cluster, the number of bandwidths that find it (its own included): a cluster of that level with
+        IoU >= ``duplicate_iou``. A cluster's score is its mean foreground probability times the share."""
+        same = np.zeros(len(masks), int)
+        for j in range(len(self.config.bandwidths)):
             if (level_of == j).any():
                 same += iou_matrix(masks, masks[level_of == j]).max(1) >= self.config.duplicate_iou
-        return np.array([fg[m].mean() for m in masks]).reshape(-1) * same / levels
+        return same
 
     @property
     def _state(self) -> dict:
@@ -195,18 +198,12 @@ class NetTopDown:
         seg.set_image(rgb, depth, K, table=table)
         st, cfg = seg._state, seg.config
         H, W = st["shape"]
-        masks, level_of = st["masks"], st["level_of"]
-        out, scores = [], []
         mid = len(cfg.bandwidths) // 2
-        for i in np.flatnonzero(level_of == mid):
-            others = [masks[level_of == j] for j in range(len(cfg.bandwidths)) if j != mid]
-            stable = all(len(o) and iou_matrix(masks[[i]], o).max() >= cfg.duplicate_iou for o in others)
-            if stable and st["fg"][masks[i]].mean() >= cfg.topdown_fg:
-                out.append(masks[i])
-                scores.append(st["scores"][i])
-        if not out:
+        keep = ((st["level_of"] == mid) & (st["persistence"] == len(cfg.bandwidths))
+                & (st["fg_mean"] >= cfg.topdown_fg))
+        if not keep.any():
             return np.zeros((0, H, W), bool), np.zeros(0)
-        return np.stack(out), np.array(scores)
+        return st["masks"][keep], st["scores"][keep]
 
 
 SEGMENTERS["net"] = NetSegmenter

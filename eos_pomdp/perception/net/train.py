@@ -31,7 +31,7 @@ import optax
 
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.perception.net.model import NetConfig, SegNet, backproject, input_features
-from eos_pomdp.perception.net.weights import save_weights
+from eos_pomdp.perception.net.weights import load_weights, save_weights
 
 MAX_LABELS = 64  # instance ids per image the targets handle (labels are uint8, fewer than 30 in practice)
 STATE_FILE = "train_state.eqx"
@@ -194,8 +194,6 @@ def make_train_step(config: TrainConfig, net: NetConfig):
 def _initial_state(config: TrainConfig, net: NetConfig, init: str | Path | None = None):
     model = SegNet(net, jax.random.key(config.seed))
     if init is not None:
-        from eos_pomdp.perception.net.weights import load_weights
-
         model, init_net, _ = load_weights(init)
         if init_net != net:
             raise ConfigError(f"initial weights {init} have the architecture {init_net}, expected {net}")
