@@ -40,6 +40,21 @@ def test_version_and_module_entry_point():
         assert done.returncode == 0 and done.stdout.strip() == f"eos-pomdp {eos_pomdp.__version__}"
 
 
+def test_randomized_sim_dataset_is_a_labelled_dataset_of_one_camera(tmp_path):
+    """``sim-dataset --randomized`` writes domain-randomised views in the dataset layout, seeded."""
+    runs = []
+    for name in ("a", "b"):
+        assert main(["sim-dataset", "--randomized", "--scenes", "2", "--seed", "120000", "--width", "96", "--height",
+                     "72", "--out", str(tmp_path / name), "--quiet"]) == 0
+        runs.append(open_dataset(tmp_path / name))
+    a, b = runs
+    assert len(a) == 2 and (a.K.width, a.K.height) == (96, 72)
+    for fa, fb in zip(a, b):
+        assert fa.label.max() >= 1 and (fa.depth > 0).mean() > 0.5
+        np.testing.assert_array_equal(fa.rgb, fb.rgb)
+        np.testing.assert_array_equal(fa.label, fb.label)
+
+
 @pytest.mark.slow
 def test_train_command_trains_from_shards_and_draws_the_loss(tmp_path, capsys):
     from eos_pomdp.perception.net.weights import load_weights

@@ -1,12 +1,17 @@
-"""``eos-pomdp sim-dataset``: render simulated scenes into this project's dataset layout."""
+"""``eos-pomdp sim-dataset``: render simulated scenes into this project's dataset layout: the benchmark's scenes
+(:func:`write_sim_dataset`) or domain-randomised views like the segmentation network's training views
+(:func:`write_randomized_dataset`)."""
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
 
+import numpy as np
+
 from tqdm import tqdm
 
+from eos_pomdp.errors import EmptySceneError
 from eos_pomdp.eval.datasets import DatasetWriter
 from eos_pomdp.sim import CameraConfig, NoiseConfig, SceneConfig, TabletopSim, generate_scene
 
@@ -32,3 +37,30 @@ def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int
     seconds = time.perf_counter() - start
     return {"out": str(out_dir), "scenes": scenes, "seed": seed, "objects": objects, "tags": tags,
             "seconds": round(seconds, 2), "seconds_per_scene": round(seconds / max(scenes, 1), 3)}
+
+
+def write_randomized_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int = 640, height: int = 480,
+                             progress: bool = True) -> dict:
+    """One domain-randomised view per scene (:func:`~eos_pomdp.sim.randomize.training_views`: the training scenes'
+    shapes, sizes, textures, lights, viewpoints and sensor artefacts) of the scenes ``seed, seed+1, …``, written with
+    ground-truth labels to ``out_dir``; every view keeps the default focal length, so the dataset has one camera.
+    A held-out set that looks like the network's training data (drawn from development seeds, it is never trained
+    on): closer to real images than the benchmark's scenes. Seeds that yield no scene are listed and skipped."""
+    from eos_pomdp.sim.randomize import TrainingDataConfig, training_views
+
+    config = TrainingDataConfig(views=1, width=width, height=height, focal_scale=(1.0, 1.0))
+    camera = CameraConfig(width=width, height=height)
+    objects, empty = 0, []
+    start = time.perf_counter()
+    with DatasetWriter(out_dir, camera.intrinsics) as writer:
+        for i in tqdm(range(scenes), desc="sim-dataset (randomised)", unit="scene", disable=not progress):
+            try:
+                (view,) = training_views(seed + i, config)
+            except EmptySceneError:
+                empty.append(seed + i)
+                continue
+            writer.add(view.rgb, view.depth, view.label.astype(np.int32), {"seed": seed + i})
+            objects += len(np.unique(view.label)) - 1
+    seconds = time.perf_counter() - start
+    return {"out": str(out_dir), "scenes": scenes - len(empty), "seed": seed, "visible_objects": objects,
+            "empty_seeds": empty, "seconds": round(seconds, 2)}

@@ -27,6 +27,11 @@ def _sim_dataset(args) -> None:
         config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240)
         summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, config=config,
                                       progress=not args.quiet)
+    elif args.randomized:
+        from eos_pomdp.bench.sim_dataset import write_randomized_dataset
+
+        summary = write_randomized_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width or 640,
+                                           height=args.height or 480, progress=not args.quiet)
     else:
         from eos_pomdp.bench.sim_dataset import write_sim_dataset
 
@@ -45,6 +50,9 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--train", action="store_true",
                    help="domain-randomised training views for the segmentation network, as .npz shards "
                         "(use fitting seeds: docs/seeds.md)")
+    p.add_argument("--randomized", action="store_true",
+                   help="one domain-randomised view per scene (the training views' look) in the dataset layout: a "
+                        "held-out set closer to real images (use development or report seeds)")
     p.add_argument("--views", type=int, default=8, help="with --train: views rendered per settled scene (default 8)")
     p.add_argument("--workers", type=int, default=1, help="with --train: rendering processes (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
