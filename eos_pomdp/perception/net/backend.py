@@ -127,20 +127,18 @@ class NetSegmenter:
         levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]
         masks = np.array([lab == k for lab in levels for k in range(1, lab.max() + 1)], bool).reshape(-1, H, W)
         level_of = np.array([i for i, lab in enumerate(levels) for _ in range(lab.max())], int)
-        persistence = self._persistence(masks, level_of)
+        alike = iou_matrix(masks, masks) >= cfg.duplicate_iou  # clusters that are one answer, computed once
+        persistence = self._persistence(alike, level_of)
         fg_mean = np.array([fg[m].mean() for m in masks]).reshape(-1)
         self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
-                           level_of=level_of, persistence=persistence, fg_mean=fg_mean,
+                           level_of=level_of, alike=alike, persistence=persistence, fg_mean=fg_mean,
                            scores=fg_mean * persistence / len(cfg.bandwidths))
 
-    def _persistence(self, masks: np.ndarray, level_of: np.ndarray) -> np.ndarray:
+    def _persistence(self, alike: np.ndarray, level_of: np.ndarray) -> np.ndarray:
         """For each cluster, the number of bandwidths that find it (its own included): a cluster of that level with
-        IoU >= ``duplicate_iou``. A cluster's score is its mean foreground probability times the share."""
-        same = np.zeros(len(masks), int)
-        for j in range(len(self.config.bandwidths)):
-            if (level_of == j).any():
-                same += iou_matrix(masks, masks[level_of == j]).max(1) >= self.config.duplicate_iou
-        return same
+        IoU >= ``duplicate_iou`` (``alike``, M×M). A cluster's score is its mean foreground probability times the
+        share."""
+        return sum(alike[:, level_of == j].any(1).astype(int) for j in range(len(self.config.bandwidths)))
 
     @property
     def _state(self) -> dict:
@@ -154,9 +152,9 @@ class NetSegmenter:
 
     def _distinct(self, idx: list[int]) -> list[int]:
         """``idx`` (mask indices) without near-duplicates (the first of a pair kept)."""
-        st, keep = self._state, []
+        alike, keep = self._state["alike"], []
         for i in idx:
-            if not keep or iou_matrix(st["masks"][[i]], st["masks"][keep]).max() < self.config.duplicate_iou:
+            if not alike[i, keep].any():
                 keep.append(i)
         return keep
 
