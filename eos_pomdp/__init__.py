@@ -18,6 +18,8 @@ What a robot script needs, by stage of the loop (observe → plan → act → up
 - plan: ``plan`` (→ ``PlanResult``: the push in the table and camera frames, and in the robot's base frame
   given ``Extrinsics``; ``.gain`` and ``.worth_pushing``, the stopping rule), ``random_push`` (the baseline),
   ``PlannerConfig``, ``PushConstraints`` / ``Workspace`` (feasibility; ``InfeasiblePushError`` when nothing is);
+- batch: ``stack_beliefs`` / ``unstack_beliefs`` (B beliefs as one pytree with a leading axis B, for
+  ``jax.vmap`` of the belief operations and of ``eos_pomdp.planner.plan_inputs``; ``plan`` itself takes one);
 - grasp and resume: ``object_confidence`` (per most likely object, the probability that it is whole and alone),
   ``save_belief`` / ``load_belief`` (atomic ``.npz``; ``BeliefFileError``);
 - act and update: ``Push`` (start, direction, distance, height, frame), ``update`` (belief, push, new frame →
@@ -82,6 +84,8 @@ _LAZY = {
     "load_belief": ("eos_pomdp.belief.io", "load_belief"),
     "BeliefFileError": ("eos_pomdp.belief.io", "BeliefFileError"),
     "most_likely": ("eos_pomdp.belief", "most_likely_labels"),
+    "stack_beliefs": ("eos_pomdp.belief", "stack_beliefs"),
+    "unstack_beliefs": ("eos_pomdp.belief", "unstack_beliefs"),
     "TabletopSim": ("eos_pomdp.sim", "TabletopSim"),
     "generate_scene": ("eos_pomdp.sim", "generate_scene"),
     "segmentation_metrics": ("eos_pomdp.eval", "segmentation_metrics"),

@@ -4,8 +4,14 @@ Build one with :func:`from_segmentation` (or :func:`make_belief`), query it with
 :func:`region_uncertainty`, :func:`most_uncertain_region`, :func:`most_likely_world` (its labels:
 :func:`most_likely_labels`, which ``eos.most_likely`` is), :func:`top_k_worlds`, update it with
 :func:`update_wholeness` and :func:`reweight`; :func:`object_confidence` says how sure it is of each most likely
-object. Every operation works under ``jax.vmap`` over beliefs stacked with ``jax.tree.map(jnp.stack, *beliefs)``
-(same config and capacity: :func:`grow` pads beliefs to a common one).
+object. Every operation works under ``jax.vmap`` over a batch of beliefs made by :func:`stack_beliefs` (beliefs of
+different capacity buckets grown to a common one; :func:`unstack_beliefs` splits a batch again)::
+
+    batch = stack_beliefs([b.without_images() for b in beliefs])   # every field gains a leading axis B
+    S = jax.vmap(hypothesis_scores)(batch)                         # [B,R,Hmax]
+    labels = jax.vmap(scoring.most_likely_labels)(stack_beliefs(beliefs))  # [B,H,W], reads the masks
+
+(:func:`most_likely_labels` returns a numpy image for one belief; its traceable original vmaps.)
 
 This module is the one place where the operations are compiled. The image-sized fields (``masks``,
 ``region_area``) bypass the compiled call — no scoring or reweighting math reads them, and XLA would copy them into
@@ -20,16 +26,18 @@ from __future__ import annotations
 import functools
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.belief import confidence as _confidence
 from eos_pomdp.belief import ops as _ops
 from eos_pomdp.belief import scoring as _scoring
+from eos_pomdp.belief.batch import batch_size, stack_beliefs, unstack_beliefs
 from eos_pomdp.belief.build import check_capacity, from_segmentation, lift_object, make_belief, subsample_points
 from eos_pomdp.belief.config import BeliefConfig, Capacity, bucket
 from eos_pomdp.belief.ops import (ReweightInfo, WholenessInfo, add_hypothesis, add_objects, add_region, grow,
                                   join_regions, merge_hypotheses, refresh_region_areas, remove, replace_object)
-from eos_pomdp.belief.scoring import World, label_image, world_masks
+from eos_pomdp.belief.scoring import World, world_masks
 from eos_pomdp.belief.state import FactoredBelief
 
 
@@ -61,9 +69,20 @@ update_wholeness = _compile(_ops.update_wholeness, returns_belief=True)
 reweight = _compile(_ops.reweight, returns_belief=True)
 
 
-def most_likely_labels(belief: FactoredBelief):
+_labels = jax.jit(_scoring.labels)
+
+
+def label_image(belief: FactoredBelief, active) -> np.ndarray:
+    """H×W int32 labels of a world's objects (:func:`~eos_pomdp.belief.scoring.labels`): label i+1 is object i of
+    the belief's table (stable across steps), 0 = background; where masks overlap the lower index wins.
+    ``active``: [O] bool (e.g. ``most_likely_world(b).active``)."""
+    return np.array(_labels(belief.masks, jnp.asarray(active, bool)))
+
+
+def most_likely_labels(belief: FactoredBelief) -> np.ndarray:
     """H×W int32 labels of the most likely segmentation (confident objects plus the selected hypothesis of every
-    region); label i+1 is object i of the belief, 0 is background."""
+    region); label i+1 is object i of the belief, 0 is background. One belief; under ``jax.vmap`` use
+    :func:`eos_pomdp.belief.scoring.most_likely_labels`."""
     return label_image(belief, most_likely_world(belief).active)
 
 
@@ -83,5 +102,5 @@ __all__ = [
     "top_k_worlds", "update_wholeness", "reweight", "most_likely_labels", "whole_and_alone", "object_confidence",
     "label_image", "world_masks", "replace_object", "add_objects", "add_hypothesis", "add_region",
     "join_regions", "merge_hypotheses", "remove",
-    "refresh_region_areas",
+    "refresh_region_areas", "stack_beliefs", "unstack_beliefs", "batch_size",
 ]

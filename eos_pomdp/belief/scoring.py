@@ -1,9 +1,10 @@
 """Scores of a :class:`FactoredBelief`: the paper's hypothesis score S (Eq. 1), region uncertainty κ (Eq. 2),
 the most uncertain region, the most likely segmentation and the top-k whole-scene worlds.
 
-Pure functions of the belief; none reads the image-sized fields. :mod:`eos_pomdp.belief` exports their compiled
-versions (the one place where they are jitted); these are the traceable ones for callers that jit a larger
-function around them.
+Pure functions of the belief; none but :func:`most_likely_labels` reads the image-sized fields.
+:mod:`eos_pomdp.belief` exports their compiled versions (the one place where they are jitted); these are the
+traceable ones for callers that jit or vmap a larger function around them (``jax.vmap(most_likely_labels)`` over
+a batch of :func:`~eos_pomdp.belief.stack_beliefs`).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def region_uncertainty(belief: FactoredBelief) -> jax.Array:
     return (hypothesis_scores(belief) > belief.config.delta).sum(-1).astype(jnp.int32)
 
 
-def _entropy(log_p: jax.Array) -> jax.Array:
+def entropy(log_p: jax.Array) -> jax.Array:
     """[R] entropy (nats) of each row of log-probabilities ([R,Hmax]; -inf or NaN slots count for nothing)."""
     return -jnp.sum(jnp.where(jnp.isfinite(log_p), jnp.exp(log_p) * log_p, 0.0), axis=-1)
 
@@ -76,10 +77,10 @@ def most_uncertain_region(belief: FactoredBelief) -> tuple[jax.Array, jax.Array]
     the development seed 1500, −0.1, −0.1 and +0.5 on the held-out seeds 0, 500 and 2500)."""
     kappa = region_uncertainty(belief)
     if belief.config.selection == "posterior":
-        # empty slots stay -inf; an invalid region's row (all -inf) comes out NaN, which _entropy skips
-        key = _entropy(jax.nn.log_softmax(selection_objective(belief), axis=-1))
+        # empty slots stay -inf; an invalid region's row (all -inf) comes out NaN, which entropy skips
+        key = entropy(jax.nn.log_softmax(selection_objective(belief), axis=-1))
     else:
-        key = kappa + _entropy(belief.log_weight) / (jnp.log(belief.log_weight.shape[-1]) + 1.0)
+        key = kappa + entropy(belief.log_weight) / (jnp.log(belief.log_weight.shape[-1]) + 1.0)
     key = jnp.where(belief.region_valid, key, -jnp.inf)
     r = jnp.argmax(key).astype(jnp.int32)
     any_region = belief.region_valid.any()
@@ -154,23 +155,26 @@ def top_k_worlds(belief: FactoredBelief, k: int) -> World:
     return dataclasses.replace(worlds, active=worlds.active & valid[:, None], valid=valid)
 
 
+def labels(masks: jax.Array, active: jax.Array) -> jax.Array:
+    """[H,W] int32 labels of a world's objects: label i+1 is object i of the belief's table (stable across steps),
+    0 = background; where masks overlap the lower index wins. ``masks`` [O,H,W] bool (a belief's ``masks``),
+    ``active`` [O] bool (e.g. ``most_likely_world(b).active``)."""
+    hit = masks & active[:, None, None]
+    return jnp.where(hit.any(0), jnp.argmax(hit, axis=0) + 1, 0).astype(jnp.int32)
+
+
+def most_likely_labels(belief: FactoredBelief) -> jax.Array:
+    """[H,W] int32 :func:`labels` of :func:`most_likely_world` (reads ``masks``, unlike the other scores)."""
+    return labels(belief.masks, most_likely_world(belief).active)
+
+
 # -- host-side helpers ----------------------------------------------------------------------------------------
-def label_image(belief: FactoredBelief, active) -> np.ndarray:
-    """H×W int32 labels of a world's objects: label i+1 is object i of the belief's table (stable across steps),
-    0 = background; where masks overlap the lower index wins. ``active``: [O] bool (e.g.
-    ``most_likely_world(b).active``)."""
-    masks = np.asarray(belief.masks)
-    label = np.zeros(masks.shape[1:], np.int32)
-    for i in np.flatnonzero(np.asarray(active)):
-        label[masks[i] & (label == 0)] = i + 1
-    return label
-
-
 def world_masks(belief: FactoredBelief, active) -> tuple[np.ndarray, np.ndarray]:
     """(object indices [n] int, masks [n,H,W] bool) of a world's objects."""
     idx = np.flatnonzero(np.asarray(active))
     return idx, np.asarray(belief.masks)[idx]
 
 
-__all__ = ["World", "hypothesis_scores", "region_uncertainty", "most_uncertain_region", "selection_objective",
-           "active_objects", "most_likely_world", "top_k_worlds", "label_image", "world_masks"]
+__all__ = ["World", "hypothesis_scores", "region_uncertainty", "entropy", "most_uncertain_region",
+           "selection_objective", "active_objects", "most_likely_world", "top_k_worlds", "labels", "most_likely_labels",
+           "world_masks"]

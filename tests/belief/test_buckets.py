@@ -92,16 +92,20 @@ def test_over_the_largest_bucket_the_error_names_the_limit_the_value_needed_and_
         B.add_objects(b, [np.zeros((5, 3))], box(SHAPE, 0, 3, 0, 3)[None])
 
 
-def test_stacked_beliefs_of_two_buckets_after_grow_vmap_like_single_calls():
+def test_beliefs_of_two_buckets_stack_grown_to_the_larger_and_vmap_like_single_calls():
     import jax
 
-    a, b = fragments(5), fragments(40, seed=1)
-    common = B.Capacity(*np.maximum(a.capacity, b.capacity))
-    a, b = B.grow(a, common), B.grow(b, common)
-    stacked = jax.tree.map(lambda *x: jnp.stack(x), a.without_images(), b.without_images())
-    batched = np.asarray(jax.vmap(B.scoring.hypothesis_scores)(stacked))
-    np.testing.assert_allclose(batched[0], np.asarray(B.hypothesis_scores(a)), rtol=1e-6)
+    a, b = fragments(5), fragments(40, seed=1, regions=9)
+    assert a.capacity == B.Capacity(32, 8, 8, 8) and b.capacity == B.Capacity(64, 16, 8, 8)
+    batch = B.stack_beliefs([a, b])
+    assert batch.members.shape == (2, 16, 8, 8) and batch.masks.shape == (2, 64, *SHAPE)
+    batched = np.asarray(jax.vmap(B.scoring.hypothesis_scores)(batch))
+    np.testing.assert_allclose(batched[0, :8], np.asarray(B.hypothesis_scores(a)), rtol=1e-6)
+    assert np.isneginf(batched[0, 8:]).all()  # the slots a gained are invalid
     np.testing.assert_allclose(batched[1], np.asarray(B.hypothesis_scores(b)), rtol=1e-6)
+    grown_a, _ = B.unstack_beliefs(batch)
+    np.testing.assert_array_equal(B.most_likely_labels(grown_a), B.most_likely_labels(a))
+    assert grown_a.num_objects == 5 and grown_a.capacity == b.capacity
 
 
 def test_an_update_step_that_grows_the_belief_leaves_the_later_steps_a_context_of_one_capacity():

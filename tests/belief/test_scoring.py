@@ -177,13 +177,18 @@ def test_update_wholeness_is_the_displacement_weighted_average(two_boxes):
     np.testing.assert_allclose(np.asarray(unmoved.wholeness), np.asarray(two_boxes.wholeness))
 
 
-def _stack(beliefs):
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *beliefs)
+def test_where_masks_overlap_the_label_is_the_lower_object_index(two_boxes):
+    every = np.asarray(two_boxes.object_valid)  # o1 (the whole) overlaps o2 and o3 (its halves)
+    label = B.label_image(two_boxes, every)
+    assert label.dtype == np.int32 and label[15, 2] == label[15, 7] == 2 and label[2, 2] == 1 and label[22, 30] == 0
+    halves = every & (np.arange(len(every)) != 1)
+    assert B.label_image(two_boxes, halves)[15, 2] == 3 and B.label_image(two_boxes, halves)[15, 7] == 4
 
 
-def test_vmap_over_beliefs_equals_single_calls():
+def test_the_compiled_operations_vmap_like_single_calls():
+    """(The traceable ones, operation by operation over drawn beliefs: test_properties.)"""
     beliefs = [random_belief(s) for s in range(8)]
-    batch = _stack(beliefs)
+    batch = B.stack_beliefs(beliefs)
     ll = jnp.asarray(np.random.default_rng(1).normal(size=(8, 4, 4)), jnp.float32)
     steps = jnp.asarray(np.random.default_rng(2).uniform(size=(8, 40)), jnp.float32)
     ops = {
