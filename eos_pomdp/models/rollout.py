@@ -228,11 +228,13 @@ def _reconstruct_on_supports(points: list[np.ndarray], worlds: np.ndarray, obs: 
 
 
 def belief_worlds(belief: B.FactoredBelief, config: RolloutConfig = RolloutConfig(),
-                  depth: np.ndarray | None = None) -> BeliefWorlds:
+                  depth: np.ndarray | None = None, *, top: B.World | None = None) -> BeliefWorlds:
     """The belief's top ``config.worlds`` worlds, every object they hold reconstructed from its points (host side).
     ``depth``: the observed depth image (H×W metres, the belief's camera) whose seen free space the reconstruction
-    carves; ``None``: no carving. Raises :class:`EmptySceneError` when no world has an object."""
-    top = B.top_k_worlds(belief, config.worlds)
+    carves; ``None``: no carving. ``top``: those worlds when already computed (``top_k_worlds(belief,
+    config.worlds)``, as the planner's inputs hold them). Raises :class:`EmptySceneError` when no world has an
+    object."""
+    top = B.top_k_worlds(belief, config.worlds) if top is None else top
     valid = np.asarray(top.valid)
     active = np.asarray(top.active)[valid]
     if len(active) == 0 or not active.any():

@@ -29,7 +29,8 @@ from eos_pomdp.models.rollout import RolloutConfig, WorldModel, belief_worlds
 from eos_pomdp.models.simulate import PushBatch
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
 from eos_pomdp.planner.constraints import InfeasiblePushError, PushConstraints
-from eos_pomdp.planner.stopping import MIN_ENTROPY_NATS, MIN_GAIN_M, largest_entropy
+from eos_pomdp.planner.inputs import plan_inputs
+from eos_pomdp.planner.stopping import MIN_ENTROPY_NATS, MIN_GAIN_M
 from eos_pomdp.push import Push
 
 log = logging.getLogger(__name__)
@@ -186,31 +187,29 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
 
 
 def _one_belief(belief) -> None:
-    """Raise :class:`InputError` for a batched belief (leading axes, as ``stack_beliefs`` or ``jax.tree.map``
-    of ``jnp.stack`` make): the planner reconstructs and simulates one scene at a time."""
+    """Raise :class:`InputError` for a batch of beliefs (leading axes, as ``stack_beliefs`` makes): the planner
+    reconstructs and simulates one scene at a time."""
     if np.ndim(belief.object_valid) != 1:
         raise InputError(f"plan takes one belief; this one is batched (object_valid has shape "
-                         f"{tuple(belief.object_valid.shape)}): plan each belief of a stack_beliefs / jax.vmap batch "
-                         f"on its own (jax.tree.map(lambda x: x[i], beliefs))")
+                         f"{tuple(belief.object_valid.shape)}): plan each of eos.unstack_beliefs(batch) on its own. "
+                         "What the planner reads from the beliefs vmaps over the batch: "
+                         "jax.vmap(functools.partial(eos_pomdp.planner.plan_inputs, k=config.rollout.worlds))(batch)")
+
+
+#: :func:`plan_inputs` compiled (the belief without its image fields, which it does not read).
+_plan_inputs = jax.jit(plan_inputs, static_argnames=("k",))
 
 
 def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
-    """Objects, worlds, targets and obstacles of a belief, reconstructed (host side)."""
-    from eos_pomdp import belief as B
-
-    region, _ = B.most_uncertain_region(belief)
-    region = int(region)
-    worlds = belief_worlds(belief, config.rollout, depth)
+    """Objects, worlds, targets and obstacles of a belief, reconstructed (host side), and its
+    :class:`~eos_pomdp.planner.inputs.PlanInputs`."""
+    inputs = _plan_inputs(belief.without_images(), k=config.rollout.worlds)
+    worlds = belief_worlds(belief, config.rollout, depth, top=inputs.worlds)
     used = worlds.used
-    if region >= 0:
-        targets_b = sorted({o for h in belief.region_hypotheses(region) for o in h})
-    else:
-        targets_b = used.tolist()
+    targets = np.flatnonzero(np.asarray(inputs.targets)[used])
     points, pvalid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
-    local = {int(o): i for i, o in enumerate(used)}
-    targets = np.array([local[o] for o in targets_b if o in local], np.int64)
     obstacles = points[np.asarray(belief.object_valid)][pvalid[np.asarray(belief.object_valid)]]
-    return worlds.objects, worlds.membership, targets, obstacles, used, region
+    return worlds.objects, worlds.membership, targets, obstacles, used, inputs
 
 
 def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), *, depth: np.ndarray | None = None,
@@ -232,7 +231,7 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     key = prng_key(key)
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
-    objects, worlds, targets, obstacles, used, region = _belief_inputs(belief, config, depth)
+    objects, worlds, targets, obstacles, used, inputs = _belief_inputs(belief, config, depth)
     hull = config.constraints.table_hull_of(belief, depth)
     base_from_table = None if extrinsics is None else extrinsics.base_from_table(belief.camera_from_table)
     t1 = time.perf_counter()
@@ -242,8 +241,9 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
     push_camera = res.push.transformed(belief.camera_from_table, "camera")
-    entropy = largest_entropy(belief)
-    return dataclasses.replace(res, push_camera=push_camera, objects=used, region=region, timings=timings,
+    entropy = float(inputs.entropy)
+    return dataclasses.replace(res, push_camera=push_camera, objects=used, region=int(inputs.region),
+                               timings=timings,
                                push_base=None if extrinsics is None else extrinsics.to_base(push_camera),
                                entropy=entropy, worth_pushing=res.worth_pushing and entropy > config.min_entropy,
                                buckets=tuple(belief.capacity) + res.buckets)

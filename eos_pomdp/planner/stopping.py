@@ -10,7 +10,11 @@ still has two worlds that differ.
 
 from __future__ import annotations
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from eos_pomdp.belief.scoring import entropy
 
 #: Default threshold on the expected gain, a depth discrepancy (m, a mean over the rendered pixels and the worlds):
 #: 1e-5 m is worlds that disagree by 1 cm over 0.1 % of the rendered image (about 5 pixels at 80×60), less than
@@ -24,13 +28,11 @@ MIN_GAIN_M = 1e-5
 MIN_ENTROPY_NATS = float(-(0.95 * np.log(0.95) + 0.05 * np.log(0.05)))
 
 
-def largest_entropy(belief) -> float:
-    """The largest entropy (nats) of a valid region's hypothesis weights of ``belief``; 0 without a region."""
-    valid = np.asarray(belief.hyp_valid) & np.asarray(belief.region_valid)[:, None]
-    w = np.where(valid, np.exp(np.asarray(belief.log_weight, np.float64)), 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h = -np.where(w > 0, w * np.log(w), 0.0).sum(axis=1)
-    return float(h.max(initial=0.0))
+def largest_entropy(belief) -> jax.Array:
+    """[] float32: the largest entropy (nats) of a valid region's hypothesis weights of ``belief``; 0 without a
+    region. Traceable (part of :func:`~eos_pomdp.planner.inputs.plan_inputs`)."""
+    log_w = jnp.where(belief.hyp_valid & belief.region_valid[:, None], belief.log_weight, -jnp.inf)
+    return jnp.max(jnp.where(belief.region_valid, entropy(log_w), 0.0), initial=0.0)
 
 
 __all__ = ["MIN_ENTROPY_NATS", "MIN_GAIN_M", "largest_entropy"]

@@ -10,6 +10,7 @@ import pytest
 import jax.numpy as jnp
 
 from eos_pomdp.bench.compiles import CompileCounter
+from eos_pomdp.belief import stack_beliefs
 from eos_pomdp.bench.planner import flush_boxes_belief
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.models import box_object
@@ -89,9 +90,9 @@ def test_an_int_key_is_its_jax_key_and_other_keys_are_typed_errors(scene):
 
 def test_a_batched_belief_is_a_typed_error_naming_vmap(scene):
     belief, _, _ = scene
-    stacked = jax.tree.map(lambda *x: jnp.stack(x), belief, belief)
+    stacked = stack_beliefs([belief, belief])
     for fn in (plan, random_push):
-        with pytest.raises(InputError, match="batched.*stack_beliefs / jax.vmap"):
+        with pytest.raises(InputError, match=r"batched.*unstack_beliefs\(batch\).*jax.vmap\(.*plan_inputs"):
             fn(stacked, jax.random.key(0), CONFIG)
 
 

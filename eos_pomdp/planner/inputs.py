@@ -1,0 +1,55 @@
+"""What the planner reads from a belief before its host-side physics: the region to push, the likely worlds, the
+objects a candidate push may target, and the uncertainty left for the stopping rule.
+
+:func:`plan_inputs` is traceable and reads no image field, so it maps over a batch of beliefs::
+
+    batch = eos.stack_beliefs([b.without_images() for b in beliefs])
+    inputs = jax.jit(jax.vmap(functools.partial(plan_inputs, k=16)))(batch)  # inputs.region [B], .worlds.active [B,k,O]
+
+:func:`~eos_pomdp.planner.plan` runs it compiled on one belief, then reconstructs the worlds' objects, simulates
+every candidate push and renders the outcomes on the host, one belief at a time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from eos_pomdp.belief import scoring
+from eos_pomdp.belief.state import FactoredBelief
+from eos_pomdp.planner.stopping import largest_entropy
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PlanInputs:
+    """The belief-only inputs of one plan (O objects, k worlds).
+
+    ``region`` [] int32: the region to push (:func:`~eos_pomdp.belief.scoring.most_uncertain_region`; -1: the belief
+    has none) and ``kappa`` [] int32 its κ; ``worlds``: the top k :class:`~eos_pomdp.belief.World` (leading axis k,
+    best first), the worlds every candidate is simulated in; ``targets`` [O] bool: the objects a candidate push may
+    target, every object of the region's valid hypotheses (without a region: every object of a valid world);
+    ``entropy`` [] float32: the largest entropy (nats) of a region's hypothesis weights, for the stopping rule."""
+
+    region: jax.Array
+    kappa: jax.Array
+    worlds: scoring.World
+    targets: jax.Array
+    entropy: jax.Array
+
+
+def plan_inputs(belief: FactoredBelief, k: int) -> PlanInputs:
+    """The :class:`PlanInputs` of ``belief`` with its top ``k`` worlds (``k`` static: ``RolloutConfig.worlds``)."""
+    region, kappa = scoring.most_uncertain_region(belief)
+    worlds = scoring.top_k_worlds(belief, k)
+    r = jnp.clip(region, 0)
+    held = (belief.members[r] >= 0) & belief.hyp_valid[r][:, None]  # [Hmax,K]
+    O = belief.object_valid.shape[0]
+    in_region = jnp.zeros(O, bool).at[jnp.where(held, belief.members[r], O)].set(True, mode="drop")
+    targets = jnp.where(region >= 0, in_region, worlds.active.any(axis=0))
+    return PlanInputs(region, kappa, worlds, targets, largest_entropy(belief))
+
+
+__all__ = ["PlanInputs", "plan_inputs"]
