@@ -43,14 +43,44 @@ def _add_bench_segment(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_belief(args) -> None:
-    from eos_pomdp.bench.belief import run_bench_belief
+    from eos_pomdp.bench.belief import DEFAULT_BATCHES, run_bench_belief, run_bench_belief_batch
+    from eos_pomdp.errors import InputError
 
-    _report(run_bench_belief(repeats=args.repeats), args.json)
+    if args.batch is None:
+        if args.plot:
+            raise InputError("--plot draws the throughput against the batch size: give --batch too")
+        _report(run_bench_belief(repeats=args.repeats or 200, image_shape=args.image), args.json)
+        return
+    result = run_bench_belief_batch(args.batch or DEFAULT_BATCHES, repeats=args.repeats or 30,
+                                    image_shape=args.image)
+    _report(result, args.json)
+    if args.plot:
+        from eos_pomdp.viz.throughput import throughput_plot
+
+        rows = result["batches"]
+        png = throughput_plot(args.plot, [int(b) for b in rows], [r["beliefs_per_second"] for r in rows.values()],
+                              f"belief step, jit(vmap), {result['device']}")
+        print(f"wrote {png}")
+
+
+def _image_size(text: str) -> tuple[int, int]:
+    """``WxH`` (e.g. ``640x480``) as (height, width) in pixels."""
+    w, sep, h = text.lower().partition("x")
+    if not (sep and w.isdigit() and h.isdigit() and int(w) >= 48 and int(h) >= 48):
+        raise argparse.ArgumentTypeError(f"want WIDTHxHEIGHT of at least 48x48 pixels, e.g. 640x480, got {text!r}")
+    return int(h), int(w)
 
 
 def _add_bench_belief(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--repeats", type=int, default=200, help="timed repetitions after compilation (default 200)")
+    p.add_argument("--batch", type=int, nargs="*", default=None, metavar="B",
+                   help="measure the throughput (beliefs/s) of the step vmapped over batches of B beliefs instead "
+                        "(default sizes without values: 1 4 16 64 256)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="timed repetitions after compilation (default 200; 30 per batch size with --batch)")
+    p.add_argument("--image", type=_image_size, default=(480, 640), metavar="WxH",
+                   help="image size of the synthetic belief (default 640x480; a batch holds no image field)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
+    p.add_argument("--plot", default=None, metavar="PNG", help="with --batch: draw beliefs/s against B (log-log)")
 
 
 def _bench_planner(args) -> None:
@@ -241,7 +271,8 @@ def _csv(choices):
 
 BENCHES = {
     "segment": ("single-image segmentation quality (the paper's Table I)", _add_bench_segment, _bench_segment),
-    "belief": ("time of belief scoring, most-likely and reweighting", _add_bench_belief, _bench_belief),
+    "belief": ("time of belief scoring, most-likely and reweighting; with --batch, beliefs/s over batches",
+               _add_bench_belief, _bench_belief),
     "tracking": ("mask tracking accuracy and time between frames around a push", _add_bench_tracking,
                  _bench_tracking),
     "embodied": ("segmentation quality after 0..K pushes: EOS vs random vs final frame (the paper's Table II)",

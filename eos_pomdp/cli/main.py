@@ -148,7 +148,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 #: Arguments that name what a command writes: folders, and files (checked before the work starts).
 OUTPUT_FOLDERS = ("out", "panels", "record")
-OUTPUT_FILES = ("json", "reliability")
+OUTPUT_FILES = ("json", "reliability", "plot")
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
