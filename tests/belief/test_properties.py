@@ -3,8 +3,9 @@ hypotheses (the belief's particles) changes nothing observable, the compiled ope
 eagerly, and ``jax.vmap`` over a stacked batch of beliefs equals a Python loop.
 
 The compiled operations of :mod:`eos_pomdp.belief` (scores, κ, the most uncertain region, the most likely and top-k
-worlds, reweighting, wholeness, per-object confidence) are the ones checked under vmap; the structural hooks
-(``add_objects``, ``add_region``, ...) run on the host, check capacities and do not vmap.
+worlds and labels, reweighting, wholeness, per-object confidence) and the planner's belief inputs are the ones
+checked under vmap, one test each, over batches of distinct beliefs; the structural hooks (``add_objects``,
+``add_region``, ...) run on the host, check capacities and do not vmap.
 """
 
 import functools
@@ -12,6 +13,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -19,6 +21,7 @@ from eos_pomdp import belief as B
 from eos_pomdp.belief import confidence as C
 from eos_pomdp.belief import ops, scoring
 from eos_pomdp.camera import Intrinsics
+from eos_pomdp.planner import plan_inputs
 
 CONFIG = B.BeliefConfig(max_objects=40, max_regions=3, max_hypotheses=4, max_parts=3, points_per_object=8,
                         history=4, selection="posterior", buckets=False)  # one fixed shape: the ops, not the buckets
@@ -136,28 +139,49 @@ def assert_trees_close(a, b):
         np.testing.assert_allclose(np.asarray(x, np.float64), np.asarray(y, np.float64), atol=1e-5, rtol=1e-5)
 
 
-#: (compiled, traceable, extra arguments drawn per example) of every compiled belief operation
+#: (compiled, traceable, the drawn arguments it takes beyond the belief) of every compiled belief operation
 OPERATIONS = {
-    "hypothesis_scores": (B.hypothesis_scores, scoring.hypothesis_scores, False),
-    "region_uncertainty": (B.region_uncertainty, scoring.region_uncertainty, False),
-    "most_uncertain_region": (B.most_uncertain_region, scoring.most_uncertain_region, False),
-    "most_likely_world": (B.most_likely_world, scoring.most_likely_world, False),
-    "top_k_worlds": (functools.partial(B.top_k_worlds, k=4), functools.partial(scoring.top_k_worlds, k=4), False),
-    "whole_and_alone": (B.whole_and_alone, C.whole_and_alone, False),
-    "reweight": (B.reweight, ops.reweight, True),
+    "hypothesis_scores": (B.hypothesis_scores, scoring.hypothesis_scores, ()),
+    "region_uncertainty": (B.region_uncertainty, scoring.region_uncertainty, ()),
+    "most_uncertain_region": (B.most_uncertain_region, scoring.most_uncertain_region, ()),
+    "most_likely_world": (B.most_likely_world, scoring.most_likely_world, ()),
+    "top_k_worlds": (functools.partial(B.top_k_worlds, k=4), functools.partial(scoring.top_k_worlds, k=4), ()),
+    "whole_and_alone": (B.whole_and_alone, C.whole_and_alone, ()),
+    "reweight": (B.reweight, ops.reweight, ("log_likelihood",)),
+    "update_wholeness": (B.update_wholeness, ops.update_wholeness, ("scores", "weights")),
+}
+#: Under vmap also: the most likely labels (they read the masks: the compiled function returns a numpy image), and
+#: what the planner reads from a belief (compiled inside ``plan``; here jitted alone).
+PLAN_INPUTS = functools.partial(plan_inputs, k=4)
+VMAPPED = OPERATIONS | {
+    "most_likely_labels": (B.most_likely_labels, scoring.most_likely_labels, ()),
+    "plan_inputs": (jax.jit(PLAN_INPUTS), PLAN_INPUTS, ()),
 }
 
 
+def drawn_arguments(seed: int, log_likelihood) -> dict:
+    """The arguments beyond the belief an operation may take, for one belief."""
+    rng = np.random.default_rng(seed)
+    return {"log_likelihood": log_likelihood,
+            "scores": jnp.asarray(rng.uniform(0, 1, CONFIG.max_objects), jnp.float32),
+            "weights": jnp.asarray(rng.uniform(0, 0.1, CONFIG.max_objects), jnp.float32)}
+
+
+def observable(out):
+    """An operation's result, a returned belief without its image fields (compiled calls put the input's back)."""
+    if isinstance(out, tuple) and isinstance(out[0], B.FactoredBelief):
+        return out[0].without_images(), out[1]
+    return out
+
+
 @EXAMPLES
-@given(beliefs(), log_likelihoods)
-def test_compiled_operations_equal_the_eager_ones(belief, log_likelihood):
-    for name, (compiled, traceable, takes_likelihood) in OPERATIONS.items():
-        args = (log_likelihood,) if takes_likelihood else ()
-        got = compiled(belief, *args)
-        want = eager(traceable, belief.without_images(), *args)
-        if name == "reweight":
-            got, want = (got[0].log_weight, got[1]), (want[0].log_weight, want[1])
-        assert_trees_close(got, want)
+@given(beliefs(), log_likelihoods, st.integers(0, 2**16))
+def test_compiled_operations_equal_the_eager_ones(belief, log_likelihood, seed):
+    drawn = drawn_arguments(seed, log_likelihood)
+    for name, (compiled, traceable, takes) in OPERATIONS.items():
+        args = [drawn[a] for a in takes]
+        assert_trees_close(observable(compiled(belief, *args)), observable(eager(traceable, belief.without_images(),
+                                                                                 *args)))
 
 
 BATCH = 3
@@ -166,27 +190,22 @@ BATCH = 3
 @functools.cache
 def batched(name):
     """The traceable operation ``name`` vmapped over a stacked batch, compiled once."""
-    _, traceable, _ = OPERATIONS[name]
-    return jax.jit(jax.vmap(traceable))
+    return jax.jit(jax.vmap(VMAPPED[name][1]))
 
 
-@settings(max_examples=8, deadline=None, database=None)
-@given(st.lists(beliefs(), min_size=BATCH, max_size=BATCH), st.lists(log_likelihoods, min_size=BATCH, max_size=BATCH))
-def test_vmap_over_a_stacked_batch_equals_a_loop(batch, log_likelihoods_):
-    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *[b.without_images() for b in batch])
-    likelihoods = jnp.stack(log_likelihoods_)
-    for name, (_, traceable, takes_likelihood) in OPERATIONS.items():
-        out = batched(name)(stacked, likelihoods) if takes_likelihood else batched(name)(stacked)
-        for i, b in enumerate(batch):
-            args = (log_likelihoods_[i],) if takes_likelihood else ()
-            want = traceable(b.without_images(), *args)
-            got = jax.tree.map(lambda x: x[i], out)
-            if name == "reweight":
-                got, want = (got[0].log_weight, got[1]), (want[0].log_weight, want[1])
-            assert_trees_close(got, want)
-    scores, weights = jnp.full((BATCH, CONFIG.max_objects), 0.7), jnp.full((BATCH, CONFIG.max_objects), 0.02)
-    new, _ = jax.vmap(ops.update_wholeness)(stacked, scores, weights)
-    for i, b in enumerate(batch):
-        one, _ = ops.update_wholeness(b.without_images(), scores[i], weights[i])
-        np.testing.assert_allclose(np.asarray(new.wholeness[i]), np.asarray(one.wholeness), atol=1e-6)
+#: Batches of beliefs that differ from one another in their hypothesis weights (and so in their regions).
+distinct_batches = st.lists(beliefs(), min_size=BATCH, max_size=BATCH,
+                            unique_by=lambda b: np.asarray(b.log_weight).tobytes())
 
+
+@pytest.mark.parametrize("name", VMAPPED)
+@settings(max_examples=6, deadline=None, database=None)
+@given(distinct_batches, st.lists(log_likelihoods, min_size=BATCH, max_size=BATCH), st.integers(0, 2**16))
+def test_vmap_over_a_stacked_batch_equals_a_loop(name, batch, log_likelihoods_, seed):
+    compiled, _, takes = VMAPPED[name]
+    drawn = [drawn_arguments(seed + i, ll) for i, ll in enumerate(log_likelihoods_)]
+    stacked = B.stack_beliefs(batch)
+    out = batched(name)(stacked, *[jnp.stack([d[a] for d in drawn]) for a in takes])
+    for i, b in enumerate(B.unstack_beliefs(stacked)):
+        want = compiled(b, *[drawn[i][a] for a in takes])
+        assert_trees_close(observable(jax.tree.map(lambda x: x[i], out)), observable(want))
