@@ -53,9 +53,10 @@ def _check_alike(beliefs: Sequence[FactoredBelief]) -> None:
             raise InputError(f"belief {i}'s config differs from belief 0's in {differ}: a batch has one config")
         mine = [f.name for f in dataclasses.fields(b) if getattr(b, f.name) is not None]
         if mine != present:
-            raise InputError(f"belief {i} has fields {sorted(set(mine) - set(present))} that belief 0 lacks and "
-                             f"lacks {sorted(set(present) - set(mine))}: stack beliefs all with or all without "
-                             "their frame (rgb, depth) and image fields (without_images)")
+            extra, missing = sorted(set(mine) - set(present)), sorted(set(present) - set(mine))
+            differ = [f"has {extra}, which belief 0 lacks"] * bool(extra) + [f"lacks {missing}"] * bool(missing)
+            raise InputError(f"belief {i} {' and '.join(differ)}: stack beliefs all with or all without their frame "
+                             "(rgb, depth) and their image fields (without_images)")
         if shape is not None and b.image_shape != shape:
             raise InputError(f"belief {i}'s images are {b.image_shape}, belief 0's {shape}: a batch has one image "
                              "size")

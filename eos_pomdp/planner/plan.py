@@ -20,6 +20,7 @@ import time
 import jax
 import numpy as np
 
+from eos_pomdp.belief.batch import batch_size
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.frames import Extrinsics
@@ -189,7 +190,7 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
 def _one_belief(belief) -> None:
     """Raise :class:`InputError` for a batch of beliefs (leading axes, as ``stack_beliefs`` makes): the planner
     reconstructs and simulates one scene at a time."""
-    if np.ndim(belief.object_valid) != 1:
+    if batch_size(belief) is not None:
         raise InputError(f"plan takes one belief; this one is batched (object_valid has shape "
                          f"{tuple(belief.object_valid.shape)}): plan each of eos.unstack_beliefs(batch) on its own. "
                          "What the planner reads from the beliefs vmaps over the batch: "

@@ -52,8 +52,8 @@ def test_beliefs_that_cannot_share_a_batch_are_typed_errors_saying_why():
         ([], "at least one"),
         ([a, random_belief(1, dataclasses.replace(RANDOM, lam=0.2))], r"belief 1's config differs .*\['lam'\]"),
         ([a, random_belief(1, shape=(20, 30))], r"belief 1's images are \(20, 30\), belief 0's \(12, 16\)"),
-        ([a, a.without_images()], r"belief 1 .* lacks \['masks', 'region_area'\]"),
-        ([a, a.replace(rgb=jnp.zeros((12, 16, 3), jnp.uint8))], r"belief 1 has fields \['rgb'\]"),
+        ([a, a.without_images()], r"belief 1 lacks \['masks', 'region_area'\]: stack beliefs all with or"),
+        ([a, a.replace(rgb=jnp.zeros((12, 16, 3), jnp.uint8))], r"belief 1 has \['rgb'\], which belief 0 lacks:"),
         ([B.stack_beliefs([a, a])], "already a batch"),
         ([a, "belief"], "item 1 is a str"),
     ]
