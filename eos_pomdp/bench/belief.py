@@ -56,7 +56,8 @@ def bench_belief_scene(config: B.BeliefConfig = BENCH_CONFIG, image_shape: tuple
             rows.append(sorted(set(pool[r][: max(1, k // 2)].tolist()) | set(extra[: k - max(1, k // 2)].tolist())))
         hypotheses.append(rows)
     weights = [list(rng.random(config.max_hypotheses) + 0.05) for _ in range(R)]
-    points = [rng.normal(scale=0.03, size=(1000, 3)) for _ in range(O)]
+    # exactly P points an object: none is subsampled (no Open3D needed, as on a GPU host); the step reads none
+    points = [rng.normal(scale=0.03, size=(config.points_per_object, 3)) for _ in range(O)]
     K = Intrinsics(600.0, 600.0, W / 2 - 0.5, H / 2 - 0.5, W, H)
     belief = B.make_belief(config, points=points, masks=masks, confident=[False] * O, hypotheses=hypotheses,
                            weights=weights, intrinsics=K)
