@@ -3,8 +3,9 @@
 Every number, string and flag of the two summaries is compared by its path (``methods.eos.F_n_per_scene[3][1]``),
 and, when both files have their per-scene rows beside them (``A.jsonl``, :mod:`eos_pomdp.bench.results`), every row
 by its scene. Keys that hold timings (their name says seconds, time, or ends in ``_s``) are left out: a rerun on a
-shared machine changes them and nothing else. A key present in one file only is listed apart; when its value equals
-that of a key present only in the other (a renamed key), the pair is named.
+shared machine changes them and nothing else; so are the counts of ``compilations``, which change with what the
+process compiled before (a scene run after others, or in another Ray worker). A key present in one file only is
+listed apart; when its value equals that of a key present only in the other (a renamed key), the pair is named.
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ from eos_pomdp.validate import read_json
 
 #: Keys whose values are timings, not figures.
 TIMING = re.compile(r"second|time|(^|_)s$|_ms$")
+#: Keys that count what a process compiled (its warm caches: a scene run after others, or in another worker,
+#: compiles less), not figures.
+COMPILATIONS = re.compile(r"^compilations$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,7 +49,7 @@ def _walk(value, path: str, out: dict, ignored: set) -> None:
     """Flatten ``value`` into ``out[path] = leaf``, leaving out timing keys (recorded in ``ignored``)."""
     if isinstance(value, dict):
         for k, v in value.items():
-            if TIMING.search(str(k)):
+            if TIMING.search(str(k)) or COMPILATIONS.search(str(k)):
                 ignored.add(str(k))
                 continue
             _walk(v, f"{path}.{k}" if path else str(k), out, ignored)
@@ -56,6 +60,13 @@ def _walk(value, path: str, out: dict, ignored: set) -> None:
             out[path] = []
     else:
         out[path] = value
+
+
+def figures(value) -> dict:
+    """The leaves of a JSON value by path (``methods.eos.F_n[1]``), timing and compilation keys left out."""
+    out: dict = {}
+    _walk(value, "", out, set())
+    return out
 
 
 def _equal(a, b, tolerance: float) -> bool:
@@ -116,4 +127,4 @@ def format_comparison(result: Comparison, a: str | Path, b: str | Path) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["Comparison", "TIMING", "compare", "format_comparison"]
+__all__ = ["COMPILATIONS", "Comparison", "TIMING", "compare", "figures", "format_comparison"]

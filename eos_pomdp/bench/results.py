@@ -5,7 +5,9 @@ its arguments, then one line per scene, ``{"scene": id, ...figures}`` or ``{"sce
 for a scene that failed with an :class:`~eos_pomdp.errors.EOSError`. Lines are appended and flushed one by one, so an
 interrupted run keeps every scene it finished; the summary in ``out.json`` is computed from these rows.
 ``--resume`` reads the file back, drops a torn last line (the scene that was being written when the run stopped),
-checks that the run's arguments are the same, and runs only the scenes not in it.
+checks that the run's arguments are the same, and runs only the scenes not in it. With Ray workers
+(:mod:`eos_pomdp.bench.distributed`) the process that started the run is still the file's only writer, and the rows
+come in the order the scenes finish; files of partial runs merge (:mod:`eos_pomdp.bench.merge`).
 """
 
 from __future__ import annotations
@@ -89,23 +91,29 @@ class SceneLog:
         self.done[_key(row["scene"])] = row
         return row
 
+    def get(self, scene_id) -> dict | None:
+        """The recorded row of ``scene_id``, or None when it has not run."""
+        return self.done.get(_key(scene_id))
+
     def rows(self, scenes: Iterable[tuple[object, object]], run_scene: Callable[[object], dict]) -> list[dict]:
-        """One row per ``(scene id, scene)``, in order: the recorded row of a scene already done, else
-        ``{"scene": id} | run_scene(scene)``, or ``{"scene": id, "error": ...}`` when it raises an
-        :class:`EOSError` (a :class:`ConfigError` is the run's, not the scene's, and propagates)."""
+        """One row per ``(scene id, scene)``, in order, run here one after the other: the recorded row of a scene
+        already done, else :func:`scene_row` (recorded as it finishes)."""
         out = []
         for scene_id, scene in scenes:
-            row = self.done.get(_key(scene_id))
-            if row is None:
-                try:
-                    row = {"scene": scene_id} | run_scene(scene)
-                except ConfigError:
-                    raise
-                except EOSError as err:
-                    row = {"scene": scene_id, "error": f"{type(err).__name__}: {err}"}
-                row = self.add(row)
-            out.append(row)
+            row = self.get(scene_id)
+            out.append(row if row is not None else self.add(scene_row(run_scene, scene_id, scene)))
         return out
+
+
+def scene_row(run_scene: Callable[[object], dict], scene_id, scene) -> dict:
+    """``{"scene": scene_id} | run_scene(scene)``, or ``{"scene": scene_id, "error": "Type: message"}`` when it raises
+    an :class:`EOSError` (a :class:`ConfigError` is the run's, not the scene's, and propagates)."""
+    try:
+        return {"scene": scene_id} | run_scene(scene)
+    except ConfigError:
+        raise
+    except EOSError as err:
+        return {"scene": scene_id, "error": f"{type(err).__name__}: {err}"}
 
 
 def _key(scene_id) -> str:
@@ -151,4 +159,5 @@ def _shown(value) -> str:
     return "-" if value is None else str(value)
 
 
-__all__ = ["SceneLog", "failed", "format_figures", "jsonl_path", "read_rows", "succeeded", "write_json"]
+__all__ = ["SceneLog", "failed", "format_figures", "jsonl_path", "read_rows", "scene_row", "succeeded",
+           "write_json"]
