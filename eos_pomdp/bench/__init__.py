@@ -9,5 +9,7 @@
 - :mod:`~eos_pomdp.bench.segment_image`: the ``segment`` command, one image from disk to an overlay PNG and JSON;
 - :mod:`~eos_pomdp.bench.demo`: the main job, a simulated ambiguous scene with pictures;
 - :mod:`~eos_pomdp.bench.results`: the per-scene rows every scene-level benchmark writes as it goes (``.jsonl``,
-  ``--resume``, failures recorded), and :mod:`~eos_pomdp.bench.compare`: two result files compared, timings ignored.
+  ``--resume``, failures recorded), :mod:`~eos_pomdp.bench.distributed`: those scenes run on Ray workers
+  (``--workers``, ``--address``), :mod:`~eos_pomdp.bench.merge`: partial runs merged into one summary, and
+  :mod:`~eos_pomdp.bench.compare`: two result files compared, timings ignored.
 """

@@ -9,6 +9,7 @@ same random policy and key), so they share one run and differ only in the answer
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 from pathlib import Path
@@ -18,6 +19,7 @@ import numpy as np
 
 from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.compiles import CompileCounter
+from eos_pomdp.bench.distributed import map_scenes
 from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.calibration import brier_score, region_posterior_pairs, reliability
@@ -198,7 +200,8 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
                        observation: str = "rigidity", panels_dir: str | Path | None = None, panels: int = 3,
                        progress: bool = True, width: int = 320, height: int = 240,
                        update: UpdateConfig | None = None, belief: BeliefConfig | None = None,
-                       record_dir: str | Path | None = None, resume: bool = False) -> dict:
+                       record_dir: str | Path | None = None, resume: bool = False, workers: int = 0,
+                       address: str | None = None) -> dict:
     """Run the benchmark on ``scenes`` ambiguous scenes (``seed``: the first scene's generator seed and every
     episode's seed offset) at ``width``×``height`` with depth noise on; ``observation``: the update's observation
     model ("rigidity", "likelihood", "both"); ``update``: the whole update config instead (its ``observation``
@@ -208,7 +211,9 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     row of ``json_out``'s ``.jsonl`` as it finishes (:mod:`eos_pomdp.bench.results`; ``resume``: scenes already
     there are not run again), and the summary is computed from the rows; a scene that fails is a row with its
     error. Each row also holds the scene's JAX ``compilations``, ``compile_seconds``
-    (:class:`~eos_pomdp.bench.compiles.CompileCounter`) and the shape ``buckets`` its episodes ran with. Returns
+    (:class:`~eos_pomdp.bench.compiles.CompileCounter`) and the shape ``buckets`` its episodes ran with.
+    ``workers`` / ``address``: the scenes run on Ray workers (:func:`~eos_pomdp.bench.distributed.map_scenes`),
+    with the same rows; the summary is :func:`embodied_result`'s. Returns
     ``{"scenes" (that ran to the end), "steps", "observation", "image", "failed" ([{"scene", "error"}]),
     "compilations" (:func:`compilations_summary`), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se",
     "dF_n_mean", "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes",
@@ -216,7 +221,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     "brier", "calibration_pairs", "reliability" (the region posteriors' calibration pooled over steps and scenes, see
     :func:`posterior_calibration`; None for a method that answers without the belief)}}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
-    from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim
+    from eos_pomdp.sim import CameraConfig
 
     enable_compilation_cache()
     for m in methods:
@@ -225,62 +230,82 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         raise ConfigError("the embodied benchmark needs scenes >= 1 and steps >= 1")
     camera = CameraConfig(width, height)
     update = UpdateConfig.for_observation(observation) if update is None else update
-    observation = update.observation
-    beliefs = {} if belief is None else {"belief": belief}
-    by_push: dict[str, list[str]] = {}
-    for m in methods:
-        by_push.setdefault(get_policy(m).push, []).append(m)
     run = {"benchmark": "embodied", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
-           "image": f"{width}x{height}", "update": repr(update), "belief": repr(belief)}
+           "image": f"{width}x{height}", "observation": update.observation, "update": repr(update),
+           "belief": repr(belief)}
     log = SceneLog(json_out, run, resume=resume)
+    episodes = _Episodes(tuple(methods), steps, seed, camera, update, belief,
+                         None if record_dir is None else Path(record_dir),
+                         None if panels_dir is None else Path(panels_dir), panels)
     scene_list = ambiguous_scenes(scenes, seed, camera=camera)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(scene_list) * len(by_push), desc="embodied", unit="episode")
-    panels_dir = Path(panels_dir) if panels_dir is not None else None
-
-    counter = CompileCounter()
-
-    def scene_row(scene) -> dict:
-        n, j, spec = scene
-        results = {}
-        counter.take()
-        for group in by_push.values():
-            first = get_policy(group[0])
-            answers = tuple(get_policy(m).answer for m in group)
-            with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed + j) as sim:
-                eps = run_episode(sim, first, steps, seed + j, eos=EOS(update=update, seed=seed + j, **beliefs),
-                                  answers=answers)
-            for m in group:
-                results[m] = eps[get_policy(m).answer]
-            if record_dir is not None and group[0] == methods[0]:
-                save_episode(results[group[0]], Path(record_dir) / f"scene{j:03d}.npz", seed + j)
-            if bar is not None:
-                bar.update(1)
-        out = {}
-        for m, ep in results.items():
-            f = [segmentation_metrics(p, g) for p, g in zip(ep.labels, ep.gt)]
-            out[m] = {"F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)}
-            if get_policy(m).answer == "belief":
-                out[m]["calibration"] = posterior_calibration(ep)
-            if panels_dir is not None and n < panels:
-                _save_panels(ep, j, m, panels_dir)
-        compilations, seconds, _ = counter.take()
-        buckets = sorted({b for ep in results.values() for b in ep.buckets})
-        return {"methods": out, "compilations": compilations, "compile_seconds": round(seconds, 2),
-                "buckets": [list(b) for b in buckets]}
-
-    with counter:
-        rows = log.rows(((j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)), scene_row)
-    if bar is not None:
-        bar.close()
-    by_method = {m: [{"scene": r["scene"]} | r["methods"][m] for r in succeeded(rows)] for m in methods}
-    result = _result(by_method, steps, observation, width, height, failed(rows))
-    result["compilations"] = compilations_summary(succeeded(rows))
+    rows = map_scenes(episodes, [(j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)], log,
+                      workers=workers, address=address, progress="embodied" if progress else None)
+    result = embodied_result(log.run, rows)
     print(format_table(result))
     if json_out is not None:
         write_json(json_out, result)
+    return result
+
+
+@dataclasses.dataclass(frozen=True)
+class _Episodes:
+    """One scene's episodes, a method group at a time (methods that push alike share one), scored: the scene's row
+    of :func:`run_bench_embodied`. Plain fields, so that it travels to Ray workers
+    (:func:`~eos_pomdp.bench.distributed.map_scenes`)."""
+
+    methods: tuple[str, ...]
+    steps: int
+    seed: int
+    camera: object  # eos_pomdp.sim.CameraConfig (imported where the simulator runs)
+    update: UpdateConfig
+    belief: BeliefConfig | None
+    record_dir: Path | None
+    panels_dir: Path | None
+    panels: int
+
+    def __call__(self, scene: tuple[int, int, object]) -> dict:
+        """``scene``: (its place n in the run, its offset j from the seed, its spec)."""
+        from eos_pomdp.sim import NoiseConfig, TabletopSim
+
+        n, j, spec = scene
+        by_push: dict[str, list[str]] = {}
+        for m in self.methods:
+            by_push.setdefault(get_policy(m).push, []).append(m)
+        beliefs = {} if self.belief is None else {"belief": self.belief}
+        results = {}
+        with CompileCounter() as counter:
+            for group in by_push.values():
+                answers = tuple(get_policy(m).answer for m in group)
+                with TabletopSim(spec, camera=self.camera, noise=NoiseConfig(), seed=self.seed + j) as sim:
+                    eps = run_episode(sim, get_policy(group[0]), self.steps, self.seed + j,
+                                      eos=EOS(update=self.update, seed=self.seed + j, **beliefs), answers=answers)
+                for m in group:
+                    results[m] = eps[get_policy(m).answer]
+                if self.record_dir is not None and group[0] == self.methods[0]:
+                    save_episode(results[group[0]], self.record_dir / f"scene{j:03d}.npz", self.seed + j)
+            out = {}
+            for m, ep in results.items():
+                f = [segmentation_metrics(p, g) for p, g in zip(ep.labels, ep.gt)]
+                out[m] = {"F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)}
+                if get_policy(m).answer == "belief":
+                    out[m]["calibration"] = posterior_calibration(ep)
+                if self.panels_dir is not None and n < self.panels:
+                    _save_panels(ep, j, m, self.panels_dir)
+        buckets = sorted({b for ep in results.values() for b in ep.buckets})
+        return {"methods": out, "compilations": counter.count, "compile_seconds": round(counter.seconds, 2),
+                "buckets": [list(b) for b in buckets]}
+
+
+def embodied_result(run: dict, rows: list[dict]) -> dict:
+    """The summary of :func:`run_bench_embodied` (its return value) from its ``run`` line and scene rows, in scene
+    order (also :func:`~eos_pomdp.bench.merge.merge_results`' of merged runs)."""
+    ok = succeeded(rows)
+    by_method = {m: [{"scene": r["scene"]} | r["methods"][m] for r in ok] for m in run["methods"]}
+    steps = run["steps"]
+    result = {"scenes": len(ok), "steps": steps, "observation": run["observation"], "image": run["image"],
+              "failed": failed(rows),
+              "methods": {m: _summary(r, steps) | _calibration_summary(r) for m, r in by_method.items() if r}}
+    result["compilations"] = compilations_summary(ok)
     return result
 
 
@@ -300,11 +325,5 @@ def compilations_summary(rows: list[dict]) -> dict:
             "in_seen_buckets": sum(r["compilations"] for r, n in zip(ran, new) if not n)}
 
 
-def _result(rows: dict, steps: int, observation: str, width: int, height: int, failures: list) -> dict:
-    return {"scenes": len(next(iter(rows.values()))), "steps": steps, "observation": observation,
-            "image": f"{width}x{height}", "failed": failures,
-            "methods": {m: _summary(r, steps) | _calibration_summary(r) for m, r in rows.items() if r}}
-
-
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "compilations_summary", "format_table", "posterior_calibration",
-           "replay_episodes", "run_bench_embodied", "save_episode"]
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "compilations_summary", "embodied_result", "format_table",
+           "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]

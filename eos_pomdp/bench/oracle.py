@@ -16,6 +16,7 @@ policy of the loop reads it.
 
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 
@@ -23,6 +24,7 @@ import jax
 import numpy as np
 
 from eos_pomdp import belief as B
+from eos_pomdp.bench.distributed import map_scenes
 from eos_pomdp.bench.embodied import _summary, ambiguous_scenes, format_table
 from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
@@ -133,12 +135,18 @@ def format_pushes(result: dict) -> str:
         "  by objective rank  " + " ".join(f"{v:+.1f}" for v in s["by_rank"])])
 
 
+def _on_scene(row, scene: tuple) -> dict:
+    """``row(spec, episode seed, camera)`` of ``scene`` = (spec, episode seed, camera)."""
+    return row(*scene)
+
+
 def _scene_rows(scenes: int, seed: int, width: int, height: int, progress: bool, run: dict, row,
-                json_out: str | Path | None, resume: bool) -> tuple[list[dict], list[dict]]:
-    """``row(spec, episode seed, camera)`` on each of the embodied benchmark's ``scenes`` ambiguous scenes of
-    ``seed``, seen at ``width``×``height``, each written as it finishes to ``json_out``'s ``.jsonl`` under the
-    ``run`` line (:mod:`eos_pomdp.bench.results`; ``resume``: scenes already there are not run again): the rows
-    (each with its "scene") and the scenes that failed, with their errors."""
+                json_out: str | Path | None, resume: bool, workers: int, address: str | None) -> tuple[dict, list]:
+    """``row(spec, episode seed, camera)`` (picklable: a module-level function, with plain arguments bound) on each
+    of the embodied benchmark's ``scenes`` ambiguous scenes of ``seed``, seen at ``width``×``height``, each written
+    as it finishes to ``json_out``'s ``.jsonl`` under the ``run`` line (:mod:`eos_pomdp.bench.results`; ``resume``:
+    scenes already there are not run again; ``workers`` / ``address``: on Ray workers,
+    :func:`~eos_pomdp.bench.distributed.map_scenes`): the run line as recorded and every scene's row, in order."""
     from eos_pomdp.jax_cache import enable_compilation_cache
     from eos_pomdp.sim import CameraConfig
 
@@ -146,31 +154,41 @@ def _scene_rows(scenes: int, seed: int, width: int, height: int, progress: bool,
     camera = CameraConfig(width, height)
     run = run | {"scenes": scenes, "seed": seed, "image": f"{width}x{height}"}
     log = SceneLog(json_out, run, resume=resume)
-    scene_list = ambiguous_scenes(scenes, seed, camera=camera)
-    if progress:
-        from tqdm import tqdm
-        scene_list = tqdm(scene_list, desc=run["benchmark"], unit="scene")
-    rows = log.rows(((j, (j, spec)) for j, spec in scene_list), lambda scene: row(scene[1], seed + scene[0], camera))
+    scene_list = [(j, (spec, seed + j, camera)) for j, spec in ambiguous_scenes(scenes, seed, camera=camera)]
+    rows = map_scenes(functools.partial(_on_scene, row), scene_list, log, workers=workers, address=address,
+                      progress=run["benchmark"] if progress else None)
+    return log.run, rows
+
+
+def _ran(rows: list[dict]) -> list[dict]:
+    """The rows of the scenes that ran to the end; raises :class:`EmptySceneError` when none did."""
     if not succeeded(rows):
         raise EmptySceneError(f"every scene failed: {failed(rows)}")
-    return succeeded(rows), failed(rows)
+    return succeeded(rows)
+
+
+def pushes_result(run: dict, rows: list[dict]) -> dict:
+    """The result of :func:`run_bench_pushes` from its run line and scene rows, in scene order."""
+    ok = _ran(rows)
+    return {"scenes": len(ok), "step": run["step"], "image": run["image"], "failed": failed(rows),
+            "summary": summarize_pushes(ok), "rows": ok}
 
 
 def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: int = 8,
                      json_out: str | Path | None = None, progress: bool = True, width: int = 320,
-                     height: int = 240, resume: bool = False) -> dict:
+                     height: int = 240, resume: bool = False, workers: int = 0, address: str | None = None) -> dict:
     """Run the benchmark on ``scenes`` ambiguous scenes of ``seed`` (the embodied benchmark's scenes and episode
     seeds) at push ``step`` (0: the first), with ``randoms`` random pushes per scene. Prints the summary; writes
-    ``json_out`` and, scene by scene, its ``.jsonl`` (``resume``: as in :func:`_scene_rows`). Returns ``{"scenes",
+    ``json_out`` and, scene by scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in
+    :func:`_scene_rows`). Returns ``{"scenes",
     "step", "image", "failed", "summary" (:func:`summarize_pushes`), "rows"
     (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``."""
     if scenes < 1 or step < 0 or randoms < 0:
         raise ConfigError("bench pushes needs scenes >= 1, step >= 0 and randoms >= 0")
-    rows, failures = _scene_rows(scenes, seed, width, height, progress,
-                                 {"benchmark": "pushes", "step": step, "randoms": randoms},
-                                 lambda spec, s, camera: _scene(spec, s, camera, step, randoms), json_out, resume)
-    result = {"scenes": len(rows), "step": step, "image": f"{width}x{height}", "failed": failures,
-              "summary": summarize_pushes(rows), "rows": rows}
+    run, rows = _scene_rows(scenes, seed, width, height, progress,
+                            {"benchmark": "pushes", "step": step, "randoms": randoms},
+                            functools.partial(_scene, step=step, randoms=randoms), json_out, resume, workers, address)
+    result = pushes_result(run, rows)
     print(format_pushes(result))
     if json_out is not None:
         write_json(json_out, result)
@@ -206,24 +224,31 @@ def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int) -> dict:
 
 def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: int = 0,
                      json_out: str | Path | None = None, progress: bool = True, width: int = 320,
-                     height: int = 240, resume: bool = False) -> dict:
+                     height: int = 240, resume: bool = False, workers: int = 0, address: str | None = None) -> dict:
     """The oracle's closed loop (:func:`_oracle_scene`) on the embodied benchmark's scenes and episode seeds: a
     reference for how far a better push choice among the same candidates could take the answer, not a policy.
-    Prints the table; writes ``json_out``. Returns the embodied benchmark's result shape (:func:`run_bench_embodied`)
-    with one method, "oracle", and ``randoms``; "seconds_per_step" is the oracle's, every candidate executed."""
+    Prints the table; writes ``json_out`` (``resume``, ``workers``, ``address``: as in :func:`_scene_rows`). Returns
+    the embodied benchmark's result shape (:func:`run_bench_embodied`) with one method, "oracle", and ``randoms``;
+    "seconds_per_step" is the oracle's, every candidate executed."""
     if scenes < 1 or steps < 1 or randoms < 0:
         raise ConfigError("bench oracle needs scenes >= 1, steps >= 1 and randoms >= 0")
-    rows, failures = _scene_rows(scenes, seed, width, height, progress,
-                                 {"benchmark": "oracle", "steps": steps, "randoms": randoms},
-                                 lambda spec, s, camera: _oracle_scene(spec, s, camera, steps, randoms), json_out,
-                                 resume)
-    result = {"scenes": len(rows), "steps": steps, "observation": UpdateConfig().observation,
-              "image": f"{width}x{height}", "randoms": randoms, "failed": failures,
-              "methods": {"oracle": _summary(rows, steps)}}
+    run, rows = _scene_rows(scenes, seed, width, height, progress,
+                            {"benchmark": "oracle", "steps": steps, "randoms": randoms},
+                            functools.partial(_oracle_scene, steps=steps, randoms=randoms), json_out, resume,
+                            workers, address)
+    result = oracle_result(run, rows)
     print(format_table(result))
     if json_out is not None:
         write_json(json_out, result)
     return result
 
 
-__all__ = ["format_pushes", "run_bench_oracle", "run_bench_pushes", "summarize_pushes"]
+def oracle_result(run: dict, rows: list[dict]) -> dict:
+    """The result of :func:`run_bench_oracle` from its run line and scene rows, in scene order."""
+    return {"scenes": len(_ran(rows)), "steps": run["steps"], "observation": UpdateConfig().observation,
+            "image": run["image"], "randoms": run["randoms"], "failed": failed(rows),
+            "methods": {"oracle": _summary(_ran(rows), run["steps"])}}
+
+
+__all__ = ["format_pushes", "oracle_result", "pushes_result", "run_bench_oracle", "run_bench_pushes",
+           "summarize_pushes"]

@@ -18,8 +18,8 @@ import logging
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
+from eos_pomdp.bench.distributed import map_scenes
 from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.datasets import open_dataset
@@ -35,17 +35,20 @@ SCORES = ("P_n", "R_n", "F_n", "P", "R", "F")
 
 def run_bench_segment(data_dir: str | Path, limit: int | None = None, methods=None, json_out: str | Path | None = None,
                       segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER, progress: bool = True, seed: int = 0,
-                      config: UncOSConfig = UncOSConfig(), resume: bool = False) -> dict:
+                      config: UncOSConfig = UncOSConfig(), resume: bool = False, workers: int = 0,
+                      address: str | None = None) -> dict:
     """Benchmark ``methods`` (default all of :data:`~eos_pomdp.perception.baselines.METHODS`) on the first
     ``limit`` frames of the dataset at ``data_dir``; frames without ground truth are an error. Writes the result to
     ``json_out`` when given, and each frame's scores as it finishes to its ``.jsonl`` (:mod:`eos_pomdp.bench.results`;
     ``resume``: frames already there are not run again). A frame whose segmentation fails is recorded with its error
-    and counted in ``"failed"``. ``segmenter`` / ``topdown``: backend names or instances; ``seed``: UncOS's seed."""
+    and counted in ``"failed"``. ``segmenter`` / ``topdown``: backend names or instances; ``seed``: UncOS's seed.
+    ``workers`` / ``address``: the frames run on Ray workers (:func:`~eos_pomdp.bench.distributed.map_scenes`), each
+    building its own backends from the names (an instance is pickled to every worker)."""
     methods = tuple(METHODS if methods is None else methods)
     ds = open_dataset(data_dir, limit=limit)
     if len(ds) == 0:
         raise InputError(f"the dataset at {data_dir} holds no frame")
-    uncos = UncOS(config, segmenter=segmenter, topdown=topdown)
+    scores = _FrameScores(config, segmenter, topdown, methods, seed)
     run = {"benchmark": "segment", "data": str(data_dir), "limit": limit, "methods": list(methods), "seed": seed,
            "segmenter": _name(segmenter), "topdown": _name(topdown), "config": repr(config)}
     log = SceneLog(json_out, run, resume=resume)
@@ -55,25 +58,46 @@ def run_bench_segment(data_dir: str | Path, limit: int | None = None, methods=No
             raise InputError(f"frame {frame.name} has no ground-truth label; the benchmark needs one")
         return frame.name, frame
 
-    def frame_row(frame) -> dict:
-        out = run_methods(uncos, frame.rgb, frame.depth, frame.K, methods=methods, seed=seed, gt_label=frame.label)
-        return {"methods": {m: dataclasses.asdict(segmentation_metrics(label, frame.label)) | {"seconds": secs}
-                            for m, (label, secs) in out.items()}}
-
-    frames = tqdm(ds, total=len(ds), desc="bench segment", unit="image", disable=not progress)
-    rows = log.rows(map(labelled, frames), frame_row)
-    ok = succeeded(rows)
-    if not ok:
-        raise InputError(f"every frame failed: {failed(rows)}")
-    result = {"dataset": str(data_dir), "images": len(ok), "methods": {}, "median_seconds_per_image": {},
-              "failed": failed(rows)}
-    for m in methods:
-        result["methods"][m] = {k: 100.0 * float(np.mean([r["methods"][m][k] for r in ok])) for k in SCORES}
-        result["methods"][m]["seconds_per_image"] = float(np.mean([r["methods"][m]["seconds"] for r in ok]))
-        result["median_seconds_per_image"][m] = float(np.median([r["methods"][m]["seconds"] for r in ok]))
+    rows = map_scenes(scores, map(labelled, ds), log, workers=workers, address=address, total=len(ds),
+                      progress="bench segment" if progress else None)
+    result = segment_result(log.run, rows)
     print(format_table(result))
     if json_out:
         write_json(json_out, result)
+    return result
+
+
+class _FrameScores:
+    """One frame's scores of every method: a frame's row of :func:`run_bench_segment`. Pickled, it carries its
+    arguments, and unpickled (in a Ray worker) it builds its own :class:`UncOS`."""
+
+    def __init__(self, config: UncOSConfig, segmenter, topdown, methods: tuple[str, ...], seed: int):
+        self.args = (config, segmenter, topdown, methods, seed)
+        self.uncos = UncOS(config, segmenter=segmenter, topdown=topdown)
+        self.methods, self.seed = methods, seed
+
+    def __reduce__(self):
+        return _FrameScores, self.args
+
+    def __call__(self, frame) -> dict:
+        out = run_methods(self.uncos, frame.rgb, frame.depth, frame.K, methods=self.methods, seed=self.seed,
+                          gt_label=frame.label)
+        return {"methods": {m: dataclasses.asdict(segmentation_metrics(label, frame.label)) | {"seconds": secs}
+                            for m, (label, secs) in out.items()}}
+
+
+def segment_result(run: dict, rows: list[dict]) -> dict:
+    """The result of :func:`run_bench_segment` from its run line and frame rows: means over the frames that did not
+    fail; raises :class:`InputError` when every frame failed."""
+    ok = succeeded(rows)
+    if not ok:
+        raise InputError(f"every frame failed: {failed(rows)}")
+    result = {"dataset": run["data"], "images": len(ok), "methods": {}, "median_seconds_per_image": {},
+              "failed": failed(rows)}
+    for m in run["methods"]:
+        result["methods"][m] = {k: 100.0 * float(np.mean([r["methods"][m][k] for r in ok])) for k in SCORES}
+        result["methods"][m]["seconds_per_image"] = float(np.mean([r["methods"][m]["seconds"] for r in ok]))
+        result["median_seconds_per_image"][m] = float(np.median([r["methods"][m]["seconds"] for r in ok]))
     return result
 
 
@@ -93,4 +117,4 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["run_bench_segment", "format_table"]
+__all__ = ["format_table", "run_bench_segment", "segment_result"]
