@@ -25,7 +25,8 @@ def _bench_segment(args) -> None:
 
     segmenter, topdown = perception_from_args(args)
     run_bench_segment(args.data, limit=args.limit, methods=args.methods, json_out=args.json, seed=args.seed,
-                      segmenter=segmenter, topdown=topdown, progress=not args.quiet, resume=args.resume)
+                      segmenter=segmenter, topdown=topdown, progress=not args.quiet, resume=args.resume,
+                      workers=args.workers, address=args.address)
 
 
 def _add_bench_segment(p: argparse.ArgumentParser) -> None:
@@ -96,7 +97,8 @@ def _bench_embodied(args) -> None:
     result = run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
                                 json_out=args.json, observation=args.observation, panels_dir=args.panels,
                                 progress=not args.quiet, width=args.width, height=args.height,
-                                record_dir=args.record, resume=args.resume)
+                                record_dir=args.record, resume=args.resume, workers=args.workers,
+                                address=args.address)
     _reliability_png(result, args.reliability or (args.json and Path(args.json).with_suffix(".reliability.png")))
 
 
@@ -151,7 +153,8 @@ def _bench_pushes(args) -> None:
     from eos_pomdp.bench.oracle import run_bench_pushes
 
     run_bench_pushes(scenes=args.scenes, seed=args.seed, step=args.step, randoms=args.randoms, json_out=args.json,
-                     progress=not args.quiet, width=args.width, height=args.height, resume=args.resume)
+                     progress=not args.quiet, width=args.width, height=args.height, resume=args.resume,
+                     workers=args.workers, address=args.address)
 
 
 def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
@@ -165,11 +168,33 @@ def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
 
 
 def _add_results(p: argparse.ArgumentParser) -> None:
-    """``--json OUT`` (the summary; every scene's figures also go to OUT's .jsonl as it finishes) and ``--resume``."""
+    """``--json OUT`` (the summary; every scene's figures also go to OUT's .jsonl as it finishes), ``--resume``, and
+    where the scenes run: ``--workers N`` / ``--address ADDR`` (Ray, :mod:`eos_pomdp.bench.distributed`)."""
     p.add_argument("--json", default=None, metavar="OUT",
                    help="write the results as JSON to OUT, and one line per scene to OUT's .jsonl as it finishes")
     p.add_argument("--resume", action="store_true",
                    help="with --json: keep the scenes already in OUT's .jsonl (same arguments) and run the others")
+    p.add_argument("--workers", type=int, default=0, metavar="N",
+                   help="run the scenes on N Ray worker processes (default 0: one after the other in this process; "
+                        "needs eos_pomdp[distributed])")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="run the scenes on the Ray cluster at ADDR (auto, or HOST:PORT of `ray start --head`); "
+                        "its CPUs are the workers unless --workers says how many")
+
+
+def _bench_merge(args) -> None:
+    from eos_pomdp.bench.merge import merge_results
+
+    merge_results(args.parts, json_out=args.json)
+    if args.json:
+        print(f"wrote {args.json}")
+
+
+def _add_bench_merge(p: argparse.ArgumentParser) -> None:
+    p.add_argument("parts", nargs="+", metavar="PART.jsonl",
+                   help="per-scene results of runs with the same arguments (PART.json names the .jsonl beside it)")
+    p.add_argument("--json", default=None, metavar="OUT",
+                   help="write the merged summary as JSON to OUT and the merged rows to OUT's .jsonl")
 
 
 def _bench_compare(args) -> None:
@@ -199,7 +224,8 @@ def _bench_oracle(args) -> None:
     from eos_pomdp.bench.oracle import run_bench_oracle
 
     run_bench_oracle(scenes=args.scenes, seed=args.seed, steps=args.steps, randoms=args.randoms, json_out=args.json,
-                     progress=not args.quiet, width=args.width, height=args.height, resume=args.resume)
+                     progress=not args.quiet, width=args.width, height=args.height, resume=args.resume,
+                     workers=args.workers, address=args.address)
 
 
 def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
@@ -256,6 +282,8 @@ BENCHES = {
                _add_bench_oracle, _bench_oracle),
     "compare": ("the figures of two result files side by side, timings ignored (exit 1 when one differs)",
                 _add_bench_compare, _bench_compare),
+    "merge": ("partial runs of one benchmark (same arguments) merged into one summary", _add_bench_merge,
+              _bench_merge),
 }
 
 

@@ -1,0 +1,77 @@
+"""Partial runs of one benchmark merged into one summary (``eos-pomdp bench merge A.jsonl B.jsonl --json OUT``).
+
+Runs of a benchmark with the same arguments — interrupted at different points, or run on several machines — each
+hold the rows of some scenes (:mod:`eos_pomdp.bench.results`). Merged, they are one run: their run lines must be
+equal, a scene found in several files must have the same figures in each (timings and compilation counts aside,
+:func:`~eos_pomdp.bench.compare.figures`; the first file's row is kept), and the rows are sorted by scene. The
+summary is computed by the function the benchmark computes its own with, so merged parts give the whole run's.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from eos_pomdp.bench.compare import figures
+from eos_pomdp.bench.results import jsonl_path, read_rows, write_json
+from eos_pomdp.errors import InputError
+from eos_pomdp.io import atomic_write_text
+
+
+def merge_rows(paths: Sequence[str | Path]) -> tuple[dict, list[dict]]:
+    """``(run, rows)`` of the per-scene files ``paths`` (``A.jsonl``, or ``A.json`` for the file beside it): their
+    common run line and every scene's row once, sorted by scene id. Raises :class:`InputError` when the run lines
+    differ or a scene's figures differ between files."""
+    if not paths:
+        raise InputError("merge needs at least one per-scene results file")
+    run, rows = None, {}
+    for path in paths:
+        part_run, part, _ = read_rows(jsonl_path(path))
+        if run is None:
+            run = part_run
+        elif part_run != run:
+            raise InputError(f"{path} holds a run with other arguments ({part_run}) than {paths[0]} ({run}); only "
+                             "runs of the same arguments merge")
+        for row in part:
+            kept = rows.setdefault(json.dumps(row["scene"]), row)
+            if kept is not row:
+                _same_figures(kept, row, path)
+    return run, sorted(rows.values(), key=lambda r: (isinstance(r["scene"], str), r["scene"]))
+
+
+def _same_figures(kept: dict, row: dict, path) -> None:
+    a, b = figures(kept), figures(row)
+    differ = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+    if differ:
+        raise InputError(f"scene {row['scene']!r} has other figures in {path} than in an earlier file "
+                         f"({', '.join(differ[:5])}); the runs do not agree")
+
+
+def _benchmark(name: str):
+    """``(result, format)`` of the benchmark ``name``: its summary from its run line and rows, and its table."""
+    from eos_pomdp.bench import embodied, oracle, segment
+
+    known = {"embodied": (embodied.embodied_result, embodied.format_table),
+             "segment": (segment.segment_result, segment.format_table),
+             "oracle": (oracle.oracle_result, embodied.format_table),
+             "pushes": (oracle.pushes_result, oracle.format_pushes)}
+    if name not in known:
+        raise InputError(f"no merge for benchmark {name!r}; merge knows {', '.join(known)}")
+    return known[name]
+
+
+def merge_results(paths: Sequence[str | Path], json_out: str | Path | None = None) -> dict:
+    """Merge the per-scene files ``paths`` (:func:`merge_rows`) and summarize them as their benchmark does: prints
+    its table, writes the summary to ``json_out`` and the merged rows to its ``.jsonl``; returns the summary."""
+    run, rows = merge_rows(paths)
+    result_of, table = _benchmark(run.get("benchmark"))
+    result = result_of(run, rows)
+    print(table(result))
+    if json_out is not None:
+        atomic_write_text(jsonl_path(json_out), "".join(json.dumps(line) + "\n" for line in [{"run": run}] + rows))
+        write_json(json_out, result)
+    return result
+
+
+__all__ = ["merge_results", "merge_rows"]
