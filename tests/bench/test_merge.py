@@ -1,0 +1,52 @@
+"""bench merge: partial runs of the same arguments merged into one run; conflicts are typed errors."""
+
+import json
+
+import pytest
+
+from eos_pomdp.bench.compare import figures
+from eos_pomdp.bench.merge import merge_results, merge_rows
+from eos_pomdp.bench.results import SceneLog, jsonl_path, read_rows
+from eos_pomdp.errors import InputError
+
+RUN = {"benchmark": "pushes", "step": 0, "randoms": 1, "scenes": 3, "seed": 0, "image": "160x120"}
+
+
+def row(scene, gain=1.0, seconds=0.5):
+    return {"scene": scene, "F_n_before": 40.0, "chosen": 0, "objective": [2.0, 1.0],
+            "F_n_after_candidate": [40.0 + gain, 40.0], "F_n_after_random": [40.5], "seconds": seconds}
+
+
+def part(tmp_path, name, rows, run=RUN):
+    log = SceneLog(tmp_path / f"{name}.json", run)
+    for r in rows:
+        log.add(r)
+    return jsonl_path(tmp_path / f"{name}.json")
+
+
+def test_parts_merge_into_the_whole_sorted_by_scene_with_identical_duplicates_kept_once(tmp_path):
+    a = part(tmp_path, "a", [row(2, 3.0), row(0)])
+    b = part(tmp_path, "b", [row(0, seconds=9.0), row(1, 2.0)])  # scene 0 again, only its timing differs
+    run, rows = merge_rows([a, b])
+    assert run == RUN and [r["scene"] for r in rows] == [0, 1, 2]
+    assert rows[0]["seconds"] == 0.5  # the first file's row is kept
+    result = merge_results([a, tmp_path / "b.json"], json_out=tmp_path / "m.json")  # A.json names A.jsonl too
+    assert result["scenes"] == 3 and result["summary"]["chosen"] == pytest.approx(2.0)
+    assert json.loads((tmp_path / "m.json").read_text()) == json.loads(json.dumps(result))
+    assert read_rows(jsonl_path(tmp_path / "m.json"))[:2] == (RUN, rows)
+
+
+def test_other_arguments_or_other_figures_of_one_scene_do_not_merge(tmp_path):
+    a = part(tmp_path, "a", [row(0)])
+    with pytest.raises(InputError, match="other arguments"):
+        merge_rows([a, part(tmp_path, "b", [row(1)], RUN | {"seed": 1})])
+    with pytest.raises(InputError, match=r"scene 0 has other figures .*F_n_after_candidate\[0\]"):
+        merge_rows([a, part(tmp_path, "c", [row(0, gain=5.0)])])
+    with pytest.raises(InputError, match="no merge for benchmark"):
+        merge_results([part(tmp_path, "d", [row(0)], RUN | {"benchmark": "unknown"})])
+
+
+def test_figures_leave_out_timings_and_compilation_counts():
+    assert figures({"scene": 1, "compilations": 85, "compile_seconds": 1.2, "methods": {"eos": {"F": [0.5],
+                                                                                                 "seconds": [3]}}}) \
+        == {"scene": 1, "methods.eos.F[0]": 0.5}
