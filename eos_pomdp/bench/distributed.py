@@ -20,6 +20,7 @@ ran the scene; on a cluster, every machine needs ``eos_pomdp`` installed.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable, Iterable
 
 from eos_pomdp.bench.results import SceneLog, scene_row
@@ -85,16 +86,20 @@ class SceneWorker:
 
 def _map_on_ray(run_scene, scenes, log: SceneLog, workers: int, address: str | None, bar) -> list[dict]:
     """:func:`map_scenes` on Ray: each worker runs one scene at a time and gets the next one pulled from ``scenes``
-    when it returns; rows are recorded as they arrive. Ray is shut down on the way out, Ctrl-C included."""
+    when it returns; rows are recorded as they arrive. On the way out, Ctrl-C included, the workers end, and a Ray
+    runtime started here shuts down. Raises :class:`ConfigError` for more workers than the runtime has CPUs."""
     ray = _import_ray()
     started = not ray.is_initialized()
     if started:
         _start(ray, workers, address)
     actors = []
     try:
-        count = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        actor = ray.remote(num_cpus=1)(SceneWorker)
-        actors = [actor.remote(run_scene, _cache_dir()) for _ in range(count)]
+        cpus = int(ray.cluster_resources().get("CPU", 0))
+        if workers > cpus:  # the workers beyond the CPUs would never start, nor the scenes handed to them
+            raise ConfigError(f"{workers} workers need as many CPUs; the Ray runtime "
+                              f"{'at ' + address if address else 'of this process'} has {cpus}")
+        actor = ray.remote(num_cpus=1, runtime_env={"env_vars": worker_env()})(SceneWorker)
+        actors = [actor.remote(run_scene, _cache_dir()) for _ in range(workers or cpus)]
         order, pending, todo = [], {}, iter(scenes)
 
         def hand_out(worker) -> None:
@@ -158,7 +163,8 @@ def worker_env() -> dict[str, str]:
     thresholds a row, so a worker keeps them rather than taking Ray's one thread; ``workers`` sets how many
     processes share the CPUs."""
     env = {name: os.environ[name] for name in INHERITED_ENV if name in os.environ}
-    env["OMP_NUM_THREADS"] = os.environ.get("OMP_NUM_THREADS") or str(len(os.sched_getaffinity(0)))
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    env["OMP_NUM_THREADS"] = os.environ.get("OMP_NUM_THREADS") or str(cpus)
     env["OPENBLAS_NUM_THREADS"] = os.environ.get("OPENBLAS_NUM_THREADS") or env["OMP_NUM_THREADS"]
     return env
 
@@ -166,11 +172,14 @@ def worker_env() -> dict[str, str]:
 def _start(ray, workers: int, address: str | None) -> None:
     """A local runtime of ``workers`` CPUs, or a connection to the cluster at ``address`` (whose own settings hold:
     Ray refuses resource and dashboard options when it connects)."""
-    options = dict(log_to_driver=False, runtime_env={"env_vars": worker_env()})
-    if address is None:
-        ray.init(num_cpus=workers, include_dashboard=False, **options)
-    else:
-        ray.init(address=address, **options)
+    with warnings.catch_warnings():
+        # Ray starts its processes with subprocess (fork, then exec at once), which JAX's warning about forking a
+        # multithreaded process does not concern.
+        warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
 
 
 __all__ = ["INHERITED_ENV", "SceneWorker", "map_scenes", "worker_env"]
