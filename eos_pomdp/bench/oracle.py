@@ -180,9 +180,9 @@ def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: in
     """Run the benchmark on ``scenes`` ambiguous scenes of ``seed`` (the embodied benchmark's scenes and episode
     seeds) at push ``step`` (0: the first), with ``randoms`` random pushes per scene. Prints the summary; writes
     ``json_out`` and, scene by scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in
-    :func:`_scene_rows`). Returns ``{"scenes",
-    "step", "image", "failed", "summary" (:func:`summarize_pushes`), "rows"
-    (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``."""
+    :func:`_scene_rows`). Returns ``{"scenes", "step", "image", "failed", "summary" (:func:`summarize_pushes`),
+    "rows" (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``
+    (:func:`pushes_result`)."""
     if scenes < 1 or step < 0 or randoms < 0:
         raise ConfigError("bench pushes needs scenes >= 1, step >= 0 and randoms >= 0")
     run, rows = _scene_rows(scenes, seed, width, height, progress,
@@ -229,7 +229,7 @@ def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: i
     reference for how far a better push choice among the same candidates could take the answer, not a policy.
     Prints the table; writes ``json_out`` (``resume``, ``workers``, ``address``: as in :func:`_scene_rows`). Returns
     the embodied benchmark's result shape (:func:`run_bench_embodied`) with one method, "oracle", and ``randoms``;
-    "seconds_per_step" is the oracle's, every candidate executed."""
+    "seconds_per_step" is the oracle's, every candidate executed (:func:`oracle_result`)."""
     if scenes < 1 or steps < 1 or randoms < 0:
         raise ConfigError("bench oracle needs scenes >= 1, steps >= 1 and randoms >= 0")
     run, rows = _scene_rows(scenes, seed, width, height, progress,
@@ -245,9 +245,10 @@ def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: i
 
 def oracle_result(run: dict, rows: list[dict]) -> dict:
     """The result of :func:`run_bench_oracle` from its run line and scene rows, in scene order."""
-    return {"scenes": len(_ran(rows)), "steps": run["steps"], "observation": UpdateConfig().observation,
+    ok = _ran(rows)
+    return {"scenes": len(ok), "steps": run["steps"], "observation": UpdateConfig().observation,
             "image": run["image"], "randoms": run["randoms"], "failed": failed(rows),
-            "methods": {"oracle": _summary(_ran(rows), run["steps"])}}
+            "methods": {"oracle": _summary(ok, run["steps"])}}
 
 
 __all__ = ["format_pushes", "oracle_result", "pushes_result", "run_bench_oracle", "run_bench_pushes",
