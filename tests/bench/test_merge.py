@@ -50,3 +50,14 @@ def test_figures_leave_out_timings_and_compilation_counts():
     assert figures({"scene": 1, "compilations": 85, "compile_seconds": 1.2, "methods": {"eos": {"F": [0.5],
                                                                                                  "seconds": [3]}}}) \
         == {"scene": 1, "methods.eos.F[0]": 0.5}
+
+
+def test_the_merge_command_writes_the_summary_and_a_conflict_is_one_error_line(tmp_path, capsys):
+    from eos_pomdp.cli.main import main
+
+    a, b = part(tmp_path, "a", [row(0)]), part(tmp_path, "b", [row(1, 3.0)])
+    assert main(["bench", "merge", str(a), str(b), "--json", str(tmp_path / "m.json")]) == 0
+    assert json.loads((tmp_path / "m.json").read_text())["summary"]["chosen"] == pytest.approx(2.0)
+    capsys.readouterr()
+    assert main(["bench", "merge", str(a), str(part(tmp_path, "c", [row(0, gain=5.0)]))]) == 2  # an InputError
+    assert capsys.readouterr().err.startswith("error: InputError: scene 0 has other figures")
