@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 from scipy.spatial import ConvexHull
+from scipy.spatial.transform import Rotation
 
 from eos_pomdp import belief as B
 from eos_pomdp.camera import Intrinsics
@@ -70,7 +71,9 @@ class Rollout:
     """The predicted outcome of K pushes in W worlds of n objects.
 
     ``depth`` (W, K, h, w) float32 metres, rendered after each push (0 = nothing); ``motion`` (W, K, n) metres,
-    each object's displacement (0 for objects not in the world); ``unstable`` (W, K) bool: the row's physics went
+    each object's displacement (0 for objects not in the world); ``transforms`` (W, K, n, 4, 4) each object's rigid
+    motion by the push (table frame, its pose after ∘ its pose before⁻¹; identity for objects not in the world);
+    ``unstable`` (W, K) bool: the row's physics went
     unstable (it is rendered at rest and moves nothing); ``simulated_rows``: physics rollouts run (fewer than W·K
     when rows share a simulation); ``build``/``physics``/``render``: seconds spent building the scene and engine,
     in the physics and rendering; ``buckets``: the renderer's shape buckets
@@ -84,6 +87,18 @@ class Rollout:
     physics: float
     render: float
     buckets: tuple[int, ...] = ()
+    transforms: np.ndarray | None = None
+
+
+def pose_matrices(poses: np.ndarray) -> np.ndarray:
+    """(…, 4, 4) float64 rigid transforms of poses (…, 7): position (m) and unit quaternion (w, x, y, z)."""
+    poses = np.asarray(poses, np.float64)
+    T = np.zeros(poses.shape[:-1] + (4, 4))
+    q = poses[..., 3:].reshape(-1, 4)
+    T[..., :3, :3] = Rotation.from_quat(q, scalar_first=True).as_matrix().reshape(poses.shape[:-1] + (3, 3))
+    T[..., :3, 3] = poses[..., :3]
+    T[..., 3, 3] = 1.0
+    return T
 
 
 def interaction_sets(objects: list[ObjectModel], pushes: PushBatch, active: np.ndarray, push_of_row: np.ndarray,
@@ -149,12 +164,14 @@ class WorldModel:
             state = WorldState(np.where(unstable[:, None], state0.qpos, state.qpos),
                                np.where(unstable[:, None], state0.qvel, state.qvel), state.active)
         depth = sim.render(state).reshape(Wn, Kn, config.height, config.width)
-        shift = np.linalg.norm(scene.object_poses(state.qpos)[..., :3] - scene.object_poses(state0.qpos)[..., :3],
-                               axis=-1)
+        after, before = scene.object_poses(np.asarray(state.qpos)), scene.object_poses(np.asarray(state0.qpos))
+        shift = np.linalg.norm(after[..., :3] - before[..., :3], axis=-1)
         motion = np.where(full, shift, 0.0).reshape(Wn, Kn, len(self.objects))
+        moved = pose_matrices(after) @ np.linalg.inv(pose_matrices(before))
+        transforms = np.where(full[..., None, None], moved, np.eye(4)).reshape(Wn, Kn, len(self.objects), 4, 4)
         t3 = time.perf_counter()
         return Rollout(np.asarray(depth), motion, unstable.reshape(Wn, Kn), simulated, self.build_seconds, t2 - t1,
-                       t3 - t2, sim.buckets)
+                       t3 - t2, sim.buckets, transforms)
 
     def close(self) -> None:
         self.sim.engine.close()
@@ -255,13 +272,15 @@ class WorldPrediction:
     ``choice`` (W, R) int32: each world's hypothesis per region (-1: invalid region); ``active`` (W, O) bool: its
     objects; ``log_prob`` (W,) the worlds' log prior probabilities; ``depth`` (W, h, w) float32 metres, the
     rendered depth after the push (0 = nothing); ``settled`` (W, h, w) the same worlds simulated without the push
-    (what the models do on their own without the push)."""
+    (what the models do on their own without the push); ``transforms`` (W, O, 4, 4) each object's rigid motion by
+    the push (table frame; identity for objects not in the world; None where not simulated)."""
 
     choice: np.ndarray
     active: np.ndarray
     log_prob: np.ndarray
     depth: np.ndarray
     settled: np.ndarray
+    transforms: np.ndarray | None = None
 
     def expected_observation(self, previous: np.ndarray, change: float) -> np.ndarray:
         """(W, h, w) the depth each world expects after the push: the previous observation ``previous`` (h×w
@@ -292,7 +311,9 @@ def predict_push(belief: B.FactoredBelief, push: Push, config: RolloutConfig = R
     out = simulate(worlds.objects, worlds.membership, moved_and_still, belief.camera_from_table, belief.camera(),
                    config)
     rendered = np.asarray(out.depth, np.float32)  # (W, 2, h, w)
-    return WorldPrediction(worlds.choice, worlds.active, worlds.log_prob, rendered[:, 0], rendered[:, 1])
+    transforms = np.tile(np.eye(4), worlds.active.shape + (1, 1))
+    transforms[:, worlds.used] = out.transforms[:, 0]
+    return WorldPrediction(worlds.choice, worlds.active, worlds.log_prob, rendered[:, 0], rendered[:, 1], transforms)
 
 
 def hypothesis_log_likelihoods(belief: B.FactoredBelief, prediction: WorldPrediction,
@@ -317,4 +338,4 @@ def hypothesis_log_likelihoods(belief: B.FactoredBelief, prediction: WorldPredic
 
 
 __all__ = ["BeliefWorlds", "Rollout", "RolloutConfig", "WorldPrediction", "belief_worlds", "hypothesis_log_likelihoods",
-           "WorldModel", "interaction_sets", "predict_push", "simulate"]
+           "WorldModel", "interaction_sets", "pose_matrices", "predict_push", "simulate"]

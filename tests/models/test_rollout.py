@@ -30,6 +30,10 @@ def test_predict_push_equals_the_planners_prediction_of_the_same_candidate(scene
     np.testing.assert_allclose(pred.depth, res.depth[:, res.index], atol=1e-6)
     assert pred.choice.shape[0] == pred.active.shape[0] == len(pred.log_prob) == len(res.worlds)
     assert (pred.depth != pred.settled).any()  # the push changes what the camera sees; standing still does not
+    assert pred.transforms.shape == pred.active.shape + (4, 4)
+    still = pred.transforms[~pred.active]
+    np.testing.assert_array_equal(still, np.broadcast_to(np.eye(4), still.shape))  # objects a world lacks stay
+    assert not np.allclose(pred.transforms[pred.active], np.eye(4))  # the pushed ones do
 
 
 def test_rollout_shapes_motion_and_one_call_equals_the_model(scene):
@@ -47,6 +51,13 @@ def test_rollout_shapes_motion_and_one_call_equals_the_model(scene):
     assert not out.unstable.any()
     assert (out.motion[~np.repeat(worlds.membership[:, None], 2, axis=1)] == 0).all()  # absent objects stay put
     assert out.motion[:, 0].max(axis=-1).min() > 0.005 and out.motion[:, 1].max() < 0.005  # moved vs stood still
+    # each object's rigid motion takes its body origin to where it ended: as far as its displacement
+    assert out.transforms.shape == (W, 2, n, 4, 4)
+    origin = np.array([o.position for o in worlds.objects])
+    moved = np.einsum("wknij,nj->wkni", out.transforms[..., :3, :3], origin) + out.transforms[..., :3, 3]
+    np.testing.assert_allclose(np.linalg.norm(moved - origin, axis=-1), out.motion, atol=1e-6)
+    R = out.transforms[..., :3, :3]
+    np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
     again = simulate(worlds.objects, worlds.membership, pushes, belief.camera_from_table, belief.camera(), ROLLOUT)
     np.testing.assert_array_equal(again.depth, out.depth)
 
