@@ -12,9 +12,9 @@ from eos_pomdp.posterior.config import (OBSERVATIONS, CoherenceConfig, CoMotionC
                                         PerceiveConfig, RefreshConfig, RegisterConfig, RevealConfig, SplitConfig,
                                         UpdateConfig, WholenessConfig)
 from eos_pomdp.posterior.context import Skipped, UpdateChain, UpdateContext, UpdateInfo, UpdateStep, chain
-from eos_pomdp.posterior.evidence import (EvidenceInfo, FuseInfo, coherence, coherence_log_likelihoods, coverage,
-                                          coverage_log_likelihoods, fresh, fresh_log_likelihoods,
-                                          fresh_object_probabilities, fuse, likelihood)
+from eos_pomdp.posterior.evidence import (EvidenceInfo, FuseInfo, WorldEvidence, coherence, coherence_log_likelihoods,
+                                          coverage, coverage_log_likelihoods, fresh, fresh_log_likelihoods,
+                                          fresh_object_probabilities, fuse, likelihood, world_evidence)
 from eos_pomdp.posterior.motion import RegisterInfo, TrackInfo, register, track, track_layers
 from eos_pomdp.posterior.resegment import (ForgetInfo, PerceiveInfo, RefreshInfo, RevealInfo, copresent, forget,
                                            foreground_pixels, perceive, refresh, reveal)
@@ -32,5 +32,5 @@ __all__ = [
     "MergeInfo", "ForgetInfo", "RevealInfo",
     "track_layers", "joined_readings", "convex_share", "same_reading", "coherence_log_likelihoods",
     "fresh_object_probabilities", "fresh_log_likelihoods", "coverage_log_likelihoods", "copresent",
-    "foreground_pixels",
+    "foreground_pixels", "WorldEvidence", "world_evidence",
 ]

@@ -29,7 +29,7 @@ import jax
 import numpy as np
 
 from eos_pomdp import belief as B
-from eos_pomdp.camera import backproject
+from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import EmptySceneError, InputError
 from eos_pomdp.perception.hypotheses import SegmentationHypotheses
 from eos_pomdp.models.rollout import RolloutConfig, WorldPrediction, hypothesis_log_likelihoods, predict_push
@@ -37,6 +37,7 @@ from eos_pomdp.perception.masks import areas, iou_matrix
 from eos_pomdp.posterior.config import (CoherenceConfig, CoMotionConfig, CoverageConfig, FreshConfig, FuseConfig,
                                         LikelihoodStepConfig, RegisterConfig)
 from eos_pomdp.posterior.context import UpdateContext, camera_points, motion_gap, moved_as_one, to_table, touching
+from eos_pomdp.push import Push
 from eos_pomdp.tracking import apply_transform, downsample_depth, fuse_points, world_log_likelihoods
 
 
@@ -142,22 +143,47 @@ def coherence(ctx: UpdateContext, config: CoherenceConfig, *, register: Register
 
 
 # -- likelihood -------------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class WorldEvidence:
+    """The executed push in the belief's top W worlds against what the camera saw, at the render size h×w:
+    ``prediction`` (:class:`~eos_pomdp.models.rollout.WorldPrediction`), ``previous`` and ``observed`` (h, w) the
+    depth before and after the push pooled to h×w (metres, 0 = missing), ``expected`` (W, h, w) what each world
+    expects to see (:meth:`~eos_pomdp.models.rollout.WorldPrediction.expected_observation`) and
+    ``log_likelihood`` (W,) the robust log-likelihood of ``observed`` under each world."""
+
+    prediction: WorldPrediction
+    previous: np.ndarray
+    observed: np.ndarray
+    expected: np.ndarray
+    log_likelihood: np.ndarray
+
+
+def world_evidence(prior: B.FactoredBelief, push: Push, prev_depth: np.ndarray, depth: np.ndarray, K: Intrinsics,
+                   config: LikelihoodStepConfig, world: RolloutConfig = RolloutConfig()) -> WorldEvidence:
+    """Simulate ``push`` (table frame) in the top worlds of ``prior`` (the belief at t−1, built from ``prev_depth``)
+    and score the depth at t (``depth``, H×W metres, intrinsics ``K``) under each (``world``: the world models, the
+    planner's ``rollout``). Raises :class:`EmptySceneError` when no world has an object, :class:`InputError` when
+    an object cannot be reconstructed."""
+    pred = predict_push(prior, push, world, depth=prev_depth)
+    h, w = pred.depth.shape[1:]
+    observed, _ = downsample_depth(depth, K, (h, w), mode=config.pool)
+    previous, _ = downsample_depth(prev_depth, K, (h, w), mode=config.pool)
+    expected = pred.expected_observation(previous, config.change)
+    return WorldEvidence(pred, previous, observed, expected,
+                         world_log_likelihoods(observed, expected, config=config.depth))
+
+
 def likelihood(ctx: UpdateContext, config: LikelihoodStepConfig, *, world: RolloutConfig = RolloutConfig()
                ) -> tuple[UpdateContext, EvidenceInfo]:
     """Reweight hypotheses by the likelihood of the observed depth under each world's simulated push outcome
-    (:func:`~eos_pomdp.models.rollout.predict_push`; ``world``: the world models, the planner's ``rollout``)."""
+    (:func:`world_evidence`; ``world``: the world models, the planner's ``rollout``)."""
     if ctx.push is None or not ctx.prior.num_regions:
         return ctx, EvidenceInfo()
     try:
-        pred: WorldPrediction = predict_push(ctx.prior, ctx.push, world, depth=ctx.prev_depth)
+        ev = world_evidence(ctx.prior, ctx.push, ctx.prev_depth, ctx.depth, ctx.K, config, world)
     except (EmptySceneError, InputError):  # nothing to simulate, or an object too thin to reconstruct
         return ctx, EvidenceInfo()
-    h, w = pred.depth.shape[1:]
-    observed, _ = downsample_depth(ctx.depth, ctx.K, (h, w), mode=config.pool)
-    previous, _ = downsample_depth(ctx.prev_depth, ctx.K, (h, w), mode=config.pool)
-    expected = pred.expected_observation(previous, config.change)
-    ll = world_log_likelihoods(observed, expected, config=config.depth)
-    return _reweighted(ctx, hypothesis_log_likelihoods(ctx.prior, pred, ll))
+    return _reweighted(ctx, hypothesis_log_likelihoods(ctx.prior, ev.prediction, ev.log_likelihood))
 
 
 # -- fresh ------------------------------------------------------------------------------------------------------
@@ -256,5 +282,6 @@ def coverage(ctx: UpdateContext, config: CoverageConfig) -> tuple[UpdateContext,
     return _reweighted(ctx, coverage_log_likelihoods(ctx, config))
 
 
-__all__ = ["FuseInfo", "EvidenceInfo", "fuse", "coherence_log_likelihoods", "coherence", "likelihood",
+__all__ = ["FuseInfo", "EvidenceInfo", "WorldEvidence", "fuse", "coherence_log_likelihoods", "coherence",
+           "world_evidence", "likelihood",
            "fresh_object_probabilities", "fresh_log_likelihoods", "fresh", "coverage_log_likelihoods", "coverage"]
