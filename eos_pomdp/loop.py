@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -222,8 +223,8 @@ def _choose(eos: EOS, policy: Policy, keys: tuple[jax.Array, jax.Array]) -> Push
 
 
 def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos: EOS | None = None,
-                answers: tuple[str, ...] = (), pushes: tuple[Push | None, ...] | None = None
-                ) -> Episode | dict[str, Episode]:
+                answers: tuple[str, ...] = (), pushes: tuple[Push | None, ...] | None = None,
+                on_step: Callable[[int, EOS, object], None] | None = None) -> Episode | dict[str, Episode]:
     """Run ``steps`` pushes in ``env`` (a :class:`~eos_pomdp.sim.TabletopSim`, or anything with ``observe()`` and
     ``push(Push in frame "camera")`` returning frames with rgb, depth, K and label) under ``policy``.
 
@@ -232,7 +233,9 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     same pushes; then a dict answer name → :class:`Episode` is returned (the benchmark's ``random`` and
     ``final_frame`` share one run). ``pushes``: make these (camera frame, None = no push) instead of choosing
     them — a recorded episode played back; ``steps`` is then their number. One step's ``seconds`` times choosing
-    the push and updating the belief.
+    the push and updating the belief. ``on_step(t, eos, obs)``: called after push t's update, with the loop (its
+    ``last_plan``, ``last_update``) and the frame after the push, e.g. for a benchmark that judges each push; it
+    must not change ``eos``.
     """
     policy = get_policy(policy)
     kinds = (policy.answer,) + tuple(a for a in answers if a != policy.answer)
@@ -251,6 +254,8 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
         t1 = time.perf_counter()
         eos.update(push, obs.rgb, obs.depth)
         seconds.append(t_plan + time.perf_counter() - t1)
+        if on_step is not None:
+            on_step(t, eos, obs)
         made.append(push)
         for a in kinds:
             labels[a].append(_answer(eos, dataclasses.replace(policy, answer=a)))
