@@ -18,15 +18,22 @@ MEASURES = {
 }
 
 
-def region_objects(gt_label: np.ndarray, area: np.ndarray) -> np.ndarray:
-    """[n,H,W] bool: the ground-truth objects (ids > 0 of the H×W non-negative label image ``gt_label``) with at
-    least half of their pixels inside the H×W bool ``area``, each clipped to the area."""
+def region_object_ids(gt_label: np.ndarray, area: np.ndarray) -> np.ndarray:
+    """[n] the ground-truth objects of a region: the ids > 0 of the H×W non-negative label image ``gt_label`` with
+    at least half of their pixels inside the H×W bool ``area``, ascending."""
     gt, area = np.asarray(gt_label), np.asarray(area, dtype=bool)
     if gt.shape != area.shape:
         raise InputError(f"ground-truth labels {gt.shape} and region area {area.shape} differ in shape")
     ids, inside = np.unique(gt[area], return_counts=True)
     total = np.bincount(gt.ravel())[ids]
-    ids = ids[(ids > 0) & (inside >= 0.5 * total)]
+    return ids[(ids > 0) & (inside >= 0.5 * total)]
+
+
+def region_objects(gt_label: np.ndarray, area: np.ndarray) -> np.ndarray:
+    """[n,H,W] bool: the ground-truth objects of :func:`region_object_ids`, each clipped to the H×W bool
+    ``area``."""
+    gt, area = np.asarray(gt_label), np.asarray(area, dtype=bool)
+    ids = region_object_ids(gt, area)
     if not len(ids):
         return np.zeros((0, *gt.shape), dtype=bool)
     return np.stack([(gt == i) & area for i in ids])
@@ -47,4 +54,4 @@ def matched_overlap(masks: np.ndarray, gt_masks: np.ndarray, measure: str = "f")
     return float(score[r, c].sum() / max(len(masks), len(gt_masks)))
 
 
-__all__ = ["MEASURES", "matched_overlap", "region_objects"]
+__all__ = ["MEASURES", "matched_overlap", "region_object_ids", "region_objects"]
