@@ -293,18 +293,21 @@ class WorldPrediction:
 
 
 def predict_push(belief: B.FactoredBelief, push: Push, config: RolloutConfig = RolloutConfig(), *,
-                 depth: np.ndarray | None = None) -> WorldPrediction:
+                 depth: np.ndarray | None = None, worlds: BeliefWorlds | None = None) -> WorldPrediction:
     """Simulate ``push`` (frame ``"table"``) in the belief's top ``config.worlds`` worlds, and the same stick
     lowered without moving, and render each outcome at ``config.width``×``config.height``: the same world models
     as the planner's, so the prediction of a push equals the planner's prediction of the same candidate.
     ``depth``: the depth image the belief was built from (H×W metres; default the frame the belief carries), whose
-    seen free space the reconstruction carves. Raises :class:`EmptySceneError` when no world has an object,
+    seen free space the reconstruction carves. ``worlds``: :func:`belief_worlds` of the same belief, config and
+    depth when they are at hand (the planner's :attr:`~eos_pomdp.planner.PlanResult.belief_worlds`), so that they
+    are not reconstructed again. Raises :class:`EmptySceneError` when no world has an object,
     :class:`InputError` when an object cannot be reconstructed."""
     if push.frame != "table":
         raise InputError(f"predict_push takes a table-frame push, got frame {push.frame!r}")
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
-    worlds = belief_worlds(belief, config, depth)
+    if worlds is None:
+        worlds = belief_worlds(belief, config, depth)
     start = np.array([push.start[0], push.start[1], 0.0])
     moved_and_still = PushBatch(np.stack([start, start]), np.stack([push.direction, push.direction]),
                                 np.array([push.distance, 0.0]), np.full(2, push.height))

@@ -25,7 +25,7 @@ from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.frames import Extrinsics
 from eos_pomdp.validate import prng_key
 from eos_pomdp.models.reconstruction import ObjectModel
-from eos_pomdp.models.rollout import RolloutConfig, WorldModel, belief_worlds
+from eos_pomdp.models.rollout import BeliefWorlds, RolloutConfig, WorldModel, belief_worlds
 from eos_pomdp.models.simulate import PushBatch
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
 from eos_pomdp.planner.constraints import InfeasiblePushError, PushConstraints
@@ -104,6 +104,8 @@ class PlanResult:
     always True for :func:`random_push`, which does not judge.
     ``buckets``: the shape buckets its compiled code ran with, the belief's capacity then the renderer's
     (:attr:`~eos_pomdp.models.rollout.Rollout.buckets`), so that a caller can tell a new bucket.
+    ``belief_worlds``: the belief's worlds the push was simulated in, reconstructed (from :func:`plan`; ``None``
+    from the others), for a caller that simulates in them again (:func:`~eos_pomdp.models.rollout.predict_push`).
     """
 
     push: Push
@@ -124,6 +126,7 @@ class PlanResult:
     entropy: float = float("nan")
     worth_pushing: bool = True
     buckets: tuple[int, ...] = ()
+    belief_worlds: BeliefWorlds | None = None
 
     @property
     def gain(self) -> float:
@@ -210,7 +213,7 @@ def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
     local = {int(o): i for i, o in enumerate(used)}
     targets = np.array([local[o] for o in targets_b if o in local], np.int64)
     obstacles = points[np.asarray(belief.object_valid)][pvalid[np.asarray(belief.object_valid)]]
-    return worlds.objects, worlds.membership, targets, obstacles, used, region
+    return worlds, targets, obstacles, region
 
 
 def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), *, depth: np.ndarray | None = None,
@@ -232,21 +235,21 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     key = prng_key(key)
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
-    objects, worlds, targets, obstacles, used, region = _belief_inputs(belief, config, depth)
+    worlds, targets, obstacles, region = _belief_inputs(belief, config, depth)
     hull = config.constraints.table_hull_of(belief, depth)
     base_from_table = None if extrinsics is None else extrinsics.base_from_table(belief.camera_from_table)
     t1 = time.perf_counter()
-    res = plan_on_models(key, objects, worlds, targets, obstacles, belief.camera_from_table, belief.camera(), config,
-                         candidates=candidates, keep_depth=keep_depth, base_from_table=base_from_table,
-                         table_hull=hull)
+    res = plan_on_models(key, worlds.objects, worlds.membership, targets, obstacles, belief.camera_from_table,
+                         belief.camera(), config, candidates=candidates, keep_depth=keep_depth,
+                         base_from_table=base_from_table, table_hull=hull)
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
     push_camera = res.push.transformed(belief.camera_from_table, "camera")
     entropy = largest_entropy(belief)
-    return dataclasses.replace(res, push_camera=push_camera, objects=used, region=region, timings=timings,
+    return dataclasses.replace(res, push_camera=push_camera, objects=worlds.used, region=region, timings=timings,
                                push_base=None if extrinsics is None else extrinsics.to_base(push_camera),
                                entropy=entropy, worth_pushing=res.worth_pushing and entropy > config.min_entropy,
-                               buckets=tuple(belief.capacity) + res.buckets)
+                               buckets=tuple(belief.capacity) + res.buckets, belief_worlds=worlds)
 
 
 
@@ -257,12 +260,13 @@ def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerCon
     t0 = time.perf_counter()
     _one_belief(belief)
     key = prng_key(key)
-    objects, worlds, _, obstacles, used, _ = _belief_inputs(belief, config, None)
+    worlds, _, obstacles, _ = _belief_inputs(belief, config, None)
     t1 = time.perf_counter()
-    cand = sample_candidates(key, objects, np.arange(len(objects)), obstacles, 1, config.candidates)
+    cand = sample_candidates(key, worlds.objects, np.arange(len(worlds.objects)), obstacles, 1, config.candidates)
     t2 = time.perf_counter()
     push = cand.as_push(0)
-    return PlanResult(push, push.transformed(belief.camera_from_table, "camera"), 0, cand, None, None, worlds, used,
+    return PlanResult(push, push.transformed(belief.camera_from_table, "camera"), 0, cand, None, None,
+                      worlds.membership, worlds.used,
                       -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0), buckets=tuple(belief.capacity))
 
 

@@ -32,7 +32,8 @@ from eos_pomdp import belief as B
 from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import EmptySceneError, InputError
 from eos_pomdp.perception.hypotheses import SegmentationHypotheses
-from eos_pomdp.models.rollout import RolloutConfig, WorldPrediction, hypothesis_log_likelihoods, predict_push
+from eos_pomdp.models.rollout import (BeliefWorlds, RolloutConfig, WorldPrediction, hypothesis_log_likelihoods,
+                                      predict_push)
 from eos_pomdp.perception.masks import areas, iou_matrix
 from eos_pomdp.posterior.config import (CoherenceConfig, CoMotionConfig, CoverageConfig, FreshConfig, FuseConfig,
                                         LikelihoodStepConfig, RegisterConfig)
@@ -159,12 +160,14 @@ class WorldEvidence:
 
 
 def world_evidence(prior: B.FactoredBelief, push: Push, prev_depth: np.ndarray, depth: np.ndarray, K: Intrinsics,
-                   config: LikelihoodStepConfig, world: RolloutConfig = RolloutConfig()) -> WorldEvidence:
+                   config: LikelihoodStepConfig, world: RolloutConfig = RolloutConfig(), *,
+                   worlds: BeliefWorlds | None = None) -> WorldEvidence:
     """Simulate ``push`` (table frame) in the top worlds of ``prior`` (the belief at t−1, built from ``prev_depth``)
     and score the depth at t (``depth``, H×W metres, intrinsics ``K``) under each (``world``: the world models, the
-    planner's ``rollout``). Raises :class:`EmptySceneError` when no world has an object, :class:`InputError` when
-    an object cannot be reconstructed."""
-    pred = predict_push(prior, push, world, depth=prev_depth)
+    planner's ``rollout``; ``worlds``: those worlds already reconstructed, as
+    :func:`~eos_pomdp.models.rollout.predict_push` takes them). Raises :class:`EmptySceneError` when no world has
+    an object, :class:`InputError` when an object cannot be reconstructed."""
+    pred = predict_push(prior, push, world, depth=prev_depth, worlds=worlds)
     h, w = pred.depth.shape[1:]
     observed, _ = downsample_depth(depth, K, (h, w), mode=config.pool)
     previous, _ = downsample_depth(prev_depth, K, (h, w), mode=config.pool)

@@ -34,6 +34,9 @@ def test_predict_push_equals_the_planners_prediction_of_the_same_candidate(scene
     still = pred.transforms[~pred.active]
     np.testing.assert_array_equal(still, np.broadcast_to(np.eye(4), still.shape))  # objects a world lacks stay
     assert not np.allclose(pred.transforms[pred.active], np.eye(4))  # the pushed ones do
+    again = predict_push(belief, push, ROLLOUT, worlds=res.belief_worlds)  # the planner's worlds, not rebuilt
+    np.testing.assert_array_equal(again.depth, pred.depth)
+    np.testing.assert_array_equal(again.transforms, pred.transforms)
 
 
 def test_rollout_shapes_motion_and_one_call_equals_the_model(scene):
