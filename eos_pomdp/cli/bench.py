@@ -209,6 +209,18 @@ def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
                    help="random pushes executed beside the planner's candidates at each push (default 0)")
 
 
+def _bench_predict(args) -> None:
+    from eos_pomdp.bench.predict import run_bench_predict
+
+    run_bench_predict(scenes=args.scenes, seed=args.seed, steps=args.steps, json_out=args.json,
+                      progress=not args.quiet, width=args.width, height=args.height, resume=args.resume)
+
+
+def _add_bench_predict(p: argparse.ArgumentParser) -> None:
+    _add_embodied_scenes(p)
+    p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
+
+
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
     from eos_pomdp.loop import POLICIES
     from eos_pomdp.posterior import OBSERVATIONS
@@ -254,6 +266,9 @@ BENCHES = {
                _add_bench_pushes, _bench_pushes),
     "oracle": ("a reference, not a policy: at each push the candidate whose executed outcome scores best is kept",
                _add_bench_oracle, _bench_oracle),
+    "predict": ("world-model fidelity: every simulated world's predicted depth and motion after each executed push "
+                "against the observed ones, and identification of the world closest to the ground truth",
+                _add_bench_predict, _bench_predict),
     "compare": ("the figures of two result files side by side, timings ignored (exit 1 when one differs)",
                 _add_bench_compare, _bench_compare),
 }

@@ -1,5 +1,5 @@
-"""eos_pomdp.eval: segmentation metrics, calibration of the region posteriors and RGB-D dataset readers/writers
-(benchmarks build on these)."""
+"""eos_pomdp.eval: segmentation metrics, calibration of the region posteriors, world-model fidelity and RGB-D dataset
+readers/writers (benchmarks build on these)."""
 
 from eos_pomdp.eval.calibration import (
     Reliability,
@@ -19,6 +19,14 @@ from eos_pomdp.eval.datasets import (
     fit_intrinsics_from_organized_cloud,
     open_dataset,
 )
+from eos_pomdp.eval.fidelity import (
+    DepthErrors,
+    depth_errors,
+    first_place_credit,
+    motion_errors,
+    pooled_mask,
+    rotation_angle,
+)
 from eos_pomdp.eval.metrics import (
     DEFAULT_BOUNDARY_TOLERANCE,
     DEFAULT_F_THRESHOLD,
@@ -34,4 +42,5 @@ __all__ = [
     "open_dataset", "Dataset", "Frame", "DatasetWriter", "DatasetError", "LAYOUTS",
     "OCID_DEFAULT_INTRINSICS", "fit_intrinsics_from_organized_cloud",
     "Reliability", "reliability", "expected_calibration_error", "brier_score", "region_posterior_pairs",
+    "DepthErrors", "depth_errors", "first_place_credit", "motion_errors", "pooled_mask", "rotation_angle",
 ]
