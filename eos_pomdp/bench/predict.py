@@ -15,12 +15,12 @@ keep, with each object's rigid motion and the worlds left standing still) — an
   against the one the update's tracking and registration observed, at the object's centroid: translation error
   (cm) and rotation error (degrees).
 - ``identification``: over pushes whose target region had two or more of its hypotheses among the simulated worlds,
-  the credit (:func:`~eos_pomdp.eval.fidelity.first_place_credit`) of each ranking for putting first the hypothesis
+  not all equally close to the ground truth (then there is nothing to identify), the credit (:func:`~eos_pomdp.eval.fidelity.first_place_credit`) of each ranking for putting first the hypothesis
   closest to the ground truth (highest mean Hungarian-matched IoU with the region's ground-truth objects, before the
   push): ``likelihood`` (the depth likelihood of the observed frame alone, the best world holding each hypothesis),
   ``likelihood_posterior`` (the belief's selection objective before the push plus the likelihood), ``rigidity``
-  (the default update's selection objective after the push), ``prior`` (before the push) and ``chance``
-  (1 / the number of hypotheses simulated). ``closest`` / ``others``: depth and motion of the worlds holding the
+  (the default update's selection objective after the push), ``prior`` (before the push) and ``chance`` (a ranking
+  that ties them all: 1 / the number of hypotheses simulated, without ties for the closest). ``closest`` / ``others``: depth and motion of the worlds holding the
   closest hypothesis and of the rest, on those pushes.
 
 Every figure is also given per scene tag (flush, stack, two_part). Ground truth only scores: the episode never reads
@@ -109,7 +109,7 @@ def _identification(belief: B.FactoredBelief, posterior: B.FactoredBelief, regio
     return {"readings": readings.tolist(), "closeness": closeness.tolist(),
             "scores": {k: [_num(v) for v in s] for k, s in scores.items()},
             "credit": {k: first_place_credit(closeness, s) for k, s in scores.items()},
-            "chance": 1.0 / len(readings)}
+            "chance": first_place_credit(closeness, np.zeros(len(readings)))}
 
 
 def _depth_row(errors) -> dict:
@@ -137,14 +137,16 @@ def push_row(eos: EOS, belief: B.FactoredBelief, plan: PlanResult, ctx: UpdateCo
            "motion": _motion(belief, ctx, pred.transforms, pred.active, eos.update_config.register.min_displacement),
            "identification": None, "closest": None}
     picks = pred.choice[:, region] if region >= 0 else np.full(len(pred.choice), -1)
+    row["world_reading"] = picks.tolist()  # each world's hypothesis of the region (slot; -1: none)
     readings = np.unique(picks[picks >= 0])
     if len(readings) >= 2:
         table = hypothesis_log_likelihoods(belief, pred, ev.log_likelihood)
         ident = _identification(belief, ctx.belief, region, readings, table, gt_before)
         closeness = dict(zip(ident["readings"], ident["closeness"]))
         best = max(closeness.values())
-        row["identification"] = ident
-        row["closest"] = [bool(closeness[int(j)] >= best - TIE) for j in picks]
+        if ident["chance"] < 1.0:  # some hypothesis is closer than another: there is something to identify
+            row["identification"] = ident
+            row["closest"] = [bool(closeness[int(j)] >= best - TIE) for j in picks]
     return row
 
 
