@@ -219,12 +219,17 @@ def _group(rows: list[dict]) -> dict:
 
 
 def summarize_predict(rows: list[dict]) -> dict:
-    """The figures of scene rows (:func:`_predict_scene`) pooled, and per scene tag (``by_tag``: scenes that carry
-    the tag; a scene with two tags counts in both). Raises :class:`InputError` without rows."""
+    """The figures of scene rows (:func:`_predict_scene`) pooled, per scene tag (``by_tag``: scenes that carry the
+    tag; a scene with two tags counts in both) and per push (``by_step``: "t=0" the first push, whose prior is
+    perception's alone). Raises :class:`InputError` without rows."""
     if not rows:
         raise InputError("no scene to summarize")
-    return _group(rows) | {"by_tag": {tag: _group([r for r in rows if tag in r["tags"]]) for tag in AMBIGUOUS
-                                      if any(tag in r["tags"] for r in rows)}}
+    steps = sorted({s["t"] for r in rows for s in r["steps"] if "error" not in s})
+    return _group(rows) | {
+        "by_tag": {tag: _group([r for r in rows if tag in r["tags"]]) for tag in AMBIGUOUS
+                   if any(tag in r["tags"] for r in rows)},
+        "by_step": {f"t={t}": _group([r | {"steps": [s for s in r["steps"] if s["t"] == t]} for r in rows])
+                    for t in steps}}
 
 
 def _shown(value, spec: str) -> str:
@@ -240,14 +245,14 @@ def _percent(rate: float | None) -> str:
 
 
 def format_predict(result: dict) -> str:
-    """The benchmark's table as text: fidelity and identification, pooled and per tag."""
+    """The benchmark's table as text: fidelity and identification, pooled, per tag and per push."""
     lines = [f"world-model fidelity: {result['scenes']} scenes ({len(result['failed'])} failed), up to "
              f"{result['steps']} pushes, {result['image']}. Depth error (cm) over the pushed region after the push, "
              f"and standing still; motion error at the centroid; identification: share of pushes",
              f"{'group':<9} {'scenes':>6} {'pushes':>6} {'med cm':>6} {'mean':>5} {'≤1cm':>5} {'still':>5} "
              f"{'≤1cm':>5} {'Δt cm':>5} {'Δr °':>5} {'parts':>5} | {'n':>3} {'lik':>4} {'lik+p':>5} {'rigid':>5} "
              f"{'prior':>5} {'chance':>6}"]
-    for name, g in ({"all": result} | result["by_tag"]).items():
+    for name, g in ({"all": result} | result["by_tag"] | result["by_step"]).items():
         d, s, m, i = g["depth"], g["depth_before"], g["motion"], g["identification"]
         rates = " ".join(f"{_percent(i['rates'][k]):>{w}}" for k, w in zip(RANKINGS + ("chance",), (4, 5, 5, 5, 6)))
         lines.append(f"{name:<9} {g['scenes']:>6} {g['pushes']:>6} {_shown(_cm(d['median_abs_error_m']), '6.2f')} "

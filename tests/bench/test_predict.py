@@ -53,8 +53,10 @@ def test_summary_pools_pushes_and_worlds_and_splits_by_tag_and_by_closeness():
     stack = s["by_tag"]["stack"]
     assert stack["scenes"] == 1 and stack["identification"]["rates"]["likelihood"] is None
     assert stack["depth"]["median_abs_error_m"] == pytest.approx(0.03) and stack["motion"]["parts"] == 0
+    assert sorted(s["by_step"]) == ["t=0"] and s["by_step"]["t=0"]["pushes"] == 2  # the push t=1 failed
+    assert s["by_step"]["t=0"]["identification"] == ident
     table = format_predict({"scenes": 2, "steps": 2, "image": "160x120", "failed": []} | s)
-    assert "two_part" in table and "100%" in table
+    assert "two_part" in table and "t=0" in table and "100%" in table
     with pytest.raises(InputError):
         summarize_predict([])
     with pytest.raises(ConfigError):
