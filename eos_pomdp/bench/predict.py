@@ -13,18 +13,20 @@ keep, with each object's rigid motion and the worlds left standing still) — an
   before the push (what reconstruction and rendering alone get wrong).
 - ``motion``: per (push, world, object that moved in the prediction or the observation), the predicted rigid motion
   against the one the update's tracking and registration observed, at the object's centroid: translation error
-  (cm) and rotation error (degrees).
+  (cm), rotation error (degrees), how many moved in one only, and the ratio of the predicted to the observed
+  displacement where both moved (below 1: the worlds move objects less than the pusher does).
 - ``identification``: over pushes whose target region had two or more of its hypotheses among the simulated worlds,
-  not all equally close to the ground truth (then there is nothing to identify), the credit (:func:`~eos_pomdp.eval.fidelity.first_place_credit`) of each ranking for putting first the hypothesis
-  closest to the ground truth (highest mean Hungarian-matched IoU with the region's ground-truth objects, before the
-  push): ``likelihood`` (the depth likelihood of the observed frame alone, the best world holding each hypothesis),
+  not all equally close to the ground truth (then there is nothing to identify), the credit
+  (:func:`~eos_pomdp.eval.fidelity.first_place_credit`) of each ranking for putting first the hypothesis closest to
+  the ground truth (highest mean Hungarian-matched IoU with the region's ground-truth objects, before the push):
+  ``likelihood`` (the depth likelihood of the observed frame alone, the best world holding each hypothesis),
   ``likelihood_posterior`` (the belief's selection objective before the push plus the likelihood), ``rigidity``
   (the default update's selection objective after the push), ``prior`` (before the push) and ``chance`` (a ranking
-  that ties them all: 1 / the number of hypotheses simulated, without ties for the closest). ``closest`` / ``others``: depth and motion of the worlds holding the
-  closest hypothesis and of the rest, on those pushes.
+  that ties them all: 1 / the number of hypotheses simulated, without ties for the closest). ``closest`` /
+  ``others``: depth and motion of the worlds holding the closest hypothesis and of the rest, on those pushes.
 
-Every figure is also given per scene tag (flush, stack, two_part). Ground truth only scores: the episode never reads
-it.
+Every figure is also given per scene tag (flush, stack, two_part) and per push (t = 0, 1, …). Ground truth only
+scores: the episode never reads it.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ from eos_pomdp.posterior import LikelihoodStepConfig, UpdateContext, world_evide
 
 #: The rankings of the identification, in the order of the table.
 RANKINGS = ("likelihood", "likelihood_posterior", "rigidity", "prior")
+#: The per-part fields of a push's motion figures (:func:`_motion`) that the summary reads.
+MOTION_FIELDS = ("translation_cm", "rotation_deg", "predicted_cm", "observed_cm", "predicted_moved",
+                 "observed_moved")
 
 
 def _num(x) -> float | None:
@@ -72,25 +77,31 @@ def _posterior_objective(posterior: B.FactoredBelief, readings: list[list[int]])
 
 def _motion(belief: B.FactoredBelief, ctx: UpdateContext, predicted: np.ndarray, active: np.ndarray,
             min_move: float) -> dict:
-    """Predicted against observed motion of every (world, object) where the object moved (> ``min_move`` m) in the
-    prediction or in the observation; ``predicted`` (W, O, 4, 4) table frame, ``active`` (W, O) bool."""
+    """Predicted against observed motion of every (world, object) where the object moved in the prediction (its
+    centroid by more than ``min_move`` m) or in the observation (the update's weight > 0): the errors, both
+    displacements of the centroid (cm) and which of the two moved; ``predicted`` (W, O, 4, 4) table frame,
+    ``active`` (W, O) bool."""
     C = belief.camera_from_table
     observed = np.linalg.inv(C) @ ctx.transforms[:len(active[0])] @ C  # camera-frame motions in the table frame
     points, valid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
     tracked = np.zeros(active.shape[1], bool)
     tracked[ctx.tracked] = True
-    out = {"world": [], "object": [], "translation_cm": [], "rotation_deg": []}
+    out = {k: [] for k in ("world", "object", "translation_cm", "rotation_deg", "predicted_cm", "observed_cm",
+                           "predicted_moved", "observed_moved")}
     for w in range(len(active)):
         objs = np.flatnonzero(active[w] & tracked & valid.any(axis=1))
         centroid = np.array([points[o][valid[o]].mean(axis=0) for o in objs]).reshape(-1, 3)
         still = np.tile(np.eye(4), (len(objs), 1, 1))
         shift, _ = motion_errors(predicted[w, objs], still, centroid)
-        moved = (shift > min_move) | (ctx.weights[objs] > 0)
+        seen, _ = motion_errors(observed[objs], still, centroid)
+        went, saw = shift > min_move, ctx.weights[objs] > 0
+        moved = went | saw
         trans, rot = motion_errors(predicted[w, objs[moved]], observed[objs[moved]], centroid[moved])
-        out["world"] += [w] * int(moved.sum())
-        out["object"] += objs[moved].tolist()
-        out["translation_cm"] += (100 * trans).tolist()
-        out["rotation_deg"] += np.degrees(rot).tolist()
+        for k, v in (("world", [w] * int(moved.sum())), ("object", objs[moved].tolist()),
+                     ("translation_cm", (100 * trans).tolist()), ("rotation_deg", np.degrees(rot).tolist()),
+                     ("predicted_cm", (100 * shift[moved]).tolist()), ("observed_cm", (100 * seen[moved]).tolist()),
+                     ("predicted_moved", went[moved].tolist()), ("observed_moved", saw[moved].tolist())):
+            out[k] += v
     return out
 
 
@@ -182,14 +193,21 @@ def _depth_summary(entries: list[tuple[float, float, float]]) -> dict:
             "within_1cm": float(e[:, 2].mean()), "pairs": len(e)}
 
 
-def _motion_summary(translation: list[float], rotation: list[float]) -> dict:
-    """Over (push, world, object) triples: median and mean translation (cm) and rotation (degrees) errors."""
-    if not translation:
-        return {"translation_error_cm": None, "rotation_error_deg": None, "translation_error_cm_mean": None,
-                "rotation_error_deg_mean": None, "parts": 0}
-    return {"translation_error_cm": float(np.median(translation)), "rotation_error_deg": float(np.median(rotation)),
-            "translation_error_cm_mean": float(np.mean(translation)),
-            "rotation_error_deg_mean": float(np.mean(rotation)), "parts": len(translation)}
+def _motion_summary(parts: dict[str, list]) -> dict:
+    """Over (push, world, object) triples (``parts``: :func:`_motion`'s fields): median and mean translation (cm)
+    and rotation (degrees) errors; how many moved in both, in the prediction only and in the observation only; and
+    the median ratio of the predicted to the observed displacement of those that moved in both."""
+    n = len(parts["translation_cm"])
+    went, saw = np.array(parts["predicted_moved"], bool), np.array(parts["observed_moved"], bool)
+    both = went & saw
+    ratio = np.array(parts["predicted_cm"])[both] / np.array(parts["observed_cm"])[both] if both.any() else None
+    stat = lambda f, k: float(f(parts[k])) if n else None  # noqa: E731
+    return {"translation_error_cm": stat(np.median, "translation_cm"),
+            "rotation_error_deg": stat(np.median, "rotation_deg"),
+            "translation_error_cm_mean": stat(np.mean, "translation_cm"),
+            "rotation_error_deg_mean": stat(np.mean, "rotation_deg"), "parts": n, "moved_in_both": int(both.sum()),
+            "moved_in_prediction_only": int((went & ~saw).sum()), "moved_in_observation_only": int((saw & ~went).sum()),
+            "displacement_ratio": None if ratio is None else float(np.median(ratio))}
 
 
 def _fidelity(steps: list[dict], keep=lambda step, w: True) -> dict:
@@ -200,7 +218,7 @@ def _fidelity(steps: list[dict], keep=lambda step, w: True) -> dict:
                                     for s in steps for w in range(s["worlds"])
                                     if s[name]["pixels"][w] > 0 and keep(s, w)])
     m = [(s["motion"], i) for s in steps for i, w in enumerate(s["motion"]["world"]) if keep(s, w)]
-    out["motion"] = _motion_summary([x["translation_cm"][i] for x, i in m], [x["rotation_deg"][i] for x, i in m])
+    out["motion"] = _motion_summary({k: [x[k][i] for x, i in m] for k in MOTION_FIELDS})
     return out
 
 
@@ -248,10 +266,11 @@ def format_predict(result: dict) -> str:
     """The benchmark's table as text: fidelity and identification, pooled, per tag and per push."""
     lines = [f"world-model fidelity: {result['scenes']} scenes ({len(result['failed'])} failed), up to "
              f"{result['steps']} pushes, {result['image']}. Depth error (cm) over the pushed region after the push, "
-             f"and standing still; motion error at the centroid; identification: share of pushes",
+             f"and standing still; motion error at the centroid, predicted / observed displacement; identification: "
+             f"share of pushes",
              f"{'group':<9} {'scenes':>6} {'pushes':>6} {'med cm':>6} {'mean':>5} {'≤1cm':>5} {'still':>5} "
-             f"{'≤1cm':>5} {'Δt cm':>5} {'Δr °':>5} {'parts':>5} | {'n':>3} {'lik':>4} {'lik+p':>5} {'rigid':>5} "
-             f"{'prior':>5} {'chance':>6}"]
+             f"{'≤1cm':>5} {'Δt cm':>5} {'Δr °':>5} {'parts':>5} {'ratio':>5} | {'n':>3} {'lik':>4} {'lik+p':>5} "
+             f"{'rigid':>5} {'prior':>5} {'chance':>6}"]
     for name, g in ({"all": result} | result["by_tag"] | result["by_step"]).items():
         d, s, m, i = g["depth"], g["depth_before"], g["motion"], g["identification"]
         rates = " ".join(f"{_percent(i['rates'][k]):>{w}}" for k, w in zip(RANKINGS + ("chance",), (4, 5, 5, 5, 6)))
@@ -259,7 +278,7 @@ def format_predict(result: dict) -> str:
                      f"{_shown(_cm(d['mean_abs_error_m']), '5.2f')} {_shown(d['within_1cm'], '5.2f')} "
                      f"{_shown(_cm(s['median_abs_error_m']), '5.2f')} {_shown(s['within_1cm'], '5.2f')} "
                      f"{_shown(m['translation_error_cm'], '5.2f')} {_shown(m['rotation_error_deg'], '5.1f')} "
-                     f"{m['parts']:>5} | {i['pushes']:>3} {rates}")
+                     f"{m['parts']:>5} {_shown(m['displacement_ratio'], '5.2f')} | {i['pushes']:>3} {rates}")
     c, o = result["closest"]["depth"], result["others"]["depth"]
     lines.append(f"identification pushes, depth median (cm): world of the closest hypothesis "
                  f"{_shown(_cm(c['median_abs_error_m']), '.2f')}, the others "

@@ -19,7 +19,9 @@ ROWS = [
         "t": 0, "region": 1, "worlds": 2,
         "depth": _depth([10, 0], [0.01, None], [0.02, None], [0.5, None]),
         "depth_before": _depth([10, 10], [0.001, 0.003], [0.002, 0.004], [1.0, 0.8]),
-        "motion": {"world": [0, 1], "object": [3, 3], "translation_cm": [1.0, 3.0], "rotation_deg": [2.0, 4.0]},
+        "motion": {"world": [0, 1], "object": [3, 3], "translation_cm": [1.0, 3.0], "rotation_deg": [2.0, 4.0],
+                   "predicted_cm": [4.0, 0.1], "observed_cm": [5.0, 3.0], "predicted_moved": [True, False],
+                   "observed_moved": [True, True]},
         "identification": {"readings": [0, 1], "closeness": [0.9, 0.1], "chance": 0.5,
                            "credit": {"likelihood": 1.0, "likelihood_posterior": 1.0, "rigidity": 0.0,
                                       "prior": 0.5}},
@@ -27,7 +29,8 @@ ROWS = [
     {"scene": 3, "tags": ["stack", "two_part"], "steps": [
         {"t": 0, "region": -1, "worlds": 1, "depth": _depth([5], [0.03], [0.03], [0.0]),
          "depth_before": _depth([5], [0.002], [0.002], [1.0]),
-         "motion": {"world": [], "object": [], "translation_cm": [], "rotation_deg": []},
+         "motion": {k: [] for k in ("world", "object", "translation_cm", "rotation_deg", "predicted_cm",
+                                    "observed_cm", "predicted_moved", "observed_moved")},
          "identification": None, "closest": None},
         {"t": 1, "error": "InputError: an object too thin to reconstruct"}]},
 ]
@@ -41,7 +44,9 @@ def test_summary_pools_pushes_and_worlds_and_splits_by_tag_and_by_closeness():
                           "within_1cm": pytest.approx(0.25), "pairs": 2}
     assert s["depth_before"]["pairs"] == 3 and s["depth_before"]["median_abs_error_m"] == pytest.approx(0.002)
     assert s["motion"]["translation_error_cm"] == 2.0 and s["motion"]["rotation_error_deg"] == 3.0
-    assert s["motion"]["parts"] == 2
+    assert s["motion"]["parts"] == 2 and s["motion"]["displacement_ratio"] == pytest.approx(0.8)  # world 0 only
+    assert (s["motion"]["moved_in_both"], s["motion"]["moved_in_observation_only"]) == (1, 1)
+    assert s["motion"]["moved_in_prediction_only"] == 0
     ident = s["identification"]
     assert ident["pushes"] == 1 and ident["chance"] == 0.5
     assert [ident[k] for k in RANKINGS] == [1.0, 1.0, 0.0, 0.5] and ident["rates"]["prior"] == 0.5
@@ -53,6 +58,7 @@ def test_summary_pools_pushes_and_worlds_and_splits_by_tag_and_by_closeness():
     stack = s["by_tag"]["stack"]
     assert stack["scenes"] == 1 and stack["identification"]["rates"]["likelihood"] is None
     assert stack["depth"]["median_abs_error_m"] == pytest.approx(0.03) and stack["motion"]["parts"] == 0
+    assert stack["motion"]["translation_error_cm"] is None and stack["motion"]["displacement_ratio"] is None
     assert sorted(s["by_step"]) == ["t=0"] and s["by_step"]["t=0"]["pushes"] == 2  # the push t=1 failed
     assert s["by_step"]["t=0"]["identification"] == ident
     table = format_predict({"scenes": 2, "steps": 2, "image": "160x120", "failed": []} | s)
