@@ -86,8 +86,7 @@ def _motion(belief: B.FactoredBelief, ctx: UpdateContext, predicted: np.ndarray,
     points, valid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
     tracked = np.zeros(active.shape[1], bool)
     tracked[ctx.tracked] = True
-    out = {k: [] for k in ("world", "object", "translation_cm", "rotation_deg", "predicted_cm", "observed_cm",
-                           "predicted_moved", "observed_moved")}
+    out = {k: [] for k in ("world", "object") + MOTION_FIELDS}
     for w in range(len(active)):
         objs = np.flatnonzero(active[w] & tracked & valid.any(axis=1))
         centroid = np.array([points[o][valid[o]].mean(axis=0) for o in objs]).reshape(-1, 3)
