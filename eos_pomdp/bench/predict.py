@@ -77,8 +77,8 @@ def _posterior_objective(posterior: B.FactoredBelief, readings: list[list[int]])
 
 def _motion(belief: B.FactoredBelief, ctx: UpdateContext, predicted: np.ndarray, active: np.ndarray,
             min_move: float) -> dict:
-    """Predicted against observed motion of every (world, object) where the object moved in the prediction (its
-    centroid by more than ``min_move`` m) or in the observation (the update's weight > 0): the errors, both
+    """Predicted against observed motion of every (world, object) where the object's centroid moved by more than
+    ``min_move`` m in the prediction or in the observation (the update's registered motion): the errors, both
     displacements of the centroid (cm) and which of the two moved; ``predicted`` (W, O, 4, 4) table frame,
     ``active`` (W, O) bool."""
     C = belief.camera_from_table
@@ -93,7 +93,7 @@ def _motion(belief: B.FactoredBelief, ctx: UpdateContext, predicted: np.ndarray,
         still = np.tile(np.eye(4), (len(objs), 1, 1))
         shift, _ = motion_errors(predicted[w, objs], still, centroid)
         seen, _ = motion_errors(observed[objs], still, centroid)
-        went, saw = shift > min_move, ctx.weights[objs] > 0
+        went, saw = shift > min_move, seen > min_move
         moved = went | saw
         trans, rot = motion_errors(predicted[w, objs[moved]], observed[objs[moved]], centroid[moved])
         for k, v in (("world", [w] * int(moved.sum())), ("object", objs[moved].tolist()),
