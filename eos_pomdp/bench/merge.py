@@ -50,12 +50,13 @@ def _same_figures(kept: dict, row: dict, path) -> None:
 
 def _benchmark(name: str):
     """``(result, format)`` of the benchmark ``name``: its summary from its run line and rows, and its table."""
-    from eos_pomdp.bench import embodied, oracle, segment
+    from eos_pomdp.bench import embodied, oracle, predict, segment
 
     known = {"embodied": (embodied.embodied_result, embodied.format_table),
              "segment": (segment.segment_result, segment.format_table),
              "oracle": (oracle.oracle_result, embodied.format_table),
-             "pushes": (oracle.pushes_result, oracle.format_pushes)}
+             "pushes": (oracle.pushes_result, oracle.format_pushes),
+             "predict": (predict.predict_result, predict.format_predict)}
     if name not in known:
         raise InputError(f"no merge for benchmark {name!r}; merge knows {', '.join(known)}")
     return known[name]
