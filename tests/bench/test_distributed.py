@@ -1,5 +1,7 @@
-"""Scenes on Ray workers: an interrupted bench embodied resumed on 2 workers gives the serial run's rows, and two
-partial files merged give the whole run; without workers Ray is not needed."""
+"""Scenes on Ray workers: an interrupted benchmark resumed on 2 workers gives the serial run's rows, and two partial
+files merged give the whole run; without workers Ray is not needed. The benchmark is bench segment with the
+weight-free segmenter on three small frames, so that a worker's start costs imports, not compilations (the
+embodied benchmark's scene functions go through the same :func:`map_scenes`)."""
 
 import sys
 
@@ -7,34 +9,35 @@ import pytest
 
 from eos_pomdp.bench.compare import compare
 from eos_pomdp.bench.distributed import map_scenes
-from eos_pomdp.bench.embodied import run_bench_embodied
+from eos_pomdp.bench.segment import run_bench_segment
+from eos_pomdp.bench.sim_dataset import write_sim_dataset
 from eos_pomdp.bench.merge import merge_results
 from eos_pomdp.bench.results import SceneLog, jsonl_path, read_rows
 from eos_pomdp.errors import BackendUnavailableError, ConfigError
 
-#: Three ambiguous scenes, one push of the random policy, small images.
-EMBODIED = dict(scenes=3, seed=0, steps=1, methods=("random",), width=160, height=120, progress=False)
+#: Two methods of the single-image benchmark with the weight-free segmenter.
+SEGMENT = dict(methods=("cluster", "uncos"), segmenter="embedded", topdown="embedded", progress=False)
 SCENES = [(j, {"x": j}) for j in range(3)]
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """The serial run of :data:`EMBODIED` (``serial.json``), and a run stopped while its second scene was being
-    written (the first scene's line, then a torn one) and resumed on 2 workers, which run the other two scenes at
-    once (``workers.json``)."""
+    """The serial run of :data:`SEGMENT` on three simulated frames (``serial.json``), and a run stopped while its
+    second frame was being written (the first frame's line, then a torn one) and resumed on 2 workers, which run the
+    other two frames at once (``workers.json``)."""
     out = tmp_path_factory.mktemp("runs")
-    run_bench_embodied(json_out=out / "serial.json", **EMBODIED)
+    write_sim_dataset(out / "data", scenes=3, seed=500, width=160, height=120, progress=False)
+    run_bench_segment(out / "data", json_out=out / "serial.json", **SEGMENT)
     lines = jsonl_path(out / "serial.json").read_text().splitlines(keepends=True)
     jsonl_path(out / "workers.json").write_text(lines[0] + lines[1] + lines[2][:30])
-    run_bench_embodied(json_out=out / "workers.json", resume=True, workers=2, **EMBODIED)
+    run_bench_segment(out / "data", json_out=out / "workers.json", resume=True, workers=2, **SEGMENT)
     return out
 
 
 @pytest.mark.slow
 def test_a_run_resumed_on_two_workers_gives_the_serial_rows_scene_by_scene(runs):
     result = compare(runs / "serial.json", runs / "workers.json")
-    assert result.identical and result.compared > 150, result.differences
-    assert "compilations" in result.ignored  # each worker compiles for itself
+    assert result.identical and result.compared > 30, result.differences
     serial = jsonl_path(runs / "serial.json").read_text().splitlines(keepends=True)
     resumed = jsonl_path(runs / "workers.json").read_text().splitlines(keepends=True)
     assert resumed[:2] == serial[:2]  # the scene written before the stop was kept, not run again
