@@ -12,7 +12,10 @@ that was executed). Two levels:
   ``config.worlds`` worlds (confident objects plus one hypothesis per region), each object reconstructed from its
   points (support-aware), and the executed push simulated in them; :func:`hypothesis_log_likelihoods` turns
   per-world likelihoods of the observed depth into the per-hypothesis table that :func:`eos_pomdp.belief.reweight`
-  takes.
+  takes (:func:`hypothesis_table`, traceable, is the same rule for the planner's imagined updates).
+
+A lookahead composes pushes: :meth:`WorldModel.rollout` with ``keep_state`` returns every row's state after its
+push, and :meth:`WorldModel.advance` runs one more push from chosen rows of it.
 
 Frames: table frame (z up, metres).
 """
@@ -22,10 +25,13 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import ConvexHull
 
 from eos_pomdp import belief as B
+from eos_pomdp.belief.config import bucket
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.models.reconstruction import (DepthView, ObjectModel, ReconstructionConfig, reconstruct_object,
@@ -74,7 +80,8 @@ class Rollout:
     unstable (it is rendered at rest and moves nothing); ``simulated_rows``: physics rollouts run (fewer than W·K
     when rows share a simulation); ``build``/``physics``/``render``: seconds spent building the scene and engine,
     in the physics and rendering; ``buckets``: the renderer's shape buckets
-    (:attr:`~eos_pomdp.models.simulate.PushSimulator.buckets`)."""
+    (:attr:`~eos_pomdp.models.simulate.PushSimulator.buckets`); ``state``: the W·K rows' physics state after the
+    push (row w·K + k: world w, push k; an unstable row at rest), or ``None`` unless asked for."""
 
     depth: np.ndarray
     motion: np.ndarray
@@ -84,6 +91,7 @@ class Rollout:
     physics: float
     render: float
     buckets: tuple[int, ...] = ()
+    state: WorldState | None = None
 
 
 def interaction_sets(objects: list[ObjectModel], pushes: PushBatch, active: np.ndarray, push_of_row: np.ndarray,
@@ -127,34 +135,56 @@ class WorldModel:
                                  smallest=config.smallest_bucket)
         self.build_seconds = time.perf_counter() - t0
 
-    def rollout(self, pushes: PushBatch) -> Rollout:
-        """Every push of ``pushes`` (K of them, table frame) in every world, one batched physics run, rendered."""
+    def rollout(self, pushes: PushBatch, *, keep_state: bool = False) -> Rollout:
+        """Every push of ``pushes`` (K of them, table frame) in every world, one batched physics run, rendered;
+        ``keep_state``: also return the rows' states (:attr:`Rollout.state`), for :meth:`advance`."""
         t1 = time.perf_counter()
-        sim, scene, config = self.sim, self.sim.scene, self.config
+        sim, config = self.sim, self.config
         Wn, Kn = len(self.worlds), len(pushes.distance)
         rows_world = np.repeat(np.arange(Wn), Kn)
         rows_push = np.tile(np.arange(Kn), Wn)
         batch = PushBatch(pushes.start[rows_push], pushes.direction[rows_push], pushes.distance[rows_push],
                           pushes.height[rows_push])
-        full = scene.worlds[rows_world]
-        state0 = sim.initial_state(full)
+        state0 = sim.initial_state(sim.scene.worlds[rows_world])
         if config.interaction_gap is None:
             state, simulated = sim.advance(state0, batch), len(rows_push)
         else:
             state, simulated = _advance_shared(sim, state0, batch, pushes, rows_push, self.objects, config)
+        return self._finish(state0, state, (Wn, Kn), simulated, t1, keep_state)
+
+    def advance(self, state: WorldState, pushes: PushBatch, *, keep_state: bool = False) -> Rollout:
+        """One more push per row: row i of ``state`` (B rows, each in its own world and state, e.g. rows of
+        :attr:`Rollout.state`) pushed by push i of ``pushes`` (B of them, table frame); one batched physics run,
+        every row simulated (rows off rest share nothing), rendered. A :class:`Rollout` of B rows × 1 push, its
+        ``motion`` measured from ``state``."""
+        t1 = time.perf_counter()
+        if len(pushes.distance) != len(state.qpos):
+            raise InputError(f"advance takes one push per row: {len(state.qpos)} rows, {len(pushes.distance)} pushes")
+        return self._finish(state, self.sim.advance(state, pushes), (len(state.qpos), 1), len(state.qpos), t1,
+                            keep_state)
+
+    def positions(self, state: WorldState) -> np.ndarray:
+        """(B, n, 3) every object's position (table frame, m) in each row of ``state`` (a parked object's is its
+        parking place)."""
+        return np.asarray(self.sim.scene.object_poses(np.asarray(state.qpos))[..., :3])
+
+    def _finish(self, state0: WorldState, state: WorldState, shape: tuple[int, int], simulated: int, t1: float,
+                keep_state: bool) -> Rollout:
+        """The :class:`Rollout` of rows pushed from ``state0`` to ``state``, ``shape`` = (worlds, pushes)."""
+        sim, scene, config = self.sim, self.sim.scene, self.config
         t2 = time.perf_counter()
         # A row whose physics went unstable (the engines return NaN) predicts nothing: it is rendered at rest.
         unstable = ~np.isfinite(state.qpos).all(axis=1)
         if unstable.any():
             state = WorldState(np.where(unstable[:, None], state0.qpos, state.qpos),
                                np.where(unstable[:, None], state0.qvel, state.qvel), state.active)
-        depth = sim.render(state).reshape(Wn, Kn, config.height, config.width)
+        depth = sim.render(state).reshape(*shape, config.height, config.width)
         shift = np.linalg.norm(scene.object_poses(state.qpos)[..., :3] - scene.object_poses(state0.qpos)[..., :3],
                                axis=-1)
-        motion = np.where(full, shift, 0.0).reshape(Wn, Kn, len(self.objects))
+        motion = np.where(np.asarray(state0.active, bool), shift, 0.0).reshape(*shape, len(self.objects))
         t3 = time.perf_counter()
-        return Rollout(np.asarray(depth), motion, unstable.reshape(Wn, Kn), simulated, self.build_seconds, t2 - t1,
-                       t3 - t2, sim.buckets)
+        return Rollout(np.asarray(depth), motion, unstable.reshape(shape), simulated, self.build_seconds, t2 - t1,
+                       t3 - t2, sim.buckets, state if keep_state else None)
 
     def close(self) -> None:
         self.sim.engine.close()
@@ -297,26 +327,36 @@ def predict_push(belief: B.FactoredBelief, push: Push, config: RolloutConfig = R
     return WorldPrediction(worlds.choice, worlds.active, worlds.log_prob, rendered[:, 0], rendered[:, 1])
 
 
+def hypothesis_table(choice: jax.Array, world_valid: jax.Array, world_ll: jax.Array, hypotheses: int) -> jax.Array:
+    """[R, Hmax] float32 log-likelihood of every hypothesis from the worlds' (W,) log-likelihoods ``world_ll``: the
+    best valid world that contains it (a max-marginal over the other regions' choices). A hypothesis that no valid
+    world holds gets its region's worst value (it was not among the likely, and is not rewarded for being unseen);
+    a region whose valid worlds all chose the same hypothesis gets 0 everywhere (the observation does not tell its
+    hypotheses apart). ``choice`` [W, R] int32 (-1: invalid region), ``world_valid`` [W] bool, ``hypotheses``
+    (static) = Hmax. Traceable: the planner's imagined updates vmap it."""
+    hit = (choice[:, :, None] == jnp.arange(hypotheses)) & world_valid[:, None, None]  # [W,R,Hmax]
+    best = jnp.max(jnp.where(hit, jnp.asarray(world_ll, jnp.float32)[:, None, None], -jnp.inf), axis=0)
+    seen = hit.any(axis=0)
+    worst = jnp.min(jnp.where(seen, best, jnp.inf), axis=-1, keepdims=True)
+    return jnp.where(seen.sum(-1, keepdims=True) >= 2, jnp.where(seen, best, worst), 0.0)
+
+
+_hypothesis_table = jax.jit(hypothesis_table, static_argnames=("hypotheses",))
+
+
 def hypothesis_log_likelihoods(belief: B.FactoredBelief, prediction: WorldPrediction,
                                world_log_likelihood: np.ndarray) -> np.ndarray:
-    """[R, Hmax] float32 log-likelihood of every hypothesis from the worlds' (W,) log-likelihoods: the best world
-    that contains it (a max-marginal over the other regions' choices). A hypothesis that no simulated world holds
-    gets its region's worst simulated value (it was not among the likely, and is not rewarded for being unseen);
-    a region whose worlds all chose the same hypothesis gets 0 everywhere (the observation does not tell its
-    hypotheses apart)."""
-    cap = belief.capacity
-    out = np.zeros((cap.regions, cap.hypotheses), np.float32)
-    ll = np.asarray(world_log_likelihood, np.float64)
-    for r in np.flatnonzero(np.asarray(belief.region_valid)):
-        picks = prediction.choice[:, r]
-        seen = np.unique(picks[picks >= 0])
-        if len(seen) < 2:
-            continue
-        best = np.array([ll[picks == j].max() for j in seen])
-        out[r, :] = best.min()
-        out[r, seen] = best
-    return out
+    """[R, Hmax] float32 :func:`hypothesis_table` of the predicted worlds' (W,) log-likelihoods, the belief's
+    valid regions only (compiled, the worlds padded to a power of two)."""
+    W = len(world_log_likelihood)
+    size = bucket(W, 8)
+    choice = np.where(np.asarray(belief.region_valid)[None], np.asarray(prediction.choice, np.int32), -1)
+    pad = ((0, size - W), (0, 0))
+    table = _hypothesis_table(np.pad(choice, pad, constant_values=-1), np.arange(size) < W,
+                              np.pad(np.asarray(world_log_likelihood, np.float32), (0, size - W)),
+                              hypotheses=belief.capacity.hypotheses)
+    return np.asarray(table, np.float32)
 
 
 __all__ = ["BeliefWorlds", "Rollout", "RolloutConfig", "WorldPrediction", "belief_worlds", "hypothesis_log_likelihoods",
-           "WorldModel", "interaction_sets", "predict_push", "simulate"]
+           "hypothesis_table", "WorldModel", "interaction_sets", "predict_push", "simulate"]
