@@ -17,7 +17,8 @@ What a robot script needs, by stage of the loop (observe → plan → act → up
   belief's most likely segmentation as H×W int32 labels);
 - plan: ``plan`` (→ ``PlanResult``: the push in the table and camera frames, and in the robot's base frame
   given ``Extrinsics``; ``.gain`` and ``.worth_pushing``, the stopping rule), ``random_push`` (the baseline),
-  ``PlannerConfig``, ``PushConstraints`` / ``Workspace`` (feasibility; ``InfeasiblePushError`` when nothing is);
+  ``PlannerConfig`` (``horizon``, ``objective``), ``Task`` (a target pixel: ``plan(..., task=)``),
+  ``PushConstraints`` / ``Workspace`` (feasibility; ``InfeasiblePushError`` when nothing is);
 - batch: ``stack_beliefs`` / ``unstack_beliefs`` (B beliefs as one pytree with a leading axis B, for
   ``jax.vmap`` of the belief operations and of ``eos_pomdp.planner.plan_inputs``; ``plan`` itself takes one);
 - grasp and resume: ``object_confidence`` (per most likely object, the probability that it is whole and alone),
@@ -75,6 +76,7 @@ _LAZY = {
     "random_push": ("eos_pomdp.planner", "random_push"),
     "PlannerConfig": ("eos_pomdp.planner", "PlannerConfig"),
     "PlanResult": ("eos_pomdp.planner", "PlanResult"),
+    "Task": ("eos_pomdp.planner", "Task"),
     "PushConstraints": ("eos_pomdp.planner.constraints", "PushConstraints"),
     "Workspace": ("eos_pomdp.planner.constraints", "Workspace"),
     "InfeasiblePushError": ("eos_pomdp.planner.constraints", "InfeasiblePushError"),

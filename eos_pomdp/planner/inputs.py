@@ -1,5 +1,6 @@
 """What the planner reads from a belief before its host-side physics: the region to push, the likely worlds, the
-objects a candidate push may target, and the uncertainty left for the stopping rule.
+objects a candidate push may target, what its uncertainty is measured on, and the uncertainty left for the stopping
+rule — with a task (:mod:`eos_pomdp.planner.task`), all of it about the target's region.
 
 :func:`plan_inputs` is traceable and reads no image field, so it maps over a batch of beliefs::
 
@@ -20,6 +21,7 @@ import jax.numpy as jnp
 from eos_pomdp.belief import scoring
 from eos_pomdp.belief.state import FactoredBelief
 from eos_pomdp.planner.stopping import largest_entropy
+from eos_pomdp.planner.task import answer_entropy, hypothesis_answers, task_region
 
 
 @jax.tree_util.register_dataclass
@@ -27,29 +29,42 @@ from eos_pomdp.planner.stopping import largest_entropy
 class PlanInputs:
     """The belief-only inputs of one plan (O objects, k worlds).
 
-    ``region`` [] int32: the region to push (:func:`~eos_pomdp.belief.scoring.most_uncertain_region`; -1: the belief
-    has none) and ``kappa`` [] int32 its κ; ``worlds``: the top k :class:`~eos_pomdp.belief.World` (leading axis k,
-    best first), the worlds every candidate is simulated in; ``targets`` [O] bool: the objects a candidate push may
-    target, every object of the region's valid hypotheses (without a region: every object of a valid world);
-    ``entropy`` [] float32: the largest entropy (nats) of a region's hypothesis weights, for the stopping rule."""
+    ``region`` [] int32: the region to push (:func:`~eos_pomdp.belief.scoring.most_uncertain_region`, or with a task
+    the :func:`~eos_pomdp.planner.task.task_region` when the target lies in one; -1: the belief has none) and
+    ``kappa`` [] int32 its κ; ``worlds``: the top k :class:`~eos_pomdp.belief.World` (leading axis k, best first),
+    the worlds every candidate is simulated in; ``targets`` [O] bool: the objects a candidate push may target, every
+    object of the region's valid hypotheses (without a region: every object of a valid world); ``answers``
+    [R,Hmax] int32: :func:`~eos_pomdp.planner.task.hypothesis_answers`, what the information gain is measured on;
+    ``entropy`` [] float32, for the stopping rule: the largest entropy (nats) of a region's hypothesis weights, or
+    with a task the entropy of the target's answer (0 when no region holds it)."""
 
     region: jax.Array
     kappa: jax.Array
     worlds: scoring.World
     targets: jax.Array
+    answers: jax.Array
     entropy: jax.Array
 
 
-def plan_inputs(belief: FactoredBelief, k: int) -> PlanInputs:
-    """The :class:`PlanInputs` of ``belief`` with its top ``k`` worlds (``k`` static: ``RolloutConfig.worlds``)."""
+def plan_inputs(belief: FactoredBelief, k: int, target: jax.Array | None = None) -> PlanInputs:
+    """The :class:`PlanInputs` of ``belief`` with its top ``k`` worlds (``k`` static: ``RolloutConfig.worlds``);
+    ``target`` [O] bool: the objects under a task's pixel (:func:`~eos_pomdp.planner.task.target_objects`), or
+    ``None`` without a task."""
     region, kappa = scoring.most_uncertain_region(belief)
+    answers = hypothesis_answers(belief, target)
+    entropy = largest_entropy(belief)
+    if target is not None:
+        held = task_region(belief, target)
+        region = jnp.where(held >= 0, held, region)
+        kappa = jnp.where(held >= 0, scoring.region_uncertainty(belief)[jnp.clip(held, 0)], kappa)
+        entropy = answer_entropy(belief.log_weight, answers)
     worlds = scoring.top_k_worlds(belief, k)
     r = jnp.clip(region, 0)
     held = (belief.members[r] >= 0) & belief.hyp_valid[r][:, None]  # [Hmax,K]
     O = belief.object_valid.shape[0]
     in_region = jnp.zeros(O, bool).at[jnp.where(held, belief.members[r], O)].set(True, mode="drop")
     targets = jnp.where(region >= 0, in_region, worlds.active.any(axis=0))
-    return PlanInputs(region, kappa, worlds, targets, largest_entropy(belief))
+    return PlanInputs(region, kappa, worlds, targets, answers, entropy)
 
 
 __all__ = ["PlanInputs", "plan_inputs"]

@@ -1,9 +1,12 @@
-"""Greedy push selection (paper): simulate every candidate push in every likely world, render the depth, and pick
+"""Push selection: simulate every candidate push in every likely world, render the depth, and pick (paper, greedy)
 
     a* = argmax_a (1/|W|) Σ_w mean_pixels |D_{w,a} − mean_w D_{w,a}|,
 
 the push whose predicted outcomes differ most across the worlds. Pushes predicted to move something (by more than
 ``min_motion``) in every world rank first, since a push that moves nothing tells nothing (DESIGN.md).
+``PlannerConfig.objective="info_gain"`` ranks by the expected entropy reduction of the hypotheses instead, and
+``horizon=2`` adds the best follow-up push's value (:mod:`eos_pomdp.planner.lookahead`); a
+:class:`~eos_pomdp.planner.task.Task` makes the target's region the one pushed and its answer what is uncertain.
 
 :func:`plan_on_models` is the core on plain arrays (reconstructed objects, a world membership matrix, target objects,
 obstacle points); :func:`plan` adapts a :class:`~eos_pomdp.belief.FactoredBelief` to it: the most uncertain region
@@ -18,6 +21,7 @@ import logging
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.belief.batch import batch_size
@@ -31,7 +35,9 @@ from eos_pomdp.models.simulate import PushBatch
 from eos_pomdp.planner.candidates import CandidateConfig, Candidates, sample_candidates
 from eos_pomdp.planner.constraints import InfeasiblePushError, PushConstraints
 from eos_pomdp.planner.inputs import plan_inputs
+from eos_pomdp.planner.lookahead import OBJECTIVES, Hypotheses, LookaheadConfig, LookaheadInfo, evaluate
 from eos_pomdp.planner.stopping import MIN_ENTROPY_NATS, MIN_GAIN_M
+from eos_pomdp.planner.task import Task, target_objects
 from eos_pomdp.push import Push
 
 log = logging.getLogger(__name__)
@@ -49,7 +55,14 @@ class PlannerConfig:
     reconstruction), the same ones the update's observation model uses; ``constraints``: what a push must satisfy
     (workspace, table edge, clearance; off by default, see :mod:`eos_pomdp.planner.constraints`); ``min_gain`` and
     ``min_entropy``: the stopping rule (:mod:`eos_pomdp.planner.stopping`), the expected gain (m of depth
-    discrepancy) a push must exceed and the uncertainty (nats) that must be left for a push to be worth making."""
+    discrepancy, or nats of information with ``objective="info_gain"``) a push must exceed and the uncertainty
+    (nats) that must be left for a push to be worth making.
+    ``horizon``: pushes looked ahead, 1 (greedy, the paper's) or 2 (each candidate's best follow-up counts too);
+    ``objective``: what a push is worth, ``"discrepancy"`` (the paper's expected depth discrepancy, m) or
+    ``"info_gain"`` (the expected entropy reduction of the hypotheses' answers, nats); ``lookahead``: the imagined
+    updates and follow-ups (:class:`~eos_pomdp.planner.lookahead.LookaheadConfig`). Horizon 1 with the
+    discrepancy simulates and chooses as the paper's planner; the others also simulate each world without a push
+    (to see what a push changes), and horizon 2 ``lookahead.follow_ups`` follow-ups after every candidate."""
 
     actions: int = 8
     min_motion: float = 0.005
@@ -58,10 +71,17 @@ class PlannerConfig:
     constraints: PushConstraints = PushConstraints()
     min_gain: float = MIN_GAIN_M
     min_entropy: float = MIN_ENTROPY_NATS
+    horizon: int = 1
+    objective: str = "discrepancy"
+    lookahead: LookaheadConfig = LookaheadConfig()
 
     def __post_init__(self):
         if self.actions < 1:
             raise ConfigError("PlannerConfig needs actions >= 1")
+        if self.horizon not in (1, 2):
+            raise ConfigError(f"PlannerConfig.horizon must be 1 or 2, got {self.horizon}")
+        if self.objective not in OBJECTIVES:
+            raise ConfigError(f"PlannerConfig.objective must be one of {OBJECTIVES}, got {self.objective!r}")
         if not (np.isfinite(self.min_gain) and self.min_gain >= 0):
             raise ConfigError(f"PlannerConfig.min_gain must be a finite depth discrepancy >= 0 m, got {self.min_gain}")
         if not (np.isfinite(self.min_entropy) and self.min_entropy >= 0):
@@ -73,11 +93,17 @@ class PlannerConfig:
             raise ConfigError(f"candidate pushes reach {self.candidates.longest:.3f} m, over "
                               f"PhysicsConfig.max_distance={physics.max_distance}")
 
+    @property
+    def imagines(self) -> bool:
+        """Whether a plan imagines updates (horizon 2, or the information gain): the greedy discrepancy does not."""
+        return self.horizon > 1 or self.objective == "info_gain"
+
 
 @dataclasses.dataclass(frozen=True)
 class PlanTimings:
     """Seconds spent: reconstructing objects, building the scene and engine, sampling candidates, the physics of
-    every (world, push) pair, rendering them and scoring, and in total."""
+    every (world, push) pair, rendering them and scoring, imagining updates and follow-ups (their physics
+    included), and in total."""
 
     reconstruct: float
     build: float
@@ -85,6 +111,7 @@ class PlanTimings:
     physics: float
     render: float
     total: float
+    lookahead: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,7 +119,8 @@ class PlanResult:
     """The chosen push and its diagnostics.
 
     ``push``: table frame; ``push_camera``: camera frame (``None`` without a camera transform). ``index``: the chosen
-    candidate. ``candidates``: the K candidates; ``objective`` (K,) mean absolute depth discrepancy (m), ``None`` for
+    candidate. ``candidates``: the K candidates; ``objective`` (K,) what was ranked, each candidate's value over the
+    horizon (by default its mean absolute depth discrepancy, m; nats with ``objective="info_gain"``), ``None`` for
     :func:`random_push`; ``moves_all`` (K,) bool, predicted to move an object in every world. ``worlds`` (W, n) bool
     membership over ``objects`` (n,), indices of the simulated objects (into the belief's objects, or the caller's
     list); ``region``: the target region (-1 if none). ``depth`` (W, K, H, W) float32 predicted depth, or ``None``.
@@ -106,6 +134,8 @@ class PlanResult:
     always True for :func:`random_push`, which does not judge.
     ``buckets``: the shape buckets its compiled code ran with, the belief's capacity then the renderer's
     (:attr:`~eos_pomdp.models.rollout.Rollout.buckets`), so that a caller can tell a new bucket.
+    ``lookahead``: the imagination's diagnostics (one-step information gains, follow-ups; ``None`` when the plan
+    imagined nothing, :attr:`PlannerConfig.imagines`).
     """
 
     push: Push
@@ -126,11 +156,12 @@ class PlanResult:
     entropy: float = float("nan")
     worth_pushing: bool = True
     buckets: tuple[int, ...] = ()
+    lookahead: LookaheadInfo | None = None
 
     @property
     def gain(self) -> float:
-        """The expected gain of the chosen push: its objective, the predicted depth discrepancy across the worlds
-        (m, what the planner maximises); NaN for :func:`random_push`."""
+        """The expected gain of the chosen push: its objective, by default the predicted depth discrepancy across
+        the worlds (m, what the planner maximises); NaN for :func:`random_push`."""
         return float("nan") if self.objective is None else float(self.objective[self.index])
 
 
@@ -141,11 +172,19 @@ def depth_discrepancy(depth: np.ndarray) -> np.ndarray:
     return np.mean(np.abs(depth - depth.mean(axis=0, keepdims=True)), axis=(0, 2, 3))
 
 
+def _best(objective: np.ndarray, moves_all: np.ndarray, unstable: np.ndarray, feasible: np.ndarray) -> int:
+    """The chosen candidate, lexicographically: feasible only, stable first, then moving in every world, then the
+    larger objective (ties to the lower index)."""
+    tier = np.where(feasible, moves_all.astype(np.int64) - 2 * unstable.astype(np.int64), np.iinfo(np.int64).min)
+    return int(np.argmax(np.where(tier == tier.max(), objective, -np.inf)))
+
+
 def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarray, targets: np.ndarray,
                    obstacles: np.ndarray, camera_from_table: np.ndarray, K: Intrinsics,
                    config: PlannerConfig = PlannerConfig(), *, candidates: Candidates | None = None,
                    keep_depth: bool = False, base_from_table: np.ndarray | None = None,
-                   table_hull: np.ndarray | None = None) -> PlanResult:
+                   table_hull: np.ndarray | None = None, hypotheses: Hypotheses | None = None,
+                   depth: np.ndarray | None = None) -> PlanResult:
     """Plan on plain arrays.
 
     ``objects``: n reconstructed objects; ``worlds``: (W, n) bool membership; ``targets``: indices of the objects
@@ -155,7 +194,13 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
     outcomes come from :class:`~eos_pomdp.models.rollout.WorldModel`, the world models the update also uses.
     ``base_from_table`` (4×4) and ``table_hull`` (M×2 table-frame xy) serve ``config.constraints``; raises
     :class:`~eos_pomdp.planner.constraints.InfeasiblePushError` when they reject every candidate.
+    ``hypotheses``: the worlds' :class:`~eos_pomdp.planner.lookahead.Hypotheses`, which a configuration that
+    imagines updates (:attr:`PlannerConfig.imagines`) needs (:class:`ConfigError` without); ``depth``: the observed
+    depth (H×W metres, ``K``'s resolution) the imagined observations keep where a push changes nothing.
     """
+    if config.imagines and hypotheses is None:
+        raise ConfigError(f"horizon {config.horizon} with objective {config.objective!r} imagines updates of the "
+                          "worlds' hypotheses: pass hypotheses= (plan does)")
     t0 = time.perf_counter()
     with WorldModel(objects, worlds, camera_from_table, K, config.rollout) as model:
         t1 = time.perf_counter()
@@ -163,28 +208,42 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
             candidates = sample_candidates(key, objects, targets, obstacles, config.actions, config.candidates)
         cand = candidates
         t2 = time.perf_counter()
-        out = model.rollout(PushBatch(cand.start, cand.direction, cand.distance, cand.height))
-    t3 = time.perf_counter()
-    # A push unstable in any world is not chosen while a stable one exists (its unstable rows move nothing).
-    unstable = out.unstable.any(axis=0)
-    if unstable.any():
-        log.info("plan: %d of %d candidate pushes went unstable in some world and are set aside", unstable.sum(),
-                 len(cand))
-    objective = np.asarray(depth_discrepancy(out.depth))
-    moves_all = (out.motion.max(axis=-1) > config.min_motion).all(axis=0)
-    feasibility = config.constraints.check(cand, objects, targets, pusher_radius=config.candidates.pusher_radius,
-                                           base_from_table=base_from_table, table_hull=table_hull)
-    feasible = feasibility.feasible
-    if not feasible.any():
-        raise InfeasiblePushError(f"no candidate push satisfies the planner's constraints: {feasibility.explain()}")
-    # lexicographic: feasible only, stable first, then moving in every world, then the objective (objective << 1 m)
-    index = int(np.argmax(np.where(feasible, objective + moves_all - 2.0 * unstable, -np.inf)))
-    t4 = time.perf_counter()
-    timings = PlanTimings(0.0, t1 - t0, t2 - t1, out.physics, out.render + (t4 - t3), t4 - t0)
+        pushes = PushBatch(cand.start, cand.direction, cand.distance, cand.height)
+        if config.imagines:  # and the stick lowered without moving: what each world shows without a push
+            pushes = PushBatch(*(np.concatenate([f, f[:1]]) for f in (cand.start, cand.direction)),
+                               np.r_[cand.distance, 0.0], np.r_[cand.height, cand.height[0]])
+        out = model.rollout(pushes, keep_state=config.horizon > 1)
+        t3 = time.perf_counter()
+        n = len(cand)
+        # A push unstable in any world is not chosen while a stable one exists (its unstable rows move nothing).
+        unstable = out.unstable[:, :n].any(axis=0)
+        if unstable.any():
+            log.info("plan: %d of %d candidate pushes went unstable in some world and are set aside",
+                     unstable.sum(), n)
+        objective = np.asarray(depth_discrepancy(out.depth[:, :n]))
+        moves_all = (out.motion[:, :n].max(axis=-1) > config.min_motion).all(axis=0)
+        feasibility = config.constraints.check(cand, objects, targets,
+                                               pusher_radius=config.candidates.pusher_radius,
+                                               base_from_table=base_from_table, table_hull=table_hull)
+        feasible = feasibility.feasible
+        if not feasible.any():
+            raise InfeasiblePushError(
+                f"no candidate push satisfies the planner's constraints: {feasibility.explain()}")
+        info = None
+        if config.imagines:
+            objective, info = evaluate(model, out, cand, hypotheses, depth, K, objective, feasible & ~unstable,
+                                       objective=config.objective, horizon=config.horizon,
+                                       min_motion=config.min_motion, worlds=max(config.rollout.worlds, len(worlds)),
+                                       actions=max(config.actions, n), config=config.lookahead)
+        t4 = time.perf_counter()
+    index = _best(objective, moves_all, unstable, feasible)
+    t5 = time.perf_counter()
+    timings = PlanTimings(0.0, t1 - t0, t2 - t1, out.physics, out.render + (t5 - t4), t5 - t0, t4 - t3)
+    simulated = out.simulated_rows + (info.simulated_rows if info is not None else 0)
     return PlanResult(cand.as_push(index), None, index, cand, objective, moves_all, np.asarray(worlds, bool),
-                      np.arange(len(objects)), -1, timings, out.depth if keep_depth else None, out.simulated_rows,
+                      np.arange(len(objects)), -1, timings, out.depth[:, :n] if keep_depth else None, simulated,
                       unstable, feasible, worth_pushing=bool(objective[index] > config.min_gain),
-                      buckets=out.buckets)
+                      buckets=out.buckets, lookahead=info)
 
 
 def _one_belief(belief) -> None:
@@ -201,49 +260,59 @@ def _one_belief(belief) -> None:
 _plan_inputs = jax.jit(plan_inputs, static_argnames=("k",))
 
 
-def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None):
-    """Objects, worlds, targets and obstacles of a belief, reconstructed (host side), and its
-    :class:`~eos_pomdp.planner.inputs.PlanInputs`."""
-    inputs = _plan_inputs(belief.without_images(), k=config.rollout.worlds)
+def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None, target: np.ndarray | None = None):
+    """The reconstructed worlds (:class:`~eos_pomdp.models.rollout.BeliefWorlds`), targets and obstacles of a belief
+    (host side), and its :class:`~eos_pomdp.planner.inputs.PlanInputs` (``target``: the objects under a task's
+    pixel, or ``None``)."""
+    inputs = _plan_inputs(belief.without_images(), k=config.rollout.worlds,
+                          target=None if target is None else jnp.asarray(target))
     worlds = belief_worlds(belief, config.rollout, depth, top=inputs.worlds)
-    used = worlds.used
-    targets = np.flatnonzero(np.asarray(inputs.targets)[used])
+    targets = np.flatnonzero(np.asarray(inputs.targets)[worlds.used])
     points, pvalid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
     obstacles = points[np.asarray(belief.object_valid)][pvalid[np.asarray(belief.object_valid)]]
-    return worlds.objects, worlds.membership, targets, obstacles, used, inputs
+    return worlds, targets, obstacles, inputs
 
 
-def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), *, depth: np.ndarray | None = None,
-         candidates: Candidates | None = None, keep_depth: bool = False, extrinsics: Extrinsics | None = None
-         ) -> PlanResult:
-    """The push that best tells the belief's likely worlds apart (paper's greedy selection).
+def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), *, task: Task | None = None,
+         depth: np.ndarray | None = None, candidates: Candidates | None = None, keep_depth: bool = False,
+         extrinsics: Extrinsics | None = None) -> PlanResult:
+    """The push that best tells the belief's likely worlds apart (by default the paper's greedy selection; see
+    :class:`PlannerConfig` for the horizon and the objective).
 
     ``belief``: one :class:`~eos_pomdp.belief.FactoredBelief` (not a batch of them: :class:`InputError`); ``key``:
     a ``jax.random`` key, or an int seed meaning ``jax.random.key(seed)`` (:func:`eos_pomdp.validate.prng_key`); ``depth``: the
     observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so that
     reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in
     :func:`plan_on_models`; ``extrinsics``: the robot's :class:`~eos_pomdp.frames.Extrinsics`, for
-    ``push_base`` and a base-frame workspace. Raises :class:`EmptySceneError` when nothing can be pushed (its
-    subclass :class:`~eos_pomdp.planner.constraints.InfeasiblePushError` when the constraints reject every
-    candidate). ``result.worth_pushing`` is the stopping rule.
+    ``push_base`` and a base-frame workspace. ``task``: a :class:`~eos_pomdp.planner.task.Task`, a target pixel;
+    the region holding the object under it is the one pushed, and with ``objective="info_gain"`` only the
+    uncertainty about that object counts (the stopping rule's ``entropy`` is the target's). Raises
+    :class:`EmptySceneError` when nothing can be pushed (its subclass
+    :class:`~eos_pomdp.planner.constraints.InfeasiblePushError` when the constraints reject every candidate).
+    ``result.worth_pushing`` is the stopping rule.
     """
     t0 = time.perf_counter()
     _one_belief(belief)
     key = prng_key(key)
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
-    objects, worlds, targets, obstacles, used, inputs = _belief_inputs(belief, config, depth)
+    target = None if task is None else target_objects(belief, task)
+    worlds, targets, obstacles, inputs = _belief_inputs(belief, config, depth, target)
     hull = config.constraints.table_hull_of(belief, depth)
     base_from_table = None if extrinsics is None else extrinsics.base_from_table(belief.camera_from_table)
+    hypotheses = None
+    if config.imagines:
+        hypotheses = Hypotheses(belief.without_images(), jnp.asarray(worlds.choice, jnp.int32),
+                                jnp.ones(len(worlds.choice), bool), inputs.answers)
     t1 = time.perf_counter()
-    res = plan_on_models(key, objects, worlds, targets, obstacles, belief.camera_from_table, belief.camera(), config,
-                         candidates=candidates, keep_depth=keep_depth, base_from_table=base_from_table,
-                         table_hull=hull)
+    res = plan_on_models(key, worlds.objects, worlds.membership, targets, obstacles, belief.camera_from_table,
+                         belief.camera(), config, candidates=candidates, keep_depth=keep_depth,
+                         base_from_table=base_from_table, table_hull=hull, hypotheses=hypotheses, depth=depth)
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
     push_camera = res.push.transformed(belief.camera_from_table, "camera")
     entropy = float(inputs.entropy)
-    return dataclasses.replace(res, push_camera=push_camera, objects=used, region=int(inputs.region),
+    return dataclasses.replace(res, push_camera=push_camera, objects=worlds.used, region=int(inputs.region),
                                timings=timings,
                                push_base=None if extrinsics is None else extrinsics.to_base(push_camera),
                                entropy=entropy, worth_pushing=res.worth_pushing and entropy > config.min_entropy,
@@ -258,13 +327,14 @@ def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerCon
     t0 = time.perf_counter()
     _one_belief(belief)
     key = prng_key(key)
-    objects, worlds, _, obstacles, used, _ = _belief_inputs(belief, config, None)
+    worlds, _, obstacles, _ = _belief_inputs(belief, config, None)
     t1 = time.perf_counter()
-    cand = sample_candidates(key, objects, np.arange(len(objects)), obstacles, 1, config.candidates)
+    cand = sample_candidates(key, worlds.objects, np.arange(len(worlds.objects)), obstacles, 1, config.candidates)
     t2 = time.perf_counter()
     push = cand.as_push(0)
-    return PlanResult(push, push.transformed(belief.camera_from_table, "camera"), 0, cand, None, None, worlds, used,
-                      -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0), buckets=tuple(belief.capacity))
+    return PlanResult(push, push.transformed(belief.camera_from_table, "camera"), 0, cand, None, None,
+                      worlds.membership, worlds.used, -1, PlanTimings(t1 - t0, 0.0, t2 - t1, 0.0, 0.0, t2 - t0),
+                      buckets=tuple(belief.capacity))
 
 
 __all__ = ["PlanResult", "PlanTimings", "PlannerConfig", "depth_discrepancy", "plan", "plan_on_models",

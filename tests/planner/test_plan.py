@@ -16,7 +16,7 @@ from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.models import box_object
 from eos_pomdp.models.rollout import RolloutConfig
 from eos_pomdp.planner import CandidateConfig, PlannerConfig, plan, plan_on_models, random_push, sample_candidates
-from eos_pomdp.planner.candidates import Candidates
+from toy_beliefs import line_candidates
 
 CONFIG = PlannerConfig(actions=16, rollout=RolloutConfig(worlds=4, engine="native"))
 
@@ -26,14 +26,6 @@ def scene():
     return flush_boxes_belief(1)
 
 
-def fixed_candidates(lines):
-    """Candidates for given (start xy, direction xy) lines, 4 cm past contact, 2 cm high."""
-    start = np.array([[x, y, 0.0] for (x, y), _ in lines])
-    direction = np.array([[dx, dy, 0.0] for _, (dx, dy) in lines])
-    n = len(lines)
-    return Candidates(start, direction, np.full(n, 0.055), np.full(n, 0.02), np.zeros(n, int), np.full(n, 0.04))
-
-
 def test_x_push_through_both_agrees_and_y_push_on_one_box_shears(scene):
     belief, _, centres = scene
     x0, y0 = centres[0, :2]  # the −x half
@@ -41,7 +33,7 @@ def test_x_push_through_both_agrees_and_y_push_on_one_box_shears(scene):
     # At 160×120 the two box edges cover enough pixels that a sub-pixel shift of the sampling (aliasing at 80×60)
     # does not decide the comparison; the physics does.
     config = dataclasses.replace(CONFIG, rollout=dataclasses.replace(CONFIG.rollout, width=160, height=120))
-    res = plan(belief, jax.random.key(0), config, candidates=fixed_candidates(lines), keep_depth=True)
+    res = plan(belief, jax.random.key(0), config, candidates=line_candidates(lines), keep_depth=True)
     along_x, along_y = res.objective
     assert res.moves_all.all()
     assert along_y > 3 * along_x
@@ -174,7 +166,7 @@ def test_a_push_that_goes_unstable_in_a_world_is_set_aside(scene, monkeypatch):
     x0, y0 = centres[0, :2]
     lines = [((centres[:, 0].min() - 0.05, y0), (1.0, 0.0)), ((x0, y0 - 0.05), (0.0, 1.0))]
     unstable = dataclasses.replace(CONFIG, rollout=dataclasses.replace(CONFIG.rollout, engine="unstable_y"))
-    res = plan(belief, jax.random.key(0), unstable, candidates=fixed_candidates(lines))
+    res = plan(belief, jax.random.key(0), unstable, candidates=line_candidates(lines))
     assert res.unstable.tolist() == [False, True] and res.index == 0 and not res.moves_all[1]
     assert np.isfinite(res.objective).all()
 
