@@ -11,7 +11,8 @@
     labels = eos.most_likely()                    # H×W int32 instance labels
 
 :func:`run_episode` runs that loop against the simulator with a policy from :data:`POLICIES`: ``eos`` (the planner),
-``random`` (the same belief and updates, a random feasible push on a random object of the belief) and
+``eos_h2`` (the planner looking two pushes ahead), ``eos_task`` (the planner given the episode's task, a target
+pixel), ``random`` (the same belief and updates, a random feasible push on a random object of the belief) and
 ``final_frame`` (random pushes; the answer is UncOS's most likely hypothesis on the latest image alone).
 """
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +31,7 @@ from eos_pomdp import belief as B
 from eos_pomdp.camera import validate_rgbd
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.perception import DEFAULT_SEGMENTER, UncOS, UncOSConfig
-from eos_pomdp.planner import PlannerConfig, PlanResult, plan, random_push
+from eos_pomdp.planner import PlannerConfig, PlanResult, Task, plan, random_push
 from eos_pomdp.posterior import UpdateChain, UpdateConfig, UpdateContext, UpdateInfo, make_update
 from eos_pomdp.push import Push
 from eos_pomdp.tracking import FlowTracker
@@ -88,10 +90,13 @@ class EOS:
         self._belief = B.from_segmentation(seg, rgb, depth, K, self.belief_config)
         return self._belief
 
-    def plan(self, key: jax.Array | int) -> PlanResult:
+    def plan(self, key: jax.Array | int, *, task: Task | None = None, config: PlannerConfig | None = None
+             ) -> PlanResult:
         """The planner's push for the current belief (``.push`` table frame, ``.push_camera`` camera frame);
-        ``key``: a ``jax.random`` key, or an int seed (``jax.random.key(seed)``). Also kept as ``last_plan``."""
-        self.last_plan = plan(self.belief, key, self.planner_config)
+        ``key``: a ``jax.random`` key, or an int seed (``jax.random.key(seed)``); ``task``: a target pixel
+        (:class:`~eos_pomdp.planner.Task`); ``config``: this plan's planner configuration instead of
+        ``planner_config`` (e.g. another horizon; the update's world models stay). Also kept as ``last_plan``."""
+        self.last_plan = plan(self.belief, key, config or self.planner_config, task=task)
         return self.last_plan
 
     def random_push(self, key: jax.Array | int) -> PlanResult:
@@ -154,16 +159,27 @@ def update(belief: B.FactoredBelief, push: Push | None, rgb, depth, *, chain: Up
 @dataclasses.dataclass(frozen=True)
 class Policy:
     """How an episode chooses pushes (``push``: "plan" or "random") and what it answers (``answer``: "belief" —
-    the belief's most likely segmentation — or "final_frame" — UncOS's most likely on the latest image alone)."""
+    the belief's most likely segmentation — or "final_frame" — UncOS's most likely on the latest image alone).
+    A planning policy may set ``planner`` fields of the loop's :class:`~eos_pomdp.planner.PlannerConfig`
+    (``(name, value)`` pairs, e.g. ``(("horizon", 2),)``) and plan for the episode's task (``task``)."""
 
     name: str
     push: str
     answer: str
+    planner: tuple[tuple[str, object], ...] = ()
+    task: bool = False
+
+    @property
+    def chooser(self) -> tuple:
+        """What decides the pushes (policies alike here push alike, whatever they answer)."""
+        return self.push, self.planner, self.task
 
 
 #: The policies of the embodied benchmark, by name.
 POLICIES: dict[str, Policy] = {
     "eos": Policy("eos", "plan", "belief"),
+    "eos_h2": Policy("eos_h2", "plan", "belief", planner=(("horizon", 2),)),
+    "eos_task": Policy("eos_task", "plan", "belief", task=True),
     "random": Policy("random", "random", "belief"),
     "final_frame": Policy("final_frame", "random", "final_frame"),
 }
@@ -183,7 +199,8 @@ class Episode:
     policy's answer), ``gt[t]`` H×W ground-truth labels from the simulator; per push: ``pushes`` (camera frame, None
     when no feasible push was found), ``seconds`` (update + plan of that step, s), ``rgb`` (frames t = 0..steps)
     and ``beliefs`` (the belief at each t) for panels; ``buckets``: the shape buckets the episode's compiled code
-    ran with (each belief's capacity, each plan's :attr:`~eos_pomdp.planner.PlanResult.buckets`)."""
+    ran with (each belief's capacity, each plan's :attr:`~eos_pomdp.planner.PlanResult.buckets`); ``tasks``: the
+    task at each t = 0..steps (empty without one)."""
 
     policy: str
     labels: tuple[np.ndarray, ...]
@@ -193,6 +210,7 @@ class Episode:
     rgb: tuple[np.ndarray, ...]
     beliefs: tuple[B.FactoredBelief, ...]
     buckets: frozenset[tuple[int, ...]] = frozenset()
+    tasks: tuple[Task | None, ...] = ()
 
 
 def _answer(eos: EOS, policy: Policy) -> np.ndarray:
@@ -211,19 +229,23 @@ def step_keys(seed: int, t: int) -> tuple[jax.Array, jax.Array]:
     return k_plan, k_rand
 
 
-def _choose(eos: EOS, policy: Policy, keys: tuple[jax.Array, jax.Array]) -> Push | None:
+def _choose(eos: EOS, policy: Policy, keys: tuple[jax.Array, jax.Array], task: Task | None) -> Push | None:
     """The push in the camera frame, or None when no feasible push exists."""
     k_plan, k_rand = keys
     try:
-        result = eos.plan(k_plan) if policy.push == "plan" else eos.random_push(k_rand)
+        if policy.push == "plan":
+            config = dataclasses.replace(eos.planner_config, **dict(policy.planner))
+            result = eos.plan(k_plan, task=task if policy.task else None, config=config)
+        else:
+            result = eos.random_push(k_rand)
     except EmptySceneError:
         return None
     return result.push_camera
 
 
 def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos: EOS | None = None,
-                answers: tuple[str, ...] = (), pushes: tuple[Push | None, ...] | None = None
-                ) -> Episode | dict[str, Episode]:
+                answers: tuple[str, ...] = (), pushes: tuple[Push | None, ...] | None = None,
+                task: Callable[[object], Task | None] | None = None) -> Episode | dict[str, Episode]:
     """Run ``steps`` pushes in ``env`` (a :class:`~eos_pomdp.sim.TabletopSim`, or anything with ``observe()`` and
     ``push(Push in frame "camera")`` returning frames with rgb, depth, K and label) under ``policy``.
 
@@ -231,21 +253,25 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     same seed gives the same pushes. ``answers``: more answer kinds ("belief", "final_frame") scored on the
     same pushes; then a dict answer name → :class:`Episode` is returned (the benchmark's ``random`` and
     ``final_frame`` share one run). ``pushes``: make these (camera frame, None = no push) instead of choosing
-    them — a recorded episode played back; ``steps`` is then their number. One step's ``seconds`` times choosing
-    the push and updating the belief.
+    them — a recorded episode played back; ``steps`` is then their number. ``task``: the task of each frame,
+    ``task(frame) -> Task | None`` (a pixel the environment's user points at; a policy with ``task`` plans for it,
+    and every episode records it). One step's ``seconds`` times choosing the push and updating the belief.
     """
     policy = get_policy(policy)
+    if policy.task and task is None:
+        raise ConfigError(f"policy {policy.name!r} plans for a task: run_episode needs task=")
     kinds = (policy.answer,) + tuple(a for a in answers if a != policy.answer)
     eos = eos or EOS(seed=seed)
     obs = env.observe()
     eos.observe(obs.rgb, obs.depth, obs.K)
     labels = {a: [_answer(eos, dataclasses.replace(policy, answer=a))] for a in kinds}
     gt, made, seconds, rgbs, beliefs = [obs.label.astype(np.int32)], [], [], [obs.rgb], [eos.belief]
+    tasks = [task(obs)] if task is not None else []
     buckets: set[tuple[int, ...]] = set()
     for t in range(steps if pushes is None else len(pushes)):
         t0 = time.perf_counter()
         eos.last_plan = None
-        push = _choose(eos, policy, step_keys(seed, t)) if pushes is None else pushes[t]
+        push = _choose(eos, policy, step_keys(seed, t), tasks[-1] if tasks else None) if pushes is None else pushes[t]
         t_plan = time.perf_counter() - t0
         obs = env.push(push) if push is not None else env.observe()
         t1 = time.perf_counter()
@@ -255,6 +281,8 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
         for a in kinds:
             labels[a].append(_answer(eos, dataclasses.replace(policy, answer=a)))
         gt.append(obs.label.astype(np.int32))
+        if task is not None:
+            tasks.append(task(obs))
         rgbs.append(obs.rgb)
         beliefs.append(eos.belief)
         if eos.last_plan is not None:
@@ -262,7 +290,8 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     name = {policy.answer: policy.name}
     buckets |= {tuple(b.capacity) for b in beliefs}
     episodes = {a: Episode(name.get(a, f"{policy.name}+{a}"), tuple(labels[a]), tuple(gt), tuple(made),
-                           tuple(seconds), tuple(rgbs), tuple(beliefs), frozenset(buckets)) for a in kinds}
+                           tuple(seconds), tuple(rgbs), tuple(beliefs), frozenset(buckets), tuple(tasks))
+                for a in kinds}
     return episodes if answers else episodes[policy.answer]
 
 

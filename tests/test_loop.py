@@ -44,3 +44,27 @@ def test_random_episode_is_deterministic():
     np.testing.assert_array_equal(a.pushes[0].start, b.pushes[0].start)
     for la, lb in zip(a.labels, b.labels):
         np.testing.assert_array_equal(la, lb)
+
+
+def test_policies_plan_with_their_horizon_and_task(single, monkeypatch):
+    """eos_h2 plans two pushes ahead, eos_task for the episode's task; eos neither; a task policy needs a task."""
+    import eos_pomdp.loop as loop
+    from eos_pomdp.errors import ConfigError, EmptySceneError
+    from eos_pomdp.planner import Task
+
+    before, _, _, _ = single
+    seen = []
+
+    def recording_plan(belief, key, config, *, task=None):
+        seen.append((config.horizon, task))
+        raise EmptySceneError("recorded, not planned")
+
+    monkeypatch.setattr(loop, "plan", recording_plan)
+    eos = EOS(update=RIGIDITY)
+    eos.observe(before.rgb, before.depth, before.K)
+    task = Task((3, 4))
+    for name in ("eos", "eos_h2", "eos_task"):
+        assert loop._choose(eos, loop.get_policy(name), loop.step_keys(0, 0), task) is None
+    assert seen == [(1, None), (2, None), (1, task)]
+    with pytest.raises(ConfigError, match="task="):
+        run_episode(None, "eos_task")

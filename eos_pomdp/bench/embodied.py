@@ -5,6 +5,8 @@ Every method runs on the same scene with the same seed (a fresh simulator per me
 comes from the simulator after the push (read for scoring only). ``random`` and ``final_frame`` push alike (the
 same random policy and key), so they share one run and differ only in the answer. Episodes can be recorded
 (``record_dir``) and replayed through another update configuration (:func:`replay_episodes`), push for push.
+With ``task="target"`` every scene gets a target object and each method's ``target_F``
+(:mod:`eos_pomdp.bench.target`); the ``eos_task`` policy plans for it.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.compiles import CompileCounter
 from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
+from eos_pomdp.bench.target import pick_target, target_f, target_task
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.calibration import brier_score, region_posterior_pairs, reliability
 from eos_pomdp.eval.metrics import segmentation_metrics
@@ -54,10 +57,16 @@ def _summary(rows: list[dict], steps: int) -> dict:
     n = len(rows)
     se = lambda x: float(np.std(x, ddof=1) / np.sqrt(n)) if n > 1 else 0.0  # noqa: E731
     dF, dFn = F[:, -1] - F[:, 0], Fn[:, -1] - Fn[:, 0]
-    return {"F": F.mean(axis=0).round(2).tolist(), "F_n": Fn.mean(axis=0).round(2).tolist(),
-            "dF_mean": float(dF.mean()), "dF_se": se(dF), "dF_n_mean": float(dFn.mean()), "dF_n_se": se(dFn),
-            "seconds_per_step": float(np.mean([s for r in rows for s in r["seconds"]])) if steps else 0.0,
-            "scenes": n, "scene_ids": [r["scene"] for r in rows], "F_n_per_scene": Fn.round(2).tolist()}
+    out = {"F": F.mean(axis=0).round(2).tolist(), "F_n": Fn.mean(axis=0).round(2).tolist(),
+           "dF_mean": float(dF.mean()), "dF_se": se(dF), "dF_n_mean": float(dFn.mean()), "dF_n_se": se(dFn),
+           "seconds_per_step": float(np.mean([s for r in rows for s in r["seconds"]])) if steps else 0.0,
+           "scenes": n, "scene_ids": [r["scene"] for r in rows], "F_n_per_scene": Fn.round(2).tolist()}
+    targeted = [r["target_F"] for r in rows if r.get("target_F") is not None]
+    if targeted:  # scenes with a target; a step whose target is out of view counts for nothing
+        T = np.array([[np.nan if x is None else x for x in r] for r in targeted]) * 100
+        out |= {"target_F": np.nanmean(T, axis=0).round(2).tolist(), "target_scenes": len(targeted),
+                "target_F_per_scene": np.where(np.isnan(T), None, T.round(2)).tolist()}
+    return out
 
 
 def posterior_calibration(episode) -> dict:
@@ -101,6 +110,10 @@ def format_table(result: dict) -> str:
         lines.append(f"{name:<12} {f:<30} {fn:<30} {m['dF_mean']:+6.1f}±{m['dF_se']:<4.1f} "
                      f"{m['dF_n_mean']:+6.1f}±{m['dF_n_se']:<4.1f} {m['seconds_per_step']:7.2f} "
                      f"{_shown(m.get('ece'), '6.3f'):>6} {_shown(m.get('brier'), '6.3f'):>6}")
+    for name, m in result["methods"].items():
+        if "target_F" in m:
+            lines.append(f"{name:<12} target F (per step, {m['target_scenes']} scenes with a target): "
+                         + " ".join(f"{v:.1f}" for v in m["target_F"]))
     comp = result.get("compilations")
     if comp:
         per = " ".join(f"{n}{'*' if new else ''}" for n, new in zip(comp["per_scene"], comp["new_bucket"]))
@@ -198,7 +211,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
                        observation: str = "rigidity", panels_dir: str | Path | None = None, panels: int = 3,
                        progress: bool = True, width: int = 320, height: int = 240,
                        update: UpdateConfig | None = None, belief: BeliefConfig | None = None,
-                       record_dir: str | Path | None = None, resume: bool = False) -> dict:
+                       record_dir: str | Path | None = None, resume: bool = False, task: str | None = None) -> dict:
     """Run the benchmark on ``scenes`` ambiguous scenes (``seed``: the first scene's generator seed and every
     episode's seed offset) at ``width``×``height`` with depth noise on; ``observation``: the update's observation
     model ("rigidity", "likelihood", "both"); ``update``: the whole update config instead (its ``observation``
@@ -207,7 +220,10 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     first method is saved there (:func:`save_episode`, for :func:`replay_episodes`). Each scene's figures are one
     row of ``json_out``'s ``.jsonl`` as it finishes (:mod:`eos_pomdp.bench.results`; ``resume``: scenes already
     there are not run again), and the summary is computed from the rows; a scene that fails is a row with its
-    error. Each row also holds the scene's JAX ``compilations``, ``compile_seconds``
+    error. ``task="target"``: each scene's target (:func:`~eos_pomdp.bench.target.pick_target` on the first
+    frame's belief) is pointed at in every frame, ``eos_task`` plans for it, and each method gets ``target_F`` (per
+    step, %, over the ``target_scenes`` with a target; per scene ``target_F_per_scene``, None where it was out of
+    view). Each row also holds the scene's JAX ``compilations``, ``compile_seconds``
     (:class:`~eos_pomdp.bench.compiles.CompileCounter`) and the shape ``buckets`` its episodes ran with. Returns
     ``{"scenes" (that ran to the end), "steps", "observation", "image", "failed" ([{"scene", "error"}]),
     "compilations" (:func:`compilations_summary`), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se",
@@ -220,7 +236,10 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
 
     enable_compilation_cache()
     for m in methods:
-        get_policy(m)
+        if get_policy(m).task and task is None:
+            raise ConfigError(f"method {m!r} plans for a task: run the benchmark with task='target'")
+    if task not in (None, "target"):
+        raise ConfigError(f"the embodied benchmark's task is None or 'target', got {task!r}")
     if steps < 1 or scenes < 1:
         raise ConfigError("the embodied benchmark needs scenes >= 1 and steps >= 1")
     camera = CameraConfig(width, height)
@@ -229,9 +248,10 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     beliefs = {} if belief is None else {"belief": belief}
     by_push: dict[str, list[str]] = {}
     for m in methods:
-        by_push.setdefault(get_policy(m).push, []).append(m)
+        by_push.setdefault(get_policy(m).chooser, []).append(m)
     run = {"benchmark": "embodied", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
-           "image": f"{width}x{height}", "update": repr(update), "belief": repr(belief)}
+           "image": f"{width}x{height}", "update": repr(update), "belief": repr(belief)} | (
+               {"task": task} if task is not None else {})
     log = SceneLog(json_out, run, resume=resume)
     scene_list = ambiguous_scenes(scenes, seed, camera=camera)
     bar = None
@@ -246,12 +266,19 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         n, j, spec = scene
         results = {}
         counter.take()
+        target = pointing = None
+        if task == "target":  # the target from the method's first look; the user points at it in every frame
+            with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed + j) as sim:
+                obs = sim.observe()
+            target = pick_target(EOS(update=update, seed=seed + j, **beliefs).observe(obs.rgb, obs.depth, obs.K),
+                                 obs.label)
+            pointing = lambda frame: None if target is None else target_task(frame.label, target)  # noqa: E731
         for group in by_push.values():
             first = get_policy(group[0])
             answers = tuple(get_policy(m).answer for m in group)
             with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed + j) as sim:
                 eps = run_episode(sim, first, steps, seed + j, eos=EOS(update=update, seed=seed + j, **beliefs),
-                                  answers=answers)
+                                  answers=answers, task=pointing)
             for m in group:
                 results[m] = eps[get_policy(m).answer]
             if record_dir is not None and group[0] == methods[0]:
@@ -262,6 +289,9 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
         for m, ep in results.items():
             f = [segmentation_metrics(p, g) for p, g in zip(ep.labels, ep.gt)]
             out[m] = {"F": [x.F for x in f], "F_n": [x.F_n for x in f], "seconds": list(ep.seconds)}
+            if target is not None:
+                scores = (target_f(p, g, k, target) for p, g, k in zip(ep.labels, ep.gt, ep.tasks))
+                out[m]["target_F"] = [None if np.isnan(x) else x for x in scores]
             if get_policy(m).answer == "belief":
                 out[m]["calibration"] = posterior_calibration(ep)
             if panels_dir is not None and n < panels:

@@ -126,7 +126,7 @@ def _bench_embodied(args) -> None:
     result = run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
                                 json_out=args.json, observation=args.observation, panels_dir=args.panels,
                                 progress=not args.quiet, width=args.width, height=args.height,
-                                record_dir=args.record, resume=args.resume)
+                                record_dir=args.record, resume=args.resume, task=args.task)
     _reliability_png(result, args.reliability or (args.json and Path(args.json).with_suffix(".reliability.png")))
 
 
@@ -245,8 +245,14 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
 
     _add_embodied_scenes(p)
     p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
-    p.add_argument("--methods", type=_csv(tuple(POLICIES)), default=tuple(POLICIES),
-                   help=f"comma-separated policies (default {','.join(POLICIES)})")
+    default = ("eos", "random", "final_frame")
+    p.add_argument("--methods", type=_csv(tuple(POLICIES)), default=default,
+                   help=f"comma-separated policies of {','.join(POLICIES)} (default {','.join(default)}; eos_task "
+                        "needs --task)")
+    p.add_argument("--task", choices=("target",), default=None,
+                   help="target: a target object per scene (the ground-truth object most inside the first look's "
+                        "uncertain regions), pointed at by one pixel in every frame; eos_task plans for it, and "
+                        "every method reports target_F, the F of the predicted object under the pixel")
     p.add_argument("--observation", choices=tuple(OBSERVATIONS), default="rigidity",
                    help="what the update reads after a push: rigidity scores (default), the depth likelihood, "
                         "or both")
