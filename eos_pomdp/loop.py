@@ -11,8 +11,8 @@
     labels = eos.most_likely()                    # H×W int32 instance labels
 
 :func:`run_episode` runs that loop against the simulator with a policy from :data:`POLICIES`: ``eos`` (the planner),
-``eos_h2`` (the planner looking two pushes ahead), ``eos_task`` (the planner given the episode's task, a target
-pixel), ``random`` (the same belief and updates, a random feasible push on a random object of the belief) and
+``eos_ig`` (the planner ranking by information gain), ``eos_h2`` (that, looking two pushes ahead), ``eos_task``
+(the planner valuing only the information about the episode's task, a target pixel), ``random`` (the same belief and updates, a random feasible push on a random object of the belief) and
 ``final_frame`` (random pushes; the answer is UncOS's most likely hypothesis on the latest image alone).
 """
 
@@ -175,11 +175,14 @@ class Policy:
         return self.push, self.planner, self.task
 
 
-#: The policies of the embodied benchmark, by name.
+#: The policies of the embodied benchmark, by name. The lookahead and the task value information
+#: (``objective="info_gain"``): a depth discrepancy summed over two pushes is no value of a pair (a push that tells
+#: nothing leaves its follow-up the most to tell), and a task counts only what bears on its target.
 POLICIES: dict[str, Policy] = {
     "eos": Policy("eos", "plan", "belief"),
-    "eos_h2": Policy("eos_h2", "plan", "belief", planner=(("horizon", 2),)),
-    "eos_task": Policy("eos_task", "plan", "belief", task=True),
+    "eos_ig": Policy("eos_ig", "plan", "belief", planner=(("objective", "info_gain"),)),
+    "eos_h2": Policy("eos_h2", "plan", "belief", planner=(("objective", "info_gain"), ("horizon", 2))),
+    "eos_task": Policy("eos_task", "plan", "belief", planner=(("objective", "info_gain"),), task=True),
     "random": Policy("random", "random", "belief"),
     "final_frame": Policy("final_frame", "random", "final_frame"),
 }

@@ -47,7 +47,8 @@ def test_random_episode_is_deterministic():
 
 
 def test_policies_plan_with_their_horizon_and_task(single, monkeypatch):
-    """eos_h2 plans two pushes ahead, eos_task for the episode's task; eos neither; a task policy needs a task."""
+    """eos_ig ranks by information gain, eos_h2 also plans two pushes ahead, eos_task for the episode's task; eos
+    does none of it; a task policy needs a task."""
     import eos_pomdp.loop as loop
     from eos_pomdp.errors import ConfigError, EmptySceneError
     from eos_pomdp.planner import Task
@@ -56,15 +57,15 @@ def test_policies_plan_with_their_horizon_and_task(single, monkeypatch):
     seen = []
 
     def recording_plan(belief, key, config, *, task=None):
-        seen.append((config.horizon, task))
+        seen.append((config.objective, config.horizon, task))
         raise EmptySceneError("recorded, not planned")
 
     monkeypatch.setattr(loop, "plan", recording_plan)
     eos = EOS(update=RIGIDITY)
     eos.observe(before.rgb, before.depth, before.K)
     task = Task((3, 4))
-    for name in ("eos", "eos_h2", "eos_task"):
+    for name in ("eos", "eos_ig", "eos_h2", "eos_task"):
         assert loop._choose(eos, loop.get_policy(name), loop.step_keys(0, 0), task) is None
-    assert seen == [(1, None), (2, None), (1, task)]
+    assert seen == [("discrepancy", 1, None), ("info_gain", 1, None), ("info_gain", 2, None), ("info_gain", 1, task)]
     with pytest.raises(ConfigError, match="task="):
         run_episode(None, "eos_task")

@@ -3,8 +3,8 @@
 The benchmark reads the ground truth to pose the task and to score it, never to answer: the target is the
 ground-truth object lying most in the belief's uncertain regions at t = 0 (what is ambiguous comes from the method's
 own first look), the task at each step is the object's centre, the pixel deepest inside it (a user pointing at it;
-only the pixel reaches the method), and the score is the pixel F-measure between the predicted object under that pixel and
-the target's ground-truth mask.
+only the pixel reaches the method), and the score is the pixel F-measure between the predicted object under that
+pixel and the target's ground-truth mask.
 """
 
 from __future__ import annotations

@@ -34,7 +34,8 @@ class PlanInputs:
     ``kappa`` [] int32 its κ; ``worlds``: the top k :class:`~eos_pomdp.belief.World` (leading axis k, best first),
     the worlds every candidate is simulated in; ``targets`` [O] bool: the objects a candidate push may target, every
     object of the region's valid hypotheses (without a region: every object of a valid world); ``answers``
-    [R,Hmax] int32: :func:`~eos_pomdp.planner.task.hypothesis_answers`, what the information gain is measured on;
+    [R,Hmax] int32: :func:`~eos_pomdp.planner.task.hypothesis_answers` of the region (with a task: of the target,
+    none when no region holds it), what the information gain is measured on;
     ``entropy`` [] float32, for the stopping rule: the largest entropy (nats) of a region's hypothesis weights, or
     with a task the entropy of the target's answer (0 when no region holds it)."""
 
@@ -51,13 +52,14 @@ def plan_inputs(belief: FactoredBelief, k: int, target: jax.Array | None = None)
     ``target`` [O] bool: the objects under a task's pixel (:func:`~eos_pomdp.planner.task.target_objects`), or
     ``None`` without a task."""
     region, kappa = scoring.most_uncertain_region(belief)
-    answers = hypothesis_answers(belief, target)
-    entropy = largest_entropy(belief)
-    if target is not None:
+    if target is None:
+        answers, entropy = hypothesis_answers(belief, region), largest_entropy(belief)
+    else:  # the target's region, if one holds it; if none does, nothing is uncertain about the target
         held = task_region(belief, target)
+        answers = hypothesis_answers(belief, held, target)
+        entropy = answer_entropy(belief.log_weight, answers)
         region = jnp.where(held >= 0, held, region)
         kappa = jnp.where(held >= 0, scoring.region_uncertainty(belief)[jnp.clip(held, 0)], kappa)
-        entropy = answer_entropy(belief.log_weight, answers)
     worlds = scoring.top_k_worlds(belief, k)
     r = jnp.clip(region, 0)
     held = (belief.members[r] >= 0) & belief.hyp_valid[r][:, None]  # [Hmax,K]

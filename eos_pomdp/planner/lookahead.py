@@ -7,8 +7,9 @@ and known before it runs. For a first candidate push a:
 1. **Imagined observations.** In each simulated world w (prior probability p(w): the worlds' joint hypothesis
    weights, renormalised over the simulated ones), a's predicted depth is what the camera would see if w were true.
 2. **Imagined update.** The hypotheses are reweighted by that observation as the update's ``likelihood`` step
-   would: every world's expected observation (its render where the push changes it by more than ``change``, the
-   previous observation elsewhere) is scored under the robust depth likelihood
+   would: every world's expected observation (its render where the push changes it by more than ``change`` against
+   the same world with the stick lowered at the push's start and left still, the previous observation elsewhere)
+   is scored under the robust depth likelihood
    (:func:`~eos_pomdp.tracking.likelihood.depth_log_likelihood`, the update's model with a fixed spread for the
    simulation's error, :data:`IMAGINED`), the worlds'
    log-likelihoods become a per-hypothesis table by the update's rule
@@ -28,8 +29,8 @@ worlds alike, as the greedy planner scores it; a follow-up's weighted by the ima
 already told apart counts no more). γ (``discount``) < 1 keeps a push that tells now ahead of one that only sets up
 the next: a pair of pushes resolves a region whichever goes first, and the robot may stop after one.
 
-Budget: W·(K+1) first-step rollouts (the K candidates and a still stick, each world's depth without a push) and at
-most W·K·M follow-ups, for W worlds, K candidates and M = ``follow_ups``.
+Budget: 2·W·K first-step rollouts (the K candidates and their still sticks) and at most W·K·M follow-ups, for W
+worlds, K candidates and M = ``follow_ups``; rows that differ only out of a push's reach share one rollout.
 """
 
 from __future__ import annotations
@@ -149,11 +150,11 @@ def _posteriors(hyp: Hypotheses, log_weight: jax.Array, expected: jax.Array, lik
 
 
 def _first_step(hyp: Hypotheses, depth, settled, previous, change, lik):
-    """Imagine every candidate's outcome. ``depth`` [K,W,h,w] after each candidate, ``settled`` [W,h,w] without a
-    push, ``previous`` [h,w] the observation now. Returns (expected [K,W,h,w], posterior log weights [K,W,R,Hmax],
+    """Imagine every candidate's outcome. ``depth`` [K,W,h,w] after each candidate, ``settled`` [K,W,h,w] with its
+    stick left still, ``previous`` [h,w] the observation now. Returns (expected [K,W,h,w], posterior log weights [K,W,R,Hmax],
     prior world probabilities [W], one-step gain [K] nats)."""
     answers = hyp.answers
-    expected = jax.vmap(lambda d: _expected(d, settled, previous, change))(depth)
+    expected = jax.vmap(lambda d, s: _expected(d, s, previous, change))(depth, settled)
     post = jax.vmap(lambda e: _posteriors(hyp, hyp.belief.log_weight, e, lik))(expected)
     p0 = _world_probabilities(hyp.belief.log_weight, hyp.choice, hyp.world_valid)
     left = jax.vmap(jax.vmap(lambda lw: answer_entropy(lw, answers)))(post)  # [K,W]
@@ -206,8 +207,9 @@ def _pad(a: np.ndarray, size: int, axis: int = 0, value=0) -> np.ndarray:
 
 def previous_observation(depth: np.ndarray | None, K: Intrinsics, settled: np.ndarray,
                          config: LookaheadConfig) -> np.ndarray:
-    """[h,w] the observation now at the render size of ``settled`` [W,h,w]: the observed ``depth`` (full
-    resolution, ``K``'s) pooled as the update pools it, or without one the most probable world's still render."""
+    """[h,w] the observation now at the render size of ``settled`` [W,h,w] (the worlds with a still stick): the
+    observed ``depth`` (full resolution, ``K``'s) pooled as the update pools it, or without one the most probable
+    world's render."""
     if depth is None:
         return np.asarray(settled[0], np.float32)
     return downsample_depth(np.asarray(depth, np.float32), K, settled.shape[1:], mode=config.pool)[0]
@@ -217,9 +219,9 @@ def _follow_up_pushes(cand: Candidates, out: Rollout, model: WorldModel, follow:
                       ) -> np.ndarray:
     """(K, M, 3) the table-frame shift of follow-up ``follow[m]`` after first push a: the mean displacement (xy) of
     its object after a over the worlds that hold it, weighted by their prior probabilities."""
-    W, K1 = out.depth.shape[:2]
-    pos = model.positions(out.state).reshape(W, K1, -1, 3)
-    moved = pos[:, :-1] - pos[:, -1:]  # (W, K, n, 3): against the still stick's row
+    W, K2 = out.depth.shape[:2]
+    pos = model.positions(out.state).reshape(W, K2, -1, 3)
+    moved = pos[:, : K2 // 2] - pos[:, K2 // 2:]  # (W, K, n, 3): against each push's still stick
     holds = model.worlds[:, cand.object[follow]] * p0[:W, None]  # (W, M)
     total = np.maximum(holds.sum(axis=0), 1e-12)[None, :, None]
     shift = np.einsum("wm,wkmd->kmd", holds, moved[:, :, cand.object[follow]]) / total
@@ -232,8 +234,8 @@ def _simulate_follow_ups(model: WorldModel, cand: Candidates, out: Rollout, foll
     """Depth (K, M, W, h, w) and unstable (K, M, W) of every follow-up after every first push in every world; a
     world in which the first push moved nothing by more than ``min_motion`` (and the follow-up is not moved) reuses
     the first step's row. Also returns the rollouts run and the rows reused."""
-    W, K1, h, w = out.depth.shape
-    K, M = K1 - 1, len(follow)
+    W, K2, h, w = out.depth.shape
+    K, M = K2 // 2, len(follow)
     still = out.motion[:, :K].max(axis=-1) <= min_motion  # (W, K)
     unmoved = np.linalg.norm(shift, axis=-1) <= min_motion  # (K, M)
     reuse = still.T[:, None, :] & unmoved[:, :, None]  # (K, M, W)
@@ -241,7 +243,7 @@ def _simulate_follow_ups(model: WorldModel, cand: Candidates, out: Rollout, foll
     unstable = np.where(reuse, out.unstable[:, follow].T[None], False)
     a, m, wi = np.nonzero(~reuse)
     if len(a):
-        rows = wi * K1 + a
+        rows = wi * K2 + a
         s = out.state
         state = WorldState(np.asarray(s.qpos)[rows], np.asarray(s.qvel)[rows], np.asarray(s.active)[rows])
         b = follow[m]
@@ -258,23 +260,23 @@ def evaluate(model: WorldModel, out: Rollout, cand: Candidates, hyp: Hypotheses,
              ) -> tuple[np.ndarray, LookaheadInfo]:
     """The value (K,) of each of the K candidates ``cand`` over ``horizon`` (1 or 2) pushes, and the diagnostics.
 
-    ``out``: the first step's rollout in ``model`` of the candidates then a still stick (K+1 pushes, with its
-    ``state`` for horizon 2); ``hyp``: the W simulated worlds' :class:`Hypotheses`; ``depth``: the observed depth
+    ``out``: the first step's rollout in ``model`` of the candidates then each one's stick left still at its start
+    (2K pushes, with its ``state`` for horizon 2); ``hyp``: the W simulated worlds' :class:`Hypotheses`; ``depth``: the observed depth
     (full resolution, ``K``'s; ``None``: see :func:`previous_observation`); ``discrepancy`` (K,): the greedy
     planner's objective; ``eligible`` (K,) bool: candidates that may be chosen (feasible, stable), the only ones
     tried as follow-ups; ``objective``: one of :data:`OBJECTIVES`; ``min_motion`` (m): what counts as moving;
     ``worlds``/``actions``: the padded sizes (the planner's configuration), so that shapes do not vary by scene."""
     if objective not in OBJECTIVES:
         raise ConfigError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    W, K1 = out.depth.shape[:2]
-    Kc = K1 - 1
+    W, K2 = out.depth.shape[:2]
+    Kc = K2 // 2
     lik = config.likelihood.kwargs()
-    settled = out.depth[:, Kc]
-    previous = previous_observation(depth, K, settled, config)
+    previous = previous_observation(depth, K, out.depth[:, Kc], config)
     hyp = dataclasses.replace(hyp, choice=_pad(hyp.choice, worlds, value=-1),
                               world_valid=_pad(hyp.world_valid, worlds, value=False))
-    first = _pad(_pad(out.depth[:, :Kc], worlds), actions, axis=1).transpose(1, 0, 2, 3)  # [K,W,h,w]
-    expected, post, p0, gain = _first_step_jit(hyp, first, _pad(settled, worlds), previous, config.change, lik)
+    first, settled = (_pad(_pad(d, worlds), actions, axis=1).transpose(1, 0, 2, 3)  # [K,W,h,w]
+                      for d in (out.depth[:, :Kc], out.depth[:, Kc:]))
+    expected, post, p0, gain = _first_step_jit(hyp, first, settled, previous, config.change, lik)
     p0, gain = np.asarray(p0, np.float64), np.asarray(gain, np.float64)[:Kc]
     one_step = gain if objective == "info_gain" else np.asarray(discrepancy, np.float64)
     empty = np.zeros(0, int)
@@ -299,4 +301,5 @@ def evaluate(model: WorldModel, out: Rollout, cand: Candidates, hyp: Hypotheses,
     return one_step + config.discount * follow_value, info
 
 
-__all__ = ["Hypotheses", "IMAGINED", "LookaheadConfig", "LookaheadInfo", "OBJECTIVES", "evaluate", "previous_observation"]
+__all__ = ["Hypotheses", "IMAGINED", "LookaheadConfig", "LookaheadInfo", "OBJECTIVES", "evaluate",
+           "previous_observation"]

@@ -61,8 +61,8 @@ class PlannerConfig:
     ``objective``: what a push is worth, ``"discrepancy"`` (the paper's expected depth discrepancy, m) or
     ``"info_gain"`` (the expected entropy reduction of the hypotheses' answers, nats); ``lookahead``: the imagined
     updates and follow-ups (:class:`~eos_pomdp.planner.lookahead.LookaheadConfig`). Horizon 1 with the
-    discrepancy simulates and chooses as the paper's planner; the others also simulate each world without a push
-    (to see what a push changes), and horizon 2 ``lookahead.follow_ups`` follow-ups after every candidate."""
+    discrepancy simulates and chooses as the paper's planner; the others also simulate each candidate's stick left
+    still (to see what a push changes), and horizon 2 ``lookahead.follow_ups`` follow-ups after every candidate."""
 
     actions: int = 8
     min_motion: float = 0.005
@@ -209,9 +209,9 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
         cand = candidates
         t2 = time.perf_counter()
         pushes = PushBatch(cand.start, cand.direction, cand.distance, cand.height)
-        if config.imagines:  # and the stick lowered without moving: what each world shows without a push
-            pushes = PushBatch(*(np.concatenate([f, f[:1]]) for f in (cand.start, cand.direction)),
-                               np.r_[cand.distance, 0.0], np.r_[cand.height, cand.height[0]])
+        if config.imagines:  # and each stick lowered without moving: what each world shows without the push
+            pushes = PushBatch(*(np.concatenate([f, f]) for f in (cand.start, cand.direction)),
+                               np.r_[cand.distance, np.zeros(len(cand))], np.r_[cand.height, cand.height])
         out = model.rollout(pushes, keep_state=config.horizon > 1)
         t3 = time.perf_counter()
         n = len(cand)

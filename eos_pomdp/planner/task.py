@@ -6,9 +6,11 @@ at that pixel: in the region whose hypotheses hold an object under the pixel, ea
 object it puts there (or none), and hypotheses that answer alike are one answer. Two readings of a region that
 agree on the target's object and differ elsewhere (how a neighbour splits) are no uncertainty for the task.
 
-The same measure serves without a task: every hypothesis of every region is its own answer, and the uncertainty
-is the sum of the regions' entropies (the regions are independent). :func:`hypothesis_answers` builds the
-answers, :func:`answer_entropy` measures them; both are traceable (a part of
+The same measure serves without a task: every hypothesis of the region pushed is its own answer. Only one region
+counts either way: the candidates push one region, and an imagined update that weighs a few likely worlds moves
+the others too (a hypothesis of another region that no simulated world pairs with the observed reading of the
+pushed one loses weight), which is no information. :func:`hypothesis_answers` builds the answers,
+:func:`answer_entropy` measures them; both are traceable (a part of
 :func:`~eos_pomdp.planner.inputs.plan_inputs` and of the lookahead's imagined updates).
 """
 
@@ -58,22 +60,21 @@ def task_region(belief: FactoredBelief, target: jax.Array) -> jax.Array:
     return jnp.where(hit.any(), jnp.argmax(hit), -1).astype(jnp.int32)
 
 
-def hypothesis_answers(belief: FactoredBelief, target: jax.Array | None = None) -> jax.Array:
-    """[R,Hmax] int32: each hypothesis' answer, an index of its answer class (-1: not counted).
+def hypothesis_answers(belief: FactoredBelief, region: jax.Array, target: jax.Array | None = None) -> jax.Array:
+    """[R,Hmax] int32: each hypothesis' answer, an index of its answer class (-1: not counted). Only the valid
+    hypotheses of ``region`` ([] int; -1: none) count.
 
-    Without ``target``: hypothesis j of a valid region answers j. With ``target`` ([O] bool, the objects under the
-    task's pixel): only the :func:`task_region` counts, and its hypothesis j answers with its first object under
-    the pixel (an object index in [0, O)), or O when it holds none there."""
+    Without ``target``: hypothesis j answers j. With ``target`` ([O] bool, the objects under the task's pixel):
+    hypothesis j answers with its first object under the pixel (an object index in [0, O)), or O when it holds
+    none there."""
     R, Hm, _ = belief.members.shape
-    valid = belief.hyp_valid & belief.region_valid[:, None]
+    counted = belief.hyp_valid & belief.region_valid[:, None] & (jnp.arange(R) == region)[:, None]
     if target is None:
-        return jnp.where(valid, jnp.arange(Hm, dtype=jnp.int32)[None], -1)
+        return jnp.where(counted, jnp.arange(Hm, dtype=jnp.int32)[None], -1)
     O = belief.object_valid.shape[0]
     under = (belief.members >= 0) & target[jnp.clip(belief.members, 0)]  # [R,Hmax,K]
     first = jnp.take_along_axis(belief.members, jnp.argmax(under, axis=-1)[..., None], axis=-1)[..., 0]
-    answer = jnp.where(under.any(-1), first, O)
-    counted = valid & (jnp.arange(R) == task_region(belief, target))[:, None]
-    return jnp.where(counted, answer, -1).astype(jnp.int32)
+    return jnp.where(counted, jnp.where(under.any(-1), first, O), -1).astype(jnp.int32)
 
 
 def answer_entropy(log_weight: jax.Array, answers: jax.Array) -> jax.Array:

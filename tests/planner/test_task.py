@@ -14,7 +14,7 @@ from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
 from eos_pomdp.models.rollout import RolloutConfig
 from eos_pomdp.planner import PlannerConfig, Task, plan
-from eos_pomdp.planner.task import answer_entropy, hypothesis_answers, target_objects
+from eos_pomdp.planner.task import answer_entropy, hypothesis_answers, target_objects, task_region
 from toy_beliefs import line_candidates
 
 CONFIG = PlannerConfig(actions=8, rollout=RolloutConfig(worlds=4, engine="native"))
@@ -35,16 +35,18 @@ def split_neighbour_belief():
 def test_answers_that_agree_on_the_target_are_no_uncertainty():
     b = split_neighbour_belief()
     log_w = b.log_weight
-    assert float(answer_entropy(log_w, hypothesis_answers(b))) == pytest.approx(np.log(2), rel=1e-5)
+    assert float(answer_entropy(log_w, hypothesis_answers(b, 0))) == pytest.approx(np.log(2), rel=1e-5)
+    assert float(answer_entropy(log_w, hypothesis_answers(b, -1))) == 0.0
     on_left = jnp.asarray(target_objects(b, Task((4, 4))))
-    answers = np.asarray(hypothesis_answers(b, on_left))
+    assert int(task_region(b, on_left)) == 0
+    answers = np.asarray(hypothesis_answers(b, 0, on_left))
     assert answers[0, :2].tolist() == [0, 0] and (answers[1] == -1).all()
     assert float(answer_entropy(log_w, answers)) == pytest.approx(0.0, abs=1e-6)
     on_right = jnp.asarray(target_objects(b, Task((12, 3))))  # R, or its upper piece
-    assert np.asarray(hypothesis_answers(b, on_right))[0, :2].tolist() == [1, 2]
-    assert float(answer_entropy(log_w, hypothesis_answers(b, on_right))) == pytest.approx(np.log(2), rel=1e-5)
+    assert np.asarray(hypothesis_answers(b, 0, on_right))[0, :2].tolist() == [1, 2]
+    assert float(answer_entropy(log_w, hypothesis_answers(b, 0, on_right))) == pytest.approx(np.log(2), rel=1e-5)
     table = jnp.asarray(target_objects(b, Task((9, 0))))  # on no object: no region holds the target
-    assert (np.asarray(hypothesis_answers(b, table)) == -1).all()
+    assert int(task_region(b, table)) == -1
 
 
 def test_a_task_is_a_pixel_inside_the_image():
@@ -76,15 +78,15 @@ def test_a_task_pushes_the_target_region():
 
 
 def test_information_counts_only_for_the_target():
-    """Two regions alike, one shearing push on each: without a task both tell; with the target in region 1 only
-    region 1's push does."""
+    """Two regions alike, one shearing push on each. Without a task only the region pushed, the most uncertain (0),
+    counts; with the target in region 1 only region 1 does."""
     belief, _, centres = flush_boxes_belief(2)
     lines = [((c[0], c[1] - 0.05), (0.0, 1.0)) for c in centres[[0, 2], :2]]  # the −x half of each region
     config = dataclasses.replace(CONFIG, objective="info_gain")
     cand = line_candidates(lines, [1, 4])
     free = plan(belief, jax.random.key(0), config, candidates=cand)
     aimed = plan(belief, jax.random.key(0), config, candidates=cand, task=Task(pixel_of(belief, 3)))
-    assert free.lookahead.gain.min() > 0.4  # of log 2 = 0.69 nats a region
-    # the regions are independent: region 1's push tells the task all it told before, region 0's nothing
-    assert aimed.lookahead.gain[1] == pytest.approx(free.lookahead.gain[1], rel=1e-3)
-    assert abs(aimed.lookahead.gain[0]) < 1e-3 and aimed.index == 1
+    assert free.region == 0 and aimed.region == 1
+    assert free.lookahead.gain[0] > 0.4 and abs(free.lookahead.gain[1]) < 1e-3  # of log 2 = 0.69 nats
+    assert aimed.lookahead.gain[1] > 0.4
+    assert abs(aimed.lookahead.gain[0]) < 1e-3 and (free.index, aimed.index) == (0, 1)
