@@ -153,3 +153,14 @@ def test_readme_lists_the_exit_code_of_every_error_class():
     section = readme.split("## Errors and exit codes", 1)[1].split("\n## ", 1)[0]
     listed = {name: int(code) for name, code in re.findall(r"^\| `(\w+)`.*\| (\d+) \|$", section, re.M)}
     assert listed == {cls.__name__: code for cls, code in EXIT_CODES.items()} | {"KeyboardInterrupt": INTERRUPTED}
+
+
+def test_bench_embodied_passes_the_task_and_the_lookahead_methods(monkeypatch):
+    import eos_pomdp.bench.embodied as embodied
+
+    seen = {}
+    monkeypatch.setattr(embodied, "run_bench_embodied", lambda **kwargs: seen.update(kwargs) or {"methods": {}})
+    assert main(["bench", "embodied", "--task", "target", "--methods", "eos,eos_h2,eos_task", "--quiet"]) == 0
+    assert seen["task"] == "target" and seen["methods"] == ("eos", "eos_h2", "eos_task")
+    assert main(["bench", "embodied", "--quiet"]) == 0
+    assert seen["task"] is None and seen["methods"] == ("eos", "random", "final_frame")
