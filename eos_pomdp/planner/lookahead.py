@@ -23,8 +23,8 @@ and known before it runs. For a first candidate push a:
        V(a) = r(a) + γ · Σ_w p(w) · max(0, max_b Q(b | posterior after a in w))
 
 with one reward for r and Q: ``"info_gain"``, the expected reduction of the entropy of the hypotheses' answers
-(:func:`~eos_pomdp.planner.task.answer_entropy`: every region's hypotheses, or with a task only the target's
-answer), in nats; or ``"discrepancy"``, the paper's expected depth discrepancy in metres (the first push's over the
+(:func:`~eos_pomdp.planner.task.answer_entropy`: the pushed region's hypotheses, or with a task only the target's
+answer), in nats, plus the expected depth discrepancy at 1 nat per metre (:data:`TIE_BREAK`); or ``"discrepancy"``, the paper's expected depth discrepancy in metres (the first push's over the
 worlds alike, as the greedy planner scores it; a follow-up's weighted by the imagined posterior, so that what a
 already told apart counts no more). γ (``discount``) < 1 keeps a push that tells now ahead of one that only sets up
 the next: a pair of pushes resolves a region whichever goes first, and the robot may stop after one.
@@ -61,6 +61,11 @@ OBJECTIVES = ("discrepancy", "info_gain")
 #: apart gain 0.62 and 0.69 nats with 1 cm, 0.34 and 0.68 with 3 cm (log 2 = 0.69 settles the region). The
 #: temperature is per pixel of the render: at 160×120 the same pushes gain 0.68 and 0.69.
 IMAGINED = LikelihoodConfig(sigma=0.03)
+
+#: Nats of the ``"info_gain"`` reward per metre of expected depth discrepancy. The discrepancy (a millimetre or so)
+#: only breaks ties: many candidates settle the region in imagination alike (a region of four readings, all gaining
+#: log 4), and among them the one whose worlds differ most is the surest.
+TIE_BREAK = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,12 +114,13 @@ class LookaheadInfo:
     """What the imagination found, for K candidates, W worlds and M follow-ups.
 
     ``gain`` (K,) float: the expected entropy reduction (nats) of the answers from each candidate alone;
-    ``follow_value`` (K,) float: Σ_w p(w)·max(0, max_b Q), the follow-ups' expected value (the objective's unit; 0
+    ``one_step`` (K,) float: each candidate's one-step value, the objective's reward; ``follow_value`` (K,) float: Σ_w p(w)·max(0, max_b Q), the follow-ups' expected value (the objective's unit; 0
     at horizon 1); ``follow_ups`` (M,) int: the candidates tried as follow-ups; ``best`` (K, W) int: per first push
     and imagined world, the best follow-up (a candidate index; -1: none); ``simulated_rows``: follow-up rollouts
     run; ``reused_rows``: follow-ups read from the first step's table."""
 
     gain: np.ndarray
+    one_step: np.ndarray
     follow_value: np.ndarray
     follow_ups: np.ndarray
     best: np.ndarray
@@ -254,6 +260,12 @@ def _simulate_follow_ups(model: WorldModel, cand: Candidates, out: Rollout, foll
     return depth.astype(np.float32), unstable, len(a), int(reuse.sum())
 
 
+def _reward(gain, discrepancy, objective: str) -> np.ndarray:
+    """The objective's reward from the information gain (nats) and the depth discrepancy (m)."""
+    discrepancy = np.asarray(discrepancy, np.float64)
+    return discrepancy if objective == "discrepancy" else np.asarray(gain, np.float64) + TIE_BREAK * discrepancy
+
+
 def evaluate(model: WorldModel, out: Rollout, cand: Candidates, hyp: Hypotheses, depth: np.ndarray | None,
              K: Intrinsics, discrepancy: np.ndarray, eligible: np.ndarray, *, objective: str, horizon: int,
              min_motion: float, worlds: int, actions: int, config: LookaheadConfig = LookaheadConfig()
@@ -278,10 +290,9 @@ def evaluate(model: WorldModel, out: Rollout, cand: Candidates, hyp: Hypotheses,
                       for d in (out.depth[:, :Kc], out.depth[:, Kc:]))
     expected, post, p0, gain = _first_step_jit(hyp, first, settled, previous, config.change, lik)
     p0, gain = np.asarray(p0, np.float64), np.asarray(gain, np.float64)[:Kc]
-    one_step = gain if objective == "info_gain" else np.asarray(discrepancy, np.float64)
-    empty = np.zeros(0, int)
+    one_step = _reward(gain, discrepancy, objective)
     if horizon == 1:
-        return one_step, LookaheadInfo(gain, np.zeros(Kc), empty, np.full((Kc, W), -1))
+        return one_step, LookaheadInfo(gain, one_step, np.zeros(Kc), np.zeros(0, int), np.full((Kc, W), -1))
     order = np.argsort(-np.where(eligible, one_step, -np.inf), kind="stable")
     follow = order[: min(config.follow_ups, int(eligible.sum()))]
     M = config.follow_ups
@@ -289,7 +300,7 @@ def evaluate(model: WorldModel, out: Rollout, cand: Candidates, hyp: Hypotheses,
     fdepth, funstable, ran, reused = _simulate_follow_ups(model, cand, out, follow, shift, min_motion)
     padded = _pad(_pad(_pad(fdepth, worlds, axis=2), M, axis=1), actions)  # [K,M,W,h,w]
     q_gain, q_disc = _follow_step_jit(hyp, padded, first, expected, post, config.change, lik)
-    q = np.asarray(q_gain if objective == "info_gain" else q_disc, np.float64)[:Kc, :W, : len(follow)]
+    q = _reward(q_gain, q_disc, objective)[:Kc, :W, : len(follow)]
     valid = ~funstable.any(axis=2)  # (K, M): stable in every world
     q = np.where(valid[:, None, :], q, -np.inf)
     best_q = np.maximum(q.max(axis=-1, initial=-np.inf), 0.0)  # (K, W): no push after is worth 0
@@ -297,9 +308,9 @@ def evaluate(model: WorldModel, out: Rollout, cand: Candidates, hyp: Hypotheses,
     best = np.full((Kc, W), -1)
     if len(follow):
         best = np.where(np.isfinite(q).any(-1), follow[np.argmax(q, axis=-1)], -1)
-    info = LookaheadInfo(gain, follow_value, follow, best, ran, reused)
+    info = LookaheadInfo(gain, one_step, follow_value, follow, best, ran, reused)
     return one_step + config.discount * follow_value, info
 
 
-__all__ = ["Hypotheses", "IMAGINED", "LookaheadConfig", "LookaheadInfo", "OBJECTIVES", "evaluate",
+__all__ = ["Hypotheses", "IMAGINED", "LookaheadConfig", "LookaheadInfo", "OBJECTIVES", "TIE_BREAK", "evaluate",
            "previous_observation"]

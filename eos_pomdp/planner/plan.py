@@ -59,7 +59,8 @@ class PlannerConfig:
     (nats) that must be left for a push to be worth making.
     ``horizon``: pushes looked ahead, 1 (greedy, the paper's) or 2 (each candidate's best follow-up counts too);
     ``objective``: what a push is worth, ``"discrepancy"`` (the paper's expected depth discrepancy, m) or
-    ``"info_gain"`` (the expected entropy reduction of the hypotheses' answers, nats); ``lookahead``: the imagined
+    ``"info_gain"`` (the expected entropy reduction of the hypotheses' answers, nats, the discrepancy breaking ties:
+    :data:`~eos_pomdp.planner.lookahead.TIE_BREAK`); ``lookahead``: the imagined
     updates and follow-ups (:class:`~eos_pomdp.planner.lookahead.LookaheadConfig`). Horizon 1 with the
     discrepancy simulates and chooses as the paper's planner; the others also simulate each candidate's stick left
     still (to see what a push changes), and horizon 2 ``lookahead.follow_ups`` follow-ups after every candidate."""

@@ -51,7 +51,8 @@ def test_horizon_two_values_a_push_by_the_follow_up_it_leaves():
     assert along_y > 0.6 > 0.5 > along_x  # log 2 = 0.69 nats: the y push all but settles the region
     assert res.index == 1 and sorted(info.follow_ups) == [0, 1]
     assert (info.best[0] == 1).all() and info.follow_value[0] > 0.2  # after x, push along y
-    np.testing.assert_allclose(res.objective, info.gain + config.lookahead.discount * info.follow_value)
+    np.testing.assert_allclose(res.objective, info.one_step + config.lookahead.discount * info.follow_value)
+    assert (info.one_step > info.gain).all() and (info.one_step < info.gain + 1e-2).all()  # millimetres break ties
     first = len(res.worlds) * 2 * 2  # the candidates and their still sticks in every world
     assert info.simulated_rows + info.reused_rows == len(res.worlds) * 2 * 2
     assert 0 < info.simulated_rows and res.simulated_rows <= first + info.simulated_rows
