@@ -246,7 +246,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     update = UpdateConfig.for_observation(observation) if update is None else update
     observation = update.observation
     beliefs = {} if belief is None else {"belief": belief}
-    by_push: dict[str, list[str]] = {}
+    by_push: dict[tuple, list[str]] = {}
     for m in methods:
         by_push.setdefault(get_policy(m).chooser, []).append(m)
     run = {"benchmark": "embodied", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
