@@ -46,23 +46,22 @@ def test_random_episode_is_deterministic():
         np.testing.assert_array_equal(la, lb)
 
 
-def test_policies_plan_with_their_horizon_and_task(single, monkeypatch):
+def test_policies_plan_with_their_horizon_and_task():
     """eos_ig ranks by information gain, eos_h2 also plans two pushes ahead, eos_task for the episode's task; eos
     does none of it; a task policy needs a task."""
+    from types import SimpleNamespace
+
     import eos_pomdp.loop as loop
     from eos_pomdp.errors import ConfigError, EmptySceneError
-    from eos_pomdp.planner import Task
+    from eos_pomdp.planner import PlannerConfig, Task
 
-    before, _, _, _ = single
     seen = []
 
-    def recording_plan(belief, key, config, *, task=None):
+    def recording_plan(key, *, task=None, config=None):
         seen.append((config.objective, config.horizon, task))
         raise EmptySceneError("recorded, not planned")
 
-    monkeypatch.setattr(loop, "plan", recording_plan)
-    eos = EOS(update=RIGIDITY)
-    eos.observe(before.rgb, before.depth, before.K)
+    eos = SimpleNamespace(planner_config=PlannerConfig(), plan=recording_plan)
     task = Task((3, 4))
     for name in ("eos", "eos_ig", "eos_h2", "eos_task"):
         assert loop._choose(eos, loop.get_policy(name), loop.step_keys(0, 0), task) is None
