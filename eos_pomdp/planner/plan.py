@@ -121,7 +121,8 @@ class PlanResult:
 
     ``push``: table frame; ``push_camera``: camera frame (``None`` without a camera transform). ``index``: the chosen
     candidate. ``candidates``: the K candidates; ``objective`` (K,) what was ranked, each candidate's value over the
-    horizon (by default its mean absolute depth discrepancy, m; nats with ``objective="info_gain"``), ``None`` for
+    horizon (by default its mean absolute depth discrepancy, m; nats with ``objective="info_gain"``, see
+    :mod:`~eos_pomdp.planner.lookahead`), ``None`` for
     :func:`random_push`; ``moves_all`` (K,) bool, predicted to move an object in every world. ``worlds`` (W, n) bool
     membership over ``objects`` (n,), indices of the simulated objects (into the belief's objects, or the caller's
     list); ``region``: the target region (-1 if none). ``depth`` (W, K, H, W) float32 predicted depth, or ``None``.
