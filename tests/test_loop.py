@@ -44,3 +44,27 @@ def test_random_episode_is_deterministic():
     np.testing.assert_array_equal(a.pushes[0].start, b.pushes[0].start)
     for la, lb in zip(a.labels, b.labels):
         np.testing.assert_array_equal(la, lb)
+
+
+def test_policies_plan_with_their_horizon_and_task():
+    """eos_ig ranks by information gain, eos_h2 also plans two pushes ahead, eos_task for the episode's task; eos
+    does none of it; a task policy needs a task."""
+    from types import SimpleNamespace
+
+    import eos_pomdp.loop as loop
+    from eos_pomdp.errors import ConfigError, EmptySceneError
+    from eos_pomdp.planner import PlannerConfig, Task
+
+    seen = []
+
+    def recording_plan(key, *, task=None, config=None):
+        seen.append((config.objective, config.horizon, task))
+        raise EmptySceneError("recorded, not planned")
+
+    eos = SimpleNamespace(planner_config=PlannerConfig(), plan=recording_plan)
+    task = Task((3, 4))
+    for name in ("eos", "eos_ig", "eos_h2", "eos_task"):
+        assert loop._choose(eos, loop.get_policy(name), loop.step_keys(0, 0), task) is None
+    assert seen == [("discrepancy", 1, None), ("info_gain", 1, None), ("info_gain", 2, None), ("info_gain", 1, task)]
+    with pytest.raises(ConfigError, match="task="):
+        run_episode(None, "eos_task")
