@@ -106,5 +106,12 @@ def atomic_write_png(path: str | Path, image) -> Path:
     return Path(path)
 
 
-__all__ = ["atomic_path", "atomic_paths", "atomic_write_bytes", "atomic_write_json", "atomic_write_png",
-           "atomic_write_text", "check_output_file", "check_output_folder"]
+def atomic_save_figure(path: str | Path, fig) -> Path:
+    """A matplotlib figure as PNG."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return Path(path)
+
+
+__all__ = ["atomic_path", "atomic_paths", "atomic_save_figure", "atomic_write_bytes", "atomic_write_json",
+           "atomic_write_png", "atomic_write_text", "check_output_file", "check_output_folder"]

@@ -19,7 +19,7 @@ from tqdm import tqdm
 from eos_pomdp.bench.embodied import ambiguous_scenes
 from eos_pomdp.errors import EmptySceneError
 from eos_pomdp.eval.metrics import segmentation_metrics
-from eos_pomdp.io import atomic_path, atomic_write_json, atomic_write_png
+from eos_pomdp.io import atomic_save_figure, atomic_write_json, atomic_write_png
 from eos_pomdp.jax_cache import enable_compilation_cache
 from eos_pomdp.loop import EOS
 from eos_pomdp.sim import CameraConfig, NoiseConfig, TabletopSim
@@ -69,8 +69,7 @@ def _f_n_plot(path: Path, scores: list[dict]) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
+    atomic_save_figure(path, fig)
     plt.close(fig)
 
 

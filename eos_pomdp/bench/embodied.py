@@ -23,7 +23,7 @@ import numpy as np
 from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.compiles import CompileCounter
 from eos_pomdp.bench.distributed import map_scenes
-from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
+from eos_pomdp.bench.results import SceneLog, failed, report, succeeded
 from eos_pomdp.bench.target import pick_target, target_f, target_task
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.calibration import brier_score, region_posterior_pairs, reliability
@@ -202,11 +202,8 @@ def replay_episodes(frames_dir: str | Path, *, update: UpdateConfig | None = Non
     result = {"episodes": len(rows), "F_n": Fn.mean(axis=0).round(2).tolist(), "dF_n_mean": float(d.mean()),
               "dF_n_se": float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0,
               "scene_ids": [f.stem for f in files], "F_n_per_scene": Fn.round(2).tolist()}
-    print(f"replay of {len(rows)} episodes: F_n {' '.join(f'{v:.1f}' for v in result['F_n'])}, "
-          f"ΔF_n {result['dF_n_mean']:+.1f}±{result['dF_n_se']:.1f}")
-    if json_out is not None:
-        write_json(json_out, result)
-    return result
+    return report(result, f"replay of {len(rows)} episodes: F_n {' '.join(f'{v:.1f}' for v in result['F_n'])}, "
+                  f"ΔF_n {result['dF_n_mean']:+.1f}±{result['dF_n_se']:.1f}", json_out)
 
 
 def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
@@ -261,10 +258,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     rows = map_scenes(episodes, [(j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)], log,
                       workers=workers, address=address, progress="embodied" if progress else None)
     result = embodied_result(log.run, rows)
-    print(format_table(result))
-    if json_out is not None:
-        write_json(json_out, result)
-    return result
+    return report(result, format_table(result), json_out)
 
 
 @dataclasses.dataclass(frozen=True)

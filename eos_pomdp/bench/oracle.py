@@ -24,9 +24,9 @@ import jax
 import numpy as np
 
 from eos_pomdp import belief as B
-from eos_pomdp.bench.distributed import map_scenes
-from eos_pomdp.bench.embodied import _summary, ambiguous_scenes, format_table
-from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
+from eos_pomdp.bench.embodied import _summary, format_table
+from eos_pomdp.bench.results import failed, report, succeeded
+from eos_pomdp.bench.scenes import scene_rows, simulator
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import SegmentationMetrics, segmentation_metrics
 from eos_pomdp.loop import EOS, run_episode, step_keys, update_context
@@ -35,18 +35,11 @@ from eos_pomdp.posterior import UpdateConfig
 from eos_pomdp.push import Push
 
 
-def _simulator(spec, camera, seed: int):
-    """The embodied benchmark's simulator of ``spec`` (depth noise on), fresh: the same seed gives the same frames."""
-    from eos_pomdp.sim import NoiseConfig, TabletopSim
-
-    return TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed)
-
-
 def _outcome(spec, seed: int, camera, made: tuple[Push | None, ...], push: Push | None, belief: B.FactoredBelief,
              chain) -> tuple[SegmentationMetrics, B.FactoredBelief]:
     """The scores of the belief's answer after ``made`` and then ``push`` (camera frame; None: no push, the scene
     observed again, as :func:`run_episode` does), executed in a freshly built simulator, and that belief."""
-    with _simulator(spec, camera, seed) as sim:
+    with simulator(spec, camera, seed) as sim:
         sim.observe()
         for p in made + (push,):
             obs = sim.push(p) if p is not None else sim.observe()
@@ -75,7 +68,7 @@ def _random_pushes(belief: B.FactoredBelief, config, key: jax.Array, count: int)
 def _scene(spec, seed: int, camera, step: int, randoms: int) -> dict:
     """One scene's row: F_n before push ``step`` and after each candidate and each random push."""
     eos = EOS(seed=seed)
-    with _simulator(spec, camera, seed) as sim:
+    with simulator(spec, camera, seed) as sim:
         episode = run_episode(sim, "eos", step, seed, eos=eos)
     made = episode.pushes
     before = 100 * segmentation_metrics(episode.labels[-1], episode.gt[-1]).F_n
@@ -135,31 +128,6 @@ def format_pushes(result: dict) -> str:
         "  by objective rank  " + " ".join(f"{v:+.1f}" for v in s["by_rank"])])
 
 
-def _on_scene(row, scene: tuple) -> dict:
-    """``row(spec, episode seed, camera)`` of ``scene`` = (spec, episode seed, camera)."""
-    return row(*scene)
-
-
-def _scene_rows(scenes: int, seed: int, width: int, height: int, progress: bool, run: dict, row,
-                json_out: str | Path | None, resume: bool, workers: int, address: str | None) -> tuple[dict, list]:
-    """``row(spec, episode seed, camera)`` (picklable: a module-level function, with plain arguments bound) on each
-    of the embodied benchmark's ``scenes`` ambiguous scenes of ``seed``, seen at ``width``×``height``, each written
-    as it finishes to ``json_out``'s ``.jsonl`` under the ``run`` line (:mod:`eos_pomdp.bench.results`; ``resume``:
-    scenes already there are not run again; ``workers`` / ``address``: on Ray workers,
-    :func:`~eos_pomdp.bench.distributed.map_scenes`): the run line as recorded and every scene's row, in order."""
-    from eos_pomdp.jax_cache import enable_compilation_cache
-    from eos_pomdp.sim import CameraConfig
-
-    enable_compilation_cache()
-    camera = CameraConfig(width, height)
-    run = run | {"scenes": scenes, "seed": seed, "image": f"{width}x{height}"}
-    log = SceneLog(json_out, run, resume=resume)
-    scene_list = [(j, (spec, seed + j, camera)) for j, spec in ambiguous_scenes(scenes, seed, camera=camera)]
-    rows = map_scenes(functools.partial(_on_scene, row), scene_list, log, workers=workers, address=address,
-                      progress=run["benchmark"] if progress else None)
-    return log.run, rows
-
-
 def _ran(rows: list[dict]) -> list[dict]:
     """The rows of the scenes that ran to the end; raises :class:`EmptySceneError` when none did."""
     if not succeeded(rows):
@@ -180,19 +148,16 @@ def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: in
     """Run the benchmark on ``scenes`` ambiguous scenes of ``seed`` (the embodied benchmark's scenes and episode
     seeds) at push ``step`` (0: the first), with ``randoms`` random pushes per scene. Prints the summary; writes
     ``json_out`` and, scene by scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in
-    :func:`_scene_rows`). Returns ``{"scenes", "step", "image", "failed", "summary" (:func:`summarize_pushes`),
+    :func:`~eos_pomdp.bench.scenes.scene_rows`). Returns ``{"scenes", "step", "image", "failed", "summary" (:func:`summarize_pushes`),
     "rows" (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``
     (:func:`pushes_result`)."""
     if scenes < 1 or step < 0 or randoms < 0:
         raise ConfigError("bench pushes needs scenes >= 1, step >= 0 and randoms >= 0")
-    run, rows = _scene_rows(scenes, seed, width, height, progress,
+    run, rows = scene_rows(scenes, seed, width, height, progress,
                             {"benchmark": "pushes", "step": step, "randoms": randoms},
                             functools.partial(_scene, step=step, randoms=randoms), json_out, resume, workers, address)
     result = pushes_result(run, rows)
-    print(format_pushes(result))
-    if json_out is not None:
-        write_json(json_out, result)
-    return result
+    return report(result, format_pushes(result), json_out)
 
 
 def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int) -> dict:
@@ -200,7 +165,7 @@ def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int) -> dict:
     :func:`step_keys` and ``randoms`` random pushes are executed from the current state, and the first whose answer
     scores the best F_n is kept; no feasible push observes the scene again, as :func:`run_episode` does."""
     eos = EOS(seed=seed)
-    with _simulator(spec, camera, seed) as sim:
+    with simulator(spec, camera, seed) as sim:
         obs = sim.observe()
     belief = eos.observe(obs.rgb, obs.depth, obs.K)
     first = segmentation_metrics(B.most_likely_labels(belief), obs.label.astype(np.int32))
@@ -227,20 +192,17 @@ def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: i
                      height: int = 240, resume: bool = False, workers: int = 0, address: str | None = None) -> dict:
     """The oracle's closed loop (:func:`_oracle_scene`) on the embodied benchmark's scenes and episode seeds: a
     reference for how far a better push choice among the same candidates could take the answer, not a policy.
-    Prints the table; writes ``json_out`` (``resume``, ``workers``, ``address``: as in :func:`_scene_rows`). Returns
+    Prints the table; writes ``json_out`` (``resume``, ``workers``, ``address``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`). Returns
     the embodied benchmark's result shape (:func:`run_bench_embodied`) with one method, "oracle", and ``randoms``;
     "seconds_per_step" is the oracle's, every candidate executed (:func:`oracle_result`)."""
     if scenes < 1 or steps < 1 or randoms < 0:
         raise ConfigError("bench oracle needs scenes >= 1, steps >= 1 and randoms >= 0")
-    run, rows = _scene_rows(scenes, seed, width, height, progress,
+    run, rows = scene_rows(scenes, seed, width, height, progress,
                             {"benchmark": "oracle", "steps": steps, "randoms": randoms},
                             functools.partial(_oracle_scene, steps=steps, randoms=randoms), json_out, resume,
                             workers, address)
     result = oracle_result(run, rows)
-    print(format_table(result))
-    if json_out is not None:
-        write_json(json_out, result)
-    return result
+    return report(result, format_table(result), json_out)
 
 
 def oracle_result(run: dict, rows: list[dict]) -> dict:

@@ -38,8 +38,8 @@ import numpy as np
 
 from eos_pomdp import belief as B
 from eos_pomdp.bench.embodied import AMBIGUOUS
-from eos_pomdp.bench.oracle import _scene_rows, _simulator
-from eos_pomdp.bench.results import failed, succeeded, write_json
+from eos_pomdp.bench.scenes import scene_rows, simulator
+from eos_pomdp.bench.results import failed, report, succeeded
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.calibration import closest_hypothesis
 from eos_pomdp.eval.fidelity import TIE, depth_errors, first_place_credit, motion_errors, pooled_mask
@@ -168,7 +168,7 @@ def _predict_scene(spec, seed: int, camera, steps: int) -> dict:
     def keep(t, loop, obs):
         kept.append((t, loop.last_plan, loop.last_update, obs.label.astype(np.int32)))
 
-    with _simulator(spec, camera, seed) as sim:
+    with simulator(spec, camera, seed) as sim:
         episode = run_episode(sim, "eos", steps, seed, eos=eos, on_step=keep)
     figures = []
     for t, result, ctx, gt_after in kept:
@@ -292,17 +292,14 @@ def run_bench_predict(scenes: int = 10, seed: int = 0, steps: int = 3, json_out:
                       workers: int = 0, address: str | None = None) -> dict:
     """Run the benchmark on the embodied benchmark's ``scenes`` ambiguous scenes of ``seed`` (its episode seeds),
     ``steps`` eos pushes each, seen at ``width``×``height``. Prints the table; writes ``json_out`` and, scene by
-    scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in :func:`~eos_pomdp.bench.oracle._scene_rows`).
+    scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`).
     Returns :func:`predict_result`."""
     if scenes < 1 or steps < 1:
         raise ConfigError("bench predict needs scenes >= 1 and steps >= 1")
-    run, rows = _scene_rows(scenes, seed, width, height, progress, {"benchmark": "predict", "steps": steps},
+    run, rows = scene_rows(scenes, seed, width, height, progress, {"benchmark": "predict", "steps": steps},
                             functools.partial(_predict_scene, steps=steps), json_out, resume, workers, address)
     result = predict_result(run, rows)
-    print(format_predict(result))
-    if json_out is not None:
-        write_json(json_out, result)
-    return result
+    return report(result, format_predict(result), json_out)
 
 
 def predict_result(run: dict, rows: list[dict]) -> dict:

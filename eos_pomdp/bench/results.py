@@ -135,6 +135,14 @@ def write_json(path: str | Path, result: dict) -> None:
     atomic_write_json(path, result, indent=2)
 
 
+def report(result: dict, table: str, json_out: str | Path | None) -> dict:
+    """A benchmark's end: print its ``table``, write ``result`` to ``json_out`` (when given); returns ``result``."""
+    print(table)
+    if json_out is not None:
+        write_json(json_out, result)
+    return result
+
+
 def format_figures(result: dict, title: str) -> str:
     """A benchmark's figures as a two-column table under ``title``: nested dicts flattened to dotted names, floats
     to 4 significant digits (whole numbers from 10⁴)."""
@@ -159,5 +167,5 @@ def _shown(value) -> str:
     return "-" if value is None else str(value)
 
 
-__all__ = ["SceneLog", "failed", "format_figures", "jsonl_path", "read_rows", "scene_row", "succeeded",
+__all__ = ["SceneLog", "failed", "format_figures", "jsonl_path", "read_rows", "report", "scene_row", "succeeded",
            "write_json"]

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from eos_pomdp.bench.distributed import map_scenes
-from eos_pomdp.bench.results import SceneLog, failed, succeeded, write_json
+from eos_pomdp.bench.results import SceneLog, failed, report, succeeded
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.datasets import open_dataset
 from eos_pomdp.eval.metrics import segmentation_metrics
@@ -61,10 +61,7 @@ def run_bench_segment(data_dir: str | Path, limit: int | None = None, methods=No
     rows = map_scenes(scores, map(labelled, ds), log, workers=workers, address=address, total=len(ds),
                       progress="bench segment" if progress else None)
     result = segment_result(log.run, rows)
-    print(format_table(result))
-    if json_out:
-        write_json(json_out, result)
-    return result
+    return report(result, format_table(result), json_out)
 
 
 class _FrameScores:

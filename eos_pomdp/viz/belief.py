@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 import eos_pomdp.belief as B
 from eos_pomdp.errors import InputError
-from eos_pomdp.io import atomic_path
+from eos_pomdp.io import atomic_save_figure
 
 # Object i gets colour i of a fixed 20-colour cycle, so a shared object keeps its colour across hypotheses.
 _PALETTE = np.array([
@@ -95,8 +95,7 @@ def render_belief(belief: B.FactoredBelief, rgb: np.ndarray | None = None, path:
     fig.canvas.draw()
     image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
     if path is not None:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png")
+        atomic_save_figure(path, fig)
     return image
 
 

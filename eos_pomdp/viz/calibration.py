@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.calibration import Reliability
-from eos_pomdp.io import atomic_path
+from eos_pomdp.io import atomic_save_figure
 
 
 def reliability_diagram(path: str | Path, diagrams: dict[str, Reliability], title: str = "") -> Path:
@@ -40,10 +40,7 @@ def reliability_diagram(path: str | Path, diagrams: dict[str, Reliability], titl
     bottom.set_xticks(centres, minor=True)
     bottom.grid(alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return path
+    return atomic_save_figure(path, fig)
 
 
 __all__ = ["reliability_diagram"]

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
 from eos_pomdp.errors import InputError
-from eos_pomdp.io import atomic_path
+from eos_pomdp.io import atomic_save_figure
 
 
 def throughput_plot(path: str | Path, batches, per_second, title: str = "", unit: str = "beliefs / s") -> Path:
@@ -39,10 +39,7 @@ def throughput_plot(path: str | Path, batches, per_second, title: str = "", unit
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return path
+    return atomic_save_figure(path, fig)
 
 
 __all__ = ["throughput_plot"]

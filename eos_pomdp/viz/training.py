@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eos_pomdp.io import atomic_path, atomic_write_png
+from eos_pomdp.io import atomic_save_figure, atomic_write_png
 from eos_pomdp.sim.preview import depth_image, overlay_labels
 
 
@@ -52,11 +52,9 @@ def loss_curves(log_path: str | Path, png_path: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    png_path = Path(png_path)
-    with atomic_path(png_path) as tmp:
-        fig.savefig(tmp, format="png")
+    atomic_save_figure(png_path, fig)
     plt.close(fig)
-    return png_path
+    return Path(png_path)
 
 
 __all__ = ["training_grid", "loss_curves"]
