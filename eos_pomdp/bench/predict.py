@@ -44,11 +44,18 @@ from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.calibration import closest_hypothesis
 from eos_pomdp.eval.fidelity import TIE, depth_errors, first_place_credit, motion_errors, pooled_mask
 from eos_pomdp.eval.matching import region_object_ids
+from eos_pomdp.io import atomic_path, check_output_folder
 from eos_pomdp.loop import EOS, run_episode
 from eos_pomdp.models.rollout import hypothesis_log_likelihoods
 from eos_pomdp.planner import PlanResult
 from eos_pomdp.posterior import LikelihoodStepConfig, UpdateContext, world_evidence
 
+#: The arrays of a recorded push (:func:`push_row`): the observed depth (h, w) and what each of the W simulated worlds
+#: expects to see after the push (W, h, w; m, the planner's render size; the likelihood step scores the same), each world's hypothesis of the target region (index into the H
+#: simulated hypotheses), the hypotheses' selection objective before the push (``prior``) and after the default
+#: update (``rigidity``: +inf resolved to it, −inf dropped), their closeness to the ground truth (scoring only) and
+#: the belief's weight of log-likelihoods in its objective.
+RECORD_FIELDS = ("observed", "predicted", "world_reading", "prior", "rigidity", "closeness", "weight_coef")
 #: The rankings of the identification, in the order of the table.
 RANKINGS = ("likelihood", "likelihood_posterior", "rigidity", "prior")
 #: The per-part fields of a push's motion figures (:func:`_motion`) that the summary reads.
@@ -129,11 +136,13 @@ def _depth_row(errors) -> dict:
 
 
 def push_row(eos: EOS, belief: B.FactoredBelief, plan: PlanResult, ctx: UpdateContext, gt_before: np.ndarray,
-             gt_after: np.ndarray) -> dict:
+             gt_after: np.ndarray, record=None) -> dict:
     """The figures of one executed push: ``belief`` before it, ``plan`` the planner's result for it (its target
     region and reconstructed worlds), ``ctx`` the update's final context after it (the push, the frame, the observed
     motions and the posterior); ``gt_before`` and ``gt_after`` H×W ground-truth labels of the two frames, for
-    scoring. Raises :class:`EmptySceneError` or :class:`InputError` when the worlds cannot be simulated."""
+    scoring. ``record(arrays)``, when given, receives the push's :data:`RECORD_FIELDS` where it has something to
+    identify (the observation model is fitted on them: :mod:`eos_pomdp.posterior.fit`). Raises
+    :class:`EmptySceneError` or :class:`InputError` when the worlds cannot be simulated."""
     ev = world_evidence(belief, ctx.push, np.asarray(belief.depth), ctx.depth, ctx.K, LikelihoodStepConfig(),
                         eos.planner_config.rollout, worlds=plan.belief_worlds)
     pred, region = ev.prediction, plan.region
@@ -158,11 +167,28 @@ def push_row(eos: EOS, belief: B.FactoredBelief, plan: PlanResult, ctx: UpdateCo
         if ident["chance"] < 1.0:  # some hypothesis is closer than another: there is something to identify
             row["identification"] = ident
             row["closest"] = [bool(closeness[int(j)] >= best - TIE) for j in picks]
+            if record is not None:
+                record({"observed": ev.observed, "predicted": ev.expected,
+                        "world_reading": np.where(picks >= 0, np.searchsorted(readings, picks), -1), **{
+                            k: np.asarray([np.nan if v is None else v for v in ident["scores"][k]], np.float64)
+                            for k in ("prior", "rigidity")},
+                        "closeness": np.asarray(ident["closeness"], np.float64),
+                        "weight_coef": np.float64(belief.config.weight_coef)})
     return row
 
 
-def _predict_scene(spec, seed: int, camera, steps: int) -> dict:
-    """One scene's row: its tags, the episode's pushes (camera frame) and the figures of each executed push."""
+def _recorder(folder: str | Path, seed: int, t: int):
+    """``record(arrays)`` writing one push's arrays to ``folder/episode{seed}_t{t}.npz``."""
+    def record(arrays: dict) -> None:
+        with atomic_path(Path(folder) / f"episode{seed}_t{t}.npz") as tmp:
+            with open(tmp, "wb") as f:
+                np.savez_compressed(f, **arrays)
+    return record
+
+
+def _predict_scene(spec, seed: int, camera, steps: int, record_dir: str | None = None) -> dict:
+    """One scene's row: its tags, the episode's pushes (camera frame) and the figures of each executed push
+    (``record_dir``: each push's arrays, :func:`push_row`, saved there)."""
     eos, kept = EOS(seed=seed), []
 
     def keep(t, loop, obs):
@@ -175,7 +201,9 @@ def _predict_scene(spec, seed: int, camera, steps: int) -> dict:
         if result is None or ctx.push is None:
             continue  # no feasible push: the scene was observed again
         try:
-            figures.append({"t": t} | push_row(eos, episode.beliefs[t], result, ctx, episode.gt[t], gt_after))
+            record = None if record_dir is None else _recorder(record_dir, seed, t)
+            figures.append({"t": t} | push_row(eos, episode.beliefs[t], result, ctx, episode.gt[t], gt_after,
+                                               record))
         except (EmptySceneError, InputError) as err:
             figures.append({"t": t, "error": f"{type(err).__name__}: {err}"})
     return {"tags": sorted(set(spec.tags) & set(AMBIGUOUS)),
@@ -289,15 +317,20 @@ def format_predict(result: dict) -> str:
 
 def run_bench_predict(scenes: int = 10, seed: int = 0, steps: int = 3, json_out: str | Path | None = None,
                       progress: bool = True, width: int = 320, height: int = 240, resume: bool = False,
-                      workers: int = 0, address: str | None = None) -> dict:
+                      workers: int = 0, address: str | None = None, record_dir: str | Path | None = None) -> dict:
     """Run the benchmark on the embodied benchmark's ``scenes`` ambiguous scenes of ``seed`` (its episode seeds),
     ``steps`` eos pushes each, seen at ``width``×``height``. Prints the table; writes ``json_out`` and, scene by
-    scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`).
-    Returns :func:`predict_result`."""
+    scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`);
+    ``record_dir``: the arrays of every push with something to identify (:func:`push_row`), one ``.npz`` each, for
+    ``eos-pomdp fit update``. Returns :func:`predict_result`."""
     if scenes < 1 or steps < 1:
         raise ConfigError("bench predict needs scenes >= 1 and steps >= 1")
+    if record_dir is not None:
+        check_output_folder(record_dir)
+        record_dir = str(record_dir)
     run, rows = scene_rows(scenes, seed, width, height, progress, {"benchmark": "predict", "steps": steps},
-                            functools.partial(_predict_scene, steps=steps), json_out, resume, workers, address)
+                            functools.partial(_predict_scene, steps=steps, record_dir=record_dir), json_out, resume,
+                            workers, address)
     result = predict_result(run, rows)
     return report(result, format_predict(result), json_out)
 
@@ -313,4 +346,4 @@ def predict_result(run: dict, rows: list[dict]) -> dict:
     return result | summarize_predict(ok) | {"rows": ok}
 
 
-__all__ = ["RANKINGS", "format_predict", "predict_result", "push_row", "run_bench_predict", "summarize_predict"]
+__all__ = ["RANKINGS", "RECORD_FIELDS", "format_predict", "predict_result", "push_row", "run_bench_predict", "summarize_predict"]

@@ -270,12 +270,15 @@ def _bench_predict(args) -> None:
 
     run_bench_predict(scenes=args.scenes, seed=args.seed, steps=args.steps, json_out=args.json,
                       progress=not args.quiet, width=args.width, height=args.height, resume=args.resume,
-                      workers=args.workers, address=args.address)
+                      workers=args.workers, address=args.address, record_dir=args.record)
 
 
 def _add_bench_predict(p: argparse.ArgumentParser) -> None:
     _add_embodied_scenes(p)
     p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
+    p.add_argument("--record", default=None, metavar="DIR",
+                   help="save the arrays of every push with something to identify in DIR, one .npz each, for "
+                        "eos-pomdp fit update")
 
 
 def _add_bench_embodied(p: argparse.ArgumentParser) -> None:

@@ -90,6 +90,34 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _fit(args) -> None:
+    from eos_pomdp.io import atomic_write_json
+    from eos_pomdp.posterior.fit import fit_update
+
+    check_output_file(args.fit_file, "--out")
+    content = fit_update(args.episodes, args.observation, steps=args.steps, lr=args.lr, check=args.check)
+    atomic_write_json(args.fit_file, content)
+    shown = ("likelihood", "before", "after", "held_out")
+    print(json.dumps({k: content[k] for k in shown if k in content} | {"out": args.fit_file}, indent=1))
+
+
+def _add_fit(p: argparse.ArgumentParser) -> None:
+    from eos_pomdp.posterior.fit import BASES
+
+    p.add_argument("model", choices=("update",),
+                   help="what to fit: the update's depth observation model (noise scale, outliers, temperature)")
+    p.add_argument("--episodes", required=True, metavar="DIR",
+                   help="pushes recorded on fitting seeds by eos-pomdp bench predict --record DIR")
+    p.add_argument("--out", dest="fit_file", required=True, metavar="FILE", help="the fitted parameters (JSON)")
+    p.add_argument("--observation", choices=tuple(BASES), default="likelihood",
+                   help="the ranking fitted: the likelihood with the prior (default), or with the rigidity update "
+                        "(both)")
+    p.add_argument("--check", default=None, metavar="DIR",
+                   help="pushes recorded on development seeds: the fit's log score and identification there too")
+    p.add_argument("--steps", type=int, default=300, help="Adam steps on all pushes at once (default 300)")
+    p.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate (default 0.05)")
+
+
 def _segment(args) -> None:
     from eos_pomdp.perception.learned import perception_from_args
     from eos_pomdp.bench.segment_image import run_segment
@@ -133,6 +161,7 @@ COMMANDS = {
     "sim-dataset": ("write a simulated tabletop dataset with ground-truth labels", _add_sim_dataset, _sim_dataset),
     "segment": ("segment one RGB-D image with UncOS: overlay PNG and JSON summary", _add_segment, _segment),
     "train": ("train the segmentation network on simulated views (resumable)", _add_train, _train),
+    "fit": ("fit the update's observation model by maximum likelihood on recorded pushes", _add_fit, _fit),
     "bench": ("benchmarks with JSON output", add_bench, run_bench),
 }
 

@@ -53,14 +53,15 @@ from eos_pomdp.tracking.likelihood import LikelihoodConfig, depth_log_likelihood
 
 OBJECTIVES = ("discrepancy", "info_gain")
 
-#: The imagined updates' depth model: the update's, with a 3 cm spread instead of 1 cm. An imagined observation is
+#: The imagined updates' depth model: a 3 cm spread, 10 % outliers and temperature 0.1 (set by hand, not the update's
+#: fitted model, whose temperature makes one observation worth a nat or two). An imagined observation is
 #: a render without noise, and what a push really does differs from every world's render by the simulation's error
 #: (unknown friction and mass: centimetres, not the sensor's millimetres). With 1 cm, every push that moves an edge
 #: by a few pixels settles a region in imagination, and the information gain no longer ranks the candidates: on two
 #: flush boxes (``bench.planner.flush_boxes_belief``, 80×60 render) a push along both boxes and one shearing them
 #: apart gain 0.62 and 0.69 nats with 1 cm, 0.34 and 0.68 with 3 cm (log 2 = 0.69 settles the region). The
 #: temperature is per pixel of the render: at 160×120 the same pushes gain 0.68 and 0.69.
-IMAGINED = LikelihoodConfig(sigma=0.03)
+IMAGINED = LikelihoodConfig(sigma=0.03, outlier_prob=0.1, temperature=0.1)
 
 #: Nats of the ``"info_gain"`` reward per metre of expected depth discrepancy. The discrepancy (a millimetre or so)
 #: only breaks ties: many candidates settle the region in imagination alike (a region of four readings, all gaining

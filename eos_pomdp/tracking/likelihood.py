@@ -20,26 +20,46 @@ entry point with a :class:`LikelihoodConfig`.
 from __future__ import annotations
 
 import dataclasses
+import json
 import warnings
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics
-from eos_pomdp.errors import ConfigError, InputError
+from eos_pomdp.errors import CheckpointError, ConfigError, InputError
+
+#: The parameters fitted by maximum likelihood on fitting seeds (``eos-pomdp fit update``, with the seeds and the
+#: scores before and after): the defaults of :class:`LikelihoodConfig`.
+FITTED = Path(__file__).with_name("likelihood_fit.json")
+
+
+def _fitted(path: Path = FITTED) -> dict:
+    try:
+        values = json.loads(path.read_text())["likelihood"]
+        return {k: float(values[k]) for k in ("sigma", "outlier_prob", "max_range", "temperature")}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"{path}: the fitted observation model that sets the likelihood's defaults is "
+                              f"missing or broken ({e}); refit it with eos-pomdp fit update") from None
+
+
+_FIT = _fitted()
 
 
 @dataclasses.dataclass(frozen=True)
 class LikelihoodConfig:
     """``sigma`` (m): the Gaussian's spread (sensor noise plus simulation error). ``outlier_prob``: the uniform
     component's weight ε. ``max_range`` (m): the outlier's support. ``temperature``: the pixel-correlation discount
-    (0.1: about ten pixels of the planner's 80×60 render, a 3×3 neighbourhood, carry one independent reading)."""
+    (1/temperature pixels of the render carry about one independent reading). The defaults are fitted
+    (:data:`FITTED`): a spread under a millimetre with a third of outliers counts the pixels a world predicts right,
+    and a temperature under 0.001 makes the whole image worth a nat or two, as reliable as it proved."""
 
-    sigma: float = 0.01
-    outlier_prob: float = 0.1
-    max_range: float = 3.0
-    temperature: float = 0.1
+    sigma: float = _FIT["sigma"]
+    outlier_prob: float = _FIT["outlier_prob"]
+    max_range: float = _FIT["max_range"]
+    temperature: float = _FIT["temperature"]
 
     def __post_init__(self):
         if not (self.sigma > 0 and self.max_range > 0 and self.temperature > 0):

@@ -79,7 +79,7 @@ def test_the_command_line_passes_its_arguments(monkeypatch, tmp_path):
     assert main(["bench", "predict", "--scenes", "2", "--seed", "7", "--steps", "1", "--width", "160", "--height",
                  "120", "--json", str(out), "--resume", "--quiet"]) == 0
     assert seen == {"scenes": 2, "seed": 7, "steps": 1, "json_out": str(out), "progress": False, "width": 160,
-                    "height": 120, "resume": True, "workers": 0, "address": None}
+                    "height": 120, "resume": True, "workers": 0, "address": None, "record_dir": None}
 
 
 @pytest.mark.slow
@@ -88,7 +88,8 @@ def test_one_scene_pushes_as_the_embodied_benchmark_does_and_its_figures_are_san
     from eos_pomdp.bench.results import jsonl_path, read_rows
 
     out = tmp_path / "predict.json"
-    r = run_bench_predict(scenes=1, seed=0, steps=1, json_out=out, progress=False, width=160, height=120)
+    r = run_bench_predict(scenes=1, seed=0, steps=1, json_out=out, progress=False, width=160, height=120,
+                          record_dir=tmp_path / "records")
     assert json.loads(out.read_text()) == json.loads(json.dumps(r))
     assert read_rows(jsonl_path(out))[1] == r["rows"]
     row = r["rows"][0]
@@ -105,6 +106,15 @@ def test_one_scene_pushes_as_the_embodied_benchmark_does_and_its_figures_are_san
     ident = r["identification"]
     assert ident["pushes"] <= r["pushes"]
     assert all(0 <= ident[k] <= ident["pushes"] for k in RANKINGS + ("chance",))
+    # a record per push with something to identify, in the form the fit reads
+    identified = [s for s in row["steps"] if s["identification"] is not None]
+    assert len(list((tmp_path / "records").glob("*.npz"))) == len(identified)
+    if identified:
+        from eos_pomdp.posterior.fit import load_pushes
+
+        pushes = load_pushes(tmp_path / "records")
+        assert len(pushes) == len(identified) and pushes.predicted.shape[1] == W
+        assert pushes.closest[0].sum() >= 1 and pushes.valid[0].sum() == len(identified[0]["identification"]["readings"])
     # the method's choices are untouched: the embodied benchmark's eos episode of the same scene pushes alike
     run_bench_embodied(scenes=1, seed=0, steps=1, methods=("eos",), progress=False, width=160, height=120,
                        record_dir=tmp_path / "episodes")

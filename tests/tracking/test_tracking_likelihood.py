@@ -26,25 +26,34 @@ def _observed(rng, outlier_fraction: float) -> np.ndarray:
     return obs
 
 
+#: A sharper model than the fitted defaults (1 cm, 10 % outliers, temperature 0.1), where margins are large.
+SHARP = LikelihoodConfig(sigma=0.01, outlier_prob=0.1, temperature=0.1)
+
+
 def test_prefers_the_matching_world_and_is_robust_to_outliers():
     rng = np.random.default_rng(0)
     worlds = np.stack([_world_depth(24), _world_depth(30), _world_depth(36)])  # the box 6 px left, true, right
     for fraction in (0.0, 0.1):
-        ll = world_log_likelihoods(_observed(rng, fraction), worlds)
+        obs = _observed(rng, fraction)
+        ll = world_log_likelihoods(obs, worlds, config=SHARP)
         assert ll.shape == (3,) and np.isfinite(ll).all()
         assert np.argmax(ll) == 1 and ll[1] - max(ll[0], ll[2]) > 5.0, ll
+        fitted = world_log_likelihoods(obs, worlds)  # the fitted defaults: the same order, a milder margin
+        assert np.argmax(fitted) == 1 and 0 < fitted[1] - max(fitted[0], fitted[2]) < 5.0, fitted
     # Each outlier pixel costs a bounded amount (a Gaussian alone would pay its squared error) ...
     clean = _observed(np.random.default_rng(5), 0.0)
     dirty = clean.copy()
     bad = np.random.default_rng(6).random(clean.shape) < 0.1
     dirty[bad] = np.random.default_rng(7).uniform(0.2, 2.5, bad.sum())
-    cfg = LikelihoodConfig()
-    drop = world_log_likelihoods(clean, worlds)[1] - world_log_likelihoods(dirty, worlds)[1]
+    cfg = SHARP
+    drop = (world_log_likelihoods(clean, worlds, config=cfg)[1]
+            - world_log_likelihoods(dirty, worlds, config=cfg)[1])
     peak = np.log(1 - cfg.outlier_prob) - np.log(cfg.sigma) - 0.5 * np.log(2 * np.pi)
     assert 0 < drop <= bad.sum() * cfg.temperature * (peak - np.log(cfg.outlier_prob / cfg.max_range))
     # ... so the evidence between worlds survives: the margin keeps most of its clean value.
     margin = lambda ll: ll[1] - max(ll[0], ll[2])  # noqa: E731
-    assert margin(world_log_likelihoods(dirty, worlds)) > 0.7 * margin(world_log_likelihoods(clean, worlds))
+    assert (margin(world_log_likelihoods(dirty, worlds, config=cfg))
+            > 0.7 * margin(world_log_likelihoods(clean, worlds, config=cfg)))
 
 
 def test_pixel_model_values_and_scored_pixels():
