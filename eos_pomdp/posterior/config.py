@@ -242,16 +242,19 @@ class CoverageConfig:
 class ForgetConfig:
     """The ``forget`` step: an object of the most likely world is lost when it moved with a step score below
     ``score``; when its mask lies less than ``foreground`` on foreground that no other object of that world claims;
-    or when it moved and the mean chromaticity under its mask changed by more than ``colour``
-    (:func:`~eos_pomdp.perception.hierarchy.colour_features` units). ``None`` switches a test off."""
+    when it moved and the mean chromaticity under its mask changed by more than ``colour``
+    (:func:`~eos_pomdp.perception.hierarchy.colour_features` units); or when the largest 8-connected piece of its
+    mask holds less than ``whole`` of it (tracking scattered it over its neighbours). ``None`` switches a test off."""
 
     score: float = 0.5
     foreground: float | None = 0.5
     colour: float | None = 20.0
+    whole: float | None = None
 
     def __post_init__(self):
         _within("ForgetConfig", "score", self.score, 0, 1, open_low=True)
         _within("ForgetConfig", "foreground", self.foreground, 0, 1, open_low=True, optional=True)
+        _within("ForgetConfig", "whole", self.whole, 0, 1, open_low=True, optional=True)
         if self.colour is not None:
             _positive("ForgetConfig", ("colour", self.colour))
 

@@ -162,6 +162,18 @@ def _colour_change(ctx: UpdateContext) -> np.ndarray:
     return out
 
 
+def largest_piece_share(masks: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """(N,) the share of each of N masks (N, H, W) in its largest 8-connected piece, for those ``which`` (N,) bool
+    selects (1 for the others and for empty masks)."""
+    share = np.ones(len(masks))
+    for o in np.flatnonzero(which):
+        n, _, stats, _ = cv2.connectedComponentsWithStats(masks[o].astype(np.uint8), connectivity=8)
+        if n > 1:
+            pieces = stats[1:, cv2.CC_STAT_AREA]
+            share[o] = pieces.max() / pieces.sum()
+    return share
+
+
 def forget(ctx: UpdateContext, config: ForgetConfig) -> tuple[UpdateContext, ForgetInfo]:
     """Remove what tracking lost (the module docstring): the regions holding a lost object of the most likely
     world, and lost confident objects. Objects that ``refresh`` matched to a fresh mask, and split wholes, stay."""
@@ -178,6 +190,8 @@ def forget(ctx: UpdateContext, config: ForgetConfig) -> tuple[UpdateContext, For
         gone |= held < config.foreground
     if config.colour is not None:
         gone |= _colour_change(ctx) > config.colour
+    if config.whole is not None:
+        gone |= largest_piece_share(np.asarray(b.masks), active) < config.whole
     lost = [int(o) for o in np.flatnonzero(active & gone) if int(o) not in exempt]
     if not lost:
         return ctx, ForgetInfo()
@@ -246,4 +260,5 @@ def reveal(ctx: UpdateContext, config: RevealConfig) -> tuple[UpdateContext, Rev
 
 
 __all__ = ["PerceiveInfo", "RefreshInfo", "ForgetInfo", "RevealInfo", "foreground_pixels", "perceive", "copresent",
+           "largest_piece_share",
            "refresh", "forget", "reveal"]

@@ -137,6 +137,25 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     assert forgotten(onto) == ForgetInfo((int(idx[0]),), ())
 
 
+def test_a_mask_that_tracking_scattered_into_pieces_is_forgotten(single):
+    from eos_pomdp.posterior.resegment import largest_piece_share
+
+    _, _, ctx, _ = run_update(single)
+    gt = single[1].label == 1
+    scattered = gt & (np.add.outer(np.arange(gt.shape[0]), np.arange(gt.shape[1])) % 6 == 0)  # diagonal strokes
+    assert largest_piece_share(np.stack([gt, scattered, np.zeros_like(gt)]), np.ones(3, bool)).tolist()[::2] == [1, 1]
+    assert largest_piece_share(scattered[None], np.ones(1, bool))[0] < 0.3
+    assert largest_piece_share(scattered[None], np.zeros(1, bool))[0] == 1  # not asked: whole
+    masks = np.asarray(ctx.belief.masks).copy()
+    masks[0] = scattered
+    torn = ctx.replace(belief=ctx.belief.replace(masks=jnp.asarray(masks)), refreshed=())
+    rules = {"forget.foreground": None, "forget.colour": None}
+    assert forget(torn, RIGIDITY.with_settings(rules).forget)[1] == ForgetInfo()
+    assert forget(torn, RIGIDITY.with_settings(rules | {"forget.whole": 0.6}).forget)[1] == ForgetInfo((0,), ())
+    whole = ctx.replace(refreshed=())
+    assert forget(whole, RIGIDITY.with_settings(rules | {"forget.whole": 0.6}).forget)[1] == ForgetInfo()
+
+
 def test_a_moved_object_whose_mask_changed_colour_is_forgotten():
     """A (red) and B (blue) both moved and registered well; at t, A's tracked mask lies on blue pixels — it slid
     onto a neighbour of another colour — so A is lost (``forget.colour``); where A's pixels stay red nothing is
