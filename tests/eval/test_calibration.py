@@ -119,4 +119,4 @@ def test_bench_embodied_reports_calibration_that_pools_over_its_scene_rows(tmp_p
     # Two partial runs pool like one: the summary of the rows equals the pooled pairs' figures.
     twice = _calibration_summary([rows[0]["methods"]["random"]] * 2)
     assert twice["calibration_pairs"] == 2 * m["calibration_pairs"]
-    assert twice["ece"] == m["ece"] and twice["brier"] == m["brier"]
+    assert twice["ece"] == pytest.approx(m["ece"], rel=1e-12) and twice["brier"] == pytest.approx(m["brier"], rel=1e-12)
