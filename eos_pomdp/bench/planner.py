@@ -63,7 +63,14 @@ def flush_boxes_belief(regions: int = 1, *, width: int = 160, height: int = 120,
         alone = np.asarray(draw(poses, jnp.array([i]), geom, *args, jnp.zeros(width * height), **kw))
         masks.append((np.abs(alone.reshape(height, width) - depth) < 1e-4) & (alone.reshape(height, width) > 0))
     Tinv = np.linalg.inv(T)
-    to_table = lambda m: backproject(depth, K, m) @ Tinv[:3, :3].T + Tinv[:3, 3]  # noqa: E731
+    config = belief_config or BeliefConfig(max_objects=max(8, 3 * regions), max_regions=max(4, regions))
+
+    def to_table(mask):
+        """The mask's points in the table frame, every k-th pixel's so that they fit the belief's capacity (a
+        regular subsample: the benchmark then needs no Open3D, which GPU hosts lack)."""
+        pts = backproject(depth, K, mask) @ Tinv[:3, :3].T + Tinv[:3, 3]
+        return pts[::-(-len(pts) // config.points_per_object)]
+
     points, obj_masks, hyps = [], [], []
     for r in range(regions):
         left, right = masks[2 * r], masks[2 * r + 1]
@@ -71,14 +78,13 @@ def flush_boxes_belief(regions: int = 1, *, width: int = 160, height: int = 120,
             obj_masks.append(m)
             points.append(to_table(m))
         hyps.append([[3 * r], [3 * r + 1, 3 * r + 2]])
-    config = belief_config or BeliefConfig(max_objects=max(8, 3 * regions), max_regions=max(4, regions))
     belief = make_belief(config, points=points, masks=np.array(obj_masks), confident=[False] * len(points),
                          hypotheses=hyps, weights=[[0.5, 0.5]] * regions, intrinsics=K, table_from_camera=Tinv)
     return belief, depth, centres
 
 
 def _device(engine: str) -> str:
-    if engine == "native":
+    if engine == "native" or (engine == "auto" and jax.default_backend() == "cpu"):
         return f"cpu: {platform.processor() or platform.machine()}, {os.cpu_count()} threads (MuJoCo C engine)"
     d = jax.devices()[0]
     return f"{d.platform}: {getattr(d, 'device_kind', '')}"
@@ -97,12 +103,13 @@ def run_bench_planner(worlds: int = 16, actions: int = 32, engine: str = "native
     Writes ``{"engine", "device", "worlds", "actions", "sim_steps", "compile_seconds", "plan_seconds_median",
     "physics_steps_per_second"}`` to ``json_out`` when given, and returns it (plus ``"collision"`` and the
     median ``"physics_seconds"``, ``"render_seconds"``, ``"simulated_rows"`` (rollouts run: rows that differ only
-    in objects out of the push's reach share one), and ``"plan_cpu_seconds_median"`` (CPU time of all
-    threads: on a shared machine, wall time / CPU time shows how much of the machine the plan got).
+    in objects out of the push's reach share one), ``"rollouts_per_second"`` (simulated rows over the physics'
+    median seconds) and ``"plan_cpu_seconds_median"`` (CPU time of all threads: on a shared machine, wall time /
+    CPU time shows how much of the machine the plan got).
     """
     from eos_pomdp.planner import PlannerConfig, plan
 
-    collision = collision or ("box" if engine == "mjx" else "mesh")
+    collision = collision or ("mesh" if engine == "native" else "box")
     regions = max(1, int(np.ceil(np.log2(max(worlds, 1)))))
     belief, _, _ = flush_boxes_belief(regions)
     rollout = RolloutConfig(worlds=worlds, engine=engine, physics=PhysicsConfig(collision=collision),
@@ -126,6 +133,7 @@ def run_bench_planner(worlds: int = 16, actions: int = 32, engine: str = "native
         "plan_seconds_median": round(median, 4),
         "physics_steps_per_second": round(statistics.median(steps[1:]), 1),
         "simulated_rows": int(res.simulated_rows),
+        "rollouts_per_second": round(res.simulated_rows / max(statistics.median(physics[1:]), 1e-9), 1),
         "collision": collision, "physics_seconds": round(statistics.median(physics[1:]), 4),
         "render_seconds": round(statistics.median(render[1:]), 4),
         "plan_cpu_seconds_median": round(statistics.median(cpu[1:]), 4),
@@ -135,4 +143,50 @@ def run_bench_planner(worlds: int = 16, actions: int = 32, engine: str = "native
     return out
 
 
-__all__ = ["flush_boxes_belief", "run_bench_planner"]
+def run_bench_planner_sweep(engines=("native",), actions=(32,), worlds: int = 16,
+                            json_out: str | Path | None = None, *, repeats: int = 5, seed: int = 0,
+                            collision: str | None = None, share: bool = True) -> dict:
+    """:func:`run_bench_planner` for every engine of ``engines`` and every count of ``actions``, on the same scene,
+    collision shapes (default ``"box"``, which every engine runs) and steps: the throughput curve of each engine
+    against the batch (``simulated_rows``), and per engine the smallest batch from which it outruns every other
+    engine at every larger measured batch (``faster_from_rows``; ``None`` where it never does). Prints a line per
+    run as it ends."""
+    engines, actions = list(dict.fromkeys(engines)), sorted({int(a) for a in actions})
+    if not engines or not actions or actions[0] < 1:
+        raise ConfigError(f"need at least one engine and action counts >= 1, got {engines} and {actions}")
+    collision = collision or "box"
+    runs = []
+    for e in engines:
+        for a in actions:
+            r = run_bench_planner(worlds=worlds, actions=a, engine=e, repeats=repeats, seed=seed, collision=collision,
+                                  share=share)
+            runs.append(r)
+            print(f"  {e:>9} {r['simulated_rows']:>6} rollouts: {r['rollouts_per_second']:10.0f} rollouts/s, plan "
+                  f"{r['plan_seconds_median']:.3f} s, first call {r['compile_seconds']:.1f} s more ({r['device']})",
+                  flush=True)
+    rate = {(r["engine"], r["actions"]): r["rollouts_per_second"] for r in runs}
+    faster = {}
+    for e in engines:
+        wins = [all(rate[e, a] > rate[o, a] for o in engines if o != e) for a in actions]
+        first = next((i for i in range(len(actions)) if all(wins[i:])), None)
+        faster[e] = None if first is None or len(engines) < 2 else next(
+            r["simulated_rows"] for r in runs if r["engine"] == e and r["actions"] == actions[first])
+    out = {"benchmark": "planner_engines", "worlds": runs[0]["worlds"], "collision": collision, "share": share,
+           "sim_steps": runs[0]["sim_steps"], "repeats": repeats, "runs": runs, "faster_from_rows": faster,
+           "devices": {e: next(r["device"] for r in runs if r["engine"] == e) for e in engines}}
+    if json_out is not None:
+        atomic_write_json(json_out, out)
+    return out
+
+
+def sweep_curves(result: dict) -> dict[str, tuple[list[int], list[float]]]:
+    """Per engine of a :func:`run_bench_planner_sweep` result: (simulated rows, rollouts per second)."""
+    curves: dict[str, tuple[list[int], list[float]]] = {}
+    for r in result["runs"]:
+        rows, rates = curves.setdefault(f"{r['engine']} ({r['device']})", ([], []))
+        rows.append(r["simulated_rows"])
+        rates.append(r["rollouts_per_second"])
+    return curves
+
+
+__all__ = ["flush_boxes_belief", "run_bench_planner", "run_bench_planner_sweep", "sweep_curves"]

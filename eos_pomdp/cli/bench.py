@@ -59,8 +59,8 @@ def _bench_belief(args) -> None:
         from eos_pomdp.viz.throughput import throughput_plot
 
         rows = result["batches"]
-        png = throughput_plot(args.plot, [int(b) for b in rows], [r["beliefs_per_second"] for r in rows.values()],
-                              f"belief step, jit(vmap), {result['device']}")
+        curve = ([int(b) for b in rows], [r["beliefs_per_second"] for r in rows.values()])
+        png = throughput_plot(args.plot, {"measured": curve}, f"belief step, jit(vmap), {result['device']}")
         print(f"wrote {png}")
 
 
@@ -85,25 +85,48 @@ def _add_bench_belief(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_planner(args) -> None:
-    from eos_pomdp.bench.planner import run_bench_planner
+    from eos_pomdp.bench.planner import run_bench_planner, run_bench_planner_sweep, sweep_curves
+    from eos_pomdp.errors import InputError
 
-    result = run_bench_planner(worlds=args.worlds, actions=args.actions, engine=args.engine, repeats=args.repeats,
-                               seed=args.seed, collision=args.collision, share=not args.no_share)
-    _report(result, args.json, f"planner bench: one plan, {args.worlds} worlds × {args.actions} pushes")
+    common = dict(worlds=args.worlds, repeats=args.repeats, seed=args.seed, collision=args.collision,
+                  share=not args.no_share)
+    if len(args.engine) == 1 and len(args.actions) == 1:
+        if args.plot:
+            raise InputError("--plot draws throughput against the batch: give several --actions or --engine")
+        result = run_bench_planner(engine=args.engine[0], actions=args.actions[0], **common)
+        _report(result, args.json, f"planner bench: one plan, {args.worlds} worlds × {args.actions[0]} pushes")
+        return
+    result = run_bench_planner_sweep(engines=args.engine, actions=args.actions, **common)
+    print(f"  faster than every other engine from rows on: {result['faster_from_rows']}")
+    _report(result, args.json)
+    if args.plot:
+        from eos_pomdp.viz.throughput import throughput_plot
+
+        title = f"physics of one plan, {result['worlds']} worlds × pushes, {result['sim_steps']} steps"
+        print(f"wrote {throughput_plot(args.plot, sweep_curves(result), title, unit='rollouts / s')}")
+
+
+#: The physics engines' names (``eos_pomdp.models.ENGINES``' keys; spelled out so that parsing imports no JAX).
+ENGINE_NAMES = ("auto", "mjx", "mjx-warp", "native")
 
 
 def _add_bench_planner(p: argparse.ArgumentParser) -> None:
     p.add_argument("--worlds", type=int, default=16, help="hypothesis worlds simulated per push (default 16)")
-    p.add_argument("--actions", type=int, default=32, help="candidate pushes per plan (default 32)")
-    p.add_argument("--engine", choices=("native", "mjx"), default="native",
-                   help="physics engine: native MuJoCo (fast on a CPU) or MJX (fast on a GPU); default native")
+    p.add_argument("--actions", type=int, nargs="+", default=[32], metavar="K",
+                   help="candidate pushes per plan (default 32); several: one run each, a throughput curve")
+    p.add_argument("--engine", nargs="+", choices=ENGINE_NAMES, default=["native"],
+                   help="physics engine(s): native MuJoCo (fast on a CPU), mjx (pure JAX), mjx-warp (MuJoCo Warp "
+                        "under MJX, fast on a GPU; the gpu extra) or auto (by batch size and hardware); default "
+                        "native; several: one run each")
     p.add_argument("--collision", choices=("mesh", "box"), default=None,
-                   help="object collision shapes (default: mesh for native, box for mjx)")
+                   help="object collision shapes (default: mesh for native alone, box otherwise)")
     p.add_argument("--no-share", action="store_true",
                    help="simulate every (world, push) row, even rows that differ only in objects out of reach")
     p.add_argument("--repeats", type=int, default=5, help="timed plans after warm-up (default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the candidate pushes (default 0)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
+    p.add_argument("--plot", default=None, metavar="PNG",
+                   help="with several --actions or --engine: rollouts/s against the batch, one curve per engine")
 
 
 def _bench_tracking(args) -> None:

@@ -2,26 +2,38 @@
 
 ``native``: MuJoCo's C engine through ``mujoco.rollout`` on a persistent pool of threads, one ``MjData`` per
 thread (the fast path on a small CPU: its broad phase skips the parked objects). ``mjx``: ``mujoco.mjx`` with
-``jax.jit`` over ``jax.vmap`` of a ``lax.scan`` of ``mjx.step`` (the fast path on an accelerator); that vmap
-over the batch of (world, push) pairs is the only one. Both run the same model (``BatchedScene.mj_model``) with the
-same solver budget, and agree on a test scene within the tolerance stated in ``tests/models/test_engines.py``.
+``jax.jit`` over ``jax.vmap`` of a ``lax.scan`` of ``mjx.step``; that vmap over the batch of (world, push) pairs is
+the only one. ``mjx-warp``: the same function over MJX's Warp implementation (MuJoCo Warp's kernels under the MJX
+API; the ``gpu`` extra), the fast path on a GPU for large batches. ``auto`` (opt-in) takes ``mjx-warp`` for batches
+of at least :data:`AUTO_WARP_ROWS` rows where JAX sees a GPU and Warp is installed, else ``native``. All run the
+same model (``BatchedScene.mj_model``) with the same solver budget, and agree on a test scene within the tolerance
+stated in ``tests/models/test_engines.py``. MuJoCo Warp is not bit-deterministic (atomic sums on the GPU), so no
+default picks it.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from typing import Callable, Protocol
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
 from eos_pomdp.belief.config import bucket
-from eos_pomdp.errors import ConfigError, InputError
+from eos_pomdp.errors import BackendUnavailableError, CapacityError, ConfigError, InputError
 from eos_pomdp.models.scene import BatchedScene
 
 ACCELERATOR_BACKENDS = ("gpu", "cuda", "rocm", "tpu")
+# ``auto``: from this many rows on, MJX-Warp on a GPU beats native MuJoCo on 16 CPU threads
+# (docs/results/planner_engines_h100.json).
+AUTO_WARP_ROWS = 512
+# MuJoCo Warp's overflow bits that mean lost contacts or constraints (its solver's iteration limit is not one).
+_WARP_CAPACITY_BITS = 1 | 2 | 4 | 8  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE
+_WARP_BADQACC_BIT = 4096
 
 
 class PhysicsEngine(Protocol):
@@ -85,11 +97,19 @@ def _mjx_one(mx, d0, qpos, qvel, path):
         return mjx.step(mx, d.replace(mocap_pos=p[None, :])), None
 
     d, _ = jax.lax.scan(step, d0.replace(qpos=qpos, qvel=qvel), path)
-    return d.qpos, d.qvel
+    # MuJoCo Warp ORs each step's overflows into a per-world bit mask; the pure-JAX implementation has none.
+    overflow = getattr(d._impl, "overflow", jnp.zeros((), jnp.int32))
+    return d.qpos, d.qvel, jnp.reshape(overflow, (-1,))[0]
 
 
 # The one vmap over (world, push) pairs; module level, so that scenes of the same capacities share the compilation.
 _mjx_rollout = jax.jit(jax.vmap(_mjx_one, in_axes=(None, None, 0, 0, 0)))
+
+
+def _padded_rows(n: int) -> np.ndarray:
+    """Rows padded to a power-of-two bucket (at least 16; the padding repeats row 0), so that the numbers of worlds
+    and pushes of a plan, and the rows that share a simulation, do not each compile anew."""
+    return np.minimum(np.arange(bucket(n, 16)), n - 1)
 
 
 class MjxEngine:
@@ -107,19 +127,112 @@ class MjxEngine:
         self._d0 = mjx.make_data(self.mx, impl="jax")
 
     def rollout(self, qpos, qvel, path):
-        """The rows padded to a power-of-two bucket (at least 16; the padding repeats row 0), so that the numbers of
-        worlds and pushes of a plan, and the rows that share a simulation, do not each compile anew."""
         n = len(qpos)
-        rows = np.minimum(np.arange(bucket(n, 16)), n - 1)
+        rows = _padded_rows(n)
         take = lambda a: jax.device_put(np.asarray(a, np.float32)[rows])  # noqa: E731
-        qpos_out, qvel_out = _mjx_rollout(self.mx, self._d0, take(qpos), take(qvel), take(path))
+        qpos_out, qvel_out, _ = _mjx_rollout(self.mx, self._d0, take(qpos), take(qvel), take(path))
         return np.asarray(qpos_out)[:n], np.asarray(qvel_out)[:n]
 
     def close(self) -> None:
         """Nothing to release (the compiled function is shared)."""
 
 
-ENGINES: dict[str, Callable[[BatchedScene], PhysicsEngine]] = {"native": NativeEngine, "mjx": MjxEngine}
+def warp_available() -> bool:
+    """Whether MJX's Warp implementation can run here (``warp-lang`` installed: the ``gpu`` extra)."""
+    return importlib.util.find_spec("warp") is not None
+
+
+class MjxWarpEngine:
+    """MJX's Warp implementation (MuJoCo Warp's kernels, single precision) on JAX's default device; its GPU
+    kernels compile on first use (about a minute, cached by Warp after).
+
+    MuJoCo Warp holds contacts and constraint rows in buffers of fixed size: ``contacts`` per row
+    (default 8 per geom of the scene, the most a box–box pair makes) and 4 constraint rows per contact (pyramidal
+    friction cones of dimension 3). A rollout whose buffers overflowed runs again with twice the room, up to
+    ``grow`` times, and then raises :class:`~eos_pomdp.errors.CapacityError`; a row whose accelerations went bad
+    comes back NaN, as the other engines' do."""
+
+    name = "mjx-warp"
+
+    def __init__(self, scene: BatchedScene, contacts: int | None = None, grow: int = 3):
+        if not warp_available():
+            raise BackendUnavailableError("the mjx-warp engine needs warp-lang: pip install 'eos_pomdp[gpu]'")
+        from mujoco import mjx
+
+        m = scene.mj_model
+        if m.nmocap != 1:
+            raise InputError("the MJX engine expects exactly one mocap body (the pusher)")
+        self.scene = scene
+        self.contacts = int(contacts or 8 * m.ngeom)
+        self.grow = int(grow)
+        mx = mjx.put_model(m, impl="warp")
+        # Overflows are read from the data after each rollout, not printed from inside the kernels.
+        self.mx = mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(warn_overflow=0)))
+        self._data: dict[tuple[int, int], object] = {}
+
+    def _d0(self, rows: int, contacts: int):
+        from mujoco import mjx
+
+        if (rows, contacts) not in self._data:
+            self._data[rows, contacts] = mjx.make_data(self.scene.mj_model, impl="warp", naconmax=contacts * rows,
+                                                       njmax=4 * contacts)
+        return self._data[rows, contacts]
+
+    def rollout(self, qpos, qvel, path):
+        n = len(qpos)
+        rows = _padded_rows(n)
+        take = lambda a: jax.device_put(np.asarray(a, np.float32)[rows])  # noqa: E731
+        args = take(qpos), take(qvel), take(path)
+        contacts = self.contacts
+        for _ in range(self.grow + 1):
+            qpos_out, qvel_out, overflow = _mjx_rollout(self.mx, self._d0(len(rows), contacts), *args)
+            overflow = np.asarray(overflow)[:n]
+            if not (overflow & _WARP_CAPACITY_BITS).any():
+                break
+            contacts *= 2
+        else:
+            raise CapacityError(f"MuJoCo Warp's contact buffers overflowed at {contacts // 2} contacts per row "
+                                f"after {self.grow} doublings; pass MjxWarpEngine(contacts=...) larger")
+        self.contacts = contacts
+        qpos_out, qvel_out = np.array(qpos_out[:n], np.float64), np.array(qvel_out[:n], np.float64)
+        bad = (overflow & _WARP_BADQACC_BIT).astype(bool) | ~np.isfinite(qpos_out).all(1) | ~np.isfinite(qvel_out).all(1)
+        qpos_out[bad], qvel_out[bad] = np.nan, np.nan
+        return qpos_out, qvel_out
+
+    def close(self) -> None:
+        """Drops the cached data buffers (the compiled function is shared)."""
+        self._data.clear()
+
+
+class AutoEngine:
+    """``native`` below :data:`AUTO_WARP_ROWS` rows or without a GPU, ``mjx-warp`` from there on (opt-in: the
+    choice, and with it the last bits of the results, depends on the batch size and the machine)."""
+
+    name = "auto"
+
+    def __init__(self, scene: BatchedScene):
+        self.scene = scene
+        self._engines: dict[str, PhysicsEngine] = {}
+
+    def engine_for(self, rows: int) -> str:
+        """The engine that runs a batch of ``rows`` rows here."""
+        gpu = jax.default_backend() in ("gpu", "cuda")
+        return "mjx-warp" if gpu and rows >= AUTO_WARP_ROWS and warp_available() else "native"
+
+    def rollout(self, qpos, qvel, path):
+        name = self.engine_for(len(qpos))
+        if name not in self._engines:
+            self._engines[name] = ENGINES[name](self.scene)
+        return self._engines[name].rollout(qpos, qvel, path)
+
+    def close(self) -> None:
+        for engine in self._engines.values():
+            engine.close()
+        self._engines.clear()
+
+
+ENGINES: dict[str, Callable[[BatchedScene], PhysicsEngine]] = {
+    "native": NativeEngine, "mjx": MjxEngine, "mjx-warp": MjxWarpEngine, "auto": AutoEngine}
 
 
 def default_engine_name() -> str:
@@ -135,4 +248,5 @@ def make_engine(name: str | None, scene: BatchedScene) -> PhysicsEngine:
     return ENGINES[name](scene)
 
 
-__all__ = ["ENGINES", "MjxEngine", "NativeEngine", "PhysicsEngine", "default_engine_name", "make_engine"]
+__all__ = ["AUTO_WARP_ROWS", "ENGINES", "AutoEngine", "MjxEngine", "MjxWarpEngine", "NativeEngine", "PhysicsEngine",
+           "default_engine_name", "make_engine", "warp_available"]

@@ -1,11 +1,13 @@
-"""A PNG of throughput against batch size (``bench belief --batch … --plot PNG``), log-log, with the line of
-perfect batching (a batch of B costing what a batch of the smallest size costs) for reference.
+"""A PNG of throughput against batch size (``bench belief --batch … --plot PNG``, ``bench planner --actions … --plot
+PNG``), log-log; a single curve comes with the line of perfect batching (a batch of B costing what a batch of the
+smallest size costs) for reference.
 
 Drawn with matplotlib's Agg canvas on a private figure (no global backend switch, no window).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -17,24 +19,31 @@ from eos_pomdp.errors import InputError
 from eos_pomdp.io import atomic_save_figure
 
 
-def throughput_plot(path: str | Path, batches, per_second, title: str = "", unit: str = "beliefs / s") -> Path:
-    """Write ``per_second`` (items per second, one per batch size) against ``batches`` to ``path`` (PNG,
-    atomically), both axes logarithmic; returns the path."""
-    batches, per_second = np.asarray(batches, float), np.asarray(per_second, float)
-    if batches.ndim != 1 or batches.shape != per_second.shape or not len(batches):
-        raise InputError(f"need one throughput per batch size, got {batches.shape} sizes and {per_second.shape}")
-    order = np.argsort(batches)
-    batches, per_second = batches[order], per_second[order]
-    fig = Figure(figsize=(5, 4), dpi=120)
+def throughput_plot(path: str | Path, curves: Mapping[str, tuple], title: str = "", unit: str = "beliefs / s") -> Path:
+    """Write each of ``curves`` (label -> (batch sizes, items per second)) to ``path`` (PNG, atomically), both axes
+    logarithmic; one curve gets the line of perfect batching beside it. Returns the path."""
+    if not curves:
+        raise InputError("need at least one curve of throughput against batch size")
+    fig = Figure(figsize=(5.5, 4), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.subplots()
-    ax.plot(batches, per_second[0] * batches / batches[0], color="grey", lw=0.8, ls="--",
-            label="perfect batching (time per batch constant)")
-    ax.plot(batches, per_second, marker="o", label="measured")
-    for b, v in zip(batches, per_second):
-        ax.annotate(f"{v:.3g}", (b, v), textcoords="offset points", xytext=(4, -10), fontsize=7)
+    ticks = set()
+    for label, (batches, per_second) in curves.items():
+        batches, per_second = np.asarray(batches, float), np.asarray(per_second, float)
+        if batches.ndim != 1 or batches.shape != per_second.shape or not len(batches):
+            raise InputError(f"{label}: need one throughput per batch size, got {batches.shape} sizes and "
+                             f"{per_second.shape}")
+        order = np.argsort(batches)
+        batches, per_second = batches[order], per_second[order]
+        if len(curves) == 1:
+            ax.plot(batches, per_second[0] * batches / batches[0], color="grey", lw=0.8, ls="--",
+                    label="perfect batching (time per batch constant)")
+        ax.plot(batches, per_second, marker="o", label=label)
+        for b, v in zip(batches, per_second):
+            ax.annotate(f"{v:.3g}", (b, v), textcoords="offset points", xytext=(4, -10), fontsize=7)
+        ticks.update(batches.tolist())
     ax.set(xscale="log", yscale="log", xlabel="batch size B", ylabel=unit, title=title)
-    ax.set_xticks(batches, [f"{b:g}" for b in batches])
+    ax.set_xticks(sorted(ticks), [f"{b:g}" for b in sorted(ticks)])
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="upper left")

@@ -38,10 +38,35 @@ def test_scene_parks_objects_outside_each_world():
 
 
 def test_registry_and_default():
-    assert set(ENGINES) == {"native", "mjx"}
+    from eos_pomdp.cli.bench import ENGINE_NAMES
+
+    assert set(ENGINES) == {"native", "mjx", "mjx-warp", "auto"} == set(ENGINE_NAMES)
     assert default_engine_name() == "native"  # the tests run JAX on the CPU
     with pytest.raises(ConfigError):
         make_engine("bullet", BatchedScene([ONE], np.ones((1, 1), bool)))
+
+
+def _two_box_rollout_inputs():
+    config = PhysicsConfig(collision="box", max_distance=0.04, settle_steps=2)
+    scene = BatchedScene([LEFT, RIGHT], np.array([[1, 1]], bool), config)
+    rows = pushes(((-0.06, 0.0, 0.0), (1.0, 0.0, 0.0)), ((-0.025, -0.05, 0.0), (0.0, 1.0, 0.0)), distance=0.04)
+    path = scene.pusher_path(rows.start, rows.direction, rows.distance, rows.height)
+    qpos = scene.world_qpos(np.ones((2, 2), bool))
+    return scene, qpos, np.zeros((2, scene.mj_model.nv)), path
+
+
+def test_auto_engine_runs_native_on_a_cpu_and_mjx_warp_needs_warp(monkeypatch):
+    from eos_pomdp.errors import BackendUnavailableError
+    from eos_pomdp.models import engines
+
+    scene, qpos, qvel, path = _two_box_rollout_inputs()
+    auto = make_engine("auto", scene)
+    assert auto.engine_for(1) == auto.engine_for(10**6) == "native"  # JAX runs on the CPU here
+    np.testing.assert_array_equal(auto.rollout(qpos, qvel, path)[0], make_engine("native", scene).rollout(
+        qpos, qvel, path)[0])
+    monkeypatch.setattr(engines, "warp_available", lambda: False)
+    with pytest.raises(BackendUnavailableError, match="gpu"):
+        make_engine("mjx-warp", scene)
 
 
 def test_native_push_moves_the_pushed_objects_and_nothing_else():
@@ -79,17 +104,32 @@ def test_objects_that_overlap_at_rest_do_not_collide_and_flush_ones_do():
 @pytest.mark.slow
 def test_native_and_mjx_agree_on_two_boxes():
     """Tolerance: 5 mm on positions after a 4 cm push (the engines' contact models differ in detail)."""
-    config = PhysicsConfig(collision="box", max_distance=0.04, settle_steps=2)
-    scene = BatchedScene([LEFT, RIGHT], np.array([[1, 1]], bool), config)
-    rows = pushes(((-0.06, 0.0, 0.0), (1.0, 0.0, 0.0)), ((-0.025, -0.05, 0.0), (0.0, 1.0, 0.0)), distance=0.04)
-    path = scene.pusher_path(rows.start, rows.direction, rows.distance, rows.height)
-    qpos = scene.world_qpos(np.ones((2, 2), bool))
-    qvel = np.zeros((2, scene.mj_model.nv))
+    scene, qpos, qvel, path = _two_box_rollout_inputs()
     out = {name: np.asarray(make_engine(name, scene).rollout(qpos, qvel, path)[0]) for name in ("native", "mjx")}
     pos = {k: scene.object_poses(v)[..., :3] for k, v in out.items()}
     moved = np.linalg.norm(pos["native"] - scene.object_poses(qpos)[..., :3], axis=-1)
     assert moved.max() > 0.015
     np.testing.assert_allclose(pos["mjx"], pos["native"], atol=0.005)
+
+
+@pytest.mark.slow
+def test_mjx_warp_agrees_with_native_and_grows_its_contact_buffers():
+    """MuJoCo Warp on Warp's CPU device here (the GPU's kernels are the same code); tolerance as for MJX. A buffer of
+    2 contacts a row overflows (two boxes on a table touch at 8 or more points) and grows until nothing is lost."""
+    pytest.importorskip("warp")
+    from eos_pomdp.models.engines import MjxWarpEngine
+
+    scene, qpos, qvel, path = _two_box_rollout_inputs()
+    native = scene.object_poses(make_engine("native", scene).rollout(qpos, qvel, path)[0])[..., :3]
+    warp = scene.object_poses(make_engine("mjx-warp", scene).rollout(qpos, qvel, path)[0])[..., :3]
+    assert np.linalg.norm(native - scene.object_poses(qpos)[..., :3], axis=-1).max() > 0.015
+    np.testing.assert_allclose(warp, native, atol=0.005)
+    small = MjxWarpEngine(scene, contacts=2, grow=4)
+    grown = scene.object_poses(small.rollout(qpos, qvel, path)[0])[..., :3]
+    assert small.contacts > 2
+    np.testing.assert_allclose(grown, warp, atol=1e-4)
+    with pytest.raises(CapacityError, match="overflowed"):
+        MjxWarpEngine(scene, contacts=1, grow=1).rollout(qpos, qvel, path)
 
 
 def test_native_row_that_goes_unstable_comes_back_nan():
