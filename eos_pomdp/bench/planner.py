@@ -63,14 +63,7 @@ def flush_boxes_belief(regions: int = 1, *, width: int = 160, height: int = 120,
         alone = np.asarray(draw(poses, jnp.array([i]), geom, *args, jnp.zeros(width * height), **kw))
         masks.append((np.abs(alone.reshape(height, width) - depth) < 1e-4) & (alone.reshape(height, width) > 0))
     Tinv = np.linalg.inv(T)
-    config = belief_config or BeliefConfig(max_objects=max(8, 3 * regions), max_regions=max(4, regions))
-
-    def to_table(mask):
-        """The mask's points in the table frame, every k-th pixel's so that they fit the belief's capacity (a
-        regular subsample: the benchmark then needs no Open3D, which GPU hosts lack)."""
-        pts = backproject(depth, K, mask) @ Tinv[:3, :3].T + Tinv[:3, 3]
-        return pts[::-(-len(pts) // config.points_per_object)]
-
+    to_table = lambda m: backproject(depth, K, m) @ Tinv[:3, :3].T + Tinv[:3, 3]  # noqa: E731
     points, obj_masks, hyps = [], [], []
     for r in range(regions):
         left, right = masks[2 * r], masks[2 * r + 1]
@@ -78,6 +71,7 @@ def flush_boxes_belief(regions: int = 1, *, width: int = 160, height: int = 120,
             obj_masks.append(m)
             points.append(to_table(m))
         hyps.append([[3 * r], [3 * r + 1, 3 * r + 2]])
+    config = belief_config or BeliefConfig(max_objects=max(8, 3 * regions), max_regions=max(4, regions))
     belief = make_belief(config, points=points, masks=np.array(obj_masks), confident=[False] * len(points),
                          hypotheses=hyps, weights=[[0.5, 0.5]] * regions, intrinsics=K, table_from_camera=Tinv)
     return belief, depth, centres

@@ -30,7 +30,7 @@ from eos_pomdp.models.scene import BatchedScene
 ACCELERATOR_BACKENDS = ("gpu", "cuda", "rocm", "tpu")
 # ``auto``: from this many rows on, MJX-Warp on a GPU beats native MuJoCo on 16 CPU threads
 # (docs/results/planner_engines_h100.json).
-AUTO_WARP_ROWS = 512
+AUTO_WARP_ROWS = 16384
 # MuJoCo Warp's overflow bits that mean lost contacts or constraints (its solver's iteration limit is not one).
 _WARP_CAPACITY_BITS = 1 | 2 | 4 | 8  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE
 _WARP_BADQACC_BIT = 4096
@@ -144,17 +144,18 @@ def warp_available() -> bool:
 
 class MjxWarpEngine:
     """MJX's Warp implementation (MuJoCo Warp's kernels, single precision) on JAX's default device; its GPU
-    kernels compile on first use (about a minute, cached by Warp after).
+    kernels compile on first use (about two minutes on an H100, cached by Warp after).
 
-    MuJoCo Warp holds contacts and constraint rows in buffers of fixed size: ``contacts`` per row
-    (default 8 per geom of the scene, the most a box–box pair makes) and 4 constraint rows per contact (pyramidal
-    friction cones of dimension 3). A rollout whose buffers overflowed runs again with twice the room, up to
-    ``grow`` times, and then raises :class:`~eos_pomdp.errors.CapacityError`; a row whose accelerations went bad
-    comes back NaN, as the other engines' do."""
+    MuJoCo Warp holds contacts and constraint rows in buffers of fixed size: ``contacts`` per row (default 8 per
+    geom of the scene, the most a box–box pair makes) and 4 constraint rows per contact (pyramidal friction cones of
+    dimension 3). A rollout whose buffers overflowed runs again with twice the room, up to ``grow`` times, and then
+    raises :class:`~eos_pomdp.errors.CapacityError`. A batch whose buffers do not fit the device's memory runs in
+    chunks of half as many rows (``max_rows`` remembers the largest that fits; at 16 worlds × 4,096 pushes an H100's
+    80 GB did not hold them). A row whose accelerations went bad comes back NaN, as the other engines' do."""
 
     name = "mjx-warp"
 
-    def __init__(self, scene: BatchedScene, contacts: int | None = None, grow: int = 3):
+    def __init__(self, scene: BatchedScene, contacts: int | None = None, grow: int = 3, max_rows: int | None = None):
         if not warp_available():
             raise BackendUnavailableError("the mjx-warp engine needs warp-lang: pip install 'eos_pomdp[gpu]'")
         from mujoco import mjx
@@ -165,6 +166,7 @@ class MjxWarpEngine:
         self.scene = scene
         self.contacts = int(contacts or 8 * m.ngeom)
         self.grow = int(grow)
+        self.max_rows = max_rows
         mx = mjx.put_model(m, impl="warp")
         # Overflows are read from the data after each rollout, not printed from inside the kernels.
         self.mx = mx.replace(opt=mx.opt.replace(_impl=mx.opt._impl.replace(warn_overflow=0)))
@@ -178,24 +180,37 @@ class MjxWarpEngine:
                                                        njmax=4 * contacts)
         return self._data[rows, contacts]
 
-    def rollout(self, qpos, qvel, path):
+    def _run(self, qpos, qvel, path):
+        """One call over all rows: (qpos, qvel, overflow bits) as numpy, the contact buffers grown as needed."""
         n = len(qpos)
         rows = _padded_rows(n)
-        take = lambda a: jax.device_put(np.asarray(a, np.float32)[rows])  # noqa: E731
-        args = take(qpos), take(qvel), take(path)
-        contacts = self.contacts
+        args = [jax.device_put(np.asarray(a, np.float32)[rows]) for a in (qpos, qvel, path)]
         for _ in range(self.grow + 1):
-            qpos_out, qvel_out, overflow = _mjx_rollout(self.mx, self._d0(len(rows), contacts), *args)
+            qpos_out, qvel_out, overflow = _mjx_rollout(self.mx, self._d0(len(rows), self.contacts), *args)
             overflow = np.asarray(overflow)[:n]
             if not (overflow & _WARP_CAPACITY_BITS).any():
+                return np.array(qpos_out[:n], np.float64), np.array(qvel_out[:n], np.float64), overflow
+            self._data.clear()
+            self.contacts *= 2
+        raise CapacityError(f"MuJoCo Warp's contact buffers overflowed at {self.contacts // 2} contacts per row "
+                            f"after {self.grow} doublings; pass MjxWarpEngine(contacts=...) larger")
+
+    def rollout(self, qpos, qvel, path):
+        n = len(qpos)
+        while True:
+            chunk = min(n, self.max_rows or n)
+            try:
+                parts = [self._run(qpos[i:i + chunk], qvel[i:i + chunk], path[i:i + chunk]) for i in range(0, n, chunk)]
                 break
-            contacts *= 2
-        else:
-            raise CapacityError(f"MuJoCo Warp's contact buffers overflowed at {contacts // 2} contacts per row "
-                                f"after {self.grow} doublings; pass MjxWarpEngine(contacts=...) larger")
-        self.contacts = contacts
-        qpos_out, qvel_out = np.array(qpos_out[:n], np.float64), np.array(qvel_out[:n], np.float64)
-        bad = (overflow & _WARP_BADQACC_BIT).astype(bool) | ~np.isfinite(qpos_out).all(1) | ~np.isfinite(qvel_out).all(1)
+            except jax.errors.JaxRuntimeError as err:
+                if "allocate" not in str(err) or chunk <= 16:
+                    raise CapacityError(f"MuJoCo Warp failed on {chunk} rows of {self.contacts} contacts each: "
+                                        f"{err}") from err
+                self._data.clear()
+                self.max_rows = chunk // 2
+        qpos_out, qvel_out, overflow = (np.concatenate(a) for a in zip(*parts))
+        finite = np.isfinite(qpos_out).all(1) & np.isfinite(qvel_out).all(1)
+        bad = (overflow & _WARP_BADQACC_BIT).astype(bool) | ~finite
         qpos_out[bad], qvel_out[bad] = np.nan, np.nan
         return qpos_out, qvel_out
 

@@ -48,11 +48,11 @@ class RolloutConfig:
 
     ``worlds``: top-K worlds of a belief simulated (8: on ``bench embodied --scenes 40 --methods eos``, 8 worlds
     against 16 gave ΔF_n +8.4 against +8.4 on seed 0 and +6.1 against +4.5 on seed 500, and 4.5 s per step against
-    7.6 s); ``width``×``height``: render resolution (pixels); ``engine``: physics engine name (``None``: by
-    hardware); ``smallest_bucket``: the renderer's parts per world are padded to powers of two from this one, so
-    that scenes share a few compilations; ``interaction_gap``: objects within this gap (m) of an object a push may
-    move may move too, and rows that differ only in objects out of reach share one simulation (``None``: every row
-    simulated); ``contact_margin``: an object within the pusher's radius plus this (m) of its path may be moved;
+    7.6 s); ``width``×``height``: render resolution (pixels); ``engine``: physics engine name (``native``,
+    ``mjx``, ``mjx-warp``, ``auto``; ``None``: by hardware); ``smallest_bucket``: the renderer's parts per world
+    are padded to powers of two from this one, so that scenes share a few compilations; ``interaction_gap``:
+    objects within this gap (m) of an object a push may move may move too, and rows that differ only in objects out
+    of reach share one simulation (``None``: every row simulated); ``contact_margin``: an object within the pusher's radius plus this (m) of its path may be moved;
     ``physics``/``reconstruction``: the physics and reconstruction configs."""
 
     worlds: int = 8

@@ -46,7 +46,7 @@ def throughput_plot(path: str | Path, curves: Mapping[str, tuple], title: str = 
     ax.set_xticks(sorted(ticks), [f"{b:g}" for b in sorted(ticks)])
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     return atomic_save_figure(path, fig)
 

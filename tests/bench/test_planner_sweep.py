@@ -18,7 +18,8 @@ def test_sweep_names_the_batch_from_which_an_engine_stays_fastest(monkeypatch):
     def fake(*, worlds, actions, engine, repeats, seed, collision, share):
         calls.append((engine, actions, collision, share))
         return {"engine": engine, "actions": actions, "worlds": worlds, "sim_steps": 100, "device": engine,
-                "simulated_rows": worlds * actions, "rollouts_per_second": rates[engine, actions]}
+                "simulated_rows": worlds * actions, "rollouts_per_second": rates[engine, actions],
+                "plan_seconds_median": 0.1, "compile_seconds": 0.0}
 
     monkeypatch.setattr(planner, "run_bench_planner", fake)
     out = planner.run_bench_planner_sweep(engines=("native", "mjx-warp"), actions=(256, 32, 64), worlds=16,

@@ -132,6 +132,34 @@ def test_mjx_warp_agrees_with_native_and_grows_its_contact_buffers():
         MjxWarpEngine(scene, contacts=1, grow=1).rollout(qpos, qvel, path)
 
 
+@pytest.mark.slow
+def test_mjx_warp_splits_a_batch_that_does_not_fit_the_device(monkeypatch):
+    """A stand-in for a GPU's memory: calls over more than 16 rows fail to allocate, as MuJoCo Warp's FFI reports
+    it; the engine runs the batch in chunks that fit, with the same result, and says so when none fits."""
+    pytest.importorskip("warp")
+    import jax
+
+    from eos_pomdp.models import engines
+
+    scene, qpos, qvel, path = _two_box_rollout_inputs()
+    qpos, qvel, path = (np.concatenate([a] * 10) for a in (qpos, qvel, path))
+    whole = make_engine("mjx-warp", scene).rollout(qpos, qvel, path)[0]
+    real = engines._mjx_rollout
+
+    def small_device(mx, d0, *rows):
+        if len(rows[0]) > 16:
+            raise jax.errors.JaxRuntimeError("FFI callback error: RuntimeError: Failed to allocate 5905580032 bytes")
+        return real(mx, d0, *rows)
+
+    monkeypatch.setattr(engines, "_mjx_rollout", small_device)
+    engine = make_engine("mjx-warp", scene)
+    np.testing.assert_allclose(engine.rollout(qpos, qvel, path)[0], whole, atol=1e-5)
+    assert engine.max_rows == 10  # 20 rows (a bucket of 32) failed, 2 × 10 (buckets of 16) fit
+    monkeypatch.setattr(engines, "_mjx_rollout", lambda *a: small_device(a[0], a[1], *[np.zeros((32, 1))] * 3))
+    with pytest.raises(CapacityError, match="failed on"):
+        make_engine("mjx-warp", scene).rollout(qpos, qvel, path)
+
+
 def test_native_row_that_goes_unstable_comes_back_nan():
     scene = BatchedScene([LEFT, RIGHT], np.array([[1, 1]], bool))
     rows = pushes(ALONG_X, ALONG_X)
