@@ -295,7 +295,7 @@ class _Episodes:
                     obs = sim.observe()
                 first_look = EOS(update=self.update, seed=self.seed + j, **beliefs).observe(obs.rgb, obs.depth, obs.K)
                 target = pick_target(first_look, obs.label)
-                pointing = None if target is None else functools.partial(_pointing, target)
+                pointing = functools.partial(_pointing, target)  # no target: the user points at nothing
             for group in by_push.values():
                 answers = tuple(get_policy(m).answer for m in group)
                 with TabletopSim(spec, camera=self.camera, noise=NoiseConfig(), seed=self.seed + j) as sim:
@@ -323,8 +323,10 @@ class _Episodes:
 
 
 def _pointing(target, frame):
-    """The task of one frame: the target's pixel (:func:`~eos_pomdp.bench.target.target_task`)."""
-    return target_task(frame.label, target)
+    """The task of one frame: the target's pixel (:func:`~eos_pomdp.bench.target.target_task`); None in a scene
+    without a target (the first look found no object mostly inside an uncertain region), where ``eos_task`` plans as
+    with a target out of view and the scene counts in no ``target_F``."""
+    return None if target is None else target_task(frame.label, target)
 
 
 def embodied_result(run: dict, rows: list[dict]) -> dict:

@@ -49,3 +49,16 @@ def test_bench_reports_each_methods_target_f():
         assert row["target_scenes"] == 1 and len(row["target_F"]) == 2
         assert all(0 <= v <= 100 for v in row["target_F"])
     assert r["methods"]["eos"]["target_F"][0] == r["methods"]["eos_task"]["target_F"][0]  # before any push
+
+
+def test_a_scene_without_a_target_runs_every_method_and_counts_in_no_target_f(monkeypatch):
+    """The first look may find no object mostly inside an uncertain region: the scene is run (the task policy with
+    nothing pointed at) and reported, with no target figures."""
+    from eos_pomdp.bench import embodied
+
+    monkeypatch.setattr(embodied, "pick_target", lambda belief, label: None)
+    r = run_bench_embodied(scenes=1, seed=0, steps=1, methods=("eos", "eos_task"), task="target", progress=False,
+                           width=160, height=120)
+    assert r["scenes"] == 1 and not r["failed"]
+    for m in ("eos", "eos_task"):
+        assert "target_F" not in r["methods"][m] and len(r["methods"][m]["F_n"]) == 2
