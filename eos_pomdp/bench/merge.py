@@ -5,6 +5,9 @@ hold the rows of some scenes (:mod:`eos_pomdp.bench.results`). Merged, they are 
 equal, a scene found in several files must have the same figures in each (timings and compilation counts aside,
 :func:`~eos_pomdp.bench.compare.figures`; the first file's row is kept), and the rows are sorted by scene. The
 summary is computed by the function the benchmark computes its own with, so merged parts give the whole run's.
+
+Shards (``--shards``) are runs that differ only in their seed and number of scenes, e.g. the six report shards of
+Table II (docs/seeds.md): pooled, each scene is named ``[seed, scene]`` and the summary is over all of them.
 """
 
 from __future__ import annotations
@@ -19,24 +22,36 @@ from eos_pomdp.errors import InputError
 from eos_pomdp.io import atomic_write_text
 
 
-def merge_rows(paths: Sequence[str | Path]) -> tuple[dict, list[dict]]:
+#: The run-line keys shards may differ in (``--shards``).
+SHARD_KEYS = ("seed", "scenes")
+
+
+def merge_rows(paths: Sequence[str | Path], *, shards: bool = False) -> tuple[dict, list[dict]]:
     """``(run, rows)`` of the per-scene files ``paths`` (``A.jsonl``, or ``A.json`` for the file beside it): their
     common run line and every scene's row once, sorted by scene id. Raises :class:`InputError` when the run lines
-    differ or a scene's figures differ between files."""
+    differ or a scene's figures differ between files. ``shards``: the run lines may differ in :data:`SHARD_KEYS`;
+    each scene is then named ``[seed, scene]``, and the run line holds ``seeds`` and the pooled ``scenes``."""
     if not paths:
         raise InputError("merge needs at least one per-scene results file")
-    run, rows = None, {}
+    run, rows, seeds = None, {}, set()
     for path in paths:
         part_run, part, _ = read_rows(jsonl_path(path))
+        if shards:
+            seeds.add(part_run.get("seed"))
+            part = [r | {"scene": [part_run.get("seed"), r["scene"]]} for r in part]
+            part_run = {k: v for k, v in part_run.items() if k not in SHARD_KEYS}
         if run is None:
             run = part_run
         elif part_run != run:
+            also = "" if shards else " (runs of other seeds pool with --shards)"
             raise InputError(f"{path} holds a run with other arguments ({part_run}) than {paths[0]} ({run}); only "
-                             "runs of the same arguments merge")
+                             f"runs of the same arguments merge{also}")
         for row in part:
             kept = rows.setdefault(json.dumps(row["scene"]), row)
             if kept is not row:
                 _same_figures(kept, row, path)
+    if shards:
+        run = run | {"seeds": sorted(seeds), "scenes": len(rows)}
     return run, sorted(rows.values(), key=lambda r: (isinstance(r["scene"], str), r["scene"]))
 
 
@@ -62,10 +77,11 @@ def _benchmark(name: str):
     return known[name]
 
 
-def merge_results(paths: Sequence[str | Path], json_out: str | Path | None = None) -> dict:
-    """Merge the per-scene files ``paths`` (:func:`merge_rows`) and summarize them as their benchmark does: prints
-    its table, writes the summary to ``json_out`` and the merged rows to its ``.jsonl``; returns the summary."""
-    run, rows = merge_rows(paths)
+def merge_results(paths: Sequence[str | Path], json_out: str | Path | None = None, *, shards: bool = False) -> dict:
+    """Merge the per-scene files ``paths`` (:func:`merge_rows`; ``shards``: runs of several seeds pooled) and
+    summarize them as their benchmark does: prints its table, writes the summary to ``json_out`` and the merged rows
+    to its ``.jsonl``; returns the summary."""
+    run, rows = merge_rows(paths, shards=shards)
     result_of, table = _benchmark(run.get("benchmark"))
     result = result_of(run, rows)
     print(table(result))
@@ -75,4 +91,4 @@ def merge_results(paths: Sequence[str | Path], json_out: str | Path | None = Non
     return result
 
 
-__all__ = ["merge_results", "merge_rows"]
+__all__ = ["SHARD_KEYS", "merge_results", "merge_rows"]

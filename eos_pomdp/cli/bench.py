@@ -238,7 +238,7 @@ def _add_results(p: argparse.ArgumentParser) -> None:
 def _bench_merge(args) -> None:
     from eos_pomdp.bench.merge import merge_results
 
-    merge_results(args.parts, json_out=args.json)
+    merge_results(args.parts, json_out=args.json, shards=args.shards)
     if args.json:
         print(f"wrote {args.json}")
 
@@ -248,6 +248,9 @@ def _add_bench_merge(p: argparse.ArgumentParser) -> None:
                    help="per-scene results of runs with the same arguments (PART.json names the .jsonl beside it)")
     p.add_argument("--json", default=None, metavar="OUT",
                    help="write the merged summary as JSON to OUT and the merged rows to OUT's .jsonl")
+    p.add_argument("--shards", action="store_true",
+                   help="pool runs that differ only in --seed and --scenes (e.g. the report shards of Table II); "
+                        "scenes are then named [seed, scene]")
 
 
 def _bench_compare(args) -> None:
@@ -361,7 +364,8 @@ BENCHES = {
                 _add_bench_predict, _bench_predict),
     "compare": ("the figures of two result files side by side, timings ignored (exit 1 when one differs)",
                 _add_bench_compare, _bench_compare),
-    "merge": ("partial runs of one benchmark (same arguments) merged into one summary", _add_bench_merge,
+    "merge": ("partial runs of one benchmark (same arguments, or shards of several seeds) merged into one summary",
+              _add_bench_merge,
               _bench_merge),
 }
 

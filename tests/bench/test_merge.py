@@ -61,3 +61,18 @@ def test_the_merge_command_writes_the_summary_and_a_conflict_is_one_error_line(t
     capsys.readouterr()
     assert main(["bench", "merge", str(a), str(part(tmp_path, "c", [row(0, gain=5.0)]))]) == 2  # an InputError
     assert capsys.readouterr().err.startswith("error: InputError: scene 0 has other figures")
+
+
+def test_shards_of_other_seeds_pool_with_scenes_named_by_seed(tmp_path):
+    a = part(tmp_path, "a", [row(0), row(1, 2.0)])
+    b = part(tmp_path, "b", [row(0, 5.0)], run=RUN | {"seed": 2000, "scenes": 1})
+    with pytest.raises(InputError, match="--shards"):
+        merge_rows([a, b])
+    run, rows = merge_rows([b, a], shards=True)
+    assert [r["scene"] for r in rows] == [[0, 0], [0, 1], [2000, 0]]
+    assert run == {k: v for k, v in RUN.items() if k != "seed"} | {"seeds": [0, 2000], "scenes": 3}
+    result = merge_results([a, b], json_out=tmp_path / "pooled.json", shards=True)
+    assert result["scenes"] == 3 and result["summary"]["chosen"] == pytest.approx((1.0 + 2.0 + 5.0) / 3)
+    c = part(tmp_path, "c", [row(0)], run=RUN | {"seed": 4000, "step": 1})  # another argument than the seed
+    with pytest.raises(InputError, match="other arguments"):
+        merge_rows([a, c], shards=True)
