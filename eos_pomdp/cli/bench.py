@@ -365,8 +365,7 @@ BENCHES = {
     "compare": ("the figures of two result files side by side, timings ignored (exit 1 when one differs)",
                 _add_bench_compare, _bench_compare),
     "merge": ("partial runs of one benchmark (same arguments, or shards of several seeds) merged into one summary",
-              _add_bench_merge,
-              _bench_merge),
+              _add_bench_merge, _bench_merge),
 }
 
 

@@ -52,8 +52,9 @@ class RolloutConfig:
     ``mjx``, ``mjx-warp``, ``auto``; ``None``: by hardware); ``smallest_bucket``: the renderer's parts per world
     are padded to powers of two from this one, so that scenes share a few compilations; ``interaction_gap``:
     objects within this gap (m) of an object a push may move may move too, and rows that differ only in objects out
-    of reach share one simulation (``None``: every row simulated); ``contact_margin``: an object within the pusher's radius plus this (m) of its path may be moved;
-    ``physics``/``reconstruction``: the physics and reconstruction configs."""
+    of reach share one simulation (``None``: every row simulated); ``contact_margin``: an object within the
+    pusher's radius plus this (m) of its path may be moved; ``physics``/``reconstruction``: the physics and
+    reconstruction configs."""
 
     worlds: int = 8
     width: int = 80

@@ -2,15 +2,15 @@
 scale σ, outlier weight ε and temperature τ (:class:`~eos_pomdp.tracking.LikelihoodConfig`) chosen so that the
 update's ranking of hypotheses puts probability on the right one.
 
-Data: pushes recorded by ``eos-pomdp bench predict --record DIR`` (:data:`~eos_pomdp.bench.predict.RECORD_FIELDS`)
-on fitting seeds of the seed protocol. Each has the observed depth after the push, every simulated world's depth,
+Data: pushes recorded by ``eos-pomdp bench predict --record DIR`` (:data:`FIELDS`) on fitting seeds of the seed
+protocol. Each has the observed depth after the push, every simulated world's depth,
 each world's hypothesis of the pushed region, the hypotheses' objective before the push (``prior``) and after the
 rigidity update (``rigidity``), and their closeness to the ground truth: the ground truth is the label, as it is for
 a trained network, and never reaches the method.
 
 Model: the update ranks hypothesis h of the region by
 
-    s_h = b_h + c · max_{w holding h} log p(D | w; σ, ε, τ)        (:func:`~eos_pomdp.tracking.depth_log_likelihood`)
+    s_h = b_h + c · max_{w holding h} log p(D | w; σ, ε, τ)   (:func:`~eos_pomdp.tracking.depth_log_likelihood`)
 
 with b = ``prior`` for the ``likelihood`` observation and b = ``rigidity`` for ``both`` (c: the belief's
 ``weight_coef``, as the update weighs it). softmax(s) is its probability that h is right; the fit minimises the mean
@@ -23,7 +23,7 @@ are one jit-compiled function of the parameters; ``jax.vmap`` over pushes is the
 from __future__ import annotations
 
 import dataclasses
-import json
+import itertools
 import re
 import zipfile
 from pathlib import Path
@@ -34,15 +34,14 @@ import numpy as np
 
 from eos_pomdp.errors import CheckpointError, ConfigError, InputError
 from eos_pomdp.eval.fidelity import first_place_credit
-from eos_pomdp.tracking.likelihood import LikelihoodConfig, depth_log_likelihood
+from eos_pomdp.tracking.likelihood import FIT_FORMAT_VERSION, LikelihoodConfig, depth_log_likelihood, read_fit
 
-#: What the record of one push holds (as :data:`eos_pomdp.bench.predict.RECORD_FIELDS`).
+#: What the record of one push holds (``bench predict --record`` writes it: :func:`eos_pomdp.bench.predict.push_row`).
 FIELDS = ("observed", "predicted", "world_reading", "prior", "rigidity", "closeness", "weight_coef")
 #: The base of the ranking per fitted observation (module docstring).
 BASES = {"likelihood": "prior", "both": "rigidity"}
 #: Objectives beyond this many nats count as decided (rigidity's ±inf: resolved to the hypothesis or dropped).
 DECIDED = 1e3
-FORMAT_VERSION = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,8 +173,6 @@ def fit_likelihood(pushes: Pushes, start: LikelihoodConfig = LikelihoodConfig(),
                    lr: float = 0.05) -> LikelihoodConfig:
     """The :class:`LikelihoodConfig` (``start``'s ``max_range``) that minimises the log score on ``pushes``: the best
     of ``start`` and the points of :data:`GRID`, refined by ``steps`` full-batch Adam steps at rate ``lr``."""
-    import itertools
-
     import optax
 
     if steps < 1 or not lr > 0:
@@ -211,27 +208,21 @@ def fit_update(episodes: str | Path, observation: str = "likelihood", *, steps: 
         dev = load_pushes(check, observation)
         held_out = {"held_out": {"episode_seeds": sorted(set(dev.episodes)), "before": evaluate(dev, start),
                                  "after": evaluate(dev, fitted)}}
-    return {"version": FORMAT_VERSION, "observation": observation, "likelihood": dataclasses.asdict(fitted),
+    return {"version": FIT_FORMAT_VERSION, "observation": observation, "likelihood": dataclasses.asdict(fitted),
             "fitted_on": {"pushes": len(pushes), "episode_seeds": sorted(set(pushes.episodes))},
             "optimiser": {"name": "adam", "steps": steps, "lr": lr},
             "before": evaluate(pushes, start), "after": evaluate(pushes, fitted)} | held_out
 
 
 def load_fit(path: str | Path) -> LikelihoodConfig:
-    """The fitted :class:`LikelihoodConfig` of a file :func:`fit_update` wrote. Raises :class:`CheckpointError`
-    naming the path when it is missing, not JSON, of another version or without valid parameters."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no fitted observation model there (eos-pomdp fit update)")
+    """The fitted :class:`LikelihoodConfig` of a file :func:`fit_update` wrote
+    (:func:`~eos_pomdp.tracking.likelihood.read_fit`). Raises :class:`CheckpointError` naming the path when it is
+    missing, not JSON, of another version or without valid parameters."""
+    values = read_fit(path)
     try:
-        content = json.loads(path.read_text())
-        version = content.get("version")
-        config = LikelihoodConfig(**content["likelihood"]) if version == FORMAT_VERSION else None
-    except (OSError, ValueError, KeyError, TypeError, AttributeError, ConfigError) as e:
+        return LikelihoodConfig(**values)
+    except ConfigError as e:
         raise CheckpointError(f"{path} is not a fitted observation model (eos-pomdp fit update): {e}") from None
-    if config is None:
-        raise CheckpointError(f"{path}: fitted observation model of version {version!r}, expected {FORMAT_VERSION}")
-    return config
 
 
 __all__ = ["BASES", "GRID", "Pushes", "evaluate", "fit_likelihood", "fit_update", "load_fit", "load_pushes"]

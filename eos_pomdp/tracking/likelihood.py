@@ -34,18 +34,31 @@ from eos_pomdp.errors import CheckpointError, ConfigError, InputError
 #: The parameters fitted by maximum likelihood on fitting seeds (``eos-pomdp fit update``, with the seeds and the
 #: scores before and after): the defaults of :class:`LikelihoodConfig`.
 FITTED = Path(__file__).with_name("likelihood_fit.json")
+#: The version of the file ``eos-pomdp fit update`` writes.
+FIT_FORMAT_VERSION = 1
+_PARAMETERS = ("sigma", "outlier_prob", "max_range", "temperature")
 
 
-def _fitted(path: Path = FITTED) -> dict:
+def read_fit(path: str | Path = FITTED) -> dict:
+    """The likelihood parameters (``sigma``, ``outlier_prob``, ``max_range``, ``temperature``) of a file
+    ``eos-pomdp fit update`` wrote. Raises :class:`CheckpointError` naming the path when it is missing, not JSON,
+    of another version or without the parameters."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no fitted observation model there (eos-pomdp fit update)")
     try:
-        values = json.loads(path.read_text())["likelihood"]
-        return {k: float(values[k]) for k in ("sigma", "outlier_prob", "max_range", "temperature")}
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise CheckpointError(f"{path}: the fitted observation model that sets the likelihood's defaults is "
-                              f"missing or broken ({e}); refit it with eos-pomdp fit update") from None
+        content = json.loads(path.read_text())
+        version = content.get("version")
+        values = {k: float(content["likelihood"][k]) for k in _PARAMETERS}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise CheckpointError(f"{path} is not a fitted observation model (eos-pomdp fit update): {e}") from None
+    if version != FIT_FORMAT_VERSION:
+        raise CheckpointError(f"{path}: fitted observation model of version {version!r}, expected "
+                              f"{FIT_FORMAT_VERSION}")
+    return values
 
 
-_FIT = _fitted()
+_FIT = read_fit()
 
 
 @dataclasses.dataclass(frozen=True)

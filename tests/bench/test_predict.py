@@ -114,7 +114,8 @@ def test_one_scene_pushes_as_the_embodied_benchmark_does_and_its_figures_are_san
 
         pushes = load_pushes(tmp_path / "records")
         assert len(pushes) == len(identified) and pushes.predicted.shape[1] == W
-        assert pushes.closest[0].sum() >= 1 and pushes.valid[0].sum() == len(identified[0]["identification"]["readings"])
+        readings = identified[0]["identification"]["readings"]
+        assert pushes.closest[0].sum() >= 1 and pushes.valid[0].sum() == len(readings)
     # the method's choices are untouched: the embodied benchmark's eos episode of the same scene pushes alike
     run_bench_embodied(scenes=1, seed=0, steps=1, methods=("eos",), progress=False, width=160, height=120,
                        record_dir=tmp_path / "episodes")
