@@ -332,6 +332,48 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
                         "OUT's .reliability.png)")
 
 
+def _bench_scaling(args) -> None:
+    from eos_pomdp.bench.scaling import run_bench_scaling, speedup_curve
+    from eos_pomdp.errors import InputError
+
+    if args.plot and len([n for n in args.workers if n >= 1]) < 2:
+        raise InputError("--plot draws the speed-up against the workers: give two or more --workers counts >= 1")
+    result = run_bench_scaling(tuple(args.workers), scenes=args.scenes, seed=args.seed, steps=args.steps,
+                               methods=args.methods, width=args.width, height=args.height,
+                               warmup=not args.no_warmup, runs_dir=args.runs, progress=not args.quiet)
+    _report(result, args.json)
+    if args.plot:
+        from eos_pomdp.viz.throughput import speedup_plot
+
+        workers, speedup = speedup_curve(result)
+        title = f"bench embodied, {result['scenes']} scenes, {result['cpus']} CPUs"
+        print(f"wrote {speedup_plot(args.plot, workers, speedup, title)}")
+    if not result["identical"]:
+        raise SystemExit("error: the per-scene rows differ between worker counts (see the JSON's differences)")
+
+
+def _add_bench_scaling(p: argparse.ArgumentParser) -> None:
+    from eos_pomdp.loop import POLICIES
+
+    p.add_argument("--workers", type=int, nargs="+", default=[1, 4, 8, 16], metavar="N",
+                   help="Ray worker counts, one timed run each, in this order (0: this process, without Ray; "
+                        "default 1 4 8 16); the speed-up is against the fewest")
+    p.add_argument("--scenes", type=int, default=32, help="ambiguous simulated scenes per run (default 32)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
+    p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
+    p.add_argument("--methods", type=_csv(tuple(POLICIES)), default=("eos",),
+                   help=f"comma-separated policies of {','.join(POLICIES)} (default eos)")
+    p.add_argument("--width", type=int, default=320, help="image width in pixels (default 320)")
+    p.add_argument("--height", type=int, default=240, help="image height in pixels (default 240)")
+    p.add_argument("--no-warmup", action="store_true",
+                   help="no warm-up run before the timed ones (the compilation cache may then be cold)")
+    p.add_argument("--runs", default=None, metavar="DIR",
+                   help="keep each run's result file and per-scene rows in DIR (workersN.json, .jsonl)")
+    p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
+    p.add_argument("--plot", default=None, metavar="PNG", help="draw the speed-up against the workers to PNG")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
 def _csv(choices):
     def parse(text: str) -> tuple[str, ...]:
         names = tuple(t.strip() for t in text.split(",") if t.strip())
@@ -362,6 +404,8 @@ BENCHES = {
     "predict": ("world-model fidelity: every simulated world's predicted depth and motion after each executed push "
                 "against the observed ones, and identification of the world closest to the ground truth",
                 _add_bench_predict, _bench_predict),
+    "scaling": ("wall time of bench embodied against the number of Ray workers: speed-up, identical rows",
+                _add_bench_scaling, _bench_scaling),
     "compare": ("the figures of two result files side by side, timings ignored (exit 1 when one differs)",
                 _add_bench_compare, _bench_compare),
     "merge": ("partial runs of one benchmark (same arguments, or shards of several seeds) merged into one summary",

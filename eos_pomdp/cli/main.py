@@ -184,7 +184,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 #: Arguments that name what a command writes: folders, and files (checked before the work starts).
-OUTPUT_FOLDERS = ("out", "panels", "record")
+OUTPUT_FOLDERS = ("out", "panels", "record", "runs")
 OUTPUT_FILES = ("json", "reliability", "plot")
 
 

@@ -1,6 +1,7 @@
-"""A PNG of throughput against batch size (``bench belief --batch … --plot PNG``, ``bench planner --actions … --plot
-PNG``), log-log; a single curve comes with the line of perfect batching (a batch of B costing what a batch of the
-smallest size costs) for reference.
+"""PNGs of throughput: against batch size (``bench belief --batch … --plot PNG``, ``bench planner --actions … --plot
+PNG``), log-log, where a single curve comes with the line of perfect batching (a batch of B costing what a batch of
+the smallest size costs) for reference; and the speed-up against the number of workers (``bench scaling --plot
+PNG``), with the line of perfect scaling.
 
 Drawn with matplotlib's Agg canvas on a private figure (no global backend switch, no window).
 """
@@ -51,4 +52,30 @@ def throughput_plot(path: str | Path, curves: Mapping[str, tuple], title: str = 
     return atomic_save_figure(path, fig)
 
 
-__all__ = ["throughput_plot"]
+def speedup_plot(path: str | Path, workers, speedup, title: str = "") -> Path:
+    """Write the speed-up against the number of workers to ``path`` (PNG, atomically), with the line of perfect
+    scaling (speed-up = workers / the fewest workers); each point is labelled with its speed-up. Returns the
+    path."""
+    workers, speedup = np.asarray(workers, float), np.asarray(speedup, float)
+    if workers.ndim != 1 or workers.shape != speedup.shape or len(workers) < 2 or workers.min() < 1:
+        raise InputError(f"need a speed-up for each of two or more worker counts >= 1, got {workers.shape} counts "
+                         f"and {speedup.shape} speed-ups")
+    order = np.argsort(workers)
+    workers, speedup = workers[order], speedup[order]
+    fig = Figure(figsize=(5.5, 4), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    ax.plot(workers, workers / workers[0], color="grey", lw=0.8, ls="--", label="perfect scaling")
+    ax.plot(workers, speedup, marker="o", label="measured (wall time, start-up included)")
+    for w, s in zip(workers, speedup):
+        ax.annotate(f"{s:.1f}×", (w, s), textcoords="offset points", xytext=(4, -12), fontsize=7)
+    ax.set(xlabel="workers", ylabel=f"speed-up over {workers[0]:g} worker(s)", title=title, xlim=(0, None),
+           ylim=(0, None))
+    ax.set_xticks(workers, [f"{w:g}" for w in workers])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    return atomic_save_figure(path, fig)
+
+
+__all__ = ["speedup_plot", "throughput_plot"]

@@ -1,0 +1,96 @@
+"""How the embodied benchmark's wall time shrinks with Ray workers (``eos-pomdp bench scaling``).
+
+One run of :func:`~eos_pomdp.bench.embodied.run_bench_embodied` per worker count on the same scenes, each timed
+from the call to its summary, Ray's start-up and shut-down included. A warm-up run first (with the most workers)
+fills the persistent compilation cache for every shape bucket of the scenes, so that no timed run compiles what
+another found in the cache. Every run's per-scene rows are compared with those of the run of the fewest workers
+(:func:`~eos_pomdp.bench.compare.compare`: timings and compilation counts left out): the speed-up is only worth
+reporting when the rows are the same.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from eos_pomdp.errors import ConfigError
+
+#: Differences listed per run in the result (the comparison counts them all).
+SHOWN_DIFFERENCES = 5
+
+
+def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int = 32, seed: int = 0, steps: int = 3,
+                      methods: tuple[str, ...] = ("eos",), width: int = 320, height: int = 240,
+                      warmup: bool = True, runs_dir: str | Path | None = None, progress: bool = True) -> dict:
+    """Time ``bench embodied`` (``scenes``, ``seed``, ``steps``, ``methods``, ``width`` × ``height``) once per count
+    of ``workers`` (0: in this process, without Ray), in the order given, after a warm-up run with the most workers
+    (``warmup``). ``runs_dir``: where each run's result file and per-scene rows go (``workers{N}.json``, ``.jsonl``;
+    default: a temporary folder, removed). Returns ``{"scenes", "seed", "steps", "methods", "cpus", "machine",
+    "warmup_seconds", "reference_workers" (the fewest), "identical" (every run's rows equal the reference's),
+    "runs": [{"workers", "wall_seconds", "speedup" (the reference's wall time over this one's), "efficiency"
+    (speed-up per worker), "scenes", "failed", "compilations", "identical", "differences" (the first few), "differ"
+    (how many values differ)}]}``. Raises :class:`ConfigError` for no counts, a repeated or negative count."""
+    if not workers or len(set(workers)) != len(workers) or min(workers) < 0:
+        raise ConfigError(f"want distinct worker counts >= 0 (0: this process, without Ray), got {list(workers)}")
+    if runs_dir is None:
+        with tempfile.TemporaryDirectory(prefix="eos_scaling_") as tmp:
+            return run_bench_scaling(workers, scenes=scenes, seed=seed, steps=steps, methods=methods, width=width,
+                                     height=height, warmup=warmup, runs_dir=tmp, progress=progress)
+    from eos_pomdp.bench.compare import compare
+    from eos_pomdp.bench.embodied import run_bench_embodied
+
+    runs_dir = Path(runs_dir)
+
+    def timed(n: int, name: str) -> tuple[float, dict, Path]:
+        path = runs_dir / f"{name}.json"
+        start = time.perf_counter()
+        result = run_bench_embodied(scenes=scenes, seed=seed, steps=steps, methods=tuple(methods), json_out=path,
+                                    progress=progress, width=width, height=height, workers=n)
+        seconds = time.perf_counter() - start
+        print(f"{name}: {n} worker(s), {seconds:.1f} s", flush=True)  # a run cut off later still leaves this
+        return seconds, result, path
+
+    warmup_seconds = timed(max(workers), "warmup")[0] if warmup else None
+    timings = {n: timed(n, f"workers{n}") for n in workers}
+    reference = min(workers)
+    base_seconds, _, base_path = timings[reference]
+    runs = []
+    for n, (seconds, result, path) in timings.items():
+        comparison = compare(base_path, path)
+        speedup = base_seconds / seconds
+        runs.append({"workers": n, "wall_seconds": seconds, "speedup": speedup,
+                     "efficiency": speedup / max(n, 1), "scenes": result["scenes"], "failed": len(result["failed"]),
+                     "compilations": result["compilations"]["total"], "identical": comparison.identical,
+                     "differ": len(comparison.differences),
+                     "differences": comparison.differences[:SHOWN_DIFFERENCES]})
+    out = {"benchmark": "scaling", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
+           "cpus": os.cpu_count(), "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}",
+           "warmup_seconds": warmup_seconds, "reference_workers": reference,
+           "identical": all(r["identical"] for r in runs), "runs": runs}
+    print(format_scaling(out))
+    return out
+
+
+def format_scaling(result: dict) -> str:
+    """The scaling run as a table: workers, wall time, speed-up, efficiency, and whether the rows matched."""
+    lines = [f"scaling of bench embodied: {result['scenes']} scenes, methods {','.join(result['methods'])}, "
+             f"{result['cpus']} CPUs; speed-up against {result['reference_workers']} worker(s)",
+             f"{'workers':>8} {'wall s':>8} {'speed-up':>9} {'efficiency':>11}  rows"]
+    for r in result["runs"]:
+        same = "identical" if r["identical"] else f"{r['differ']} values differ"
+        failed = f", {r['failed']} failed" if r["failed"] else ""
+        lines.append(f"{r['workers']:>8} {r['wall_seconds']:>8.1f} {r['speedup']:>8.2f}× {r['efficiency']:>11.2f}  "
+                     f"{same}{failed}")
+    return "\n".join(lines)
+
+
+def speedup_curve(result: dict) -> tuple[list[int], list[float]]:
+    """(worker counts, speed-ups) of a scaling run's Ray runs (one worker or more), by worker count."""
+    runs = sorted((r for r in result["runs"] if r["workers"] >= 1), key=lambda r: r["workers"])
+    return [r["workers"] for r in runs], [r["speedup"] for r in runs]
+
+
+__all__ = ["format_scaling", "run_bench_scaling", "speedup_curve"]

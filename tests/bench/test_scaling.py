@@ -1,0 +1,65 @@
+"""``bench scaling``: one timed run of the embodied benchmark per worker count, the speed-up against the fewest
+workers, and whether every run's rows equal the reference's. A stand-in for the benchmark (a run of N workers
+sleeps 0.2 / N s and writes its rows) keeps the test fast; the real benchmark on Ray is tested in
+``test_distributed.py``."""
+
+import json
+import time
+
+import pytest
+
+from eos_pomdp.bench import embodied, scaling
+from eos_pomdp.bench.results import SceneLog, write_json
+from eos_pomdp.cli.main import main
+from eos_pomdp.errors import ConfigError
+
+
+def _stand_in(calls, differ_at=None):
+    def run(*, scenes, seed, steps, methods, json_out, progress, width, height, workers):
+        calls.append(workers)
+        time.sleep(0.2 / max(workers, 1))
+        log = SceneLog(json_out, {"benchmark": "embodied", "scenes": scenes, "seed": seed})
+        for j in range(scenes):
+            log.add({"scene": j, "F_n": 0.5 + j / 10 + (0.01 if workers == differ_at else 0.0), "seconds": workers})
+        result = {"scenes": scenes, "failed": [], "compilations": {"total": 3}}
+        write_json(json_out, result)
+        return result
+
+    return run
+
+
+def test_speedup_is_against_the_fewest_workers_and_rows_are_compared(monkeypatch, tmp_path):
+    calls = []
+    monkeypatch.setattr(embodied, "run_bench_embodied", _stand_in(calls))
+    out = scaling.run_bench_scaling((4, 1), scenes=3, runs_dir=tmp_path)
+    assert calls == [4, 4, 1]  # the warm-up with the most workers, then the counts in the order given
+    runs = {r["workers"]: r for r in out["runs"]}
+    assert out["reference_workers"] == 1 and runs[1]["speedup"] == 1.0
+    assert runs[4]["speedup"] > 2 and runs[4]["efficiency"] == pytest.approx(runs[4]["speedup"] / 4)
+    assert out["identical"] and runs[4]["differ"] == 0  # timings ("seconds") are not compared
+    assert scaling.speedup_curve(out)[0] == [1, 4]
+    assert sorted(p.name for p in tmp_path.glob("*.json")) == ["warmup.json", "workers1.json", "workers4.json"]
+
+
+def test_rows_that_differ_between_worker_counts_are_named(monkeypatch, tmp_path):
+    monkeypatch.setattr(embodied, "run_bench_embodied", _stand_in([], differ_at=2))
+    out = scaling.run_bench_scaling((1, 2), scenes=2, warmup=False, runs_dir=tmp_path)
+    runs = {r["workers"]: r for r in out["runs"]}
+    assert not out["identical"] and runs[1]["identical"] and runs[2]["differ"] == 2
+    assert "F_n" in runs[2]["differences"][0]
+    for bad in ((), (1, 1), (-1, 2)):
+        with pytest.raises(ConfigError):
+            scaling.run_bench_scaling(bad)
+
+
+def test_cli_writes_the_summary_and_the_plot_and_refuses_a_plot_of_one_count(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(embodied, "run_bench_embodied", _stand_in([]))
+    out, png = tmp_path / "scaling.json", tmp_path / "scaling.png"
+    assert main(["bench", "scaling", "--workers", "1", "2", "--scenes", "2", "--json", str(out), "--plot",
+                 str(png), "--quiet"]) == 0
+    assert [r["workers"] for r in json.loads(out.read_text())["runs"]] == [1, 2]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    capsys.readouterr()
+    assert main(["bench", "scaling", "--workers", "0", "4", "--plot", str(tmp_path / "one.png")]) == 2
+    assert "two or more --workers counts >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "one.png").exists()
