@@ -158,14 +158,19 @@ def _import_ray():
 
 
 def worker_env() -> dict[str, str]:
-    """The environment variables of every worker: :data:`INHERITED_ENV` as set here, and the thread counts of OpenMP
-    (Open3D) and OpenBLAS (numpy) this process computes with. Those counts change the last bits of sums, and through
-    thresholds a row, so a worker keeps them rather than taking Ray's one thread; ``workers`` sets how many
-    processes share the CPUs."""
+    """The environment variables of every worker: :data:`INHERITED_ENV` as set here, the thread counts of OpenMP
+    (Open3D) and OpenBLAS (numpy) this process computes with, and the native physics engine's threads. The first two
+    change the last bits of sums, and through thresholds a row, so a worker keeps them rather than taking Ray's one
+    thread; the physics threads change only the time (each rollout runs on one thread), so a worker, which Ray
+    gives one CPU, simulates on one thread (:data:`~eos_pomdp.models.engines.PHYSICS_THREADS_ENV`, unless set here):
+    N workers use N CPUs, and 16 workers on 16 cores do not each start 16 physics threads."""
+    from eos_pomdp.models.engines import PHYSICS_THREADS_ENV
+
     env = {name: os.environ[name] for name in INHERITED_ENV if name in os.environ}
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     env["OMP_NUM_THREADS"] = os.environ.get("OMP_NUM_THREADS") or str(cpus)
     env["OPENBLAS_NUM_THREADS"] = os.environ.get("OPENBLAS_NUM_THREADS") or env["OMP_NUM_THREADS"]
+    env[PHYSICS_THREADS_ENV] = os.environ.get(PHYSICS_THREADS_ENV) or "1"
     return env
 
 

@@ -5,11 +5,14 @@ from the call to its summary, Ray's start-up and shut-down included. A warm-up r
 fills the persistent compilation cache for every shape bucket of the scenes, so that no timed run compiles what
 another found in the cache. Every run's per-scene rows are compared with those of the run of the fewest workers
 (:func:`~eos_pomdp.bench.compare.compare`: timings and compilation counts left out): the speed-up is only worth
-reporting when the rows are the same.
+reporting when the rows are the same. Beside it, :func:`cpu_capacity` measures the ceiling the machine sets: the
+speed-up of N processes running the same CPU-bound loop at once (cores shared by hyper-threads, or a virtual
+machine's CPUs, give less than N).
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import platform
 import tempfile
@@ -20,6 +23,39 @@ from eos_pomdp.errors import ConfigError
 
 #: Differences listed per run in the result (the comparison counts them all).
 SHOWN_DIFFERENCES = 5
+#: Iterations of :func:`cpu_capacity`'s loop (about a second of one CPU).
+CAPACITY_ROUNDS = 10_000_000
+
+_barrier = None
+
+
+def _hold(barrier) -> None:
+    global _barrier
+    _barrier = barrier
+
+
+def _loop(rounds: int) -> float:
+    """Seconds this process takes for ``rounds`` steps of integer arithmetic, timed from when every process of the
+    pool is ready (so that they run at once)."""
+    _barrier.wait()
+    start = time.perf_counter()
+    total = 0
+    for i in range(rounds):
+        total += i * i % 7
+    return time.perf_counter() - start
+
+
+def cpu_capacity(counts, rounds: int = CAPACITY_ROUNDS) -> dict[int, float]:
+    """For each N of ``counts``: N fresh processes run the same CPU-bound loop at once; N × (its time alone) / (the
+    slowest of the N) is the speed-up that N independent workers can reach on this machine at best."""
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold JAX's threads
+
+    def slowest(n: int) -> float:
+        with ctx.Pool(n, initializer=_hold, initargs=(ctx.Barrier(n),)) as pool:
+            return max(pool.map(_loop, [rounds] * n, chunksize=1))
+
+    alone = slowest(1)
+    return {n: n * alone / slowest(n) for n in counts}
 
 
 def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int = 32, seed: int = 0, steps: int = 3,
@@ -31,8 +67,9 @@ def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int =
     default: a temporary folder, removed). Returns ``{"scenes", "seed", "steps", "methods", "cpus", "machine",
     "warmup_seconds", "reference_workers" (the fewest), "identical" (every run's rows equal the reference's),
     "runs": [{"workers", "wall_seconds", "speedup" (the reference's wall time over this one's), "efficiency"
-    (speed-up per worker), "scenes", "failed", "compilations", "identical", "differences" (the first few), "differ"
-    (how many values differ)}]}``. Raises :class:`ConfigError` for no counts, a repeated or negative count."""
+    (speed-up per worker), "scenes", "failed", "compilations", "cpu_capacity" (:func:`cpu_capacity` of as many
+    processes; None for 0), "identical", "differences" (the first few), "differ" (how many values differ)}]}``.
+    Raises :class:`ConfigError` for no counts, a repeated or negative count."""
     if not workers or len(set(workers)) != len(workers) or min(workers) < 0:
         raise ConfigError(f"want distinct worker counts >= 0 (0: this process, without Ray), got {list(workers)}")
     if runs_dir is None:
@@ -53,6 +90,7 @@ def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int =
         print(f"{name}: {n} worker(s), {seconds:.1f} s", flush=True)  # a run cut off later still leaves this
         return seconds, result, path
 
+    capacity = cpu_capacity([n for n in workers if n >= 1])
     warmup_seconds = timed(max(workers), "warmup")[0] if warmup else None
     timings = {n: timed(n, f"workers{n}") for n in workers}
     reference = min(workers)
@@ -63,7 +101,8 @@ def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int =
         speedup = base_seconds / seconds
         runs.append({"workers": n, "wall_seconds": seconds, "speedup": speedup,
                      "efficiency": speedup / max(n, 1), "scenes": result["scenes"], "failed": len(result["failed"]),
-                     "compilations": result["compilations"]["total"], "identical": comparison.identical,
+                     "compilations": result["compilations"]["total"], "cpu_capacity": capacity.get(n),
+                     "identical": comparison.identical,
                      "differ": len(comparison.differences),
                      "differences": comparison.differences[:SHOWN_DIFFERENCES]})
     out = {"benchmark": "scaling", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
@@ -78,19 +117,21 @@ def format_scaling(result: dict) -> str:
     """The scaling run as a table: workers, wall time, speed-up, efficiency, and whether the rows matched."""
     lines = [f"scaling of bench embodied: {result['scenes']} scenes, methods {','.join(result['methods'])}, "
              f"{result['cpus']} CPUs; speed-up against {result['reference_workers']} worker(s)",
-             f"{'workers':>8} {'wall s':>8} {'speed-up':>9} {'efficiency':>11}  rows"]
+             f"{'workers':>8} {'wall s':>8} {'speed-up':>9} {'efficiency':>11} {'CPU ceiling':>12}  rows"]
     for r in result["runs"]:
         same = "identical" if r["identical"] else f"{r['differ']} values differ"
         failed = f", {r['failed']} failed" if r["failed"] else ""
-        lines.append(f"{r['workers']:>8} {r['wall_seconds']:>8.1f} {r['speedup']:>8.2f}× {r['efficiency']:>11.2f}  "
-                     f"{same}{failed}")
+        ceiling = "" if r["cpu_capacity"] is None else f"{r['cpu_capacity']:.1f}×"
+        lines.append(f"{r['workers']:>8} {r['wall_seconds']:>8.1f} {r['speedup']:>8.2f}× {r['efficiency']:>11.2f} "
+                     f"{ceiling:>12}  {same}{failed}")
     return "\n".join(lines)
 
 
-def speedup_curve(result: dict) -> tuple[list[int], list[float]]:
-    """(worker counts, speed-ups) of a scaling run's Ray runs (one worker or more), by worker count."""
+def speedup_curve(result: dict) -> tuple[list[int], list[float], list[float]]:
+    """(worker counts, speed-ups, CPU ceilings) of a scaling run's Ray runs (one worker or more), by worker
+    count."""
     runs = sorted((r for r in result["runs"] if r["workers"] >= 1), key=lambda r: r["workers"])
-    return [r["workers"] for r in runs], [r["speedup"] for r in runs]
+    return [r["workers"] for r in runs], [r["speedup"] for r in runs], [r["cpu_capacity"] for r in runs]
 
 
-__all__ = ["format_scaling", "run_bench_scaling", "speedup_curve"]
+__all__ = ["cpu_capacity", "format_scaling", "run_bench_scaling", "speedup_curve"]

@@ -345,9 +345,9 @@ def _bench_scaling(args) -> None:
     if args.plot:
         from eos_pomdp.viz.throughput import speedup_plot
 
-        workers, speedup = speedup_curve(result)
+        workers, speedup, ceiling = speedup_curve(result)
         title = f"bench embodied, {result['scenes']} scenes, {result['cpus']} CPUs"
-        print(f"wrote {speedup_plot(args.plot, workers, speedup, title)}")
+        print(f"wrote {speedup_plot(args.plot, workers, speedup, title, ceiling)}")
     if not result["identical"]:
         raise SystemExit("error: the per-scene rows differ between worker counts (see the JSON's differences)")
 

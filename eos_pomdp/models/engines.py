@@ -32,6 +32,9 @@ ACCELERATOR_BACKENDS = ("gpu", "cuda", "rocm", "tpu")
 # (docs/results/planner_engines_h100.json).
 AUTO_WARP_ROWS = 16384
 # MuJoCo Warp's overflow bits that mean lost contacts or constraints (its solver's iteration limit is not one).
+#: The environment variable that sets the native engine's default thread count (a Ray worker of the benchmarks gets
+#: its one CPU's worth, :func:`eos_pomdp.bench.distributed.worker_env`); unset: every CPU core.
+PHYSICS_THREADS_ENV = "EOS_POMDP_PHYSICS_THREADS"
 _WARP_CAPACITY_BITS = 1 | 2 | 4 | 8  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE
 _WARP_BADQACC_BIT = 4096
 
@@ -51,15 +54,28 @@ class PhysicsEngine(Protocol):
     def rollout(self, qpos, qvel, path): ...
 
 
+def default_physics_threads() -> int:
+    """The native engine's thread count: ``$EOS_POMDP_PHYSICS_THREADS`` where set, else every CPU core. Raises
+    :class:`ConfigError` for a value that is not a whole number >= 1."""
+    text = os.environ.get(PHYSICS_THREADS_ENV, "")
+    if not text:
+        return os.cpu_count() or 1
+    if not text.isdigit() or int(text) < 1:
+        raise ConfigError(f"{PHYSICS_THREADS_ENV} must be a whole number >= 1 (threads of the native physics "
+                          f"engine), got {text!r}")
+    return int(text)
+
+
 class NativeEngine:
-    """MuJoCo's C engine on ``nthread`` threads (default: every CPU core)."""
+    """MuJoCo's C engine on ``nthread`` threads (default: ``$EOS_POMDP_PHYSICS_THREADS``, else every CPU core).
+    Each rollout runs on one thread from its own state, so the thread count changes the time, never the result."""
 
     name = "native"
 
     def __init__(self, scene: BatchedScene, nthread: int | None = None):
         self.scene = scene
         m = scene.mj_model
-        self.nthread = int(nthread or os.cpu_count() or 1)
+        self.nthread = int(nthread or default_physics_threads())
         self._datas = [mujoco.MjData(m) for _ in range(self.nthread)]
         self._pool = mj_rollout.Rollout(nthread=self.nthread)
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -263,5 +279,6 @@ def make_engine(name: str | None, scene: BatchedScene) -> PhysicsEngine:
     return ENGINES[name](scene)
 
 
-__all__ = ["AUTO_WARP_ROWS", "ENGINES", "AutoEngine", "MjxEngine", "MjxWarpEngine", "NativeEngine", "PhysicsEngine",
-           "default_engine_name", "make_engine", "warp_available"]
+__all__ = ["AUTO_WARP_ROWS", "ENGINES", "PHYSICS_THREADS_ENV", "AutoEngine", "MjxEngine", "MjxWarpEngine",
+           "NativeEngine", "PhysicsEngine", "default_engine_name", "default_physics_threads", "make_engine",
+           "warp_available"]

@@ -152,8 +152,12 @@ def to_cloud(points: np.ndarray, normal_radius: float | None = None) -> "open3d.
 
 @contextlib.contextmanager
 def _one_open3d_thread():
-    """Limit Open3D to one thread (reproducible sums) and restore the previous limit afterwards."""
+    """Limit Open3D to one thread (reproducible sums) and restore the previous limit afterwards. Open3D before 0.20
+    has no thread setting: there ``OMP_NUM_THREADS`` alone limits it."""
     o3d = _open3d()
+    if not hasattr(o3d.utility, "set_max_threads"):
+        yield
+        return
     before = o3d.utility.get_max_threads()
     o3d.utility.set_max_threads(1)
     try:

@@ -28,7 +28,13 @@ def _stand_in(calls, differ_at=None):
     return run
 
 
-def test_speedup_is_against_the_fewest_workers_and_rows_are_compared(monkeypatch, tmp_path):
+@pytest.fixture
+def fixed_capacity(monkeypatch):
+    """The machine's ceiling stands in as N for N processes (its own test is below)."""
+    monkeypatch.setattr(scaling, "cpu_capacity", lambda counts: {n: float(n) for n in counts})
+
+
+def test_speedup_is_against_the_fewest_workers_and_rows_are_compared(monkeypatch, tmp_path, fixed_capacity):
     calls = []
     monkeypatch.setattr(embodied, "run_bench_embodied", _stand_in(calls))
     out = scaling.run_bench_scaling((4, 1), scenes=3, runs_dir=tmp_path)
@@ -37,11 +43,11 @@ def test_speedup_is_against_the_fewest_workers_and_rows_are_compared(monkeypatch
     assert out["reference_workers"] == 1 and runs[1]["speedup"] == 1.0
     assert runs[4]["speedup"] > 2 and runs[4]["efficiency"] == pytest.approx(runs[4]["speedup"] / 4)
     assert out["identical"] and runs[4]["differ"] == 0  # timings ("seconds") are not compared
-    assert scaling.speedup_curve(out)[0] == [1, 4]
+    assert scaling.speedup_curve(out)[0] == [1, 4] and scaling.speedup_curve(out)[2] == [1.0, 4.0]
     assert sorted(p.name for p in tmp_path.glob("*.json")) == ["warmup.json", "workers1.json", "workers4.json"]
 
 
-def test_rows_that_differ_between_worker_counts_are_named(monkeypatch, tmp_path):
+def test_rows_that_differ_between_worker_counts_are_named(monkeypatch, tmp_path, fixed_capacity):
     monkeypatch.setattr(embodied, "run_bench_embodied", _stand_in([], differ_at=2))
     out = scaling.run_bench_scaling((1, 2), scenes=2, warmup=False, runs_dir=tmp_path)
     runs = {r["workers"]: r for r in out["runs"]}
@@ -52,14 +58,23 @@ def test_rows_that_differ_between_worker_counts_are_named(monkeypatch, tmp_path)
             scaling.run_bench_scaling(bad)
 
 
-def test_cli_writes_the_summary_and_the_plot_and_refuses_a_plot_of_one_count(monkeypatch, tmp_path, capsys):
+def test_cli_writes_the_summary_and_the_plot_and_refuses_a_plot_of_one_count(monkeypatch, tmp_path, capsys,
+                                                                             fixed_capacity):
     monkeypatch.setattr(embodied, "run_bench_embodied", _stand_in([]))
     out, png = tmp_path / "scaling.json", tmp_path / "scaling.png"
     assert main(["bench", "scaling", "--workers", "1", "2", "--scenes", "2", "--json", str(out), "--plot",
                  str(png), "--quiet"]) == 0
-    assert [r["workers"] for r in json.loads(out.read_text())["runs"]] == [1, 2]
+    runs = json.loads(out.read_text())["runs"]
+    assert [r["workers"] for r in runs] == [1, 2] and [r["cpu_capacity"] for r in runs] == [1.0, 2.0]
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     capsys.readouterr()
     assert main(["bench", "scaling", "--workers", "0", "4", "--plot", str(tmp_path / "one.png")]) == 2
     assert "two or more --workers counts >= 1" in capsys.readouterr().err
     assert not (tmp_path / "one.png").exists()
+
+
+def test_cpu_capacity_runs_the_loop_in_as_many_processes_at_once():
+    capacity = scaling.cpu_capacity([1, 2], rounds=1_000_000)
+    assert sorted(capacity) == [1, 2]
+    # the same loop alone twice takes about the same time; 2 processes at once can't beat 2 × one by much
+    assert 0.3 < capacity[1] < 3 and 0.3 < capacity[2] < 2 * 3

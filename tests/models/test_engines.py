@@ -5,8 +5,10 @@ import pytest
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import CapacityError, ConfigError, InputError
+from eos_pomdp.bench.distributed import worker_env
 from eos_pomdp.models import (ENGINES, BatchedScene, PushBatch, PushSimulator, PhysicsConfig, box_object,
                               default_engine_name, look_at, make_engine)
+from eos_pomdp.models.engines import PHYSICS_THREADS_ENV, default_physics_threads
 
 ONE = box_object([0.0, 0.0, 0.025], [0.05, 0.025, 0.025])
 LEFT = box_object([-0.025, 0.0, 0.025], [0.025, 0.025, 0.025])
@@ -85,6 +87,26 @@ def test_native_push_moves_the_pushed_objects_and_nothing_else():
     np.testing.assert_array_equal(np.asarray(again.qpos), np.asarray(new.qpos))  # pure: same input, same output
     later, _ = sim.step(new, pushes(ALONG_X, ALONG_X, ALONG_Y, ALONG_Y))  # a second push composes
     assert scene.object_poses(np.asarray(later.qpos))[0, 0, 0] > p1[0, 0, 0]
+
+
+def test_native_thread_count_comes_from_the_environment_and_changes_no_row(monkeypatch):
+    scene = BatchedScene([ONE, LEFT, RIGHT], WORLDS)
+    camera = look_at([0, -0.4, 0.45], [0, 0, 0.02]), Intrinsics(60, 60, 39.5, 29.5, 80, 60)
+    rows = []
+    for threads in ("1", "3"):
+        monkeypatch.setenv(PHYSICS_THREADS_ENV, threads)
+        sim = PushSimulator(scene, *camera, engine="native")
+        assert sim.engine.nthread == int(threads)
+        state = sim.initial_state(scene.worlds[[0, 1, 0, 1]])
+        rows.append(np.asarray(sim.step(state, pushes(ALONG_X, ALONG_X, ALONG_Y, ALONG_Y))[0].qpos))
+    np.testing.assert_array_equal(rows[0], rows[1])  # each rollout on one thread: the count changes only the time
+    assert worker_env()[PHYSICS_THREADS_ENV] == "3"  # set here: the workers keep it
+    monkeypatch.delenv(PHYSICS_THREADS_ENV)
+    assert worker_env()[PHYSICS_THREADS_ENV] == "1"  # else a Ray worker, which has one CPU, simulates on one
+    for bad in ("0", "two", "-1"):
+        monkeypatch.setenv(PHYSICS_THREADS_ENV, bad)
+        with pytest.raises(ConfigError, match=PHYSICS_THREADS_ENV):
+            default_physics_threads()
 
 
 def test_objects_that_overlap_at_rest_do_not_collide_and_flush_ones_do():

@@ -34,6 +34,19 @@ def test_register_rigid_object_without_init():
     assert 0.9 < r.fitness <= 1.0 and r.rmse < 0.005
 
 
+def test_register_runs_on_an_open3d_without_a_thread_setting(monkeypatch):
+    """Open3D before 0.20 has no ``utility.set_max_threads``: registration runs and gives the same transform."""
+    import open3d
+
+    rng = np.random.default_rng(1)
+    prev, _ = _l_shape(rng)
+    nxt = apply_transform(rigid(10.0, (0.02, 0.0, 0.0)), prev)
+    expected = register(prev, nxt).transform
+    for name in ("set_max_threads", "get_max_threads"):
+        monkeypatch.delattr(open3d.utility, name, raising=False)
+    np.testing.assert_allclose(register(prev, nxt).transform, expected, atol=1e-9)
+
+
 def test_register_rendered_box_from_tracker_init(three_boxes):
     s = three_boxes
     poses = list(s.rest_poses)
