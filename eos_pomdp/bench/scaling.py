@@ -58,6 +58,17 @@ def cpu_capacity(counts, rounds: int = CAPACITY_ROUNDS) -> dict[int, float]:
     return {n: n * alone / slowest(n) for n in counts}
 
 
+def cpu_model() -> str:
+    """The processor's name (Linux's ``/proc/cpuinfo``), else the machine's architecture."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.machine() or "unknown"
+
+
 def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int = 32, seed: int = 0, steps: int = 3,
                       methods: tuple[str, ...] = ("eos",), width: int = 320, height: int = 240,
                       warmup: bool = True, runs_dir: str | Path | None = None, progress: bool = True) -> dict:
@@ -106,7 +117,7 @@ def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int =
                      "differ": len(comparison.differences),
                      "differences": comparison.differences[:SHOWN_DIFFERENCES]})
     out = {"benchmark": "scaling", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
-           "cpus": os.cpu_count(), "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}",
+           "cpus": os.cpu_count(), "machine": cpu_model(),
            "warmup_seconds": warmup_seconds, "reference_workers": reference,
            "identical": all(r["identical"] for r in runs), "runs": runs}
     print(format_scaling(out))
@@ -134,4 +145,4 @@ def speedup_curve(result: dict) -> tuple[list[int], list[float], list[float]]:
     return [r["workers"] for r in runs], [r["speedup"] for r in runs], [r["cpu_capacity"] for r in runs]
 
 
-__all__ = ["cpu_capacity", "format_scaling", "run_bench_scaling", "speedup_curve"]
+__all__ = ["cpu_capacity", "cpu_model", "format_scaling", "run_bench_scaling", "speedup_curve"]
