@@ -49,15 +49,7 @@ from eos_pomdp.loop import EOS, run_episode
 from eos_pomdp.models.rollout import hypothesis_log_likelihoods
 from eos_pomdp.planner import PlanResult
 from eos_pomdp.posterior import LikelihoodStepConfig, UpdateContext, world_evidence
-from eos_pomdp.posterior.fit import FIELDS
 
-#: The arrays of a recorded push (:func:`push_row`): the observed depth (h, w) and what each of the W simulated
-#: worlds expects to see after the push (W, h, w; m, the planner's render size; the likelihood step scores the same),
-#: each world's hypothesis of the target region (index into the H simulated hypotheses), the hypotheses' selection
-#: objective before the push (``prior``) and after the default update (``rigidity``: +inf resolved to it, −inf
-#: dropped), their closeness to the ground truth (scoring only) and the belief's weight of log-likelihoods in its
-#: objective: the fields :mod:`eos_pomdp.posterior.fit` reads.
-RECORD_FIELDS = FIELDS
 #: The rankings of the identification, in the order of the table.
 RANKINGS = ("likelihood", "likelihood_posterior", "rigidity", "prior")
 #: The per-part fields of a push's motion figures (:func:`_motion`) that the summary reads.
@@ -142,8 +134,8 @@ def push_row(eos: EOS, belief: B.FactoredBelief, plan: PlanResult, ctx: UpdateCo
     """The figures of one executed push: ``belief`` before it, ``plan`` the planner's result for it (its target
     region and reconstructed worlds), ``ctx`` the update's final context after it (the push, the frame, the observed
     motions and the posterior); ``gt_before`` and ``gt_after`` H×W ground-truth labels of the two frames, for
-    scoring. ``record(arrays)``, when given, receives the push's :data:`RECORD_FIELDS` where it has something to
-    identify (the observation model is fitted on them: :mod:`eos_pomdp.posterior.fit`). Raises
+    scoring. ``record(arrays)``, when given, receives the push's :data:`~eos_pomdp.posterior.fit.FIELDS` where it
+    has something to identify (the observation model is fitted on them: :mod:`eos_pomdp.posterior.fit`). Raises
     :class:`EmptySceneError` or :class:`InputError` when the worlds cannot be simulated."""
     ev = world_evidence(belief, ctx.push, np.asarray(belief.depth), ctx.depth, ctx.K, LikelihoodStepConfig(),
                         eos.planner_config.rollout, worlds=plan.belief_worlds)
@@ -348,5 +340,5 @@ def predict_result(run: dict, rows: list[dict]) -> dict:
     return result | summarize_predict(ok) | {"rows": ok}
 
 
-__all__ = ["RANKINGS", "RECORD_FIELDS", "format_predict", "predict_result", "push_row", "run_bench_predict",
+__all__ = ["RANKINGS", "format_predict", "predict_result", "push_row", "run_bench_predict",
            "summarize_predict"]

@@ -31,10 +31,10 @@ ACCELERATOR_BACKENDS = ("gpu", "cuda", "rocm", "tpu")
 # ``auto``: from this many rows on, MJX-Warp on a GPU beats native MuJoCo on 16 CPU threads
 # (docs/results/planner_engines_h100.json).
 AUTO_WARP_ROWS = 16384
-# MuJoCo Warp's overflow bits that mean lost contacts or constraints (its solver's iteration limit is not one).
 #: The environment variable that sets the native engine's default thread count (a Ray worker of the benchmarks gets
 #: its one CPU's worth, :func:`eos_pomdp.bench.distributed.worker_env`); unset: every CPU core.
 PHYSICS_THREADS_ENV = "EOS_POMDP_PHYSICS_THREADS"
+# MuJoCo Warp's overflow bits that mean lost contacts or constraints (its solver's iteration limit is not one).
 _WARP_CAPACITY_BITS = 1 | 2 | 4 | 8  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE
 _WARP_BADQACC_BIT = 4096
 

@@ -36,7 +36,12 @@ from eos_pomdp.errors import CheckpointError, ConfigError, InputError
 from eos_pomdp.eval.fidelity import first_place_credit
 from eos_pomdp.tracking.likelihood import FIT_FORMAT_VERSION, LikelihoodConfig, depth_log_likelihood, read_fit
 
-#: What the record of one push holds (``bench predict --record`` writes it: :func:`eos_pomdp.bench.predict.push_row`).
+#: What the record of one push holds (``bench predict --record`` writes it: :func:`eos_pomdp.bench.predict.push_row`):
+#: the observed depth (h, w) and what each of the W simulated worlds expects to see after the push (W, h, w; the
+#: planner's render size, which the likelihood step scores), each world's hypothesis of the pushed region (index
+#: into the H simulated hypotheses), the hypotheses' objective before the push (``prior``) and after the default
+#: update (``rigidity``: +inf resolved to it, −inf dropped), their closeness to the ground truth (scoring only) and
+#: the belief's weight of log-likelihoods in its objective.
 FIELDS = ("observed", "predicted", "world_reading", "prior", "rigidity", "closeness", "weight_coef")
 #: The base of the ranking per fitted observation (module docstring).
 BASES = {"likelihood": "prior", "both": "rigidity"}
