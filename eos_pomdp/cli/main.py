@@ -62,7 +62,7 @@ def _train(args) -> None:
     from eos_pomdp.perception.net.model import NetConfig
     from eos_pomdp.perception.net.train import TrainConfig, train
 
-    given = {k: getattr(args, k) for k in ("steps", "batch", "lr") if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in ("steps", "batch", "lr", "snapshot_every") if getattr(args, k) is not None}
     config = TrainConfig(seed=args.seed, **given)
     limit = None if args.minutes is None else 60.0 * args.minutes
     from pathlib import Path
@@ -85,6 +85,9 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=None, help="images per step (default: TrainConfig's)")
     p.add_argument("--lr", type=float, default=None, help="peak learning rate (default: TrainConfig's)")
     p.add_argument("--minutes", type=float, default=None, help="stop after this long (a later run resumes)")
+    p.add_argument("--snapshot-every", type=int, default=None, metavar="N",
+                   help="also write the weights every N steps (segnet_stepN.safetensors), to choose a step on "
+                        "development data")
     p.add_argument("--init", default=None, metavar="WEIGHTS",
                    help="start from these weights (.safetensors: fine-tuning) instead of a random initialisation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

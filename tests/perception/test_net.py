@@ -1,6 +1,8 @@
 """The segmentation network: training data, a tiny CPU training run with resume, the weight file's checks, mean
 shift, and the backend's interface."""
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import numpy as np
@@ -71,11 +73,19 @@ def test_tiny_training_run_learns_and_resumes_exactly(shards, tmp_path):
     after = float(loss(model))
     assert straight["steps"] == 12 and record["steps"] == 12 and after < before
 
-    interrupted = train(shards, tmp_path / "b", config, TINY, stop_after=5, progress=False)
+    snapshots = dataclasses.replace(config, snapshot_every=4)
+    interrupted = train(shards, tmp_path / "b", snapshots, TINY, stop_after=5, progress=False)
     assert interrupted["steps"] == 5
-    resumed = train(shards, tmp_path / "b", config, TINY, progress=False)
+    resumed = train(shards, tmp_path / "b", snapshots, TINY, progress=False)
     assert resumed["resumed_from"] == 5 and resumed["steps"] == 12
     assert resumed["loss"] == pytest.approx(straight["loss"], rel=1e-5)
+    # snapshots at steps 4, 8 and 12 across the resume; the last one is the final weights
+    assert sorted(p.name for p in (tmp_path / "b").glob("segnet_step*")) == [
+        f"segnet_step{n:06d}.safetensors" for n in (4, 8, 12)]
+    last, _, record = load_weights(tmp_path / "b" / "segnet_step000012.safetensors")
+    assert record["steps"] == 12 and float(loss(last)) == pytest.approx(after, rel=1e-5)
+    with pytest.raises(ConfigError, match="snapshot_every"):
+        TrainConfig(snapshot_every=-1)
 
 
 def test_fine_tuning_starts_from_the_given_weights(shards, tmp_path):

@@ -44,7 +44,8 @@ class TrainConfig:
     """``steps`` in total (a resumed run continues to this count), ``batch`` images a step, AdamW with a linear
     warm-up over ``warmup`` steps then cosine decay from ``lr``; ``centre_weight`` weighs the centre loss
     (``huber_delta`` metres) against the foreground loss; ``scale_range``: the global metric scale;
-    ``colour_dropout``: probability that an image's colour is blanked."""
+    ``colour_dropout``: probability that an image's colour is blanked; ``snapshot_every``: also write the weights
+    every so many steps (``segnet_step{N}.safetensors``, 0 = never), for choosing a step on development data."""
 
     steps: int = 20000
     batch: int = 16
@@ -59,10 +60,11 @@ class TrainConfig:
     checkpoint_every: int = 500
     refresh_every: int = 200
     log_every: int = 50
+    snapshot_every: int = 0
 
     def __post_init__(self):
-        if self.steps < 1 or self.batch < 1 or self.warmup < 0:
-            raise ConfigError("TrainConfig.steps and batch must be >= 1 and warmup >= 0")
+        if self.steps < 1 or self.batch < 1 or self.warmup < 0 or self.snapshot_every < 0:
+            raise ConfigError("TrainConfig.steps and batch must be >= 1, warmup and snapshot_every >= 0")
         if self.lr <= 0 or self.huber_delta <= 0 or not 0 < self.scale_range[0] <= self.scale_range[1]:
             raise ConfigError("TrainConfig.lr, huber_delta and scale_range must be positive")
 
@@ -207,6 +209,14 @@ def _save_state(path: Path, state) -> None:
     tmp.replace(path)
 
 
+def _save_weights_at(path: Path, model, net: NetConfig, config: TrainConfig, step: int, pool: ShardPool,
+                     init) -> None:
+    record = {"steps": step, "images": len(pool), "shards": len(pool.files), "seed": config.seed,
+              "init": None if init is None else Path(init).name,
+              "train_config": json.loads(json.dumps(dataclasses.asdict(config)))}
+    save_weights(path, model, net, record)
+
+
 def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig(), net: NetConfig = NetConfig(),
           *, init: str | Path | None = None, time_limit_s: float | None = None, stop_after: int | None = None,
           wait_s: float = 0.0, progress: bool = True) -> dict:
@@ -253,12 +263,11 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
                 bar.set_postfix(loss=f"{row['loss']:.3f}", images=len(pool))
             if step % config.checkpoint_every == 0:
                 _save_state(state_path, (model, opt_state, jnp.asarray(step, jnp.int32)))
+            if config.snapshot_every and step % config.snapshot_every == 0:
+                _save_weights_at(out / f"segnet_step{step:06d}.safetensors", model, net, config, step, pool, init)
     bar.close()
     _save_state(state_path, (model, opt_state, jnp.asarray(step, jnp.int32)))
-    record = {"steps": step, "images": len(pool), "shards": len(pool.files), "seed": config.seed,
-              "init": None if init is None else Path(init).name,
-              "train_config": json.loads(json.dumps(dataclasses.asdict(config)))}
-    save_weights(out / WEIGHTS_FILE, model, net, record)
+    _save_weights_at(out / WEIGHTS_FILE, model, net, config, step, pool, init)
     return {"out": str(out), "steps": step, "resumed_from": first, "images": len(pool),
             "seconds": round(time.perf_counter() - start, 1), **{k: float(v) for k, v in metrics.items()}}
 
