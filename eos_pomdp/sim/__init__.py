@@ -14,13 +14,14 @@ from eos_pomdp.sim.fixtures import (box_with_flat_label, single_box, stack, two_
 from eos_pomdp.sim.generate import ambiguity_counts, generate_scene
 from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
 from eos_pomdp.sim.preview import observation_panel, overlay_labels, render_preview
-from eos_pomdp.sim.spec import (AMBIGUITY_TAGS, CameraPose, LightSpec, ObjectSpec, PartSpec, SceneSpec, TableSpec,
-                                TextureSpec)
+from eos_pomdp.sim.spec import (AMBIGUITY_TAGS, BackdropBox, CameraPose, LightSpec, ObjectSpec, PartSpec, SceneSpec,
+                                TableSpec, TextureSpec)
 from eos_pomdp.sim.world import Observation, TabletopSim
 
 __all__ = [
     "SceneConfig", "CameraConfig", "NoiseConfig", "PusherConfig",
-    "SceneSpec", "ObjectSpec", "PartSpec", "CameraPose", "LightSpec", "TableSpec", "TextureSpec", "AMBIGUITY_TAGS",
+    "SceneSpec", "ObjectSpec", "PartSpec", "CameraPose", "LightSpec", "TableSpec", "TextureSpec", "BackdropBox",
+    "AMBIGUITY_TAGS",
     "generate_scene", "ambiguity_counts",
     "single_box", "two_separate_boxes", "two_flush_boxes", "box_with_flat_label", "two_part_object", "stack",
     "TabletopSim", "Observation", "apply_depth_noise", "apply_rgb_noise",

@@ -50,7 +50,8 @@ def _rotation_quat(R: np.ndarray) -> np.ndarray:
 
 
 def build_mjspec(scene: SceneSpec, camera: CameraConfig, pusher: PusherConfig) -> mujoco.MjSpec:
-    """The MjSpec of a scene: floor, table, free objects, lights, the RGB-D camera and the parked pusher."""
+    """The MjSpec of a scene: floor, table, backdrop, free objects, lights, the RGB-D camera and the parked
+    pusher."""
     s = mujoco.MjSpec()
     s.modelname = "tabletop"
     s.option.timestep = TIMESTEP
@@ -74,13 +75,20 @@ def build_mjspec(scene: SceneSpec, camera: CameraConfig, pusher: PusherConfig) -
                 material=_add_material(s, "floor_mat", t.floor_rgba, None, cube=False))
     thick = 0.02
     tex = t.texture
-    wb.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[t.half_size[0], t.half_size[1], thick],
-                pos=[0.0, 0.0, t.height - thick], friction=[0.6, 0.005, 0.0001],
-                material=_add_material(s, "table_mat", t.rgba, tex, cube=False))
+    top = ([min(t.half_size), thick, 0.0], mujoco.mjtGeom.mjGEOM_CYLINDER) if t.round else \
+        ([t.half_size[0], t.half_size[1], thick], mujoco.mjtGeom.mjGEOM_BOX)
+    wb.add_geom(name="table", type=top[1], size=top[0], pos=[0.0, 0.0, t.height - thick],
+                friction=[0.6, 0.005, 0.0001], material=_add_material(s, "table_mat", t.rgba, tex, cube=False))
     leg_h = 0.5 * (t.height - 2 * thick)
+    leg_xy = np.array(t.half_size) * (0.6 if t.round else 1.0) - 0.05
     for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
         wb.add_geom(name=f"table_leg{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.025, 0.025, leg_h],
-                    pos=[sx * (t.half_size[0] - 0.05), sy * (t.half_size[1] - 0.05), leg_h], material="table_mat")
+                    pos=[sx * leg_xy[0], sy * leg_xy[1], leg_h], material="table_mat")
+
+    for i, box in enumerate(scene.backdrop):
+        wb.add_geom(name=f"backdrop{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(box.half_size),
+                    pos=list(box.pos), quat=[np.cos(box.yaw / 2), 0.0, 0.0, np.sin(box.yaw / 2)],
+                    material=_add_material(s, f"backdrop{i}_mat", box.rgba, box.texture, cube=True))
 
     for i, obj in enumerate(scene.objects):
         body = wb.add_body(name=obj.name, pos=list(obj.pos), quat=list(obj.quat))

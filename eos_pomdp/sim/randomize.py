@@ -8,6 +8,8 @@ bottles and bowls, large and thin objects) and renders it ``views`` times, each 
 - light: direction, colour and level of each light, ambient and headlight;
 - appearance: every textured part gets a procedural texture (noise, stripes, printed-label-like patches) or a
   crop of one of scikit-image's sample photographs; colours are jittered;
+- surroundings: the table's extents (a round table at times), and furniture and a wall beyond it (static boxes,
+  background in the labels), as the chairs, shelves and walls behind a real table;
 - sensor: the depth-noise model with randomised magnitudes plus holes of real structured-light sensors (blobs,
   dark and glossy surfaces, far borders of the table).
 
@@ -34,7 +36,7 @@ from eos_pomdp.sim.config import CameraConfig, NoiseConfig, SceneConfig
 from eos_pomdp.sim.generate import generate_scene
 from eos_pomdp.sim.model import SceneModel, _rotation_quat
 from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
-from eos_pomdp.sim.spec import CameraPose
+from eos_pomdp.sim.spec import BackdropBox, CameraPose, TableSpec, TextureSpec
 
 #: Scenes for training: denser, more varied, with revolved shapes, seen from a wider range of viewpoints.
 TRAINING_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_groups=(1, 6),
@@ -48,7 +50,10 @@ TRAINING_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_gr
 class TrainingDataConfig:
     """How training views are drawn. ``views``: renderings per settled scene; ``width``/``height``: image size;
     ``focal_scale``: range of the focal length relative to the D435-like default; ``depth_noise_scale``: range of
-    the factor on the noise model's magnitudes; ``p_holes``: probability of blob-shaped holes in a view."""
+    the factor on the noise model's magnitudes; ``p_holes``: probability of blob-shaped holes in a view;
+    ``table_half``: ranges of the table's half extents (x, y), ``p_round``: probability of a round table;
+    ``backdrop``: the range of the number of pieces of furniture beyond the table; ``p_wall``: probability of a
+    wall behind it."""
 
     views: int = 8
     width: int = 320
@@ -57,12 +62,21 @@ class TrainingDataConfig:
     focal_scale: tuple[float, float] = (0.8, 1.25)
     depth_noise_scale: tuple[float, float] = (0.5, 3.0)
     p_holes: float = 0.5
+    table_half: tuple[tuple[float, float], tuple[float, float]] = ((0.35, 0.7), (0.3, 0.55))
+    p_round: float = 0.3
+    backdrop: tuple[int, int] = (0, 4)
+    p_wall: float = 0.4
 
     def __post_init__(self):
         if self.views < 1:
             raise ConfigError(f"TrainingDataConfig.views must be >= 1, got {self.views}")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise ConfigError(f"training image size must be 16..4096 pixels, got {self.width}x{self.height}")
+        if not 0 <= self.backdrop[0] <= self.backdrop[1] or not (0 <= self.p_wall <= 1 and 0 <= self.p_round <= 1):
+            raise ConfigError("TrainingDataConfig.backdrop must be a range of counts >= 0, p_wall and p_round in [0, 1]")
+        if any(not 0.3 <= lo <= hi for lo, hi in self.table_half):
+            raise ConfigError("TrainingDataConfig.table_half must be ranges from 0.3 m up (the objects stand within "
+                              f"about 0.3 m of the centre), got {self.table_half}")
         for name in ("focal_scale", "depth_noise_scale"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
@@ -182,6 +196,38 @@ def _place_camera(model: mujoco.MjModel, cam: int, rng: np.random.Generator, cfg
     return T, K
 
 
+def _surroundings(rng: np.random.Generator, table: TableSpec, cfg: TrainingDataConfig
+                  ) -> tuple[TableSpec, tuple[BackdropBox, ...]]:
+    """The table's extents and shape (a round one of the drawn x half extent as its radius), and what stands
+    beyond it (:func:`_backdrop`)."""
+    (x0, x1), (y0, y1) = cfg.table_half
+    half = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
+    table = dataclasses.replace(table, half_size=half, round=bool(rng.uniform() < cfg.p_round))
+    if table.round:
+        table = dataclasses.replace(table, half_size=(half[0],) * 2)
+    return table, _backdrop(rng, table, cfg)
+
+
+def _backdrop(rng: np.random.Generator, table: TableSpec, cfg: TrainingDataConfig) -> tuple[BackdropBox, ...]:
+    """Furniture (boxes 0.2–1.2 m tall, some above the table top) beyond the far side and the ends of the table,
+    and maybe a wall behind it: the cameras look from the near side (negative y), so none stands in front."""
+    hx, hy = table.half_size
+    tex = TextureSpec(builtin="flat")  # a texture for _randomise_textures to paint
+    boxes = []
+    for _ in range(int(rng.integers(cfg.backdrop[0], cfg.backdrop[1] + 1))):
+        half = np.array([*rng.uniform(0.1, 0.4, 2), 0.5 * rng.uniform(0.2, table.height + 0.45)])
+        reach = float(np.hypot(half[0], half[1])) + rng.uniform(0.02, 0.5)  # clear of the table at any yaw
+        side = rng.integers(3)
+        x, y = ((rng.uniform(-hx, hx), hy + reach) if side == 0 else
+                ((1 if side == 1 else -1) * (hx + reach), rng.uniform(-hy, hy + 0.5)))
+        boxes.append(BackdropBox(pos=(x, y, half[2]), half_size=tuple(half), yaw=rng.uniform(-np.pi, np.pi),
+                                 rgba=(*rng.uniform(0, 1, 3), 1.0), texture=tex))
+    if rng.uniform() < cfg.p_wall:
+        boxes.append(BackdropBox(pos=(0.0, hy + rng.uniform(0.4, 1.5), 1.5), half_size=(3.0, 0.02, 1.5),
+                                 rgba=(*rng.uniform(0.3, 1, 3), 1.0), texture=tex))
+    return tuple(boxes)
+
+
 # --- sensor ---------------------------------------------------------------------------------------------------
 
 def _sensor_holes(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator, p_holes: float) -> np.ndarray:
@@ -218,7 +264,9 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
     if not spec.objects:
         raise EmptySceneError(f"scene {seed} has no objects")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7EA1]))
-    sm = SceneModel(spec, camera)
+    table, backdrop = _surroundings(np.random.default_rng(np.random.SeedSequence([int(seed), 0xBAC])), spec.table,
+                                    config)
+    sm = SceneModel(dataclasses.replace(spec, table=table, backdrop=backdrop), camera)
     sm.settle(0.5)
     model, th = sm.model, spec.table.height
     table_tex = {int(model.mat_texid[m, mujoco.mjtTextureRole.mjTEXROLE_RGB]) for m in range(model.nmat)

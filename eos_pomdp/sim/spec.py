@@ -191,10 +191,12 @@ class LightSpec:
 
 @dataclasses.dataclass(frozen=True)
 class TableSpec:
-    """The table: a box whose top is at ``height``; ``half_size`` (x, y) metres; the floor is at z = 0."""
+    """The table: a box whose top is at ``height``; ``half_size`` (x, y) metres; the floor is at z = 0.
+    ``round``: a round top of radius ``min(half_size)`` instead."""
 
     height: float = 0.75
     half_size: tuple[float, float] = (0.6, 0.45)
+    round: bool = False
     rgba: tuple[float, float, float, float] = (0.6, 0.5, 0.4, 1.0)
     texture: TextureSpec | None = None
     floor_rgba: tuple[float, float, float, float] = (0.3, 0.3, 0.32, 1.0)
@@ -209,10 +211,34 @@ class TableSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class BackdropBox:
+    """A static box standing on the floor beyond the table (furniture, a wall): seen by the camera, never an object
+    (label 0). ``pos``: its centre (m, world); ``half_size`` (m); ``yaw`` (rad) about the vertical; a textured
+    surface when ``texture`` is given."""
+
+    pos: tuple[float, float, float]
+    half_size: tuple[float, float, float]
+    yaw: float = 0.0
+    rgba: tuple[float, float, float, float] = (0.5, 0.5, 0.5, 1.0)
+    texture: TextureSpec | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "pos", _floats(self.pos, 3, "backdrop pos"))
+        object.__setattr__(self, "half_size", _floats(self.half_size, 3, "backdrop half_size"))
+        object.__setattr__(self, "yaw", float(self.yaw))
+        object.__setattr__(self, "rgba", _floats(self.rgba, 4, "backdrop rgba"))
+        if isinstance(self.texture, dict):
+            object.__setattr__(self, "texture", TextureSpec(**self.texture))
+        if min(self.half_size) <= 0:
+            raise InputError(f"backdrop half_size must be positive, got {self.half_size}")
+
+
+@dataclasses.dataclass(frozen=True)
 class SceneSpec:
     """A whole scene. ``tags``: the scene's ambiguity tags (sorted); ``settled``: poses are at rest already.
 
     ``ambient`` and ``headlight``: RGB of MuJoCo's global ambient and camera headlight diffuse light.
+    ``backdrop``: static boxes beyond the table (the domain-randomised views' furniture and walls).
     """
 
     objects: tuple[ObjectSpec, ...]
@@ -224,8 +250,11 @@ class SceneSpec:
     tags: tuple[str, ...] = ()
     seed: int | None = None
     settled: bool = False
+    backdrop: tuple[BackdropBox, ...] = ()
 
     def __post_init__(self):
+        object.__setattr__(self, "backdrop", tuple(BackdropBox(**b) if isinstance(b, dict) else b
+                                                   for b in self.backdrop))
         objs = tuple(ObjectSpec(**o) if isinstance(o, dict) else o for o in self.objects)
         names = [o.name for o in objs]
         if len(set(names)) != len(names):

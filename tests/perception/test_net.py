@@ -41,6 +41,29 @@ def test_training_views_are_seeded_and_labelled():
         assert np.median(h[(va.label > 0) & (va.depth > 0)]) > 0.005
 
 
+def test_training_views_have_surroundings_that_are_background():
+    """The training scenes' tables vary in size and shape, and furniture stands beyond them: rendered (depth
+    readings off the table) but never labelled as an object."""
+    from eos_pomdp.sim.generate import generate_scene
+    from eos_pomdp.sim.model import SceneModel
+    from eos_pomdp.sim.randomize import TRAINING_SCENES, _surroundings
+
+    config = dataclasses.replace(SMALL_VIEWS, backdrop=(3, 3), p_wall=1.0, p_round=1.0)
+    spec = generate_scene(1_000_011, TRAINING_SCENES)
+    table, backdrop = _surroundings(np.random.default_rng(0), spec.table, config)
+    assert table.round and table.half_size[0] == table.half_size[1] and len(backdrop) == 4
+    for box in backdrop[:3]:  # clear of the table's footprint
+        assert np.hypot(*box.pos[:2]) > table.half_size[0] + np.hypot(*box.half_size[:2])
+    sm = SceneModel(dataclasses.replace(spec, table=table, backdrop=backdrop))
+    names = [sm.model.geom(i).name for i in range(sm.model.ngeom)]
+    assert [n for n in names if n.startswith("backdrop")] == [f"backdrop{i}" for i in range(4)]
+    assert all(sm.geom_label[i] == 0 for i, n in enumerate(names) if n.startswith("backdrop"))
+    views = training_views(1_000_011, config)
+    assert all(v.label.max() >= 1 for v in views)
+    with pytest.raises(ConfigError, match="table_half"):
+        TrainingDataConfig(table_half=((0.1, 0.3), (0.3, 0.4)))
+
+
 def test_interrupted_shard_writing_continues(shards, tmp_path):
     again = write_training_data(shards, 2, 1_000_000, scenes_per_shard=1, config=SMALL_VIEWS, progress=False)
     assert again["shards_written"] == 0  # every shard is there already

@@ -1,13 +1,14 @@
 """Scene specifications: JSON round trip, validation, determinism of generation."""
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
 from eos_pomdp.errors import ConfigError, InputError
-from eos_pomdp.sim import (AMBIGUITY_TAGS, CameraPose, ObjectSpec, PartSpec, SceneConfig, SceneSpec,
-                           box_with_flat_label, generate_scene, single_box)
+from eos_pomdp.sim import (AMBIGUITY_TAGS, BackdropBox, CameraPose, ObjectSpec, PartSpec, SceneConfig, SceneSpec,
+                           TableSpec, TextureSpec, box_with_flat_label, generate_scene, single_box)
 
 
 def test_json_round_trip_is_exact(tmp_path):
@@ -18,6 +19,12 @@ def test_json_round_trip_is_exact(tmp_path):
     assert SceneSpec.load(tmp_path / "s.json") == spec
     # nested parts, textures and meshes survive too
     assert SceneSpec.from_dict(box_with_flat_label().to_dict()) == box_with_flat_label()
+    # a round table and the backdrop too
+    dressed = dataclasses.replace(spec, table=TableSpec(half_size=(0.4, 0.4), round=True), backdrop=(
+        BackdropBox(pos=(0.0, 0.9, 0.4), half_size=(0.3, 0.2, 0.4), yaw=0.3, texture=TextureSpec(builtin="flat")),))
+    assert SceneSpec.from_dict(json.loads(json.dumps(dressed.to_dict()))) == dressed
+    with pytest.raises(InputError, match="half_size"):
+        BackdropBox(pos=(0, 0, 0), half_size=(0.1, 0.0, 0.1))
 
 
 def test_generation_is_a_function_of_the_seed():
