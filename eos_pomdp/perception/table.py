@@ -30,6 +30,8 @@ class TableConfig:
     parallel; of parallel candidates the one nearest the camera holding at least ``nearer_fraction`` of the
     largest plane's inliers is the table (a table in front of a floor). ``hull_margin``: foreground points may lie
     this far outside the table's convex hull. ``min_height``/``max_height``: foreground height band above the plane.
+    ``connected_gap``: the table is the largest part of the plane's inliers whose pieces lie within this gap of each
+    other (a chair seat or a shelf at the table's height beyond it is not the table); 0 keeps every inlier.
     """
 
     distance_threshold: float = 0.008
@@ -39,6 +41,7 @@ class TableConfig:
     parallel_deg: float = 12.0
     nearer_fraction: float = 0.3
     hull_margin: float = 0.03
+    connected_gap: float = 0.1
     min_height: float = 0.004
     max_height: float = 0.5
     ransac_iterations: int = 500
@@ -50,6 +53,8 @@ class TableConfig:
         for name in ("distance_threshold", "voxel_size", "min_inlier_fraction", "hull_margin", "max_height"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"TableConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not self.connected_gap >= 0:
+            raise ConfigError(f"TableConfig.connected_gap must be >= 0, got {self.connected_gap}")
         if self.fill_px < 0:
             raise ConfigError(f"TableConfig.fill_px must be >= 0, got {self.fill_px}")
         if self.max_planes < 1 or self.ransac_iterations < 1:
@@ -118,6 +123,21 @@ def _least_squares_plane(points: np.ndarray, normal: np.ndarray) -> tuple[np.nda
     return n, float(-n @ centre)
 
 
+def _largest_connected(xy: np.ndarray, gap: float) -> np.ndarray:
+    """The points of ``xy`` (N×2, metres) in the largest group whose members lie within ``gap`` of one another
+    (chained): points rasterised at a quarter of the gap, cells grown by half the gap, 8-connected parts."""
+    from scipy import ndimage
+
+    cell = gap / 4.0
+    ij = np.floor((xy - xy.min(axis=0)) / cell).astype(int)
+    grid = np.zeros(ij.max(axis=0) + 1, bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    grown = ndimage.binary_dilation(grid, iterations=2)
+    parts, _ = ndimage.label(grown, structure=np.ones((3, 3), bool))
+    of_point = parts[ij[:, 0], ij[:, 1]]
+    return xy[of_point == np.bincount(of_point).argmax()]
+
+
 def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfig()) -> TablePlane:
     """Fit the table plane to a (validated) depth image. Raises :class:`NoTablePlaneError`, and
     :class:`DepthUnitsError` when the plane lies too far for depth in metres
@@ -172,6 +192,8 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
     table_distance(d)
     T = _table_frame(n, d, inl)
     xy = (inl @ T[:3, :3].T + T[:3, 3])[:, :2]
+    if config.connected_gap > 0:
+        xy = _largest_connected(xy, config.connected_gap)
     try:
         hull = xy[ConvexHull(xy).vertices]
     except QhullError:

@@ -5,6 +5,7 @@ import pytest
 import synth
 from scipy.ndimage import binary_erosion
 
+from eos_pomdp.camera import pixel_grid_points
 from eos_pomdp.errors import ConfigError, NoTablePlaneError
 from eos_pomdp.perception.table import TableConfig, fit_table, foreground_mask, object_mask
 
@@ -42,3 +43,23 @@ def test_no_plane_and_bad_config():
         fit_table(depth, K)
     with pytest.raises(ConfigError):
         TableConfig(fill_px=-1)
+
+
+def test_a_coplanar_surface_beyond_a_gap_is_not_the_table():
+    """A chair seat or a shelf at the table's height beyond it (here: the far rows of the plane, behind a band
+    without depth) joins the table's hull unless the table is the largest connected part of the inliers."""
+    _, depth, _, K = synth.render([], 160, 120)
+    depth[20:34] = 0.0  # a band with no depth between the table and a surface at its height beyond it
+    far = np.zeros_like(depth, bool)
+    far[13:19, 40:120] = True
+    everything = fit_table(depth, K, TableConfig(connected_gap=0.0))
+    table = fit_table(depth, K, TableConfig(connected_gap=0.05))
+    pts = pixel_grid_points(depth, K)[far]
+
+    def inside(plane):
+        return plane.inside_hull(plane.to_table(pts)[:, :2], 0.0)
+
+    assert inside(everything).all() and not inside(table).any()
+    assert np.allclose(table.normal, everything.normal) and table.offset == pytest.approx(everything.offset)
+    with pytest.raises(ConfigError, match="connected_gap"):
+        TableConfig(connected_gap=-0.01)
