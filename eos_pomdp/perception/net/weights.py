@@ -29,8 +29,13 @@ def default_weights_path() -> Path:
     return Path(str(resources.files("eos_pomdp.perception.net") / "weights" / "segnet.safetensors"))
 
 
+def _is_tensor(x) -> bool:
+    return eqx.is_array(x) or isinstance(x, jax.ShapeDtypeStruct)
+
+
 def _named_leaves(model: SegNet) -> list[tuple[str, object]]:
-    leaves = jax.tree_util.tree_flatten_with_path(eqx.filter(model, eqx.is_array))[0]
+    """The model's tensors (arrays, or the shapes of an abstract model) with their tree paths as names."""
+    leaves = jax.tree_util.tree_flatten_with_path(eqx.filter(model, _is_tensor))[0]
     return [(jax.tree_util.keystr(path), leaf) for path, leaf in leaves]
 
 
@@ -84,7 +89,9 @@ def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dic
         config = NetConfig.from_json(meta["config"])
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{path}: unreadable network configuration: {e}") from None
-    skeleton = SegNet(config, jax.random.key(0))
+    # the architecture's shapes without running its random initialisation (eager initialisation compiles an XLA
+    # computation per tensor shape: seconds in every fresh process)
+    skeleton = eqx.filter_eval_shape(SegNet, config, jax.random.key(0))
     names = _named_leaves(skeleton)
     if sorted(n for n, _ in names) != sorted(tensors):
         raise CheckpointError(f"{path}: its tensors do not match the architecture {config} "
@@ -94,7 +101,7 @@ def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dic
         if tensors[name].shape != leaf.shape:
             raise CheckpointError(f"{path}: tensor {name} has shape {tensors[name].shape}, expected {leaf.shape}")
         values.append(jax.numpy.asarray(tensors[name], dtype=np.float32))
-    params, static = eqx.partition(skeleton, eqx.is_array)
+    params, static = eqx.partition(skeleton, _is_tensor)
     treedef = jax.tree_util.tree_structure(params)
     model = eqx.combine(jax.tree_util.tree_unflatten(treedef, values), static)
     return model, config, json.loads(meta.get("record", "{}"))
