@@ -75,9 +75,11 @@ def build_mjspec(scene: SceneSpec, camera: CameraConfig, pusher: PusherConfig) -
                 material=_add_material(s, "floor_mat", t.floor_rgba, None, cube=False))
     thick = 0.02
     tex = t.texture
-    top = ([min(t.half_size), thick, 0.0], mujoco.mjtGeom.mjGEOM_CYLINDER) if t.round else \
-        ([t.half_size[0], t.half_size[1], thick], mujoco.mjtGeom.mjGEOM_BOX)
-    wb.add_geom(name="table", type=top[1], size=top[0], pos=[0.0, 0.0, t.height - thick],
+    if t.round:
+        top_type, top_size = mujoco.mjtGeom.mjGEOM_CYLINDER, [min(t.half_size), thick, 0.0]
+    else:
+        top_type, top_size = mujoco.mjtGeom.mjGEOM_BOX, [t.half_size[0], t.half_size[1], thick]
+    wb.add_geom(name="table", type=top_type, size=top_size, pos=[0.0, 0.0, t.height - thick],
                 friction=[0.6, 0.005, 0.0001], material=_add_material(s, "table_mat", t.rgba, tex, cube=False))
     leg_h = 0.5 * (t.height - 2 * thick)
     leg_xy = np.array(t.half_size) * (0.6 if t.round else 1.0) - 0.05

@@ -73,7 +73,8 @@ class TrainingDataConfig:
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise ConfigError(f"training image size must be 16..4096 pixels, got {self.width}x{self.height}")
         if not 0 <= self.backdrop[0] <= self.backdrop[1] or not (0 <= self.p_wall <= 1 and 0 <= self.p_round <= 1):
-            raise ConfigError("TrainingDataConfig.backdrop must be a range of counts >= 0, p_wall and p_round in [0, 1]")
+            raise ConfigError("TrainingDataConfig.backdrop must be a range of counts >= 0, p_wall and p_round in "
+                              "[0, 1]")
         if any(not 0.3 <= lo <= hi for lo, hi in self.table_half):
             raise ConfigError("TrainingDataConfig.table_half must be ranges from 0.3 m up (the objects stand within "
                               f"about 0.3 m of the centre), got {self.table_half}")
@@ -202,9 +203,8 @@ def _surroundings(rng: np.random.Generator, table: TableSpec, cfg: TrainingDataC
     beyond it (:func:`_backdrop`)."""
     (x0, x1), (y0, y1) = cfg.table_half
     half = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
-    table = dataclasses.replace(table, half_size=half, round=bool(rng.uniform() < cfg.p_round))
-    if table.round:
-        table = dataclasses.replace(table, half_size=(half[0],) * 2)
+    is_round = bool(rng.uniform() < cfg.p_round)
+    table = dataclasses.replace(table, half_size=(half[0],) * 2 if is_round else half, round=is_round)
     return table, _backdrop(rng, table, cfg)
 
 
