@@ -146,9 +146,12 @@ def _add_bench_tracking(p: argparse.ArgumentParser) -> None:
 
 def _bench_embodied(args) -> None:
     from eos_pomdp.bench.embodied import run_bench_embodied
+    from eos_pomdp.posterior import UpdateConfig
 
+    update = UpdateConfig.for_observation(args.observation).with_settings(dict(args.set)) if args.set else None
     result = run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
-                                json_out=args.json, observation=args.observation, panels_dir=args.panels,
+                                json_out=args.json, observation=args.observation, update=update,
+                                panels_dir=args.panels,
                                 progress=not args.quiet, width=args.width, height=args.height,
                                 record_dir=args.record, resume=args.resume, task=args.task,
                                 workers=args.workers, address=args.address)
@@ -195,11 +198,15 @@ def _bench_replay(args) -> None:
 
 def _add_bench_replay(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", required=True, metavar="DIR", help="episodes recorded by bench embodied --record DIR")
-    p.add_argument("--set", type=_update_setting, action="append", default=[], metavar="FIELD=VALUE",
-                   help="an UpdateConfig field for the replay (repeatable, in order), e.g. coherence.rigid_gain=4, "
-                        "forget=null (a step off), likelihood={} (a step on, its defaults)")
+    _add_update_settings(p, "the replay's update config (repeatable, in order)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_update_settings(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--set", type=_update_setting, action="append", default=[], metavar="FIELD=VALUE",
+                   help=f"an UpdateConfig field of {what}, e.g. coherence.rigid_gain=4, forget=null (a step off), "
+                        "likelihood={} (a step on, its defaults)")
 
 
 def _bench_pushes(args) -> None:
@@ -324,6 +331,7 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
     p.add_argument("--observation", choices=tuple(OBSERVATIONS), default="rigidity",
                    help="what the update reads after a push: rigidity scores (default), the depth likelihood, "
                         "or both")
+    _add_update_settings(p, "the update's config (repeatable, in order, over --observation's)")
     p.add_argument("--panels", default=None, metavar="DIR", help="save per-step PNG panels of a few scenes in DIR")
     p.add_argument("--record", default=None, metavar="DIR",
                    help="save every episode of the first method in DIR (frames, pushes) for bench replay")

@@ -5,7 +5,7 @@ The steps (paper Sec. "Belief update", plus what DESIGN.md's "Where the method i
 ``track`` → ``register`` (:mod:`~eos_pomdp.posterior.motion`) → ``split`` → ``join`` → ``wholeness``
 (:mod:`~eos_pomdp.posterior.structure`) → ``fuse`` → ``coherence`` → ``likelihood``
 (:mod:`~eos_pomdp.posterior.evidence`) → ``perceive`` → ``refresh`` (:mod:`~eos_pomdp.posterior.resegment`) →
-``merge`` → ``fresh`` → ``coverage`` → ``forget`` → ``reveal``.
+``merge`` → ``fresh`` → ``coverage`` → ``forget`` → ``reveal`` → ``rebase`` (:mod:`~eos_pomdp.posterior.rebase`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 from eos_pomdp.models.rollout import RolloutConfig
 from eos_pomdp.perception.hypotheses import SegmentationHypotheses
-from eos_pomdp.posterior import evidence, motion, resegment, structure
+from eos_pomdp.posterior import evidence, motion, rebase, resegment, structure
 from eos_pomdp.posterior.config import UpdateConfig
 from eos_pomdp.posterior.context import UpdateChain, UpdateStep, chain
 from eos_pomdp.tracking import FlowTracker, MaskTracker
@@ -51,6 +51,7 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
         _step("coverage", evidence.coverage, c.coverage),
         _step("forget", resegment.forget, c.forget),
         _step("reveal", resegment.reveal, c.reveal),
+        _step("rebase", rebase.rebase, c.rebase),
     )
 
 

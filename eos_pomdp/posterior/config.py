@@ -275,12 +275,30 @@ class RevealConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class RebaseConfig:
+    """The ``rebase`` step: the belief is rebuilt on UncOS's look at t; a fresh mask is a tracked object's at IoU
+    ``iou`` or more and takes over its points and rigidity record; a fresh reading h gains
+    log L(h) = ``gain``·Σ_o a_o·log q(p_o), p_o the tracked belief's probability that o's tracked object is one
+    object, q(p) = ``floor`` + (1 − ``floor``)·p."""
+
+    iou: float = 0.7
+    gain: float = 1.0
+    floor: float = 0.1
+
+    def __post_init__(self):
+        _within("RebaseConfig", "iou", self.iou, 0.5, 1, open_low=True)
+        _positive("RebaseConfig", ("gain", self.gain))
+        _within("RebaseConfig", "floor", self.floor, 0, 1, open_low=True)
+
+
+@dataclasses.dataclass(frozen=True)
 class UpdateConfig:
     """The update chain's settings: one config per step, in chain order (``None``: the step is off), plus the
     settings several steps share (``register``: how motions are fitted and scored; ``comotion``: when two objects
     moved as one; ``fuse``: point fusion, also of a joined object) and ``seed`` (point subsampling and UncOS at t).
 
-    The default reads rigidity (``wholeness`` and ``coherence``) and simulates nothing; see
+    The default reads rigidity (``wholeness`` and ``coherence``), simulates nothing, and rebases the belief on UncOS's
+    look at t (``rebase``; ``None``: the tracked belief is the answer, as before the step existed); see
     :meth:`for_observation` for the depth likelihood. ``track`` has no config (the tracker is an argument of
     :func:`~eos_pomdp.posterior.make_update`)."""
 
@@ -299,6 +317,7 @@ class UpdateConfig:
     coverage: CoverageConfig | None = CoverageConfig()
     forget: ForgetConfig | None = ForgetConfig()
     reveal: RevealConfig | None = RevealConfig()
+    rebase: RebaseConfig | None = RebaseConfig()
     seed: int = 0
 
     def __post_init__(self):
@@ -377,4 +396,5 @@ def _replace_path(config, names: list[str], value, path: str):
 
 __all__ = ["OBSERVATIONS", "UpdateConfig", "RegisterConfig", "CoMotionConfig", "SplitConfig", "JoinConfig",
            "WholenessConfig", "FuseConfig", "CoherenceConfig", "LikelihoodStepConfig", "PerceiveConfig",
-           "RefreshConfig", "MergeConfig", "FreshConfig", "CoverageConfig", "ForgetConfig", "RevealConfig"]
+           "RefreshConfig", "MergeConfig", "FreshConfig", "CoverageConfig", "ForgetConfig", "RevealConfig",
+           "RebaseConfig"]

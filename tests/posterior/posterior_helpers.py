@@ -12,10 +12,12 @@ from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypo
 from eos_pomdp.posterior import UpdateConfig, UpdateContext, foreground_pixels
 from sim_pushes import CAMERA, pushed  # noqa: F401  (the update tests take them from here)
 
-RIGIDITY = UpdateConfig.for_observation("rigidity")
+#: The rigidity update without its last step, ``rebase``, which rebuilds the belief on the look at t: the steps before it
+#: keep every object's index, which these tests follow.
+TRACKED = UpdateConfig.for_observation("rigidity", rebase=None)
 
 
-def run_update(case, config=RIGIDITY):
+def run_update(case, config=TRACKED):
     """(loop, belief before, final context, infos) of the loop updating after the case's push."""
     before, after, push, _ = case
     eos = EOS(update=config, seed=0)
@@ -37,7 +39,7 @@ def still_context(belief, depth=None, rgb=None, **fields):
     depth = np.zeros((12, 16), np.float32) if depth is None else depth
     rgb = np.zeros((12, 16, 3), np.uint8) if rgb is None else rgb
     fields.setdefault("foreground", foreground_pixels(belief, depth, belief.camera(),
-                                                      RIGIDITY.perceive.foreground_height))
+                                                      TRACKED.perceive.foreground_height))
     return UpdateContext(belief, belief, rgb, depth, rgb, depth, belief.camera(), **fields)
 
 
@@ -97,7 +99,7 @@ def two_readings(case, first, second, config=B.BeliefConfig()):
     case's push: (final context, infos)."""
     seg = SegmentationHypotheses(np.zeros((0,) + first.shape, bool), [Region(first | second, (
         Hypothesis((first | second)[None], 0.5), Hypothesis(np.stack([first, second]), 0.5)))], first.shape)
-    return updated(case, seg, EOS(update=RIGIDITY, seed=0).chain, config)
+    return updated(case, seg, EOS(update=TRACKED, seed=0).chain, config)
 
 
 def belief_arrays(b):

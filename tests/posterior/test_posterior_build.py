@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from posterior_helpers import RIGIDITY, belief_arrays, run_update, start, updated
+from posterior_helpers import TRACKED, belief_arrays, run_update, start, updated
 
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.loop import EOS
@@ -17,7 +17,7 @@ from eos_pomdp.push import Push
 from eos_pomdp.tracking import FlowTracker
 
 STEPS = ("track", "register", "split", "join", "wholeness", "fuse", "coherence", "likelihood", "perceive", "refresh",
-         "merge", "fresh", "coverage", "forget", "reveal")
+         "merge", "fresh", "coverage", "forget", "reveal", "rebase")
 
 
 def _leaves(x) -> list:
@@ -84,11 +84,12 @@ def test_the_likelihood_step_reads_the_simulated_push_in_each_reading_s_world(fl
 def test_a_step_switched_off_is_skipped_and_its_info_says_so(single):
     """With ``merge`` and ``join`` None the chain still names every step, in order; the two leave the context as it
     was and record :class:`Skipped`. The default chain skips only the likelihood (rigidity reads no simulation)."""
-    config = RIGIDITY.with_settings({"merge": None, "join": None})
+    config = TRACKED.with_settings({"merge": None, "join": None})
     update = make_update(config, segment=None)
     assert update.names == STEPS
-    assert update.enabled == tuple(n for n in STEPS if n not in ("merge", "join", "likelihood"))
-    assert make_update(RIGIDITY, segment=None).enabled == tuple(n for n in STEPS if n != "likelihood")
+    assert update.enabled == tuple(n for n in STEPS if n not in ("merge", "join", "likelihood", "rebase"))
+    assert make_update(TRACKED, segment=None).enabled == tuple(n for n in STEPS if n not in ("likelihood", "rebase"))
+    assert make_update(UpdateConfig(), segment=None).enabled == tuple(n for n in STEPS if n != "likelihood")
     _, _, _, info = run_update(single, config)
     assert info["merge"] == info["join"] == info["likelihood"] == Skipped()
     assert all(not isinstance(info[n], Skipped) for n in update.enabled)
@@ -116,7 +117,7 @@ def test_functional_update_matches_the_loop_and_leaves_its_input_alone(single):
     uncos = eos.UncOS(EMBODIED_UNCOS)  # as EOS runs it
     belief = eos.belief_from(uncos(before.rgb, before.depth, before.K, seed=0), before.rgb, before.depth, before.K)
     np.testing.assert_array_equal(np.asarray(belief.depth), before.depth)
-    update = make_update(RIGIDITY, segment=uncos, tracker=FlowTracker())
+    update = make_update(TRACKED, segment=uncos, tracker=FlowTracker())
     new = eos.update(belief, push, after.rgb, after.depth, chain=update)
     np.testing.assert_array_equal(np.asarray(belief.depth), before.depth)  # the input is unchanged
     np.testing.assert_array_equal(np.asarray(new.depth), after.depth)  # the result carries the new frame

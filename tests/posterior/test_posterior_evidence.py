@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from posterior_helpers import RIGIDITY, halves, moved, start, still_context, two_readings
+from posterior_helpers import TRACKED, halves, moved, start, still_context, two_readings
 from toy_beliefs import toy_belief
 
 from eos_pomdp.camera import backproject
@@ -18,11 +18,11 @@ from eos_pomdp.posterior import (EvidenceInfo, FuseInfo, chain, coherence, coher
 from eos_pomdp.posterior.context import camera_points, to_table
 from eos_pomdp.tracking import seen_agreement
 
-SHARED = {"register": RIGIDITY.register, "comotion": RIGIDITY.comotion}
+SHARED = {"register": TRACKED.register, "comotion": TRACKED.comotion}
 
 
-def _coherence(ctx, config=RIGIDITY.coherence, comotion=RIGIDITY.comotion):
-    return coherence(ctx, config, register=RIGIDITY.register, comotion=comotion)
+def _coherence(ctx, config=TRACKED.coherence, comotion=TRACKED.comotion):
+    return coherence(ctx, config, register=TRACKED.register, comotion=comotion)
 
 
 def test_coherence_favours_the_parts_that_moved_apart_and_the_whole_that_moved_as_one():
@@ -45,16 +45,16 @@ def test_parts_that_moved_apart_count_even_when_the_whole_registers_well():
     less than ``separation_share`` of their displacement (the noise of two registrations of one turning body) earn
     nothing."""
     b = toy_belief()
-    no_bonus = RIGIDITY.with_settings({"coherence.separation_gain": 0.0}).coherence
-    gain = RIGIDITY.coherence.separation_gain
+    no_bonus = TRACKED.with_settings({"coherence.separation_gain": 0.0}).coherence
+    gain = TRACKED.coherence.separation_gain
     ctx = moved(b, [0.95, 0.95, 0.9], [0.02, 0.02, 0.0])  # part 1 moved 2 cm, part 2 stayed
-    table = coherence_log_likelihoods(ctx, RIGIDITY.coherence, **SHARED)
+    table = coherence_log_likelihoods(ctx, TRACKED.coherence, **SHARED)
     without = coherence_log_likelihoods(ctx, no_bonus, **SHARED)
     assert table[0, 1] - without[0, 1] == pytest.approx(gain * 0.95)
     assert table[0, 0] == without[0, 0]
     assert without[0, 1] - without[0, 0] < 0.5 < gain < table[0, 1] - table[0, 0]
     near = moved(b, [0.95, 0.95, 0.95], [0.04, 0.04, 0.03])  # 1 cm apart after 4 cm: within the share
-    assert (coherence_log_likelihoods(near, RIGIDITY.coherence, **SHARED)
+    assert (coherence_log_likelihoods(near, TRACKED.coherence, **SHARED)
             == coherence_log_likelihoods(near, no_bonus, **SHARED)).all()
 
 
@@ -66,7 +66,7 @@ def test_coherence_reads_boxes_pushed_apart_and_a_box_cut_in_two(flush, single):
     _, info = two_readings(flush, label == 1, label == 2)
     assert info["coherence"].table[0, 1] > info["coherence"].table[0, 0] + 1.0
     cut, info = two_readings(single, *halves(single[0].label == 1))
-    assert (cut.weights[:3] >= RIGIDITY.comotion.min_move).all()  # the whole and both halves moved
+    assert (cut.weights[:3] >= TRACKED.comotion.min_move).all()  # the whole and both halves moved
     assert info["coherence"].table[0, 0] > info["coherence"].table[0, 1] + 0.5
     assert float(cut.belief.log_weight[0, 0]) > np.log(0.5) + 0.2
 
@@ -82,12 +82,12 @@ def test_a_half_registered_off_still_moved_as_one_when_the_other_half_s_motion_e
     off[half, 0, 3] += 0.015
     scores = cut.scores.copy()
     scores[half] = seen_agreement(camera_points(cut.prior, half), off[half], cut.depth, cut.K,
-                                  RIGIDITY.register.seen_tolerance)
+                                  TRACKED.register.seen_tolerance)
     ctx = cut.replace(transforms=off, scores=scores)
-    cross = coherence_log_likelihoods(ctx, RIGIDITY.coherence, **SHARED)
-    gap_only = coherence_log_likelihoods(ctx, RIGIDITY.coherence, register=RIGIDITY.register,
-                                         comotion=RIGIDITY.with_settings({"comotion.cross": None}).comotion)
-    assert gap_only[0, 1] - cross[0, 1] == pytest.approx(RIGIDITY.coherence.comotion_cost)
+    cross = coherence_log_likelihoods(ctx, TRACKED.coherence, **SHARED)
+    gap_only = coherence_log_likelihoods(ctx, TRACKED.coherence, register=TRACKED.register,
+                                         comotion=TRACKED.with_settings({"comotion.cross": None}).comotion)
+    assert gap_only[0, 1] - cross[0, 1] == pytest.approx(TRACKED.coherence.comotion_cost)
     assert cross[0, 0] == gap_only[0, 0]
 
 
@@ -96,14 +96,14 @@ def test_fuse_moves_a_rigid_object_s_points_and_keeps_only_the_new_points_of_one
     ones. Given a step score below ``fuse.rigid_score`` instead, it did not move as one body and keeps only the
     points under its mask at t."""
     before = single[0]
-    eos = EOS(update=RIGIDITY, seed=0)
+    eos = EOS(update=TRACKED, seed=0)
     eos.observe(before.rgb, before.depth, before.K)
-    ctx, _ = chain(*make_update(RIGIDITY, segment=None).steps[:2])(start(single, eos.belief))
-    rigid, info = fuse(ctx, RIGIDITY.fuse, seed=0)
+    ctx, _ = chain(*make_update(TRACKED, segment=None).steps[:2])(start(single, eos.belief))
+    rigid, info = fuse(ctx, TRACKED.fuse, seed=0)
     assert info == FuseInfo((0,), ())
     scores = ctx.scores.copy()
-    scores[0] = 0.5 * RIGIDITY.fuse.rigid_score
-    broke, info = fuse(ctx.replace(scores=scores), RIGIDITY.fuse, seed=0)
+    scores[0] = 0.5 * TRACKED.fuse.rigid_score
+    broke, info = fuse(ctx.replace(scores=scores), TRACKED.fuse, seed=0)
     assert info == FuseInfo((), (0,))
     new = to_table(ctx.belief, backproject(ctx.depth, ctx.K, ctx.track.masks_next[0]))
     kept = np.asarray(broke.belief.points[0])[np.asarray(broke.belief.point_valid[0])]
@@ -131,7 +131,7 @@ def test_a_fresh_look_at_a_moved_region_replaces_the_look_counted_before():
         weights[objects] = 0.02
         return still_context(belief, fresh=seg, weights=weights)
 
-    config = RIGIDITY.fresh
+    config = TRACKED.fresh
     q = lambda p: 0.1 + 0.9 * p  # noqa: E731  (fresh.floor 0.1)
     table = fresh_log_likelihoods(context(b, [0, 1, 2]), config)
     np.testing.assert_allclose(table[0, :2], 0.5 * np.log([q(0.25) / q(0.5), q(0.75) / q(0.5)]))
@@ -156,7 +156,7 @@ def test_coverage_penalises_a_reading_that_lost_part_of_its_region():
         masks = np.asarray(b.masks).copy()
         change(masks)
         belief = b.replace(masks=jnp.asarray(masks))
-        out, info = coverage(still_context(belief, foreground=np.ones((12, 16), bool)), RIGIDITY.coverage)
+        out, info = coverage(still_context(belief, foreground=np.ones((12, 16), bool)), TRACKED.coverage)
         return info.table[0, :2], np.exp(np.asarray(out.belief.log_weight[0, :2]))
 
     def shrink(m):
@@ -172,7 +172,7 @@ def test_coverage_penalises_a_reading_that_lost_part_of_its_region():
 
 def test_likelihood_reads_nothing_without_a_push_or_a_region():
     """An unknown push (None) or a belief without regions leaves the context as it was: nothing to tell apart."""
-    config = RIGIDITY.with_settings({"likelihood": {}}).likelihood
+    config = TRACKED.with_settings({"likelihood": {}}).likelihood
     ctx = still_context(toy_belief())
     assert likelihood(ctx, config) == (ctx, EvidenceInfo())
     b = toy_belief()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from posterior_helpers import RIGIDITY, run_update, start
+from posterior_helpers import TRACKED, run_update, start
 from scipy.spatial.transform import Rotation
 from toy_beliefs import toy_belief
 
@@ -33,9 +33,9 @@ def test_tracked_transform_matches_the_simulator(single):
 def test_an_unmoved_object_is_not_scored(single):
     """The frame at t is the frame at t−1: nothing moved, so nothing is scored (weight 0, identity motion)."""
     before = single[0]
-    eos = EOS(update=RIGIDITY, seed=0)
+    eos = EOS(update=TRACKED, seed=0)
     eos.observe(before.rgb, before.depth, before.K)
     ctx, _ = track(start((before, before, None, None), eos.belief), tracker=FlowTracker())
-    out, info = register(ctx, RIGIDITY.register)
+    out, info = register(ctx, TRACKED.register)
     assert info == RegisterInfo(()) and not out.weights.any() and not out.scores.any()
     np.testing.assert_array_equal(out.transforms, np.tile(np.eye(4), (len(out.weights), 1, 1)))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
-from posterior_helpers import RIGIDITY, confident_pair, iou, run_update, still_context
+from posterior_helpers import TRACKED, confident_pair, iou, run_update, still_context
 from toy_beliefs import toy_belief
 
 from eos_pomdp import belief as B
@@ -25,7 +25,7 @@ def test_perceive_runs_the_segmenter_at_t_and_finds_the_foreground():
 
     depth = np.where(np.asarray(b.masks)[0], 0.5, 0.0).astype(np.float32)
     ctx = still_context(b, depth=depth, foreground=None)
-    out, info = perceive(ctx, RIGIDITY.perceive, segment=segment, seed=7)
+    out, info = perceive(ctx, TRACKED.perceive, segment=segment, seed=7)
     assert calls == [7] and out.fresh is seg and info == PerceiveInfo(1, 0)
     assert out.foreground.sum() > 0 and not (out.foreground & ~(depth > 0)).any()
 
@@ -39,7 +39,7 @@ def test_refresh_puts_a_drifted_mask_back_on_the_fresh_one(single):
     drifted = np.roll(mask, 3, axis=1) & np.roll(mask, -2, axis=0)  # a tracked mask that slid and frayed
     masks = np.asarray(ctx.belief.masks).copy()
     masks[0] = drifted
-    out, _ = refresh(ctx.replace(belief=ctx.belief.replace(masks=masks), refreshed=()), RIGIDITY.refresh)
+    out, _ = refresh(ctx.replace(belief=ctx.belief.replace(masks=masks), refreshed=()), TRACKED.refresh)
     assert out.refreshed == (0,) and iou(np.asarray(out.belief.masks[0]), gt) > iou(drifted, gt) + 0.05
 
 
@@ -50,10 +50,10 @@ def test_refresh_does_not_hand_a_neighbour_to_an_object():
     merged, alone = np.zeros((12, 16), bool), np.zeros((12, 16), bool)
     merged[2:8, 2:13] = True
     alone[2:8, 3:10] = True  # A less a column (IoU 0.875)
-    out, _ = refresh(context([merged, alone]), RIGIDITY.refresh)
+    out, _ = refresh(context([merged, alone]), TRACKED.refresh)
     assert np.array_equal(np.asarray(out.belief.masks[0]), alone)
     assert np.array_equal(np.asarray(out.belief.masks[1]), masks[1])
-    only_merged, info = refresh(context([merged]), RIGIDITY.refresh)
+    only_merged, info = refresh(context([merged]), TRACKED.refresh)
     assert info == RefreshInfo(()) and np.array_equal(np.asarray(only_merged.belief.masks)[:2], masks)
     # in the toy belief, the whole (0) and its parts (1, 2) are alternatives; the parts share a world, and the
     # confident object 3 shares every world
@@ -68,7 +68,7 @@ def test_refresh_settles_pixels_a_drifted_neighbour_shares():
     b, masks, context = confident_pair()
     drifted = masks.copy()
     drifted[1, 2:8, 8:10] = True
-    out, _ = refresh(context([masks[0], masks[1]], belief=b.replace(masks=drifted)), RIGIDITY.refresh)
+    out, _ = refresh(context([masks[0], masks[1]], belief=b.replace(masks=drifted)), TRACKED.refresh)
     assert out.refreshed == (0, 1) and np.array_equal(np.asarray(out.belief.masks)[:2], masks)
 
 
@@ -80,9 +80,9 @@ def test_refresh_grows_a_fragment_into_the_fresh_mask_that_holds_it():
     fragment = masks.copy()
     fragment[0, :, 6:] = False
     ctx = context([masks[0], masks[1]], belief=b.replace(masks=fragment))
-    out, _ = refresh(ctx, RIGIDITY.refresh)
+    out, _ = refresh(ctx, TRACKED.refresh)
     assert out.refreshed == (0, 1) and np.array_equal(np.asarray(out.belief.masks)[:2], masks)
-    kept, _ = refresh(ctx, RIGIDITY.with_settings({"refresh.cover": None}).refresh)
+    kept, _ = refresh(ctx, TRACKED.with_settings({"refresh.cover": None}).refresh)
     assert kept.refreshed == (1,) and np.array_equal(np.asarray(kept.belief.masks[0]), fragment[0])
 
 
@@ -99,7 +99,7 @@ def test_refresh_keeps_a_merged_reading_whole():
 
     def refreshed(depth):
         ctx = still_context(b, depth=depth, fresh=SegmentationHypotheses(part[None], (), (12, 16)))
-        return np.asarray(refresh(ctx, RIGIDITY.refresh)[0].belief.masks)
+        return np.asarray(refresh(ctx, TRACKED.refresh)[0].belief.masks)
 
     out = refreshed(depth)
     assert np.array_equal(out[0], masks[0]) and np.array_equal(out[1], part)
@@ -110,9 +110,9 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     _, _, ctx, info = run_update(single)
     assert info["forget"] == ForgetInfo() and ctx.weights[0] > 0  # tracked well: nothing forgotten
     lost = ctx.replace(scores=np.zeros_like(ctx.scores), refreshed=())  # as if it had not registered, nor matched
-    out, info = forget(lost, RIGIDITY.forget)
+    out, info = forget(lost, TRACKED.forget)
     assert info == ForgetInfo((0,), ()) and out.belief.num_objects == 0
-    out, info = reveal(out, RIGIDITY.reveal)
+    out, info = reveal(out, TRACKED.reveal)
     gt = single[1].label == 1
     assert out.belief.num_objects == 1 and iou(np.asarray(out.belief.masks[info.revealed[0]]), gt) > 0.85
     # a mask that tracking left on bare table holds no object, however well the object registered
@@ -123,7 +123,7 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     left = ctx.replace(belief=ctx.belief.replace(masks=jnp.asarray(masks)), refreshed=())
 
     def forgotten(c, settings=None):
-        return forget(c, RIGIDITY.with_settings(settings or {}).forget)[1]
+        return forget(c, TRACKED.with_settings(settings or {}).forget)[1]
 
     assert forgotten(left) == ForgetInfo((0,), ())
     assert forgotten(left, {"forget.foreground": None}) == ForgetInfo((0,), ())
@@ -150,10 +150,10 @@ def test_a_mask_that_tracking_scattered_into_pieces_is_forgotten(single):
     masks[0] = scattered
     torn = ctx.replace(belief=ctx.belief.replace(masks=jnp.asarray(masks)), refreshed=())
     rules = {"forget.foreground": None, "forget.colour": None}
-    assert forget(torn, RIGIDITY.with_settings(rules).forget)[1] == ForgetInfo()
-    assert forget(torn, RIGIDITY.with_settings(rules | {"forget.whole": 0.6}).forget)[1] == ForgetInfo((0,), ())
+    assert forget(torn, TRACKED.with_settings(rules).forget)[1] == ForgetInfo()
+    assert forget(torn, TRACKED.with_settings(rules | {"forget.whole": 0.6}).forget)[1] == ForgetInfo((0,), ())
     whole = ctx.replace(refreshed=())
-    assert forget(whole, RIGIDITY.with_settings(rules | {"forget.whole": 0.6}).forget)[1] == ForgetInfo()
+    assert forget(whole, TRACKED.with_settings(rules | {"forget.whole": 0.6}).forget)[1] == ForgetInfo()
 
 
 def test_a_moved_object_whose_mask_changed_colour_is_forgotten():
@@ -169,13 +169,13 @@ def test_a_moved_object_whose_mask_changed_colour_is_forgotten():
     moved, scores = np.zeros(4), np.zeros(4)
     moved[:2], scores[:2] = 0.02, 1.0
 
-    def forgotten(after, config=RIGIDITY):
+    def forgotten(after, config=TRACKED):
         ctx = still_context(b, depth=depth, rgb=before, weights=moved, scores=scores, foreground=masks.any(axis=0))
         return forget(ctx.replace(rgb=after), config.forget)[1]
 
     assert forgotten(slid) == ForgetInfo((0,), ())
     assert forgotten(before) == ForgetInfo()
-    assert forgotten(slid, RIGIDITY.with_settings({"forget.colour": None})) == ForgetInfo()
+    assert forgotten(slid, TRACKED.with_settings({"forget.colour": None})) == ForgetInfo()
 
 
 def test_reveal_adds_a_confident_object_no_tracked_object_touches_however_low_it_stands():
@@ -187,7 +187,7 @@ def test_reveal_adds_a_confident_object_no_tracked_object_touches_however_low_it
 
     def revealed(*fresh):
         seg = SegmentationHypotheses(np.stack(fresh), (), (12, 16))
-        return reveal(still_context(b, depth=low, fresh=seg), RIGIDITY.reveal)
+        return reveal(still_context(b, depth=low, fresh=seg), TRACKED.reveal)
 
     thin, touching = np.zeros((12, 16), bool), np.zeros((12, 16), bool)
     thin[9:11, 3:8] = True
@@ -210,7 +210,7 @@ def test_reveal_keeps_the_readings_of_a_fresh_region_that_claim_no_tracked_objec
     whole, halves = Hypothesis(C[None], 0.5), Hypothesis(np.stack([left, right]), 0.3)
     claims_a = Hypothesis(np.stack([left, right | masks[0]]), 0.2)
     depth = np.full((12, 16), 0.5, np.float32)
-    config = RIGIDITY.with_settings({"reveal.margin_px": 1}).reveal
+    config = TRACKED.with_settings({"reveal.margin_px": 1}).reveal
 
     def revealed(*readings):
         seg = SegmentationHypotheses(np.zeros((0, 12, 16), bool), (Region(C | masks[0], readings),), (12, 16))

@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from posterior_helpers import RIGIDITY, confident, halves, iou, run_update, start, still_context, two_readings, updated
+from posterior_helpers import TRACKED, confident, halves, iou, run_update, start, still_context, two_readings, updated
 from toy_beliefs import toy_belief
 
 from eos_pomdp import belief as B
@@ -18,7 +18,7 @@ from eos_pomdp.posterior import (JoinInfo, MergeInfo, SplitInfo, chain, convex_s
 from eos_pomdp.posterior.build import make_update
 from eos_pomdp.tracking import FlowTracker, seen_agreement
 
-HAIR = RIGIDITY.with_settings({"split.below": 1.0, "split.motion": {"residual_distance": 0.002}})
+HAIR = TRACKED.with_settings({"split.below": 1.0, "split.motion": {"residual_distance": 0.002}})
 
 
 def _tracked_and_registered(case, config):
@@ -51,7 +51,7 @@ def test_push_that_separates_flush_boxes_makes_two_objects_most_likely(flush):
 def test_a_split_enters_its_region_at_its_prior_odds_against_the_whole(flush, odds):
     """The confident one-box reading is split by motion: the region it opens weighs the split at ``split.odds``
     against the whole before any evidence (the step scores come later, in ``coherence``)."""
-    config = RIGIDITY.with_settings({"split.odds": odds})
+    config = TRACKED.with_settings({"split.odds": odds})
     _, ctx = _tracked_and_registered(flush, config)
     out, _ = _split(ctx, config)
     (whole, a, c), = out.splits
@@ -122,25 +122,28 @@ def test_two_confident_halves_of_a_box_that_slid_as_one_join_into_the_box(single
     the whole update (the halves pay ``comotion_cost``, UncOS at t makes one object of the box) the box is the most
     likely reading. Flush boxes read as two objects and pushed apart are not joined; a belief with no room for the
     box keeps its two halves."""
-    assert _up_to_join(RIGIDITY).names == ("track", "register", "split", "join")
+    assert _up_to_join(TRACKED).names == ("track", "register", "split", "join")
     pieces = confident(*halves(single[0].label == 1))
-    full, info = updated(single, pieces, _up_to_join(RIGIDITY), B.BeliefConfig(max_objects=2))
+    full, info = updated(single, pieces, _up_to_join(TRACKED), B.BeliefConfig(max_objects=2))
     assert info["join"] == JoinInfo(()) and full.belief.num_objects == 2 and full.belief.num_regions == 0
-    joined, info = updated(single, pieces, _up_to_join(RIGIDITY))
+    joined, info = updated(single, pieces, _up_to_join(TRACKED))
     (a, c, box), = info["join"].joins
     b = joined.belief
     (r,) = np.flatnonzero(np.asarray(b.region_valid))
     slots = {tuple(sorted(objs)): j for j, objs in b.hypothesis_slots(int(r))}
     assert set(slots) == {tuple(sorted((a, c))), (box,)} and not np.asarray(b.confident).any()
     lw = np.asarray(b.log_weight[r])
-    assert np.exp(lw[slots[(box,)]] - lw[slots[tuple(sorted((a, c)))]]) == pytest.approx(RIGIDITY.join.odds, rel=1e-4)
+    assert np.exp(lw[slots[(box,)]] - lw[slots[tuple(sorted((a, c)))]]) == pytest.approx(TRACKED.join.odds, rel=1e-4)
     truth = single[1].label == 1
     assert iou(np.asarray(b.masks[box]), truth) > 0.75  # the halves' tracked masks at t
-    after, _ = updated(single, pieces, EOS(update=RIGIDITY, seed=0).chain)
+    after, _ = updated(single, pieces, EOS(update=TRACKED, seed=0).chain)
     assert np.flatnonzero(np.asarray(B.most_likely_world(after.belief).active)).tolist() == [box]
     assert iou(np.asarray(after.belief.masks[box]), truth) > 0.9  # refreshed: UncOS at t sees the box
+    rebased, _ = updated(single, pieces, EOS(seed=0).chain)  # the default update: rebased on UncOS at t
+    (one,) = np.flatnonzero(np.asarray(B.most_likely_world(rebased.belief).active))
+    assert iou(np.asarray(rebased.belief.masks[one]), truth) > 0.9
     label = flush[0].label
-    apart, info = updated(flush, confident(label == 1, label == 2), EOS(update=RIGIDITY, seed=0).chain)
+    apart, info = updated(flush, confident(label == 1, label == 2), EOS(update=TRACKED, seed=0).chain)
     assert info["join"] == JoinInfo(()) and apart.belief.num_regions == 0
 
 
@@ -157,14 +160,14 @@ def test_pieces_that_moved_as_one_but_make_no_convex_object_are_not_joined(singl
     def joins(config):
         return updated(single, pieces, _up_to_join(config))[1]["join"].joins
 
-    assert joins(RIGIDITY) == ()
-    assert len(joins(RIGIDITY.with_settings({"join.convexity": 0.0}))) == 1
+    assert joins(TRACKED) == ()
+    assert len(joins(TRACKED.with_settings({"join.convexity": 0.0}))) == 1
 
 
 def test_join_returns_the_context_unchanged_when_fewer_than_two_objects_moved():
     ctx = still_context(toy_belief(), tracked=np.arange(4), weights=np.zeros(8), scores=np.zeros(8),
                         transforms=np.tile(np.eye(4), (8, 1, 1)))
-    out, info = join(ctx, RIGIDITY.join, register=RIGIDITY.register, comotion=RIGIDITY.comotion, fuse=RIGIDITY.fuse,
+    out, info = join(ctx, TRACKED.join, register=TRACKED.register, comotion=TRACKED.comotion, fuse=TRACKED.fuse,
                      seed=0)
     assert out is ctx and info == JoinInfo(())
 
@@ -204,14 +207,14 @@ def test_readings_that_came_to_say_the_same_merge_and_a_region_of_one_reading_re
     every = np.asarray(b.masks)
     assert same_reading(every, [0], [frag], 0.9)
     assert not same_reading(every, [0], [1, 2], 0.5) and not same_reading(every, [1, 2], [1, 1], 0.9)
-    out, info = merge(still_context(b), RIGIDITY.merge)
+    out, info = merge(still_context(b), TRACKED.merge)
     assert info == MergeInfo(((0, 0, 2),)) and out.belief.region_hypotheses(0) == [[0], [1, 2]]
     np.testing.assert_allclose(np.exp(np.asarray(out.belief.log_weight[0, :2])), [0.6, 0.4], rtol=1e-5)
     assert not bool(out.belief.object_valid[frag]) and bool(out.belief.region_valid[0])
     same = B.make_belief(b.config, points=[np.asarray(b.points[0])] * 3, masks=masks[[0, 0, 3]],
                          confident=[False, False, True], hypotheses=[[[0], [1]]], weights=[[0.3, 0.7]],
                          intrinsics=b.camera())
-    res, info = merge(still_context(same), RIGIDITY.merge)
+    res, info = merge(still_context(same), TRACKED.merge)
     assert info == MergeInfo(((0, 1, 0),)) and res.belief.num_regions == 0
     assert np.asarray(res.belief.confident)[:3].tolist() == [False, True, True]
     assert np.asarray(res.belief.object_valid)[:3].tolist() == [False, True, True]
