@@ -164,3 +164,22 @@ def test_bench_embodied_passes_the_task_and_the_lookahead_methods(monkeypatch):
     assert seen["task"] == "target" and seen["methods"] == ("eos", "eos_h2", "eos_task")
     assert main(["bench", "embodied", "--quiet"]) == 0
     assert seen["task"] is None and seen["methods"] == ("eos", "random", "final_frame")
+
+
+def test_bench_embodied_takes_update_settings_over_the_observation(monkeypatch):
+    """``bench embodied --set FIELD=VALUE`` runs the benchmark on --observation's update config with those fields
+    replaced; without --set the benchmark builds the config from --observation itself."""
+    import eos_pomdp.bench.embodied as embodied
+    from eos_pomdp.posterior import UpdateConfig
+
+    seen = []
+    monkeypatch.setattr(embodied, "run_bench_embodied", lambda **kw: seen.append(kw) or {"methods": {}})
+    assert main(["bench", "embodied", "--scenes", "1", "--observation", "both", "--set", "rebase=null",
+                 "--set", "fresh.gain=2", "--quiet"]) == 0
+    assert main(["bench", "embodied", "--scenes", "1", "--quiet"]) == 0
+    expected = UpdateConfig.for_observation("both").with_settings({"rebase": None, "fresh.gain": 2})
+    assert seen[0]["update"] == expected and seen[0]["update"].rebase is None
+    assert seen[1]["update"] is None and seen[1]["observation"] == "rigidity"
+    with pytest.raises(SystemExit):  # argparse's usage error, before anything runs
+        main(["bench", "embodied", "--scenes", "1", "--set", "nosuchstep=1", "--quiet"])
+    assert len(seen) == 2
