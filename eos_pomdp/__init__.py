@@ -22,6 +22,7 @@ What a robot script needs, by stage of the loop (observe → plan → act → up
 - batch: ``stack_beliefs`` / ``unstack_beliefs`` (B beliefs as one pytree with a leading axis B, for
   ``jax.vmap`` of the belief operations and of ``eos_pomdp.planner.plan_inputs``; ``plan`` itself takes one);
 - grasp and resume: ``object_confidence`` (per most likely object, the probability that it is whole and alone),
+  ``reading_confidence`` (per uncertain region, the calibrated probability that its top reading is right),
   ``save_belief`` / ``load_belief`` (atomic ``.npz``; ``BeliefFileError``);
 - act and update: ``Push`` (start, direction, distance, height, frame), ``update`` (belief, push, new frame →
   posterior belief; pure);
@@ -82,6 +83,7 @@ _LAZY = {
     "InfeasiblePushError": ("eos_pomdp.planner.constraints", "InfeasiblePushError"),
     "Extrinsics": ("eos_pomdp.frames", "Extrinsics"),
     "object_confidence": ("eos_pomdp.belief", "object_confidence"),
+    "reading_confidence": ("eos_pomdp.belief.reading_confidence", "reading_confidence"),
     "save_belief": ("eos_pomdp.belief.io", "save_belief"),
     "load_belief": ("eos_pomdp.belief.io", "load_belief"),
     "BeliefFileError": ("eos_pomdp.belief.io", "BeliefFileError"),

@@ -23,7 +23,8 @@ import numpy as np
 from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.compiles import CompileCounter
 from eos_pomdp.bench.distributed import map_scenes
-from eos_pomdp.bench.results import SceneLog, failed, report, succeeded
+from eos_pomdp.belief.reading_confidence import SHIPPED
+from eos_pomdp.bench.results import SceneLog, failed, read_rows, report, succeeded
 from eos_pomdp.bench.target import pick_target, target_f, target_task
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.calibration import brier_score, region_posterior_pairs, reliability
@@ -87,13 +88,39 @@ def posterior_calibration(episode) -> dict:
 
 def _calibration_summary(rows: list[dict]) -> dict:
     """ECE (10 bins), Brier score, the number of (region, step) pairs and the reliability diagram, pooled over the
-    steps and scenes of ``rows`` (None where a method has no belief answer or no uncertain region)."""
+    steps and scenes of ``rows``, of the weights and (``*_calibrated``) of the weights through the shipped
+    :class:`~eos_pomdp.belief.reading_confidence.ReadingCalibration`, which the belief reports (None where a method has
+    no belief answer or no uncertain region)."""
     p = [v for r in rows if "calibration" in r for v in r["calibration"]["p"]]
     hit = [v for r in rows if "calibration" in r for v in r["calibration"]["hit"]]
     if not p:
-        return {"ece": None, "brier": None, "calibration_pairs": 0, "reliability": None}
+        return {"ece": None, "brier": None, "calibration_pairs": 0, "reliability": None, "ece_calibrated": None,
+                "brier_calibrated": None, "reliability_calibrated": None}
     rel = reliability(p, hit)
-    return {"ece": rel.ece, "brier": brier_score(p, hit), "calibration_pairs": len(p), "reliability": rel.to_dict()}
+    q = np.asarray(SHIPPED(np.asarray(p)), np.float64)  # what the belief reports: the weights recalibrated
+    calibrated = reliability(q, hit)
+    return {"ece": rel.ece, "brier": brier_score(p, hit), "calibration_pairs": len(p), "reliability": rel.to_dict(),
+            "ece_calibrated": calibrated.ece, "brier_calibrated": brier_score(q, hit),
+            "reliability_calibrated": calibrated.to_dict()}
+
+
+def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")) -> tuple[np.ndarray, np.ndarray, list]:
+    """(p, hit, scenes): the region posteriors' (p, hit) pairs of ``methods`` in the per-scene files ``paths`` of
+    ``bench embodied`` runs (every step, every scene that ran), and the scenes they come from, ``[run seed, scene]``
+    (the scene of a merged file of shards is ``[seed, scene]`` already)."""
+    p, hit, scenes = [], [], []
+    for path in paths:
+        run, rows, _ = read_rows(path)
+        for row in succeeded(rows):
+            for m in methods:
+                pairs = row["methods"].get(m, {}).get("calibration")
+                if pairs:
+                    p += pairs["p"]
+                    hit += pairs["hit"]
+            scenes.append(row["scene"] if isinstance(row["scene"], list) else [run.get("seed"), row["scene"]])
+    if not p:
+        raise InputError(f"no calibration pairs of {', '.join(methods)} in {', '.join(map(str, paths))}")
+    return np.asarray(p, np.float64), np.asarray(hit, np.float64), scenes
 
 
 def _shown(value, spec: str) -> str:
@@ -106,13 +133,14 @@ def format_table(result: dict) -> str:
              f"{result['steps']} pushes, "
              f"observation={result.get('observation')}",
              f"{'method':<12} {'F (per step)':<30} {'F_n (per step)':<30} {'ΔF':>12} {'ΔF_n':>12} {'s/step':>7} "
-             f"{'ECE':>6} {'Brier':>6}"]
+             f"{'ECE':>6} {'Brier':>6} {'ECEcal':>6}"]
     for name, m in result["methods"].items():
         f = " ".join(f"{v:.1f}" for v in m["F"])
         fn = " ".join(f"{v:.1f}" for v in m["F_n"])
         lines.append(f"{name:<12} {f:<30} {fn:<30} {m['dF_mean']:+6.1f}±{m['dF_se']:<4.1f} "
                      f"{m['dF_n_mean']:+6.1f}±{m['dF_n_se']:<4.1f} {m['seconds_per_step']:7.2f} "
-                     f"{_shown(m.get('ece'), '6.3f'):>6} {_shown(m.get('brier'), '6.3f'):>6}")
+                     f"{_shown(m.get('ece'), '6.3f'):>6} {_shown(m.get('brier'), '6.3f'):>6} "
+                     f"{_shown(m.get('ece_calibrated'), '6.3f'):>6}")
     for name, m in result["methods"].items():
         if "target_F" in m:
             lines.append(f"{name:<12} target F (per step, {m['target_scenes']} scenes with a target): "
@@ -233,7 +261,9 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     "dF_n_mean", "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes",
     "scene_ids", "F_n_per_scene" (per scene, per step: for paired comparisons of methods or configurations), "ece",
     "brier", "calibration_pairs", "reliability" (the region posteriors' calibration pooled over steps and scenes, see
-    :func:`posterior_calibration`; None for a method that answers without the belief)}}}``."""
+    :func:`posterior_calibration`; None for a method that answers without the belief), "ece_calibrated",
+    "brier_calibrated", "reliability_calibrated" (the same of the recalibrated weights, :func:`_calibration_summary`)
+    }}}``."""
     from eos_pomdp.jax_cache import enable_compilation_cache
     from eos_pomdp.sim import CameraConfig
 
@@ -358,5 +388,5 @@ def compilations_summary(rows: list[dict]) -> dict:
             "in_seen_buckets": sum(r["compilations"] for r, n in zip(ran, new) if not n)}
 
 
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "compilations_summary", "embodied_result", "format_table",
-           "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "calibration_pairs", "compilations_summary", "embodied_result",
+           "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]

@@ -163,8 +163,8 @@ def _reliability_png(result: dict, path) -> None:
     from eos_pomdp.eval.calibration import Reliability
     from eos_pomdp.viz.calibration import reliability_diagram
 
-    diagrams = {m: Reliability.from_dict(r["reliability"]) for m, r in result["methods"].items()
-                if r.get("reliability")}
+    diagrams = {f"{m} {kind}": Reliability.from_dict(r[key]) for m, r in result["methods"].items()
+                for kind, key in (("weights", "reliability"), ("calibrated", "reliability_calibrated")) if r.get(key)}
     if path and diagrams:
         title = f"region posteriors: {result['scenes']} scenes, steps 0..{result['steps']}"
         print(f"wrote {reliability_diagram(path, diagrams, title)}")

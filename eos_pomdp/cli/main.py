@@ -95,30 +95,78 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 
 def _fit(args) -> None:
     from eos_pomdp.io import atomic_write_json
-    from eos_pomdp.posterior.fit import fit_update
 
     check_output_file(args.fit_file, "--out")
-    content = fit_update(args.episodes, args.observation, steps=args.steps, lr=args.lr, check=args.check)
+    content = _fit_calibration(args) if args.model == "calibration" else _fit_update(args)
     atomic_write_json(args.fit_file, content)
-    shown = ("likelihood", "before", "after", "held_out")
+    shown = ("likelihood", "calibration", "before", "after", "held_out")
     print(json.dumps({k: content[k] for k in shown if k in content} | {"out": args.fit_file}, indent=1))
+
+
+def _fit_update(args) -> dict:
+    from eos_pomdp.errors import InputError
+    from eos_pomdp.posterior.fit import fit_update
+
+    if not args.episodes or args.run_files:
+        raise InputError("fit update takes --episodes DIR (pushes of bench predict --record), not --runs")
+    if args.check and len(args.check) > 1:
+        raise InputError("fit update checks on one folder of recorded pushes (--check DIR)")
+    return fit_update(args.episodes, args.observation, steps=args.steps, lr=args.lr,
+                      check=args.check[0] if args.check else None)
+
+
+def _fit_calibration(args) -> dict:
+    from pathlib import Path
+
+    import numpy as np
+
+    from eos_pomdp.belief.reading_confidence import CALIBRATION_FORMAT_VERSION, fit_reading_calibration
+    from eos_pomdp.bench.embodied import calibration_pairs
+    from eos_pomdp.errors import InputError
+    from eos_pomdp.eval.calibration import brier_score, expected_calibration_error
+
+    if not args.run_files or args.episodes:
+        raise InputError("fit calibration takes --runs FILE.jsonl ... (bench embodied rows), not --episodes")
+    p, hit, scenes = calibration_pairs(args.run_files, args.methods)
+    calibration, fitted = fit_reading_calibration(p, hit)
+
+    def figures(p, hit) -> dict:
+        q = np.asarray(calibration(p), np.float64)
+        return {"pairs": int(p.size), "ece": expected_calibration_error(p, hit), "brier": brier_score(p, hit),
+                "ece_calibrated": expected_calibration_error(q, hit), "brier_calibrated": brier_score(q, hit)}
+
+    content = {"version": CALIBRATION_FORMAT_VERSION,
+               "calibration": {"slope": calibration.slope, "offset": calibration.offset},
+               "before": fitted["log_score_before"], "after": fitted["log_score_after"],
+               "fitted_on": {"runs": [Path(r).name for r in args.run_files], "methods": list(args.methods),
+                             "scenes": scenes} | figures(p, hit)}
+    if args.check:
+        p_check, hit_check, _ = calibration_pairs(args.check, args.methods)
+        content["held_out"] = {"runs": [Path(r).name for r in args.check]} | figures(p_check, hit_check)
+    return content
 
 
 def _add_fit(p: argparse.ArgumentParser) -> None:
     from eos_pomdp.posterior.fit import BASES
 
-    p.add_argument("model", choices=("update",),
-                   help="what to fit: the update's depth observation model (noise scale, outliers, temperature)")
-    p.add_argument("--episodes", required=True, metavar="DIR",
-                   help="pushes recorded on fitting seeds by eos-pomdp bench predict --record DIR")
+    p.add_argument("model", choices=("update", "calibration"),
+                   help="what to fit: the update's depth observation model (noise scale, outliers, temperature), or "
+                        "the calibration of the region posteriors' weights (the belief's reading confidence)")
+    p.add_argument("--episodes", default=None, metavar="DIR",
+                   help="update: pushes recorded on fitting seeds by eos-pomdp bench predict --record DIR")
+    p.add_argument("--runs", dest="run_files", nargs="+", default=None, metavar="FILE.jsonl",
+                   help="calibration: per-scene files of eos-pomdp bench embodied runs on fitting seeds")
+    p.add_argument("--methods", type=lambda t: tuple(t.split(",")), default=("eos", "random"),
+                   help="calibration: the methods whose region posteriors are fitted (default eos,random)")
     p.add_argument("--out", dest="fit_file", required=True, metavar="FILE", help="the fitted parameters (JSON)")
     p.add_argument("--observation", choices=tuple(BASES), default="likelihood",
-                   help="the ranking fitted: the likelihood with the prior (default), or with the rigidity update "
-                        "(both)")
-    p.add_argument("--check", default=None, metavar="DIR",
-                   help="pushes recorded on development seeds: the fit's log score and identification there too")
-    p.add_argument("--steps", type=int, default=300, help="Adam steps on all pushes at once (default 300)")
-    p.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate (default 0.05)")
+                   help="update: the ranking fitted, the likelihood with the prior (default), or with the rigidity "
+                        "update (both)")
+    p.add_argument("--check", default=None, nargs="+", metavar="PATH",
+                   help="development data, scored with the fit too: recorded pushes (update: one DIR) or per-scene "
+                        "files (calibration)")
+    p.add_argument("--steps", type=int, default=300, help="update: Adam steps on all pushes at once (default 300)")
+    p.add_argument("--lr", type=float, default=0.05, help="update: Adam's learning rate (default 0.05)")
 
 
 def _segment(args) -> None:

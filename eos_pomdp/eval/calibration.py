@@ -52,7 +52,9 @@ class Reliability:
         return cls(np.array(d["edges"], float), np.array(d["count"], int), nan(d["confidence"]), nan(d["accuracy"]))
 
 
-def _pairs(p, hit) -> tuple[np.ndarray, np.ndarray]:
+def check_pairs(p, hit) -> tuple[np.ndarray, np.ndarray]:
+    """(p, hit) as float arrays [N]; raises :class:`InputError` unless they are N >= 1 probabilities in [0, 1]
+    and N outcomes 0/1."""
     p, hit = np.asarray(p, float).ravel(), np.asarray(hit, float).ravel()
     if p.shape != hit.shape:
         raise InputError(f"{p.size} probabilities but {hit.size} outcomes")
@@ -70,7 +72,7 @@ def reliability(p, hit, bins: int = DEFAULT_BINS) -> Reliability:
     ``bins`` equal-width bins; bin b holds b/B ≤ p < (b+1)/B, the last one p = 1 too."""
     if bins < 1:
         raise InputError(f"calibration needs bins >= 1, got {bins}")
-    p, hit = _pairs(p, hit)
+    p, hit = check_pairs(p, hit)
     which = np.minimum((p * bins).astype(int), bins - 1)
     count = np.bincount(which, minlength=bins)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -86,7 +88,7 @@ def expected_calibration_error(p, hit, bins: int = DEFAULT_BINS) -> float:
 
 def brier_score(p, hit) -> float:
     """Mean squared difference between the probabilities ``p`` and the outcomes ``hit`` (0/1)."""
-    p, hit = _pairs(p, hit)
+    p, hit = check_pairs(p, hit)
     return float(np.mean((p - hit) ** 2))
 
 
@@ -118,5 +120,5 @@ def region_posterior_pairs(belief, gt_label: np.ndarray) -> list[tuple[float, bo
     return out
 
 
-__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "closest_hypothesis", "expected_calibration_error",
-           "region_posterior_pairs", "reliability"]
+__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "check_pairs", "closest_hypothesis",
+           "expected_calibration_error", "region_posterior_pairs", "reliability"]

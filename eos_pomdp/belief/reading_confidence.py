@@ -1,0 +1,112 @@
+"""How sure the belief may be of each uncertain region's most likely reading: its weight, recalibrated.
+
+A region's posterior weights are the bootstrap weights of UncOS's readings times what the pushes showed; they are
+not probabilities of being right as they stand (``bench embodied`` measures them: the ``ece`` of the region
+posteriors). The probability that a region's most likely reading (highest weight) is the one closest to the truth is
+modelled as a logistic function of the logit of that weight, p' = σ(a·logit(p) + b) (Platt scaling), with (a, b)
+fitted by the log score, a proper scoring rule, on the (p, hit) pairs of ``bench embodied`` runs on fitting seeds
+(``eos-pomdp fit calibration``; :data:`FITTED` is the shipped fit). The map is monotone: it changes no answer, only
+how sure the answer says it is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from eos_pomdp.belief.state import FactoredBelief
+from eos_pomdp.errors import CheckpointError
+
+#: The shipped fit (``eos-pomdp fit calibration``, fitting seeds; the file names them).
+FITTED = Path(__file__).with_name("reading_calibration.json")
+#: The format of a fit file.
+CALIBRATION_FORMAT_VERSION = 1
+#: Weights are clipped to [EPS, 1 − EPS] before the logit.
+EPS = 1e-6
+#: The fit's smallest slope: the map stays increasing, so that it changes no ranking.
+MIN_SLOPE = 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class ReadingCalibration:
+    """p' = σ(``slope``·logit(p) + ``offset``); the identity is (1, 0)."""
+
+    slope: float = 1.0
+    offset: float = 0.0
+
+    def __call__(self, p):
+        """The recalibrated probabilities of weights ``p`` (any shape, in [0, 1]); traceable."""
+        q = jnp.clip(jnp.asarray(p, jnp.float32), EPS, 1.0 - EPS)
+        return jax.nn.sigmoid(self.slope * (jnp.log(q) - jnp.log1p(-q)) + self.offset)
+
+    @classmethod
+    def read(cls, path: str | Path = FITTED) -> "ReadingCalibration":
+        """The map a file of ``eos-pomdp fit calibration`` holds. Raises :class:`CheckpointError` naming the path
+        when it is missing, not JSON, of another version or without a finite slope and offset."""
+        path = Path(path)
+        if not path.is_file():
+            raise CheckpointError(f"{path}: no fitted calibration there (eos-pomdp fit calibration)")
+        try:
+            content = json.loads(path.read_text())
+            version = content.get("version")
+            slope, offset = float(content["calibration"]["slope"]), float(content["calibration"]["offset"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            raise CheckpointError(f"{path} is not a fitted calibration (eos-pomdp fit calibration): {e}") from None
+        if version != CALIBRATION_FORMAT_VERSION:
+            raise CheckpointError(f"{path}: calibration of version {version!r}, expected {CALIBRATION_FORMAT_VERSION}")
+        if not (math.isfinite(slope) and math.isfinite(offset)) or slope <= 0:
+            raise CheckpointError(f"{path}: the calibration needs a finite slope > 0 and a finite offset, got "
+                                  f"{slope}, {offset}")
+        return cls(slope, offset)
+
+
+def fit_reading_calibration(p, hit) -> tuple[ReadingCalibration, dict]:
+    """(slope, offset) minimising the mean log score −[hit·log p' + (1 − hit)·log(1 − p')] of N (p, hit) pairs
+    (weights of regions' top readings, whether each was the closest), by L-BFGS-B from the identity with the slope
+    kept at ``MIN_SLOPE`` or more, so that the map stays increasing (SciPy; deterministic). Returns the map and ``{"pairs", "log_score_before", "log_score_after"}`` (nats a pair)."""
+    import numpy as np
+    from scipy.optimize import minimize
+
+    from eos_pomdp.eval.calibration import check_pairs
+
+    p, hit = check_pairs(p, hit)
+    q = np.clip(p, EPS, 1 - EPS)
+    logit = np.log(q) - np.log1p(-q)
+
+    def log_score(x):
+        z = x[0] * logit + x[1]
+        # −log σ(z) = log(1 + e^−z), −log(1 − σ(z)) = log(1 + e^z)
+        return float(np.mean(hit * np.logaddexp(0, -z) + (1 - hit) * np.logaddexp(0, z)))
+
+    best = minimize(log_score, np.array([1.0, 0.0]), method="L-BFGS-B", bounds=[(MIN_SLOPE, None), (None, None)])
+    calibration = ReadingCalibration(float(best.x[0]), float(best.x[1]))
+    return calibration, {"pairs": int(p.size), "log_score_before": log_score([1.0, 0.0]),
+                         "log_score_after": log_score(best.x)}
+
+
+def top_reading_weight(belief: FactoredBelief) -> jax.Array:
+    """[R] float32: the normalised weight of each region's highest-weight reading; NaN for a region that is not
+    uncertain (invalid, or a single valid reading). Traceable."""
+    valid = belief.hyp_valid & belief.region_valid[:, None]
+    w = jax.nn.softmax(jnp.where(valid, belief.log_weight, -jnp.inf), axis=-1)
+    uncertain = valid.sum(-1) >= 2
+    return jnp.where(uncertain, jnp.nanmax(jnp.where(valid, w, jnp.nan), axis=-1), jnp.nan)
+
+
+def reading_confidence(belief: FactoredBelief, calibration: ReadingCalibration | None = None) -> jax.Array:
+    """[R] float32: the probability that each uncertain region's highest-weight reading is the one closest to the
+    truth, its weight through ``calibration`` (default: the shipped fit, :data:`FITTED`); NaN for a region that
+    is not uncertain. Traceable (``jax.vmap`` over stacked beliefs)."""
+    return (calibration or SHIPPED)(top_reading_weight(belief))
+
+
+#: The shipped fit, read once.
+SHIPPED = ReadingCalibration.read()
+
+__all__ = ["FITTED", "CALIBRATION_FORMAT_VERSION", "ReadingCalibration", "SHIPPED", "fit_reading_calibration",
+           "top_reading_weight", "reading_confidence"]
