@@ -31,7 +31,8 @@ CARRIED = ("points", "point_valid", "wholeness", "score_sum", "weight_sum", "sco
 @dataclasses.dataclass(frozen=True)
 class RebaseInfo:
     """What ``rebase`` did: ``matched`` (fresh object, tracked object) pairs whose evidence was carried over;
-    ``kept``: the tracked belief was kept because the look at t does not fit the belief's capacity (the reason)."""
+    ``kept``: why the tracked belief was kept instead (the look at t holds no object, or does not fit the belief's
+    capacity)."""
 
     matched: tuple[tuple[int, int], ...] = ()
     kept: str | None = None
@@ -81,8 +82,11 @@ def _carried(fresh: B.FactoredBelief, tracked: B.FactoredBelief, match: np.ndarr
 
 def rebase(ctx: UpdateContext, config: RebaseConfig) -> tuple[UpdateContext, RebaseInfo]:
     """The belief rebuilt on ``ctx.fresh`` in the tracked belief's table frame, with each matched object's
-    evidence carried over and each fresh reading reweighted by :func:`rebase_log_likelihoods`."""
+    evidence carried over and each fresh reading reweighted by :func:`rebase_log_likelihoods`; the tracked belief
+    when the look finds nothing (a look that misses every object is not evidence that they left) or does not fit."""
     tracked, seg = ctx.belief, ctx.fresh
+    if not (len(seg.confident) or seg.regions):
+        return ctx, RebaseInfo(kept="the look at t holds no object")
     T = np.asarray(tracked.table_from_camera, np.float64)
     table = (dataclasses.replace(seg.table, table_from_camera=T) if seg.table is not None
              else TablePlane(np.linalg.inv(T)[:3, 2], float(T[2, 3]), T, np.zeros((0, 2))))

@@ -82,6 +82,9 @@ def test_a_look_over_the_capacity_keeps_the_tracked_belief():
     ctx = _context(tracked, _look(masks, extra=extra))
     out, info = rebase(ctx, RebaseConfig())
     assert out is ctx and info.matched == () and "max_objects" in info.kept
+    empty = _context(tracked, SegmentationHypotheses(np.zeros((0,) + SHAPE, bool), (), SHAPE))
+    out, info = rebase(empty, RebaseConfig())
+    assert out is empty and "no object" in info.kept
 
 
 def test_rebase_is_on_by_default_and_last_in_the_chain():
