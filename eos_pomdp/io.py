@@ -4,6 +4,9 @@ Every file the command line writes goes through :func:`atomic_paths`: it is writ
 own folder (``.<stem>.<random>.tmp<suffix>``, the suffix kept so that writers choosing a format by it still work)
 and renamed onto its name only when the writing succeeded (``os.replace``, atomic on POSIX). An error or Ctrl-C on
 the way removes the temporaries, so a reader never sees a half-written file and an interrupted run leaves none.
+
+:func:`read_fitted` reads back the small versioned JSON files of fitted parameters that ``eos-pomdp fit ...``
+writes and the package ships.
 """
 
 from __future__ import annotations
@@ -13,10 +16,10 @@ import json
 import os
 import secrets
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from eos_pomdp.errors import OutputError
+from eos_pomdp.errors import CheckpointError, OutputError
 
 
 def _nearest_existing(path: Path) -> Path:
@@ -113,5 +116,24 @@ def atomic_save_figure(path: str | Path, fig) -> Path:
     return Path(path)
 
 
+def read_fitted(path: str | Path, version: int, what: str, command: str, values: Callable[[dict], object]):
+    """``values(content)`` of the fitted-parameter file ``path`` (JSON with a ``version``), written by ``command``.
+    Raises :class:`CheckpointError` naming the path, and ``what`` it should hold, when the file is missing, is not
+    JSON, is of another version than ``version``, or lacks what ``values`` reads (its KeyError, TypeError, ValueError
+    or AttributeError)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no fitted {what} there ({command})")
+    try:
+        content = json.loads(path.read_text())
+        found = content.get("version")
+        out = values(content)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise CheckpointError(f"{path} is not a fitted {what} ({command}): {e}") from None
+    if found != version:
+        raise CheckpointError(f"{path}: fitted {what} of version {found!r}, expected {version}")
+    return out
+
+
 __all__ = ["atomic_path", "atomic_paths", "atomic_save_figure", "atomic_write_bytes", "atomic_write_json",
-           "atomic_write_png", "atomic_write_text", "check_output_file", "check_output_folder"]
+           "atomic_write_png", "atomic_write_text", "check_output_file", "check_output_folder", "read_fitted"]

@@ -5,22 +5,24 @@ not probabilities of being right as they stand (``bench embodied`` measures them
 posteriors). The probability that a region's most likely reading (highest weight) is the one closest to the truth is
 modelled as a logistic function of the logit of that weight, p' = σ(a·logit(p) + b) (Platt scaling), with (a, b)
 fitted by the log score, a proper scoring rule, on the (p, hit) pairs of ``bench embodied`` runs on fitting seeds
-(``eos-pomdp fit calibration``; :data:`FITTED` is the shipped fit). The map is monotone: it changes no answer, only
+(``eos-pomdp fit calibration``; :data:`FITTED` is the shipped fit, :func:`shipped` reads it). The map is monotone: it changes no answer, only
 how sure the answer says it is.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
+import functools
 import math
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from eos_pomdp.belief.state import FactoredBelief
 from eos_pomdp.errors import CheckpointError
+from eos_pomdp.io import read_fitted
 
 #: The shipped fit (``eos-pomdp fit calibration``, fitting seeds; the file names them).
 FITTED = Path(__file__).with_name("reading_calibration.json")
@@ -47,18 +49,10 @@ class ReadingCalibration:
     @classmethod
     def read(cls, path: str | Path = FITTED) -> "ReadingCalibration":
         """The map a file of ``eos-pomdp fit calibration`` holds. Raises :class:`CheckpointError` naming the path
-        when it is missing, not JSON, of another version or without a finite slope and offset."""
-        path = Path(path)
-        if not path.is_file():
-            raise CheckpointError(f"{path}: no fitted calibration there (eos-pomdp fit calibration)")
-        try:
-            content = json.loads(path.read_text())
-            version = content.get("version")
-            slope, offset = float(content["calibration"]["slope"]), float(content["calibration"]["offset"])
-        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-            raise CheckpointError(f"{path} is not a fitted calibration (eos-pomdp fit calibration): {e}") from None
-        if version != CALIBRATION_FORMAT_VERSION:
-            raise CheckpointError(f"{path}: calibration of version {version!r}, expected {CALIBRATION_FORMAT_VERSION}")
+        when it is missing, not JSON, of another version (:func:`~eos_pomdp.io.read_fitted`) or without a finite
+        slope > 0 and a finite offset."""
+        slope, offset = read_fitted(path, CALIBRATION_FORMAT_VERSION, "calibration", "eos-pomdp fit calibration",
+                                    lambda c: (float(c["calibration"]["slope"]), float(c["calibration"]["offset"])))
         if not (math.isfinite(slope) and math.isfinite(offset)) or slope <= 0:
             raise CheckpointError(f"{path}: the calibration needs a finite slope > 0 and a finite offset, got "
                                   f"{slope}, {offset}")
@@ -68,8 +62,8 @@ class ReadingCalibration:
 def fit_reading_calibration(p, hit) -> tuple[ReadingCalibration, dict]:
     """(slope, offset) minimising the mean log score −[hit·log p' + (1 − hit)·log(1 − p')] of N (p, hit) pairs
     (weights of regions' top readings, whether each was the closest), by L-BFGS-B from the identity with the slope
-    kept at ``MIN_SLOPE`` or more, so that the map stays increasing (SciPy; deterministic). Returns the map and ``{"pairs", "log_score_before", "log_score_after"}`` (nats a pair)."""
-    import numpy as np
+    kept at ``MIN_SLOPE`` or more, so that the map stays increasing (SciPy; deterministic). Returns the map and
+    ``{"pairs", "log_score_before", "log_score_after"}`` (nats a pair)."""
     from scipy.optimize import minimize
 
     from eos_pomdp.eval.calibration import check_pairs
@@ -93,20 +87,21 @@ def top_reading_weight(belief: FactoredBelief) -> jax.Array:
     """[R] float32: the normalised weight of each region's highest-weight reading; NaN for a region that is not
     uncertain (invalid, or a single valid reading). Traceable."""
     valid = belief.hyp_valid & belief.region_valid[:, None]
-    w = jax.nn.softmax(jnp.where(valid, belief.log_weight, -jnp.inf), axis=-1)
-    uncertain = valid.sum(-1) >= 2
-    return jnp.where(uncertain, jnp.nanmax(jnp.where(valid, w, jnp.nan), axis=-1), jnp.nan)
+    w = jax.nn.softmax(jnp.where(valid, belief.log_weight, -jnp.inf), axis=-1)  # NaN rows: no valid reading
+    return jnp.where(valid.sum(-1) >= 2, jnp.where(valid, w, 0.0).max(axis=-1), jnp.nan)
 
 
 def reading_confidence(belief: FactoredBelief, calibration: ReadingCalibration | None = None) -> jax.Array:
     """[R] float32: the probability that each uncertain region's highest-weight reading is the one closest to the
-    truth, its weight through ``calibration`` (default: the shipped fit, :data:`FITTED`); NaN for a region that
+    truth, its weight through ``calibration`` (default: the shipped fit, :func:`shipped`); NaN for a region that
     is not uncertain. Traceable (``jax.vmap`` over stacked beliefs)."""
-    return (calibration or SHIPPED)(top_reading_weight(belief))
+    return (calibration or shipped())(top_reading_weight(belief))
 
 
-#: The shipped fit, read once.
-SHIPPED = ReadingCalibration.read()
+@functools.cache
+def shipped() -> ReadingCalibration:
+    """The shipped fit (:data:`FITTED`), read on first use: ``fit calibration`` runs where there is none yet."""
+    return ReadingCalibration.read()
 
-__all__ = ["FITTED", "CALIBRATION_FORMAT_VERSION", "ReadingCalibration", "SHIPPED", "fit_reading_calibration",
+__all__ = ["FITTED", "CALIBRATION_FORMAT_VERSION", "ReadingCalibration", "fit_reading_calibration", "shipped",
            "top_reading_weight", "reading_confidence"]

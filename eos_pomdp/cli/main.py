@@ -118,12 +118,9 @@ def _fit_update(args) -> dict:
 def _fit_calibration(args) -> dict:
     from pathlib import Path
 
-    import numpy as np
-
     from eos_pomdp.belief.reading_confidence import CALIBRATION_FORMAT_VERSION, fit_reading_calibration
-    from eos_pomdp.bench.embodied import calibration_pairs
+    from eos_pomdp.bench.embodied import calibrated_figures, calibration_pairs
     from eos_pomdp.errors import InputError
-    from eos_pomdp.eval.calibration import brier_score, expected_calibration_error
 
     if not args.run_files or args.episodes:
         raise InputError("fit calibration takes --runs FILE.jsonl ... (bench embodied rows), not --episodes")
@@ -131,9 +128,9 @@ def _fit_calibration(args) -> dict:
     calibration, fitted = fit_reading_calibration(p, hit)
 
     def figures(p, hit) -> dict:
-        q = np.asarray(calibration(p), np.float64)
-        return {"pairs": int(p.size), "ece": expected_calibration_error(p, hit), "brier": brier_score(p, hit),
-                "ece_calibrated": expected_calibration_error(q, hit), "brier_calibrated": brier_score(q, hit)}
+        out = calibrated_figures(p, hit, calibration)
+        return {"pairs": out["calibration_pairs"]} | {k: out[k] for k in ("ece", "brier", "ece_calibrated",
+                                                                         "brier_calibrated")}
 
     content = {"version": CALIBRATION_FORMAT_VERSION,
                "calibration": {"slope": calibration.slope, "offset": calibration.offset},

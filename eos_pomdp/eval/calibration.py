@@ -92,6 +92,12 @@ def brier_score(p, hit) -> float:
     return float(np.mean((p - hit) ** 2))
 
 
+def calibration_figures(p, hit, bins: int = DEFAULT_BINS) -> dict:
+    """``{"ece", "brier", "reliability"}`` of ``p`` against ``hit`` (the diagram as :meth:`Reliability.to_dict`)."""
+    rel = reliability(p, hit, bins)
+    return {"ece": rel.ece, "brier": brier_score(p, hit), "reliability": rel.to_dict()}
+
+
 def closest_hypothesis(hypotheses, gt_label: np.ndarray, area: np.ndarray) -> tuple[int, np.ndarray]:
     """(index of the closest, [H] scores) of ``hypotheses`` (a sequence of [k,H,W] bool mask stacks, one per
     hypothesis of a region) against the ground-truth objects of ``area`` in ``gt_label``: the mean
@@ -120,5 +126,5 @@ def region_posterior_pairs(belief, gt_label: np.ndarray) -> list[tuple[float, bo
     return out
 
 
-__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "check_pairs", "closest_hypothesis",
+__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "calibration_figures", "check_pairs", "closest_hypothesis",
            "expected_calibration_error", "region_posterior_pairs", "reliability"]

@@ -9,8 +9,8 @@ final context with every step's info by name. The public entry point is :func:`e
 from eos_pomdp.posterior.build import make_update
 from eos_pomdp.posterior.config import (OBSERVATIONS, CoherenceConfig, CoMotionConfig, CoverageConfig, ForgetConfig,
                                         FreshConfig, FuseConfig, JoinConfig, LikelihoodStepConfig, MergeConfig,
-                                        PerceiveConfig, RebaseConfig, RefreshConfig, RegisterConfig, RevealConfig, SplitConfig,
-                                        UpdateConfig, WholenessConfig)
+                                        PerceiveConfig, RebaseConfig, RefreshConfig, RegisterConfig, RevealConfig,
+                                        SplitConfig, UpdateConfig, WholenessConfig)
 from eos_pomdp.posterior.context import Skipped, UpdateChain, UpdateContext, UpdateInfo, UpdateStep, chain
 from eos_pomdp.posterior.evidence import (EvidenceInfo, FuseInfo, WorldEvidence, coherence, coherence_log_likelihoods,
                                           coverage, coverage_log_likelihoods, fresh, fresh_log_likelihoods,

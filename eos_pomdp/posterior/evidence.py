@@ -66,6 +66,18 @@ def _pixel_shares(size: np.ndarray, objs) -> np.ndarray:
     return size[objs] / size[objs].sum()
 
 
+def per_object_log_likelihoods(belief: B.FactoredBelief, per_object: np.ndarray, gain: float,
+                               regions=None) -> np.ndarray:
+    """(R, Hmax) ``gain``·Σ_o a_o·``per_object[o]`` for every reading of ``regions`` (default: every valid region;
+    0 elsewhere), a_o each object's share of the reading's pixels (:func:`_pixel_shares`)."""
+    table = np.zeros(np.asarray(belief.hyp_valid).shape)
+    size = np.maximum(areas(np.asarray(belief.masks)), 1).astype(np.float64)
+    for r in np.flatnonzero(np.asarray(belief.region_valid)) if regions is None else regions:
+        for j, objs in belief.hypothesis_slots(int(r)):
+            table[r, j] = gain * float(np.sum(_pixel_shares(size, objs) * per_object[objs]))
+    return table
+
+
 def _reweighted(ctx: UpdateContext, table: np.ndarray) -> tuple[UpdateContext, EvidenceInfo]:
     b, info = B.reweight(ctx.belief, table)
     return ctx.replace(belief=b), EvidenceInfo(table, info)
@@ -227,22 +239,14 @@ def fresh_log_likelihoods(ctx: UpdateContext, config: FreshConfig, p: np.ndarray
     probability that the fresh segmentation makes an object of o's mask (:func:`fresh_object_probabilities`),
     p_o^before the belief's ``perceived``. ``p``: :func:`_fresh_probabilities`, if already computed."""
     b = ctx.belief
-    R, Hm = np.asarray(b.hyp_valid).shape
-    table = np.zeros((R, Hm))
     p = _fresh_probabilities(ctx, config) if p is None else p
     before = np.asarray(b.perceived, np.float64)
     before = np.where(np.isnan(before), p, before)  # an object no look has counted yet: nothing changed
     q = lambda x: np.log(config.floor + (1.0 - config.floor) * np.nan_to_num(x))  # noqa: E731
-    log_ratio = q(p) - q(before)
-    size = np.maximum(areas(np.asarray(b.masks)), 1).astype(np.float64)
     moved = ctx.weights > 0
-    for r in np.flatnonzero(np.asarray(b.region_valid)):
-        slots = b.hypothesis_slots(int(r))
-        if not any(moved[objs].any() for _, objs in slots):
-            continue
-        for j, objs in slots:
-            table[r, j] = config.gain * float(np.sum(_pixel_shares(size, objs) * log_ratio[objs]))
-    return table
+    pushed = [r for r in np.flatnonzero(np.asarray(b.region_valid))
+              if any(moved[objs].any() for _, objs in b.hypothesis_slots(int(r)))]
+    return per_object_log_likelihoods(b, q(p) - q(before), config.gain, pushed)
 
 
 def fresh(ctx: UpdateContext, config: FreshConfig) -> tuple[UpdateContext, EvidenceInfo]:
@@ -287,4 +291,5 @@ def coverage(ctx: UpdateContext, config: CoverageConfig) -> tuple[UpdateContext,
 
 __all__ = ["FuseInfo", "EvidenceInfo", "WorldEvidence", "fuse", "coherence_log_likelihoods", "coherence",
            "world_evidence", "likelihood",
-           "fresh_object_probabilities", "fresh_log_likelihoods", "fresh", "coverage_log_likelihoods", "coverage"]
+           "fresh_object_probabilities", "fresh_log_likelihoods", "fresh", "coverage_log_likelihoods", "coverage",
+           "per_object_log_likelihoods"]

@@ -19,10 +19,11 @@ import numpy as np
 
 from eos_pomdp import belief as B
 from eos_pomdp.errors import CapacityError
-from eos_pomdp.perception.masks import areas, iou_matrix
+from eos_pomdp.perception.masks import iou_matrix
 from eos_pomdp.perception.table import TablePlane
 from eos_pomdp.posterior.config import RebaseConfig
 from eos_pomdp.posterior.context import UpdateContext
+from eos_pomdp.posterior.evidence import per_object_log_likelihoods
 
 #: Per-object fields a fresh object takes over from the tracked object it matches.
 CARRIED = ("points", "point_valid", "wholeness", "score_sum", "weight_sum", "score_history", "weight_history")
@@ -46,13 +47,7 @@ def rebase_log_likelihoods(fresh: B.FactoredBelief, tracked: B.FactoredBelief, m
     0 without a match)."""
     p_tracked = np.asarray(B.whole_and_alone(tracked), np.float64)
     p = np.where(match >= 0, p_tracked[np.maximum(match, 0)], 0.0)
-    log_q = np.log(config.floor + (1.0 - config.floor) * p)
-    size = np.maximum(areas(np.asarray(fresh.masks)), 1).astype(np.float64)
-    table = np.zeros(np.asarray(fresh.hyp_valid).shape)
-    for r in np.flatnonzero(np.asarray(fresh.region_valid)):
-        for j, objs in fresh.hypothesis_slots(int(r)):
-            table[r, j] = config.gain * float(np.sum(size[objs] / size[objs].sum() * log_q[objs]))
-    return table
+    return per_object_log_likelihoods(fresh, np.log(config.floor + (1.0 - config.floor) * p), config.gain)
 
 
 def _matches(fresh: B.FactoredBelief, tracked: B.FactoredBelief, iou: float) -> np.ndarray:

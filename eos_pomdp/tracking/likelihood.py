@@ -20,7 +20,6 @@ entry point with a :class:`LikelihoodConfig`.
 from __future__ import annotations
 
 import dataclasses
-import json
 import warnings
 from pathlib import Path
 
@@ -29,7 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.camera import Intrinsics
-from eos_pomdp.errors import CheckpointError, ConfigError, InputError
+from eos_pomdp.errors import ConfigError, InputError
+from eos_pomdp.io import read_fitted
 
 #: The parameters fitted by maximum likelihood on fitting seeds (``eos-pomdp fit update``, with the seeds and the
 #: scores before and after): the defaults of :class:`LikelihoodConfig`.
@@ -42,20 +42,9 @@ _PARAMETERS = ("sigma", "outlier_prob", "max_range", "temperature")
 def read_fit(path: str | Path = FITTED) -> dict:
     """The likelihood parameters (``sigma``, ``outlier_prob``, ``max_range``, ``temperature``) of a file
     ``eos-pomdp fit update`` wrote. Raises :class:`CheckpointError` naming the path when it is missing, not JSON,
-    of another version or without the parameters."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no fitted observation model there (eos-pomdp fit update)")
-    try:
-        content = json.loads(path.read_text())
-        version = content.get("version")
-        values = {k: float(content["likelihood"][k]) for k in _PARAMETERS}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-        raise CheckpointError(f"{path} is not a fitted observation model (eos-pomdp fit update): {e}") from None
-    if version != FIT_FORMAT_VERSION:
-        raise CheckpointError(f"{path}: fitted observation model of version {version!r}, expected "
-                              f"{FIT_FORMAT_VERSION}")
-    return values
+    of another version or without the parameters (:func:`~eos_pomdp.io.read_fitted`)."""
+    return read_fitted(path, FIT_FORMAT_VERSION, "observation model", "eos-pomdp fit update",
+                       lambda content: {k: float(content["likelihood"][k]) for k in _PARAMETERS})
 
 
 _FIT = read_fit()

@@ -9,7 +9,7 @@ import pytest
 
 import eos_pomdp as eos
 from eos_pomdp import belief as B
-from eos_pomdp.belief.reading_confidence import (SHIPPED, ReadingCalibration, fit_reading_calibration,
+from eos_pomdp.belief.reading_confidence import (ReadingCalibration, fit_reading_calibration, shipped,
                                                  top_reading_weight)
 from eos_pomdp.cli.main import main
 from eos_pomdp.errors import CheckpointError, InputError
@@ -21,7 +21,7 @@ def test_the_top_weight_of_each_uncertain_region_and_nan_elsewhere(two_boxes):
     assert top[0] == pytest.approx(0.6, abs=1e-6) and np.isnan(top[1:]).all()
     batch = B.stack_beliefs([two_boxes.without_images()] * 2)
     both = np.asarray(jax.vmap(eos.reading_confidence)(batch))
-    np.testing.assert_allclose(both[:, 0], float(SHIPPED(0.6)), rtol=1e-6)
+    np.testing.assert_allclose(both[:, 0], float(shipped()(0.6)), rtol=1e-6)
 
 
 def test_the_map_is_monotone_and_the_identity_changes_nothing():
@@ -81,4 +81,4 @@ def test_fit_calibration_writes_a_file_the_belief_reads(tmp_path, capsys):
     assert fitted.slope > 0 and float(fitted(0.99)) < 0.9  # hits at 0.7 whatever the weight
     assert main(["fit", "calibration", "--episodes", str(tmp_path), "--out", str(tmp_path / "x.json")]) != 0
     assert not (tmp_path / "x.json").exists()
-    assert jnp.isfinite(SHIPPED(0.5))
+    assert jnp.isfinite(shipped()(0.5))

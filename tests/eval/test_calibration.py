@@ -123,12 +123,12 @@ def test_bench_embodied_reports_calibration_that_pools_over_its_scene_rows(tmp_p
 
 
 def test_the_calibrated_figures_are_those_of_the_shipped_map():
-    from eos_pomdp.belief.reading_confidence import SHIPPED
+    from eos_pomdp.belief.reading_confidence import shipped
     from eos_pomdp.bench.embodied import _calibration_summary
 
     p, hit = [0.95, 0.9, 0.6, 0.55, 0.99], [1, 0, 1, 0, 1]
     summary = _calibration_summary([{"calibration": {"step": [0] * 5, "p": p, "hit": hit}}])
-    q = np.asarray(SHIPPED(np.asarray(p)), np.float64)
+    q = np.asarray(shipped()(np.asarray(p)), np.float64)
     assert summary["ece"] == pytest.approx(expected_calibration_error(p, hit))
     assert summary["ece_calibrated"] == pytest.approx(expected_calibration_error(q, hit))
     assert summary["brier_calibrated"] == pytest.approx(brier_score(q, hit))

@@ -12,8 +12,8 @@ from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypo
 from eos_pomdp.posterior import UpdateConfig, UpdateContext, foreground_pixels
 from sim_pushes import CAMERA, pushed  # noqa: F401  (the update tests take them from here)
 
-#: The rigidity update without its last step, ``rebase``, which rebuilds the belief on the look at t: the steps before it
-#: keep every object's index, which these tests follow.
+#: The rigidity update without its last step, ``rebase``, which rebuilds the belief on the look at t: the steps
+#: before it keep every object's index, which these tests follow.
 TRACKED = UpdateConfig.for_observation("rigidity", rebase=None)
 
 
