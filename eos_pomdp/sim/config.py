@@ -123,6 +123,13 @@ class NoiseConfig:
     probability ``edge_dropout`` within ``edge_width_px``), at grazing angles (surface normal more than
     ``grazing_deg`` from the viewing ray), at random (``random_dropout``), outside ``[min_range, max_range]``,
     and quantisation to ``quantisation`` metres. ``rgb_sigma``: Gaussian colour noise in 0..255 units.
+
+    ``correlated_fraction``: the share of the noise's variance that is spatially correlated, a white field smoothed
+    by a Gaussian of ``correlation_angle`` radians of view (its standard deviation in pixels is that times the
+    focal length). A stereo sensor's matcher averages over a window, so its errors come in bumps: on the real
+    images of ``real_ucn_dev`` (no labels used) the table's depth residual, its trend at 30 pixels removed,
+    correlates 0.64–0.80 at 8 pixels of 640 and 0.22–0.46 at 16, which a smoothing of 7–12 pixels at a focal
+    length of 613 reproduces (least squares over both images: 9 pixels, 0.0146 rad). The benchmark's sensor keeps white noise (``correlated_fraction`` 0).
     """
 
     enabled: bool = True
@@ -137,8 +144,13 @@ class NoiseConfig:
     min_range: float = 0.15
     max_range: float = 3.0
     rgb_sigma: float = 1.5
+    correlated_fraction: float = 0.0
+    correlation_angle: float = 0.0146
 
     def __post_init__(self):
+        if not 0.0 <= self.correlated_fraction <= 1.0 or self.correlation_angle <= 0:
+            raise ConfigError("correlated_fraction must lie in [0, 1] and correlation_angle be positive, got "
+                              f"{self.correlated_fraction}, {self.correlation_angle}")
         if min(self.sigma_base, self.sigma_quadratic, self.edge_jump, self.quantisation, self.rgb_sigma) < 0:
             raise ConfigError("noise magnitudes must be non-negative")
         for name in ("edge_dropout", "random_dropout"):

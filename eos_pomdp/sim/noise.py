@@ -48,10 +48,26 @@ def _grazing_mask(depth: np.ndarray, K: Intrinsics, max_deg: float) -> np.ndarra
     return (depth > 0) & (cos < np.cos(np.radians(max_deg)))
 
 
-def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
-    """A noisy copy of exact ``depth`` (H×W float32 metres, 0 = missing): drop-outs, Gaussian noise, quantisation.
+def correlated_field(shape: tuple[int, int], sigma_px: float, rng: np.random.Generator) -> np.ndarray:
+    """A zero-mean, unit-variance Gaussian random field of ``shape``: white noise smoothed by a Gaussian of
+    ``sigma_px`` pixels (its autocorrelation at lag l is about exp(−l²/4σ²)), rescaled by the kernel's norm."""
+    white = rng.standard_normal(shape)
+    if sigma_px <= 0:
+        return white
+    field = ndimage.gaussian_filter(white, sigma_px, mode="reflect", truncate=3.0)
+    radius = int(3.0 * sigma_px + 0.5)
+    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma_px) ** 2)
+    k /= k.sum()
+    return field / float((k ** 2).sum())  # separable kernel: the field's std is (Σ k_i²)^(1/2) squared
 
-    Drop-outs are decided on the exact depth (where a real sensor's matcher fails), then the noise is added.
+
+def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng: np.random.Generator,
+                      field_rng: np.random.Generator | None = None) -> np.ndarray:
+    """A noisy copy of exact ``depth`` (H×W float32 metres, 0 = missing): drop-outs, Gaussian noise (partly
+    spatially correlated, ``config.correlated_fraction``), quantisation.
+
+    Drop-outs are decided on the exact depth (where a real sensor's matcher fails), then the noise is added. The
+    correlated field is drawn from ``field_rng`` (default ``rng``); white noise alone draws nothing from it.
     """
     if not config.enabled:
         return depth
@@ -63,7 +79,12 @@ def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng
     drop |= _grazing_mask(z, K, config.grazing_deg)
     drop |= rng.uniform(size=z.shape) < config.random_dropout
     sigma = config.sigma_base + config.sigma_quadratic * z ** 2
-    noisy = z + sigma * rng.standard_normal(z.shape)
+    unit = rng.standard_normal(z.shape)
+    if config.correlated_fraction > 0:
+        rho = config.correlated_fraction
+        field = correlated_field(z.shape, config.correlation_angle * K.fx, rng if field_rng is None else field_rng)
+        unit = np.sqrt(1.0 - rho) * unit + np.sqrt(rho) * field
+    noisy = z + sigma * unit
     if config.quantisation > 0:
         noisy = np.round(noisy / config.quantisation) * config.quantisation
     return np.where(valid & ~drop & (noisy > 0), noisy, 0.0).astype(np.float32)

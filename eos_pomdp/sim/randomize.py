@@ -50,7 +50,11 @@ TRAINING_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_gr
 class TrainingDataConfig:
     """How training views are drawn. ``views``: renderings per settled scene; ``width``/``height``: image size;
     ``focal_scale``: range of the focal length relative to the D435-like default; ``depth_noise_scale``: range of
-    the factor on the noise model's magnitudes; ``p_holes``: probability of blob-shaped holes in a view;
+    the factor on the noise model's magnitudes; ``correlated_fraction``: range of the share of the depth noise that
+    is spatially correlated and ``correlation_angle`` of its length (:class:`~eos_pomdp.sim.config.NoiseConfig`;
+    both drawn per view from a generator of their own, so that the rest of a view is the same whatever the
+    ranges); ``p_holes``: probability of blob-shaped holes
+    in a view;
     ``table_half``: ranges of the table's half extents (x, y), ``p_round``: probability of a round table;
     ``backdrop``: the range of the number of pieces of furniture beyond the table; ``p_wall``: probability of a
     wall behind it."""
@@ -61,6 +65,8 @@ class TrainingDataConfig:
     scene: SceneConfig = TRAINING_SCENES
     focal_scale: tuple[float, float] = (0.8, 1.25)
     depth_noise_scale: tuple[float, float] = (0.5, 3.0)
+    correlated_fraction: tuple[float, float] = (0.8, 1.0)
+    correlation_angle: tuple[float, float] = (0.011, 0.02)
     p_holes: float = 0.5
     table_half: tuple[tuple[float, float], tuple[float, float]] = ((0.35, 0.7), (0.3, 0.55))
     p_round: float = 0.3
@@ -82,6 +88,11 @@ class TrainingDataConfig:
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
                 raise ConfigError(f"TrainingDataConfig.{name} must be an interval of positive numbers")
+        if not 0 <= self.correlated_fraction[0] <= self.correlated_fraction[1] <= 1 or not (
+                0 < self.correlation_angle[0] <= self.correlation_angle[1]):
+            raise ConfigError("TrainingDataConfig.correlated_fraction must be a range within [0, 1] and "
+                              f"correlation_angle one of positive angles, got {self.correlated_fraction}, "
+                              f"{self.correlation_angle}")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -276,7 +287,7 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
     _randomise_textures(model, rng, table_tex)
     views = []
     with mujoco.Renderer(model, config.height, config.width) as renderer:
-        for _ in range(config.views):
+        for view in range(config.views):
             _jitter_colours(model, rng)
             _randomise_lights(model, rng, th)
             T, K = _place_camera(model, sm.camera_id, rng, config, th)
@@ -292,8 +303,11 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
             depth[depth >= 0.999 * camera.far] = 0.0
             is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
             label = np.where(is_geom, sm.geom_label[np.clip(seg[..., 0], 0, None)], 0).astype(np.uint8)
-            noise = _noise_config(rng, config)
-            depth = _sensor_holes(apply_depth_noise(depth, K, noise, rng), rgb, rng, config.p_holes)
+            field_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xC022, view]))
+            noise = dataclasses.replace(_noise_config(rng, config),
+                                        correlated_fraction=float(field_rng.uniform(*config.correlated_fraction)),
+                                        correlation_angle=float(field_rng.uniform(*config.correlation_angle)))
+            depth = _sensor_holes(apply_depth_noise(depth, K, noise, rng, field_rng), rgb, rng, config.p_holes)
             rgb = apply_rgb_noise(rgb, noise, rng)
             n = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
             p = T[:3, :3].T @ (np.array([0.0, 0.0, th]) - T[:3, 3])

@@ -41,6 +41,17 @@ def test_training_views_are_seeded_and_labelled():
         assert np.median(h[(va.label > 0) & (va.depth > 0)]) > 0.005
 
 
+def test_training_views_draw_correlated_depth_noise_apart_from_the_rest():
+    """The correlated share of the depth noise is drawn per view from a generator of its own: the colour and the
+    labels are the same whatever its range, the depth is not."""
+    white = dataclasses.replace(SMALL_VIEWS, correlated_fraction=(0.0, 0.0))
+    for a, b in zip(training_views(1_000_007, SMALL_VIEWS), training_views(1_000_007, white)):
+        assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.label, b.label)
+        assert not np.array_equal(a.depth, b.depth)
+    with pytest.raises(ConfigError, match="correlated_fraction"):
+        TrainingDataConfig(correlated_fraction=(0.5, 0.2))
+
+
 def test_training_views_have_surroundings_that_are_background():
     """The training scenes' tables vary in size and shape, and furniture stands beyond them: rendered (depth
     readings off the table) but never labelled as an object."""

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from eos_pomdp.camera import Intrinsics
+from eos_pomdp.errors import ConfigError
 from eos_pomdp.sim import NoiseConfig, TabletopSim, apply_depth_noise, apply_rgb_noise, single_box
+from eos_pomdp.sim.noise import correlated_field
 
 from sim_helpers import CLEAN, SMALL
 
@@ -35,6 +37,41 @@ def test_noise_grows_with_distance_like_the_model():
         stds.append(np.std(n[valid] - z))
         assert stds[-1] == pytest.approx(cfg.sigma_base + cfg.sigma_quadratic * z ** 2, rel=0.05)
     assert stds[1] > 3 * stds[0]
+
+
+def _lag_correlation(a, lag):
+    return float(np.corrcoef(a[:, :-lag].ravel(), a[:, lag:].ravel())[0, 1])
+
+
+def test_correlated_field_has_unit_variance_and_the_gaussian_autocorrelation():
+    f = correlated_field((300, 400), 5.0, np.random.default_rng(0))
+    assert f.std() == pytest.approx(1.0, abs=0.06)
+    for lag in (2, 5, 10):
+        assert _lag_correlation(f, lag) == pytest.approx(np.exp(-lag ** 2 / (4 * 5.0 ** 2)), abs=0.05)
+    white = correlated_field((300, 400), 0.0, np.random.default_rng(0))
+    assert abs(_lag_correlation(white, 2)) < 0.02
+
+
+def test_correlated_depth_noise_keeps_its_magnitude_and_comes_in_bumps():
+    """Part of the noise smoothed over ``correlation_angle``·fx pixels: the same per-pixel spread as white noise,
+    but neighbours err alike; with no correlated share nothing more is drawn (the benchmark's views stay the
+    same)."""
+    z, plain = 0.7, NoiseConfig(random_dropout=0.0, quantisation=0.0)
+    bumpy = NoiseConfig(random_dropout=0.0, quantisation=0.0, correlated_fraction=0.9, correlation_angle=0.01)
+    a = apply_depth_noise(_plane(z), K, bumpy, np.random.default_rng(0)) - z
+    w = apply_depth_noise(_plane(z), K, plain, np.random.default_rng(0)) - z
+    sigma = plain.sigma_base + plain.sigma_quadratic * z ** 2
+    assert np.std(a) == pytest.approx(sigma, rel=0.1) and np.std(w) == pytest.approx(sigma, rel=0.05)
+    assert _lag_correlation(a, 3) > 0.5 > 0.05 > abs(_lag_correlation(w, 3))
+    # with a generator of its own the field leaves the main stream as white noise leaves it
+    after = []
+    for cfg, field_rng in ((plain, None), (bumpy, np.random.default_rng(9))):
+        rng = np.random.default_rng(3)
+        apply_depth_noise(_plane(z), K, cfg, rng, field_rng)
+        after.append(rng.uniform())
+    assert after[0] == after[1]
+    with pytest.raises(ConfigError, match="correlated_fraction"):
+        NoiseConfig(correlated_fraction=1.5)
 
 
 def test_quantisation_and_range():
