@@ -163,7 +163,7 @@ def _reliability_png(result: dict, path) -> None:
     from eos_pomdp.eval.calibration import Reliability
     from eos_pomdp.viz.calibration import reliability_diagram
 
-    diagrams = {f"{m} {kind}": Reliability.from_dict(r[key]) for m, r in result["methods"].items()
+    diagrams = {f"{m} {kind}": Reliability.from_dict(r[key]) for m, r in result.get("methods", {}).items()
                 for kind, key in (("weights", "reliability"), ("calibrated", "reliability_calibrated")) if r.get(key)}
     if path and diagrams:
         title = f"region posteriors: {result['scenes']} scenes, steps 0..{result['steps']}"
@@ -245,16 +245,18 @@ def _add_results(p: argparse.ArgumentParser) -> None:
 def _bench_merge(args) -> None:
     from eos_pomdp.bench.merge import merge_results
 
-    merge_results(args.parts, json_out=args.json, shards=args.shards)
+    result = merge_results(args.parts, json_out=args.json, shards=args.shards)
     if args.json:
         print(f"wrote {args.json}")
+        _reliability_png(result, Path(args.json).with_suffix(".reliability.png"))
 
 
 def _add_bench_merge(p: argparse.ArgumentParser) -> None:
     p.add_argument("parts", nargs="+", metavar="PART.jsonl",
                    help="per-scene results of runs with the same arguments (PART.json names the .jsonl beside it)")
     p.add_argument("--json", default=None, metavar="OUT",
-                   help="write the merged summary as JSON to OUT and the merged rows to OUT's .jsonl")
+                   help="write the merged summary as JSON to OUT and the merged rows to OUT's .jsonl (and, for bench "
+                        "embodied, the reliability diagram to OUT's .reliability.png)")
     p.add_argument("--shards", action="store_true",
                    help="pool runs that differ only in --seed and --scenes (e.g. the report shards of Table II); "
                         "scenes are then named [seed, scene]")

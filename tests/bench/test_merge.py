@@ -58,6 +58,7 @@ def test_the_merge_command_writes_the_summary_and_a_conflict_is_one_error_line(t
     a, b = part(tmp_path, "a", [row(0)]), part(tmp_path, "b", [row(1, 3.0)])
     assert main(["bench", "merge", str(a), str(b), "--json", str(tmp_path / "m.json")]) == 0
     assert json.loads((tmp_path / "m.json").read_text())["summary"]["chosen"] == pytest.approx(2.0)
+    assert not (tmp_path / "m.reliability.png").exists()  # no region posteriors in these rows
     capsys.readouterr()
     assert main(["bench", "merge", str(a), str(part(tmp_path, "c", [row(0, gain=5.0)]))]) == 2  # an InputError
     assert capsys.readouterr().err.startswith("error: InputError: scene 0 has other figures")
@@ -76,3 +77,17 @@ def test_shards_of_other_seeds_pool_with_scenes_named_by_seed(tmp_path):
     c = part(tmp_path, "c", [row(0)], run=RUN | {"seed": 4000, "step": 1})  # another argument than the seed
     with pytest.raises(InputError, match="other arguments"):
         merge_rows([a, c], shards=True)
+
+
+def test_merged_embodied_runs_get_their_reliability_diagram(tmp_path):
+    """Region posteriors pooled over shards are drawn as bench embodied draws one run's (OUT's .reliability.png)."""
+    from pathlib import Path
+
+    from eos_pomdp.cli.main import main
+
+    committed = Path(__file__).parents[2] / "docs" / "results" / "embodied_40_fit1400000_calibration.jsonl"
+    lines = committed.read_text().splitlines()
+    (tmp_path / "a.jsonl").write_text("\n".join(lines[:4]) + "\n")  # the run line and three scenes
+    assert main(["bench", "merge", str(tmp_path / "a.jsonl"), "--json", str(tmp_path / "m.json")]) == 0
+    png = tmp_path / "m.reliability.png"
+    assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
