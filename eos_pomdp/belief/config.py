@@ -60,11 +60,13 @@ class BeliefConfig:
     every object starts with wholeness ``p0``. The paper does not state its values in the text we could find, so:
 
     - ``p0`` = 0.5: an unobserved object is as likely whole as not (the rigidity score lies in [0, 1]).
-    - ``lam`` = 0.1: one extra object costs a tenth of the score range — at equal wholeness the coarser
-      hypothesis wins (Occam), but a wholeness gap of > 0.1 per extra object (one informative push) overturns it.
-    - ``delta`` = 0.3: with p0 = 0.5 and lam = 0.1 a hypothesis is plausible until it has 2 more objects than the
-      coarsest one or its objects' mean wholeness drops by 0.2, i.e. κ starts at the number of competitive
-      hypotheses and falls as pushes refute them.
+    - ``lam`` = 0: no cost per extra object. UncOS's bootstrap weights already rank a region's readings, and a
+      penalty made the belief's first answer coarser than UncOS's own most likely reading. With 0.1 (one extra
+      object costing a tenth of the score range), closed loop on the development shards 110000 and 112000, F_n was
+      lower or equal at every step (docs/history.md).
+    - ``delta`` = 0.3: with p0 = 0.5 a hypothesis is plausible until its objects' mean wholeness drops by 0.2 (or,
+      with ``lam`` > 0, until it has enough more objects than the coarsest one), i.e. κ starts at the number of
+      competitive hypotheses and falls as pushes refute them.
     - ``prior_weight`` = 0.01 (metres of displacement): the weight of p0 in the displacement-weighted average of
       step scores, s = (prior_weight·p0 + Σ_t w_t s_t)/(prior_weight + Σ_t w_t); a push that moves an object 1 cm
       counts as much as the prior, so pushes that barely move it barely change its score.
@@ -85,7 +87,7 @@ class BeliefConfig:
     max_parts: int = 16
     points_per_object: int = 256
     history: int = 16
-    lam: float = 0.1
+    lam: float = 0.0
     delta: float = 0.3
     p0: float = 0.5
     prior_weight: float = 0.01

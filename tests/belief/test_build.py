@@ -122,7 +122,8 @@ def test_save_load_round_trip(tmp_path, two_boxes):
 def test_summary_reads(two_boxes):
     text = two_boxes.summary()
     assert "4/12 objects (1 confident), 1/4 regions" in text
-    assert "h0: S=+0.500 w=0.400 |h|=1" in text and "h1: S=+0.400 w=0.600 |h|=2" in text
+    one_more = 0.5 - two_boxes.config.lam  # S = mean wholeness − λ per object beyond the coarsest reading
+    assert "h0: S=+0.500 w=0.400 |h|=1" in text and f"h1: S={one_more:+.3f} w=0.600 |h|=2" in text
 
 
 def test_split_by_motion_hooks(two_boxes):
