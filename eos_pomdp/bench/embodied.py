@@ -282,7 +282,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     update = UpdateConfig.for_observation(observation) if update is None else update
     run = {"benchmark": "embodied", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
            "image": f"{width}x{height}", "observation": update.observation, "update": repr(update),
-           "belief": repr(belief)} | ({"task": task} if task is not None else {})
+           "belief": repr(BeliefConfig() if belief is None else belief)} | ({"task": task} if task is not None else {})
     log = SceneLog(json_out, run, resume=resume)
     episodes = _Episodes(tuple(methods), steps, seed, camera, update, belief,
                          None if record_dir is None else Path(record_dir),

@@ -55,10 +55,11 @@ def correlated_field(shape: tuple[int, int], sigma_px: float, rng: np.random.Gen
     if sigma_px <= 0:
         return white
     field = ndimage.gaussian_filter(white, sigma_px, mode="reflect", truncate=3.0)
+    # the filter is separable, so the field's standard deviation is Σ k_i², k its 1-D kernel (scipy's own: the
+    # filtered unit impulse)
     radius = int(3.0 * sigma_px + 0.5)
-    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma_px) ** 2)
-    k /= k.sum()
-    return field / float((k ** 2).sum())  # separable kernel: the field's std is (Σ k_i²)^(1/2) squared
+    k = ndimage.gaussian_filter1d(np.eye(1, 2 * radius + 1, radius)[0], sigma_px, mode="constant", truncate=3.0)
+    return field / float((k ** 2).sum())
 
 
 def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng: np.random.Generator,

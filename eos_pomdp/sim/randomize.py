@@ -53,8 +53,7 @@ class TrainingDataConfig:
     the factor on the noise model's magnitudes; ``correlated_fraction``: range of the share of the depth noise that
     is spatially correlated and ``correlation_angle`` of its length (:class:`~eos_pomdp.sim.config.NoiseConfig`;
     both drawn per view from a generator of their own, so that the rest of a view is the same whatever the
-    ranges); ``p_holes``: probability of blob-shaped holes
-    in a view;
+    ranges); ``p_holes``: probability of blob-shaped holes in a view;
     ``table_half``: ranges of the table's half extents (x, y), ``p_round``: probability of a round table;
     ``backdrop``: the range of the number of pieces of furniture beyond the table; ``p_wall``: probability of a
     wall behind it."""

@@ -4,7 +4,9 @@ import json
 
 import pytest
 
+from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.embodied import compilations_summary, format_table, replay_episodes, run_bench_embodied
+from eos_pomdp.bench.results import jsonl_path, read_rows
 from eos_pomdp.errors import CapacityError, InputError
 
 
@@ -16,6 +18,8 @@ def test_bench_writes_the_table_json(tmp_path):
                            record_dir=tmp_path / "frames")
     assert json.loads(out.read_text()) == json.loads(json.dumps(r))
     assert r["scenes"] == 1 and r["steps"] == 1
+    # the run line names the belief's configuration even by default: runs of another λ never merge or resume
+    assert f"lam={BeliefConfig().lam}" in read_rows(jsonl_path(out))[0]["belief"]
     for m in ("random", "final_frame"):
         row = r["methods"][m]
         assert len(row["F"]) == len(row["F_n"]) == 2 and all(0 <= v <= 100 for v in row["F"] + row["F_n"])
