@@ -54,11 +54,10 @@ def correlated_field(shape: tuple[int, int], sigma_px: float, rng: np.random.Gen
     white = rng.standard_normal(shape)
     if sigma_px <= 0:
         return white
-    field = ndimage.gaussian_filter(white, sigma_px, mode="reflect", truncate=3.0)
-    # the filter is separable, so the field's standard deviation is Σ k_i², k its 1-D kernel (scipy's own: the
-    # filtered unit impulse)
-    radius = int(3.0 * sigma_px + 0.5)
-    k = ndimage.gaussian_filter1d(np.eye(1, 2 * radius + 1, radius)[0], sigma_px, mode="constant", truncate=3.0)
+    radius = int(3.0 * sigma_px + 0.5)  # three standard deviations
+    field = ndimage.gaussian_filter(white, sigma_px, mode="reflect", radius=radius)
+    # the filter is separable, so the field's standard deviation is Σ k_i², k its 1-D kernel (the filtered impulse)
+    k = ndimage.gaussian_filter1d(np.eye(1, 2 * radius + 1, radius)[0], sigma_px, mode="constant", radius=radius)
     return field / float((k ** 2).sum())
 
 

@@ -257,11 +257,15 @@ def _sensor_holes(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator, 
     return out
 
 
-def _noise_config(rng: np.random.Generator, cfg: TrainingDataConfig) -> NoiseConfig:
+def _noise_config(rng: np.random.Generator, field_rng: np.random.Generator, cfg: TrainingDataConfig) -> NoiseConfig:
+    """A view's sensor: magnitudes and drop-outs from ``rng``, the correlated share and its length from
+    ``field_rng`` (the generator that also draws the correlated field)."""
     s = rng.uniform(*cfg.depth_noise_scale)
     return NoiseConfig(sigma_base=0.0005 * s, sigma_quadratic=0.0015 * s, edge_dropout=float(rng.uniform(0.3, 0.9)),
                        edge_width_px=int(rng.integers(1, 3)), grazing_deg=float(rng.uniform(70, 85)),
-                       random_dropout=float(rng.uniform(0.0, 0.01)), rgb_sigma=float(rng.uniform(0.5, 5.0)))
+                       random_dropout=float(rng.uniform(0.0, 0.01)), rgb_sigma=float(rng.uniform(0.5, 5.0)),
+                       correlated_fraction=float(field_rng.uniform(*cfg.correlated_fraction)),
+                       correlation_angle=float(field_rng.uniform(*cfg.correlation_angle)))
 
 
 # --- views ----------------------------------------------------------------------------------------------------
@@ -303,9 +307,7 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
             is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
             label = np.where(is_geom, sm.geom_label[np.clip(seg[..., 0], 0, None)], 0).astype(np.uint8)
             field_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xC022, view]))
-            noise = dataclasses.replace(_noise_config(rng, config),
-                                        correlated_fraction=float(field_rng.uniform(*config.correlated_fraction)),
-                                        correlation_angle=float(field_rng.uniform(*config.correlation_angle)))
+            noise = _noise_config(rng, field_rng, config)
             depth = _sensor_holes(apply_depth_noise(depth, K, noise, rng, field_rng), rgb, rng, config.p_holes)
             rgb = apply_rgb_noise(rgb, noise, rng)
             n = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
