@@ -29,7 +29,9 @@ class SceneConfig:
     (isolated, flush, stack, two_part). Shapes of single parts are drawn with ``shape_weights`` (box, cylinder,
     convex mesh, solid of revolution: can, bottle, bowl). ``size_scale``: each group is scaled by a factor drawn
     log-uniformly from this range (the sizes above are those of scale 1: parts of 4–11 cm), at most so far that the
-    group stays within ``max_group_size`` (half-width, height) metres.
+    group stays within ``max_group_size`` (half-width, height) metres; a flush pair's seam stays the hair-line it was
+    drawn as at every scale. ``p_flush_same_colour``: probability that a flush pair's boxes share one colour (else
+    the second is a shade off).
     """
 
     p_clutter: float = 0.3
@@ -39,6 +41,7 @@ class SceneConfig:
     shape_weights: tuple[float, float, float, float] = (0.4, 0.25, 0.35, 0.0)
     size_scale: tuple[float, float] = (1.0, 1.0)
     max_group_size: tuple[float, float] = (0.13, 0.3)
+    p_flush_same_colour: float = 0.4
     p_textured: float = 0.35  # probability that a box or cylinder part carries a procedural texture
     max_hull_vertices: int = 24  # random convex meshes sample this many points at most (MuJoCo needs <= 64)
     table_height: float = 0.75  # m
@@ -64,6 +67,9 @@ class SceneConfig:
             if (w < 0).any() or w.sum() <= 0:
                 raise ConfigError(f"{name} must be non-negative with a positive sum, got {tuple(w)}")
         _check_range("size_scale", self.size_scale, 0.2, 5.0)
+        for name in ("p_flush_same_colour", "p_textured"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if min(self.max_group_size) <= 0:
             raise ConfigError(f"max_group_size must be positive, got {self.max_group_size}")
         if not 4 <= self.max_hull_vertices <= 64:

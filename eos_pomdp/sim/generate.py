@@ -148,7 +148,7 @@ def _group_flush(rng, cfg):
     hsv = _random_hsv(rng)
     hy, hz = rng.uniform(0.025, 0.05), rng.uniform(0.02, 0.05)
     a = _box(rng, hsv, cfg, half=(rng.uniform(0.02, 0.045), hy, hz))
-    b_hsv = hsv if rng.uniform() < 0.4 else _shade(hsv, rng, 0.08)
+    b_hsv = hsv if rng.uniform() < cfg.p_flush_same_colour else _shade(hsv, rng, 0.08)
     b = _box(rng, b_hsv, cfg, half=(rng.uniform(0.02, 0.045), hy * rng.uniform(0.85, 1.0),
                                     hz + rng.uniform(-0.012, 0.012)))
     gap = rng.uniform(0.0005, 0.0015)
@@ -228,7 +228,23 @@ def _scaled_group(rng, members, cfg: SceneConfig):
     half = _group_radius(members)
     top = max(max(_part_top(p) for p in parts) + pos[2] for parts, pos, _ in members)
     s = min(s, max(1.0, cfg.max_group_size[0] / half), max(1.0, cfg.max_group_size[1] / top))
-    return [([_scaled_part(p, s) for p in parts], tuple(s * v for v in pos), tag) for parts, pos, tag in members]
+    scaled = [([_scaled_part(p, s) for p in parts], tuple(s * v for v in pos), tag) for parts, pos, tag in members]
+    return _with_seam(scaled, members) if members[0][2] == FLUSH else scaled
+
+
+def _seam(members) -> float:
+    """The gap (m) between a flush pair's facing sides (the pair lies along the group's x axis)."""
+    (a,), pos_a, _ = members[0]
+    (b,), pos_b, _ = members[1]
+    return (pos_b[0] - b.size[0]) - (pos_a[0] + a.size[0])
+
+
+def _with_seam(scaled, members):
+    """The scaled flush pair moved together along x so that its seam is the unscaled one: a hair-line at every
+    size, not a gap that grows with the boxes."""
+    shift = (_seam(scaled) - _seam(members)) / 2
+    return [(parts, (pos[0] + (shift if k == 0 else -shift),) + tuple(pos[1:]), tag)
+            for k, (parts, pos, tag) in enumerate(scaled)]
 
 
 # --- whole scene ----------------------------------------------------------------------------------------

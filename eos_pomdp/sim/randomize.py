@@ -41,6 +41,7 @@ from eos_pomdp.sim.spec import BackdropBox, CameraPose, TableSpec, TextureSpec
 #: Scenes for training: denser, more varied, with revolved shapes, seen from a wider range of viewpoints.
 TRAINING_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_groups=(1, 6),
                               shape_weights=(0.3, 0.15, 0.2, 0.35), size_scale=(0.8, 2.2), p_textured=0.75,
+                              group_weights=(0.25, 0.35, 0.2, 0.2), p_flush_same_colour=0.7,
                               workspace_half=(0.2, 0.16), clutter_half=(0.17, 0.14),
                               camera_distance=(0.4, 1.0), camera_elevation_deg=(30.0, 85.0),
                               camera_azimuth_deg=(-160.0, -20.0), view_margin=0.0, min_visible_rays=1)

@@ -106,3 +106,18 @@ def test_size_scale_grows_objects_within_the_group_cap():
              for name, cfg in (("base", base), ("large", large))}
     assert np.mean(sizes["large"]) > 1.5 * np.mean(sizes["base"])
     assert max(sizes["large"]) <= max(large.max_group_size) + 1e-6
+
+
+def test_a_scaled_flush_pair_keeps_its_hair_line_seam():
+    from eos_pomdp.sim import generate
+
+    cfg = SceneConfig(size_scale=(2.0, 2.0))
+    members = generate._group_flush(np.random.default_rng(5), cfg)
+    scaled = generate._scaled_group(np.random.default_rng(0), members, cfg)
+    (a,), _, _ = members[0]
+    (a2,), _, _ = scaled[0]
+    scale = a2.size[0] / a.size[0]  # 2, or less where the group cap binds
+    assert scale > 1.2 and np.allclose(a2.size, scale * np.asarray(a.size))
+    assert 0.0005 <= generate._seam(members) <= 0.0015
+    assert np.isclose(generate._seam(scaled), generate._seam(members))
+    assert np.allclose(scaled[0][1][1:], scale * np.asarray(members[0][1][1:]))  # only the x of the pair moved together
