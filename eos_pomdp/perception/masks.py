@@ -91,12 +91,13 @@ def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: Tabl
 
 
 def is_flat(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane, min_thickness: float,
-            min_points: int) -> bool:
+            min_points: int, clear_drop: float) -> bool:
     """The flat-mask test: fewer than ``min_points`` depth points, or thinner than ``min_thickness`` (metres,
-    :func:`smallest_extent`) without standing clear of its surroundings (:func:`stands_clear`) — a label, one face
-    of a box, not an object. A thin mask that stands clear is the top of an object whose sides are hidden."""
+    :func:`smallest_extent`) without standing clear of its surroundings by ``clear_drop`` metres
+    (:func:`stands_clear`) — a label, one face of a box, not an object. A thin mask that stands clear is the top of
+    an object whose sides are hidden."""
     thickness, n = smallest_extent(mask, depth, K)
-    return n < min_points or (thickness < min_thickness and not stands_clear(mask, depth, K, table, min_thickness))
+    return n < min_points or (thickness < min_thickness and not stands_clear(mask, depth, K, table, clear_drop))
 
 
 def label_image(masks, shape: tuple[int, int], order=None) -> np.ndarray:

@@ -56,7 +56,10 @@ class UncOSConfig:
     ``num_samples``: sampled partitions per uncertain region; ``max_prompts``: point prompts per sample;
     ``min_new_fraction``: share of an accepted mask that must be unexplained; ``explained_fraction``: a sample stops
     once this share of its region is explained. ``seed_iom``: a top-down mask seeds a region when this share of it
-    lies inside. ``min_thickness`` (m, 0.01) / ``min_points`` (30): the flat-mask test. ``duplicate_iou``: the
+    lies inside. ``min_thickness`` (m, 0.01) / ``min_points`` (30) / ``clear_drop`` (m): the flat-mask test; a
+    thin mask whose surroundings lie ``clear_drop`` lower than its lowest points is the top of an object (4 mm,
+    chosen on development seeds: small objects whose visible points lie near one plane, 0.7–1 cm above the table,
+    were lost at 1 cm). ``duplicate_iou``: the
     equivalence test (0.8). ``sample_granularity``: draw a prompt's answer in proportion to its score raised to
     ``granularity_power`` (True) or take the best (False). ``raise_on_empty``: raise :class:`EmptySceneError`
     when nothing stands on the table, instead of returning an empty result (logged).
@@ -80,6 +83,7 @@ class UncOSConfig:
     seed_iom: float = 0.8
     min_thickness: float = 0.01
     min_points: int = 30
+    clear_drop: float = 0.004
     duplicate_iou: float = 0.8
     sample_granularity: bool = True
     granularity_power: float = 2.0
@@ -107,8 +111,8 @@ class UncOSConfig:
             raise ConfigError(f"UncOSConfig.part_doubt must lie in (0, 0.5) or be None, got {self.part_doubt}")
         if not 0 < self.part_min_share < 0.5:
             raise ConfigError(f"UncOSConfig.part_min_share must lie in (0, 0.5), got {self.part_min_share}")
-        if self.min_thickness < 0 or self.min_points < 0:
-            raise ConfigError("UncOSConfig.min_thickness and min_points must be >= 0")
+        if self.min_thickness < 0 or self.min_points < 0 or self.clear_drop < 0:
+            raise ConfigError("UncOSConfig.min_thickness, min_points and clear_drop must be >= 0")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,7 +212,8 @@ class UncOS:
         if self._flat_memo.get("depth") is not depth:
             self._flat_memo = {"depth": depth}
         if key not in self._flat_memo:
-            self._flat_memo[key] = is_flat(mask, depth, K, table, self.config.min_thickness, self.config.min_points)
+            self._flat_memo[key] = is_flat(mask, depth, K, table, self.config.min_thickness, self.config.min_points,
+                                             self.config.clear_drop)
         return self._flat_memo[key]
 
     # -- stages 2-4 ----------------------------------------------------------------------------------------------

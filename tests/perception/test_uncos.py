@@ -59,6 +59,17 @@ def test_box_seen_from_above_is_an_object_not_a_flat_label():
     assert label.max() == 1 and best_iou(label == 1, obs.label)[1] > 0.9
 
 
+def test_low_box_seen_from_above_stands_clear_by_the_configured_drop():
+    # A 7 mm box from straight above: its top lies 7 mm above the table around it. It is an object where the
+    # surroundings need drop only 4 mm (the default), and a flat patch where they must drop a whole centimetre.
+    obs = observe(sim.single_box(half=(0.05, 0.04, 0.0035), camera=sim.CameraPose(elevation_deg=89.0)))
+    found = {}
+    for drop in (UncOSConfig().clear_drop, 0.01):
+        label = UncOS(UncOSConfig(clear_drop=drop))(obs.rgb, obs.depth, obs.K, seed=0).most_likely()
+        found[drop] = label.max() == 1 and best_iou(label == 1, obs.label)[1] > 0.8
+    assert found == {UncOSConfig().clear_drop: True, 0.01: False}
+
+
 def test_flat_mask_test_can_be_switched_off(labelled_box):
     # The weight-free segmenter cuts by colour, so the sticker comes out as a mask of its own: the flat-mask test
     # is what keeps it from being an object.
@@ -104,7 +115,8 @@ def test_result_round_trips_with_its_table(uncos, flush_boxes, tmp_path):
 
 
 @pytest.mark.parametrize("kwargs", [dict(iom_threshold=0.0), dict(verify_iou=1.5), dict(num_samples=0),
-                                    dict(work_max_side=8), dict(min_thickness=-1.0), dict(granularity_power=-1)])
+                                    dict(work_max_side=8), dict(min_thickness=-1.0), dict(clear_drop=-0.001),
+                                    dict(granularity_power=-1)])
 def test_config_validation(kwargs):
     with pytest.raises(ConfigError):
         UncOSConfig(**kwargs)
