@@ -38,13 +38,16 @@ from eos_pomdp.sim.model import SceneModel, _rotation_quat
 from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
 from eos_pomdp.sim.spec import BackdropBox, CameraPose, TableSpec, TextureSpec
 
-#: Scenes for training: denser, more varied, with revolved shapes, seen from a wider range of viewpoints.
-TRAINING_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_groups=(1, 6),
-                              shape_weights=(0.3, 0.15, 0.2, 0.35), size_scale=(0.8, 2.2), p_textured=0.75,
-                              group_weights=(0.25, 0.35, 0.2, 0.2), p_flush_same_colour=0.7,
-                              workspace_half=(0.2, 0.16), clutter_half=(0.17, 0.14),
-                              camera_distance=(0.4, 1.0), camera_elevation_deg=(30.0, 85.0),
-                              camera_azimuth_deg=(-160.0, -20.0), view_margin=0.0, min_visible_rays=1)
+#: Scenes of the randomised development views: denser and more varied than the benchmark's, with revolved shapes,
+#: seen from a wider range of viewpoints; the benchmark's mix of groups.
+RANDOMIZED_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_groups=(1, 6),
+                                shape_weights=(0.3, 0.15, 0.2, 0.35), size_scale=(0.8, 2.2), p_textured=0.75,
+                                workspace_half=(0.2, 0.16), clutter_half=(0.17, 0.14),
+                                camera_distance=(0.4, 1.0), camera_elevation_deg=(30.0, 85.0),
+                                camera_azimuth_deg=(-160.0, -20.0), view_margin=0.0, min_visible_rays=1)
+#: Scenes for training: the same with more flush pairs, of one colour more often, so that a large box is not always one
+#: object (docs/segmenter.md).
+TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, group_weights=(0.25, 0.35, 0.2, 0.2), p_flush_same_colour=0.7)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -381,5 +384,5 @@ def write_training_data(out_dir, scenes: int, seed: int, *, workers: int = 1, sc
             "seconds": round(time.perf_counter() - start, 1)}
 
 
-__all__ = ["TRAINING_SCENES", "TrainingDataConfig", "TrainingView", "training_views", "write_training_shard",
+__all__ = ["RANDOMIZED_SCENES", "TRAINING_SCENES", "TrainingDataConfig", "TrainingView", "training_views", "write_training_shard",
            "write_training_data"]
