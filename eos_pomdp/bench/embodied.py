@@ -27,7 +27,7 @@ from eos_pomdp.belief.reading_confidence import shipped
 from eos_pomdp.bench.results import SceneLog, failed, read_rows, report, succeeded
 from eos_pomdp.bench.target import pick_target, target_f, target_task
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
-from eos_pomdp.eval.calibration import calibration_figures, region_posterior_pairs
+from eos_pomdp.eval.calibration import calibrated_figures, region_posterior_pairs
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.io import atomic_path
 from eos_pomdp.loop import EOS, get_policy, run_episode
@@ -97,14 +97,6 @@ def _calibration_summary(rows: list[dict]) -> dict:
         none = {k: None for k in ("ece", "brier", "reliability")}
         return {"calibration_pairs": 0, **none, **{f"{k}_calibrated": v for k, v in none.items()}}
     return calibrated_figures(p, hit, shipped())
-
-
-def calibrated_figures(p, hit, calibration) -> dict:
-    """``calibration_pairs`` and :func:`~eos_pomdp.eval.calibration.calibration_figures` of the (p, hit) pairs, of
-    the weights and (``*_calibrated``) of the weights through ``calibration``, what the belief reports."""
-    q = np.asarray(calibration(np.asarray(p)), np.float64)
-    return {"calibration_pairs": len(p), **calibration_figures(p, hit),
-            **{f"{k}_calibrated": v for k, v in calibration_figures(q, hit).items()}}
 
 
 def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")) -> tuple[np.ndarray, np.ndarray, list]:
@@ -391,5 +383,5 @@ def compilations_summary(rows: list[dict]) -> dict:
             "in_seen_buckets": sum(r["compilations"] for r, n in zip(ran, new) if not n)}
 
 
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "calibrated_figures", "calibration_pairs", "compilations_summary",
-           "embodied_result", "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "calibration_pairs", "compilations_summary", "embodied_result",
+           "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]

@@ -43,8 +43,8 @@ def write_randomized_dataset(out_dir: str | Path, scenes: int, seed: int, *, wid
                              progress: bool = True) -> dict:
     """One domain-randomised view per scene (:func:`~eos_pomdp.sim.randomize.training_views` of
     :data:`~eos_pomdp.sim.randomize.RANDOMIZED_SCENES`: the training scenes' shapes, sizes, textures, lights,
-    viewpoints and sensor artefacts, with the benchmark's mix of groups) of the scenes ``seed, seed+1, …``, written with
-    ground-truth labels to ``out_dir``; every view keeps the default focal length, so the dataset has one camera.
+    viewpoints and sensor artefacts, with the benchmark's mix of groups) of the scenes ``seed, seed+1, …``, written
+    with ground-truth labels to ``out_dir``; every view keeps the default focal length, so the dataset has one camera.
     A held-out set that looks like the network's training data (drawn from development seeds, it is never trained
     on): closer to real images than the benchmark's scenes. Seeds that yield no scene are listed and skipped."""
     from eos_pomdp.sim.randomize import RANDOMIZED_SCENES, TrainingDataConfig, training_views

@@ -119,8 +119,9 @@ def _fit_calibration(args) -> dict:
     from pathlib import Path
 
     from eos_pomdp.belief.reading_confidence import CALIBRATION_FORMAT_VERSION, fit_reading_calibration
-    from eos_pomdp.bench.embodied import calibrated_figures, calibration_pairs
+    from eos_pomdp.bench.embodied import calibration_pairs
     from eos_pomdp.errors import InputError
+    from eos_pomdp.eval.calibration import calibrated_figures
 
     if not args.run_files or args.episodes:
         raise InputError("fit calibration takes --runs FILE.jsonl ... (bench embodied rows), not --episodes")

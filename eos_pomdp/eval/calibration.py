@@ -98,6 +98,15 @@ def calibration_figures(p, hit, bins: int = DEFAULT_BINS) -> dict:
     return {"ece": rel.ece, "brier": brier_score(p, hit), "reliability": rel.to_dict()}
 
 
+def calibrated_figures(p, hit, calibration, bins: int = DEFAULT_BINS) -> dict:
+    """``calibration_pairs`` and :func:`calibration_figures` of the (p, hit) pairs, of the weights and
+    (``*_calibrated``) of the weights through ``calibration`` (a callable on an array of weights), what the belief
+    reports."""
+    q = np.asarray(calibration(np.asarray(p)), np.float64)
+    return {"calibration_pairs": len(p), **calibration_figures(p, hit, bins),
+            **{f"{k}_calibrated": v for k, v in calibration_figures(q, hit, bins).items()}}
+
+
 def closest_hypothesis(hypotheses, gt_label: np.ndarray, area: np.ndarray) -> tuple[int, np.ndarray]:
     """(index of the closest, [H] scores) of ``hypotheses`` (a sequence of [k,H,W] bool mask stacks, one per
     hypothesis of a region) against the ground-truth objects of ``area`` in ``gt_label``: the mean
@@ -126,5 +135,5 @@ def region_posterior_pairs(belief, gt_label: np.ndarray) -> list[tuple[float, bo
     return out
 
 
-__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "calibration_figures", "check_pairs", "closest_hypothesis",
+__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "calibrated_figures", "calibration_figures", "check_pairs", "closest_hypothesis",
            "expected_calibration_error", "region_posterior_pairs", "reliability"]

@@ -135,7 +135,8 @@ class NoiseConfig:
     focal length). A stereo sensor's matcher averages over a window, so its errors come in bumps: on the real
     images of ``real_ucn_dev`` (no labels used) the table's depth residual, its trend at 30 pixels removed,
     correlates 0.64–0.80 at 8 pixels of 640 and 0.22–0.46 at 16, which a smoothing of 7–12 pixels at a focal
-    length of 613 reproduces (least squares over both images: 9 pixels, 0.0146 rad). The benchmark's sensor keeps white noise (``correlated_fraction`` 0).
+    length of 613 reproduces (least squares over both images: 9 pixels, 0.0146 rad). The benchmark's sensor keeps
+    white noise (``correlated_fraction`` 0).
     """
 
     enabled: bool = True

@@ -229,7 +229,7 @@ def _scaled_group(rng, members, cfg: SceneConfig):
     top = max(max(_part_top(p) for p in parts) + pos[2] for parts, pos, _ in members)
     s = min(s, max(1.0, cfg.max_group_size[0] / half), max(1.0, cfg.max_group_size[1] / top))
     scaled = [([_scaled_part(p, s) for p in parts], tuple(s * v for v in pos), tag) for parts, pos, tag in members]
-    return _with_seam(scaled, members) if members[0][2] == FLUSH else scaled
+    return _with_seam(scaled, _seam(members)) if members[0][2] == FLUSH else scaled
 
 
 def _seam(members) -> float:
@@ -239,12 +239,12 @@ def _seam(members) -> float:
     return (pos_b[0] - b.size[0]) - (pos_a[0] + a.size[0])
 
 
-def _with_seam(scaled, members):
-    """The scaled flush pair moved together along x so that its seam is the unscaled one: a hair-line at every
-    size, not a gap that grows with the boxes."""
-    shift = (_seam(scaled) - _seam(members)) / 2
+def _with_seam(pair, seam: float):
+    """The flush ``pair`` moved together along x so that its seam is ``seam`` metres (the unscaled one): a
+    hair-line at every size, not a gap that grows with the boxes."""
+    shift = (_seam(pair) - seam) / 2
     return [(parts, (pos[0] + (shift if k == 0 else -shift),) + tuple(pos[1:]), tag)
-            for k, (parts, pos, tag) in enumerate(scaled)]
+            for k, (parts, pos, tag) in enumerate(pair)]
 
 
 # --- whole scene ----------------------------------------------------------------------------------------

@@ -384,5 +384,5 @@ def write_training_data(out_dir, scenes: int, seed: int, *, workers: int = 1, sc
             "seconds": round(time.perf_counter() - start, 1)}
 
 
-__all__ = ["RANDOMIZED_SCENES", "TRAINING_SCENES", "TrainingDataConfig", "TrainingView", "training_views", "write_training_shard",
-           "write_training_data"]
+__all__ = ["RANDOMIZED_SCENES", "TRAINING_SCENES", "TrainingDataConfig", "TrainingView", "training_views",
+           "write_training_shard", "write_training_data"]

@@ -22,5 +22,6 @@ def two_boxes():
                       box(shape, 10, 20, 5, 10)])
     rng = np.random.default_rng(0)
     points = [rng.normal(size=(30, 3)) for _ in range(4)]
-    return make_belief(dataclasses.replace(SMALL, lam=0.1), points=points, masks=masks, confident=[True, False, False, False],
+    return make_belief(dataclasses.replace(SMALL, lam=0.1), points=points, masks=masks,
+                       confident=[True, False, False, False],
                        hypotheses=[[[1], [2, 3]]], weights=[[0.4, 0.6]], intrinsics=K)
