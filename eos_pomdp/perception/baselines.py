@@ -13,6 +13,8 @@ segmenter's hierarchy is built once per image:
 - ``uncos_no_bootstrap``: UncOS choosing in each region the hypothesis of highest mean segmenter score;
 - ``uncos_no_topdown``: UncOS without top-down seeds;
 - ``uncos_no_topdown_no_depth``: UncOS without top-down seeds and without the flat-mask filter;
+- ``uncos_counted``: UncOS choosing in each region the hypothesis of the largest plain share of samples (the paper's
+  bootstrap weight, ``UncOSConfig(weighting="counted")``);
 - ``uncos``: the most likely segmentation of UncOS;
 - ``oracle_uncos``: the best hypothesis of every UncOS region against the ground truth (evaluation only).
 """
@@ -29,7 +31,7 @@ from eos_pomdp.perception.masks import areas, iom_matrix, label_image, resize_rg
 from eos_pomdp.perception.uncos import UncOS, UncOSTrace
 
 METHODS = ("dense", "cluster", "per_pixel_ml", "topdown", "net", "uncos_no_bootstrap", "uncos_no_topdown",
-           "uncos_no_topdown_no_depth", "uncos", "oracle_uncos")
+           "uncos_no_topdown_no_depth", "uncos_counted", "uncos", "oracle_uncos")
 """Method names, in the order of the paper's Table I."""
 
 
@@ -115,13 +117,16 @@ def run_methods(uncos: UncOS, rgb, depth, K, *, methods=METHODS, seed: int = 0,
     for name in methods:
         if name in simple:
             out[name] = timed(name, simple[name])
-    if {"uncos", "uncos_no_bootstrap", "oracle_uncos"} & set(methods):
+    if {"uncos", "uncos_no_bootstrap", "uncos_counted", "oracle_uncos"} & set(methods):
         result, secs = timed("uncos", lambda: uncos.hypotheses(trace, seed=seed))
         if "uncos" in methods:
             out["uncos"] = (result.most_likely(), secs)
         if "uncos_no_bootstrap" in methods:
             choice = tuple(int(np.argmax([h.score for h in r.hypotheses])) for r in result.regions)
             out["uncos_no_bootstrap"] = (result.label_image(choice), secs)
+        if "uncos_counted" in methods:
+            choice = tuple(int(np.argmax([h.share for h in r.hypotheses])) for r in result.regions)
+            out["uncos_counted"] = (result.label_image(choice), secs)
         if "oracle_uncos" in methods:
             out["oracle_uncos"] = (result.label_image(result.oracle(gt_label)), secs)
     for name, kw in (("uncos_no_topdown", dict(use_topdown=False)),

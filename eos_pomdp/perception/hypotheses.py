@@ -23,12 +23,19 @@ from eos_pomdp.perception.table import TablePlane
 @dataclasses.dataclass(frozen=True)
 class Hypothesis:
     """One reading of a region. ``masks``: k×H×W bool, pairwise disjoint, one object each.
-    ``weight``: bootstrap weight (fraction of samples in this equivalence class).
-    ``score``: mean segmenter score of its masks (used by the no-bootstrap ablation)."""
+    ``weight``: its probability: the share of the region's samples in this equivalence class, each sample counted by
+    its mean segmenter score (:class:`~eos_pomdp.perception.uncos.UncOSConfig`'s ``weighting``).
+    ``score``: mean segmenter score of its masks (used by the no-bootstrap ablation).
+    ``share``: the paper's bootstrap weight, the plain fraction of samples in the class (``None``: ``weight``)."""
 
     masks: np.ndarray
     weight: float
     score: float = 0.0
+    share: float | None = None
+
+    def __post_init__(self):
+        if self.share is None:
+            object.__setattr__(self, "share", self.weight)
 
     @property
     def num_objects(self) -> int:
@@ -145,7 +152,7 @@ class SegmentationHypotheses:
             hyps = []
             for j, h in enumerate(region.hypotheses):
                 arrays[f"r{r}_h{j}"] = h.masks
-                hyps.append({"weight": h.weight, "score": h.score})
+                hyps.append({"weight": h.weight, "score": h.score, "share": h.share})
             meta["regions"].append(hyps)
         if self.table is not None:
             t = self.table
@@ -159,7 +166,7 @@ class SegmentationHypotheses:
             meta = json.loads(str(z["meta"]))
             shape = tuple(meta["shape"])
             regions = tuple(
-                Region(z[f"r{r}_area"], tuple(Hypothesis(z[f"r{r}_h{j}"], h["weight"], h["score"])
+                Region(z[f"r{r}_area"], tuple(Hypothesis(z[f"r{r}_h{j}"], h["weight"], h["score"], h.get("share"))
                                               for j, h in enumerate(hyps)))
                 for r, hyps in enumerate(meta["regions"])
             )

@@ -15,8 +15,9 @@ After the paper's Algorithms 1–3 (Fang, Kaelbling, Lozano-Pérez, IROS 2024), 
    returned mask (one granularity, drawn in proportion to its score) when at least ``min_new_fraction`` of it is
    unexplained and its new part is not flat; flat or tiny leftovers (a label, a face) then join the nearest part;
 4. **equivalence classes** (Alg. 3) — two samples are the same hypothesis when they have as many parts and the
-   mean IoU of their Hungarian-matched parts exceeds ``duplicate_iou``; a class's bootstrap weight is its size over
-   ``num_samples``. A region whose samples all agree becomes confident.
+   mean IoU of their Hungarian-matched parts exceeds ``duplicate_iou``; a class's bootstrap weight is its share of
+   the samples, each sample counted by the mean segmenter score of its parts (``weighting="scored"``; the paper
+   counts each sample once, ``"counted"``). A region whose samples all agree becomes confident.
 
 Everything runs at a working resolution (longer side ``work_max_side``); the result is upsampled to the input's
 resolution and trimmed to the full-resolution foreground. Randomness comes from one ``numpy`` Generator seeded by
@@ -44,6 +45,9 @@ from eos_pomdp.perception.masks import areas, iom_matrix, iou_matrix, is_flat, r
 from eos_pomdp.perception.table import TableConfig, TablePlane, object_mask
 
 log = logging.getLogger(__name__)
+
+WEIGHTINGS = ("scored", "counted")
+"""How a sample counts towards its equivalence class's weight (``UncOSConfig.weighting``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +89,7 @@ class UncOSConfig:
     min_points: int = 30
     clear_drop: float = 0.004
     duplicate_iou: float = 0.8
+    weighting: str = "scored"
     sample_granularity: bool = True
     granularity_power: float = 2.0
     raise_on_empty: bool = False
@@ -111,6 +116,8 @@ class UncOSConfig:
             raise ConfigError(f"UncOSConfig.part_doubt must lie in (0, 0.5) or be None, got {self.part_doubt}")
         if not 0 < self.part_min_share < 0.5:
             raise ConfigError(f"UncOSConfig.part_min_share must lie in (0, 0.5), got {self.part_min_share}")
+        if self.weighting not in WEIGHTINGS:
+            raise ConfigError(f"UncOSConfig.weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
         if self.min_thickness < 0 or self.min_points < 0 or self.clear_drop < 0:
             raise ConfigError("UncOSConfig.min_thickness, min_points and clear_drop must be >= 0")
 
@@ -237,10 +244,10 @@ class UncOS:
                 confident.extend(classes[0][0][0])
                 continue
             hyps = []
-            for members in classes:
+            for members, weight in zip(classes, self._class_weights(classes)):
                 masks = np.stack(members[0][0]) if members[0][0] else np.zeros((0, *trace.shape), bool)
-                hyps.append(Hypothesis(trace.upsample(masks), len(members) / len(samples),
-                                       float(np.mean([m[1] for m in members]))))
+                hyps.append(Hypothesis(trace.upsample(masks), weight, float(np.mean([m[1] for m in members])),
+                                       len(members) / len(samples)))
             regions.append(Region(trace.upsample(area[None])[0], tuple(hyps)))
         if self.config.part_doubt is not None:
             confident, doubted = self._doubt_parts(trace, confident, flat_filter)
@@ -391,6 +398,14 @@ class UncOS:
                     parts[i - 1] |= piece & (nearest == i)
         return parts
 
+    def _class_weights(self, classes) -> np.ndarray:
+        """Each class's weight: its samples' share, a sample counted by its mean score (``"scored"``; counted once
+        where every score is 0) or once (``"counted"``)."""
+        counts = np.array([len(c) for c in classes], float)
+        scored = np.array([sum(s for _, s in c) for c in classes])
+        w = scored if self.config.weighting == "scored" and scored.sum() > 0 else counts
+        return w / w.sum()
+
     def _classes(self, samples) -> list[list[tuple[list[np.ndarray], float]]]:
         """Alg. 3: group samples into equivalence classes, largest first (ties: first seen)."""
         classes: list[list] = []
@@ -424,4 +439,4 @@ def _merge_overlapping(areas: list[np.ndarray]) -> list[np.ndarray]:
     return [np.any([areas[i] for i in np.flatnonzero(comp == c)], axis=0) for c in range(n)]
 
 
-__all__ = ["UncOS", "UncOSConfig", "UncOSTrace"]
+__all__ = ["UncOS", "UncOSConfig", "UncOSTrace", "WEIGHTINGS"]

@@ -39,6 +39,21 @@ def test_flush_boxes_of_one_colour_are_uncertain_with_both_readings(uncos, flush
     assert res.regions[0].hypotheses[res.oracle(obs.label.astype(int))[0]].num_objects == 2
 
 
+def test_a_class_weighs_its_samples_by_their_scores_and_keeps_the_plain_share(flush_boxes):
+    obs = flush_boxes
+    cfg = UncOSConfig(num_samples=8)
+    scored = UncOS(cfg)(obs.rgb, obs.depth, obs.K, seed=0).regions[0].hypotheses
+    counted = UncOS(UncOSConfig(num_samples=8, weighting="counted"))(obs.rgb, obs.depth, obs.K, seed=0)
+    counted = counted.regions[0].hypotheses
+    shares = np.array([h.share for h in scored])
+    assert np.isclose(shares.sum(), 1.0) and np.allclose(shares * 8, np.round(shares * 8))  # whole samples
+    # each class's samples counted by their scores, with the same samples as the counted run
+    assert sorted(h.share for h in counted) == sorted(shares.tolist())
+    assert all(np.isclose(h.weight, h.share) for h in counted)
+    by_score = np.array([h.share * h.score for h in scored])
+    assert np.allclose([h.weight for h in scored], by_score / by_score.sum())
+
+
 def test_flat_label_on_a_box_is_not_an_object(uncos, labelled_box):
     obs = labelled_box
     res = uncos(obs.rgb, obs.depth, obs.K, seed=0)
@@ -116,7 +131,7 @@ def test_result_round_trips_with_its_table(uncos, flush_boxes, tmp_path):
 
 @pytest.mark.parametrize("kwargs", [dict(iom_threshold=0.0), dict(verify_iou=1.5), dict(num_samples=0),
                                     dict(work_max_side=8), dict(min_thickness=-1.0), dict(clear_drop=-0.001),
-                                    dict(granularity_power=-1)])
+                                    dict(granularity_power=-1), dict(weighting="votes")])
 def test_config_validation(kwargs):
     with pytest.raises(ConfigError):
         UncOSConfig(**kwargs)
