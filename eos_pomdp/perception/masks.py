@@ -76,7 +76,7 @@ def smallest_extent(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, max_poin
 
 
 def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane, drop: float,
-                 ring_px: int = 4, share: float = 0.6) -> bool:
+                 ring_px: int = 4, share: float = 0.5) -> bool:
     """Whether ``mask`` is the top of something standing up, seen without its sides: at least ``share`` of the
     ring of ``ring_px`` pixels around it (with depth) lies more than ``drop`` metres lower above the ``table`` than
     the mask's lowest points (5% quantile). A label lies on a surface as high as itself and a box's face reaches down
@@ -91,13 +91,14 @@ def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: Tabl
 
 
 def is_flat(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane, min_thickness: float,
-            min_points: int, clear_drop: float) -> bool:
+            min_points: int, clear_drop: float, clear_share: float) -> bool:
     """The flat-mask test: fewer than ``min_points`` depth points, or thinner than ``min_thickness`` (metres,
-    :func:`smallest_extent`) without standing clear of its surroundings by ``clear_drop`` metres
-    (:func:`stands_clear`) — a label, one face of a box, not an object. A thin mask that stands clear is the top of
-    an object whose sides are hidden."""
+    :func:`smallest_extent`) without standing clear of its surroundings by ``clear_drop`` metres over ``clear_share``
+    of its ring (:func:`stands_clear`) — a label, one face of a box, not an object. A thin mask that stands clear is
+    the top of an object whose sides are hidden."""
     thickness, n = smallest_extent(mask, depth, K)
-    return n < min_points or (thickness < min_thickness and not stands_clear(mask, depth, K, table, clear_drop))
+    return n < min_points or (thickness < min_thickness
+                              and not stands_clear(mask, depth, K, table, clear_drop, share=clear_share))
 
 
 def label_image(masks, shape: tuple[int, int], order=None) -> np.ndarray:

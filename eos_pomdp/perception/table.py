@@ -138,6 +138,27 @@ def _largest_connected(xy: np.ndarray, gap: float) -> np.ndarray:
     return xy[of_point == np.bincount(of_point).argmax()]
 
 
+def _ransac_plane(points: np.ndarray, threshold: float, iterations: int, rng: np.random.Generator,
+                  chunk: int = 64) -> tuple[np.ndarray, float, np.ndarray]:
+    """RANSAC of a plane through ``points`` (N×3): ``iterations`` planes through 3 points drawn by ``rng``, the
+    first with the most points within ``threshold``. Returns (unit normal, offset, inlier indices). Open3D's
+    ``segment_plane`` samples on several threads, and which plane it returns then depends on the machine's load;
+    this one depends only on the generator."""
+    idx = rng.integers(0, len(points), size=(iterations, 3))
+    p0, p1, p2 = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
+    normals = np.cross(p1 - p0, p2 - p0)
+    length = np.linalg.norm(normals, axis=1)
+    ok = length > 1e-12
+    normals = np.where(ok[:, None], normals / np.maximum(length, 1e-12)[:, None], 0.0)
+    offsets = -np.einsum("ij,ij->i", normals, p0)
+    counts = np.concatenate([(np.abs(points @ normals[i:i + chunk].T + offsets[i:i + chunk]) < threshold).sum(0)
+                             for i in range(0, iterations, chunk)])
+    counts[~ok] = -1
+    best = int(np.argmax(counts))
+    n, d = normals[best], float(offsets[best])
+    return n, d, np.flatnonzero(np.abs(points @ n + d) < threshold)
+
+
 def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfig()) -> TablePlane:
     """Fit the table plane to a (validated) depth image. Raises :class:`NoTablePlaneError`, and
     :class:`DepthUnitsError` when the plane lies too far for depth in metres
@@ -148,23 +169,20 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
     if len(pts) < 100:
         raise NoTablePlaneError(f"only {len(pts)} valid depth pixels: too few to fit a table plane")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(config.voxel_size)
-    o3d.utility.random.seed(config.seed)
+    rng = np.random.default_rng(config.seed)
     total = len(cloud.points)
     candidates = []  # (normal, offset, inlier points)
-    rest = cloud
+    rest = np.asarray(cloud.points)
     for _ in range(config.max_planes):
-        if len(rest.points) < max(30, config.min_inlier_fraction * total):
+        if len(rest) < max(30, config.min_inlier_fraction * total):
             break
-        (a, b, c, d), idx = rest.segment_plane(config.distance_threshold, 3, config.ransac_iterations)
+        n, d, idx = _ransac_plane(rest, config.distance_threshold, config.ransac_iterations, rng)
         if len(idx) < config.min_inlier_fraction * total:
             break
-        n = np.array([a, b, c])
-        scale = np.linalg.norm(n)
-        n, d = n / scale, d / scale
         if d < 0:  # orient the normal towards the camera (origin): n·0 + d > 0
             n, d = -n, -d
-        candidates.append((n, d, np.asarray(rest.points)[idx]))
-        rest = rest.select_by_index(idx, invert=True)
+        candidates.append((n, d, rest[idx]))
+        rest = np.delete(rest, idx, axis=0)
     if not candidates:
         raise NoTablePlaneError(
             f"no plane holds {config.min_inlier_fraction:.0%} of the {total} depth points "
@@ -179,8 +197,7 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
         best = min(nearer, key=lambda c: c[1])
     n, d, inl = best
     if config.refit:
-        # Least squares on the inliers, re-selected from the whole (deterministic) cloud until the set is stable:
-        # this also makes the result independent of Open3D's multi-threaded RANSAC sampling order.
+        # Least squares on the inliers, re-selected from the whole cloud until the set is stable.
         pts_all = np.asarray(cloud.points)
         for _ in range(5):
             sel = np.abs(pts_all @ n + d) < config.distance_threshold

@@ -63,9 +63,14 @@ class UncOSConfig:
     lies inside. ``min_thickness`` (m, 0.01) / ``min_points`` (30) / ``clear_drop`` (m): the flat-mask test; a
     thin mask whose surroundings lie ``clear_drop`` lower than its lowest points is the top of an object (4 mm,
     chosen on development seeds: small objects whose visible points lie near one plane, 0.7–1 cm above the table,
-    were lost at 1 cm). ``duplicate_iou``: the
-    equivalence test (0.8). ``sample_granularity``: draw a prompt's answer in proportion to its score raised to
-    ``granularity_power`` (True) or take the best (False). ``raise_on_empty``: raise :class:`EmptySceneError`
+    were lost at 1 cm), over at least ``clear_share`` of the ring (0.5, chosen on development seeds: the ring around
+    a box's top takes in a band of its sides, and at 0.6 the tops of boxes on the randomised views were lost).
+    ``duplicate_iou``: the equivalence test (0.8). ``weighting``: how a sample counts towards its class's weight:
+    ``"scored"``, by the mean segmenter score of its parts, or ``"counted"``, once (the paper). One prompt's coarse
+    answer explains a region that its fine answers explain only over several prompts, so counted samples favour
+    merged readings; scoring them was chosen on development seeds (``docs/segmenter.md``).
+    ``sample_granularity``: draw a prompt's answer in proportion to its score raised to ``granularity_power``
+    (True) or take the best (False). ``raise_on_empty``: raise :class:`EmptySceneError`
     when nothing stands on the table, instead of returning an empty result (logged).
     ``flat_filter``: apply the flat-mask test (on, as in the paper; off, a network's masks keep thin objects
     that touch others, but its fragments of large textured objects on real images stay too).
@@ -88,6 +93,7 @@ class UncOSConfig:
     min_thickness: float = 0.01
     min_points: int = 30
     clear_drop: float = 0.004
+    clear_share: float = 0.5
     duplicate_iou: float = 0.8
     weighting: str = "scored"
     sample_granularity: bool = True
@@ -118,6 +124,8 @@ class UncOSConfig:
             raise ConfigError(f"UncOSConfig.part_min_share must lie in (0, 0.5), got {self.part_min_share}")
         if self.weighting not in WEIGHTINGS:
             raise ConfigError(f"UncOSConfig.weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
+        if not 0 < self.clear_share < 1:
+            raise ConfigError(f"UncOSConfig.clear_share must lie in (0, 1), got {self.clear_share}")
         if self.min_thickness < 0 or self.min_points < 0 or self.clear_drop < 0:
             raise ConfigError("UncOSConfig.min_thickness, min_points and clear_drop must be >= 0")
 
@@ -220,7 +228,7 @@ class UncOS:
             self._flat_memo = {"depth": depth}
         if key not in self._flat_memo:
             self._flat_memo[key] = is_flat(mask, depth, K, table, self.config.min_thickness, self.config.min_points,
-                                             self.config.clear_drop)
+                                             self.config.clear_drop, self.config.clear_share)
         return self._flat_memo[key]
 
     # -- stages 2-4 ----------------------------------------------------------------------------------------------

@@ -20,6 +20,17 @@ def test_plane_fit_is_accurate_under_noise():
     assert abs(plane.offset - cam_height) < 0.002
 
 
+def test_plane_fit_is_the_same_from_busy_threads():
+    # The fit must not depend on the machine's load (Open3D's own RANSAC samples on several threads and does).
+    from concurrent.futures import ThreadPoolExecutor
+
+    rgb, depth, label, K = synth.render([synth.box(0, 0, 0.08, 0.08, 0.08)], 160, 120, noise=0.004, seed=3)
+    with ThreadPoolExecutor(4) as pool:
+        planes = list(pool.map(lambda _: fit_table(depth, K), range(8)))
+    assert all(np.array_equal(p.normal, planes[0].normal) and p.offset == planes[0].offset
+               and np.array_equal(p.hull, planes[0].hull) for p in planes)
+
+
 def test_object_mask_fills_missing_edges_and_drops_speckle():
     rgb, depth, label, K = synth.render([synth.box(0, 0, 0.08, 0.08, 0.08)], 160, 120)
     plane = fit_table(depth, K)

@@ -1,15 +1,18 @@
 """UncOS on scenes whose answer is known, its determinism, its configuration and its handling of bad input."""
 
+import cv2
 import numpy as np
 import pytest
 import synth
 from perception_helpers import best_iou, observe
 
 from eos_pomdp import sim
+from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import (ConfigError, DepthUnitsError, EmptyDepthError, EmptySceneError, InputError,
                               NoTablePlaneError)
 from eos_pomdp.perception import SegmentationHypotheses, UncOS, UncOSConfig
-from eos_pomdp.perception.masks import smallest_extent
+from eos_pomdp.perception.masks import is_flat, smallest_extent
+from eos_pomdp.perception.table import TablePlane
 
 
 def test_two_separate_boxes_are_two_confident_objects(uncos, separate_boxes):
@@ -85,6 +88,24 @@ def test_low_box_seen_from_above_stands_clear_by_the_configured_drop():
     assert found == {UncOSConfig().clear_drop: True, 0.01: False}
 
 
+def test_a_box_top_stands_clear_though_its_ring_takes_in_a_band_of_its_side():
+    # Straight down onto a table 0.6 m away: a box's top 5 cm up, 40 px square. Its 4-px ring lies on the table but
+    # for a band of the box's side along one and three quarter edges, as high as the top (44 % of the ring). More than
+    # half the ring lies lower: it stands clear at the default share and not where 60 % must.
+    K = Intrinsics(500.0, 500.0, 50.0, 50.0, 100, 100)
+    table = TablePlane(np.array([0.0, 0.0, -1.0]), 0.6, np.eye(4), np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]]))
+    depth = np.full((100, 100), 0.6, np.float32)
+    mask = np.zeros((100, 100), bool)
+    mask[30:70, 30:70] = True
+    depth[mask] = 0.55
+    ring = cv2.dilate(mask.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool) & ~mask
+    side = ring & ((np.arange(100)[None, :] >= 70) | (np.arange(100)[:, None] >= 70) & (np.arange(100)[None, :] >= 40))
+    depth[side] = 0.55
+    assert 0.4 < side.sum() / ring.sum() < 0.5
+    assert is_flat(mask, depth, K, table, 0.01, 30, 0.004, UncOSConfig().clear_share) is False
+    assert is_flat(mask, depth, K, table, 0.01, 30, 0.004, 0.6) is True
+
+
 def test_flat_mask_test_can_be_switched_off(labelled_box):
     # The weight-free segmenter cuts by colour, so the sticker comes out as a mask of its own: the flat-mask test
     # is what keeps it from being an object.
@@ -131,7 +152,7 @@ def test_result_round_trips_with_its_table(uncos, flush_boxes, tmp_path):
 
 @pytest.mark.parametrize("kwargs", [dict(iom_threshold=0.0), dict(verify_iou=1.5), dict(num_samples=0),
                                     dict(work_max_side=8), dict(min_thickness=-1.0), dict(clear_drop=-0.001),
-                                    dict(granularity_power=-1), dict(weighting="votes")])
+                                    dict(granularity_power=-1), dict(weighting="votes"), dict(clear_share=1.0)])
 def test_config_validation(kwargs):
     with pytest.raises(ConfigError):
         UncOSConfig(**kwargs)
