@@ -25,7 +25,9 @@ class TableConfig:
     """Thresholds of the plane fit (metres unless said).
 
     ``distance_threshold``: RANSAC inlier distance. ``voxel_size``: downsampling before RANSAC.
-    ``min_inlier_fraction``: a plane must hold this fraction of the valid points.
+    ``ransac_iterations`` / ``seed``: planes tried per extraction and the seed of their generator (the fit is the
+    same for a seed whatever else the machine runs). ``min_inlier_fraction``: a plane must hold this fraction of
+    the valid points.
     ``max_planes``: planes extracted in turn (table, floor, wall...). ``parallel_deg``: planes within this angle are
     parallel; of parallel candidates the one nearest the camera holding at least ``nearer_fraction`` of the
     largest plane's inliers is the table (a table in front of a floor). ``hull_margin``: foreground points may lie
