@@ -135,5 +135,5 @@ def region_posterior_pairs(belief, gt_label: np.ndarray) -> list[tuple[float, bo
     return out
 
 
-__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "calibrated_figures", "calibration_figures", "check_pairs", "closest_hypothesis",
-           "expected_calibration_error", "region_posterior_pairs", "reliability"]
+__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "calibrated_figures", "calibration_figures", "check_pairs",
+           "closest_hypothesis", "expected_calibration_error", "region_posterior_pairs", "reliability"]

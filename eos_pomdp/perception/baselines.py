@@ -121,12 +121,10 @@ def run_methods(uncos: UncOS, rgb, depth, K, *, methods=METHODS, seed: int = 0,
         result, secs = timed("uncos", lambda: uncos.hypotheses(trace, seed=seed))
         if "uncos" in methods:
             out["uncos"] = (result.most_likely(), secs)
-        if "uncos_no_bootstrap" in methods:
-            choice = tuple(int(np.argmax([h.score for h in r.hypotheses])) for r in result.regions)
-            out["uncos_no_bootstrap"] = (result.label_image(choice), secs)
-        if "uncos_counted" in methods:
-            choice = tuple(int(np.argmax([h.share for h in r.hypotheses])) for r in result.regions)
-            out["uncos_counted"] = (result.label_image(choice), secs)
+        for name, key in (("uncos_no_bootstrap", "score"), ("uncos_counted", "share")):
+            if name in methods:  # each region's hypothesis of the highest score, or of the largest plain share
+                choice = tuple(int(np.argmax([getattr(h, key) for h in r.hypotheses])) for r in result.regions)
+                out[name] = (result.label_image(choice), secs)
         if "oracle_uncos" in methods:
             out["oracle_uncos"] = (result.label_image(result.oracle(gt_label)), secs)
     for name, kw in (("uncos_no_topdown", dict(use_topdown=False)),

@@ -75,8 +75,8 @@ def smallest_extent(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, max_poin
     return float(hi - lo), n
 
 
-def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane, drop: float,
-                 ring_px: int = 4, share: float = 0.5) -> bool:
+def stands_clear(mask: np.ndarray, depth: np.ndarray, K: Intrinsics, table: TablePlane, drop: float, *,
+                 share: float, ring_px: int = 4) -> bool:
     """Whether ``mask`` is the top of something standing up, seen without its sides: at least ``share`` of the
     ring of ``ring_px`` pixels around it (with depth) lies more than ``drop`` metres lower above the ``table`` than
     the mask's lowest points (5% quantile). A label lies on a surface as high as itself and a box's face reaches down
