@@ -30,7 +30,9 @@ class TableConfig:
     the valid points.
     ``max_planes``: planes extracted in turn (table, floor, wall...). ``parallel_deg``: planes within this angle are
     parallel; of parallel candidates the one nearest the camera holding at least ``nearer_fraction`` of the
-    largest plane's inliers is the table (a table in front of a floor). ``hull_margin``: foreground points may lie
+    largest plane's inliers and lying at least ``min_table_rise`` above it is the table (a table in front of a floor;
+    a large box's top lies lower than that above its table: the tallest objects the simulator draws stand 30 cm, and a
+    table stands 40 cm or more above the floor). ``hull_margin``: foreground points may lie
     this far outside the table's convex hull. ``min_height``/``max_height``: foreground height band above the plane.
     ``connected_gap``: the table is the largest part of the plane's inliers whose pieces lie within this gap of each
     other (a chair seat or a shelf at the table's height beyond it is not the table); 0 keeps every inlier.
@@ -42,6 +44,7 @@ class TableConfig:
     max_planes: int = 3
     parallel_deg: float = 12.0
     nearer_fraction: float = 0.3
+    min_table_rise: float = 0.3
     hull_margin: float = 0.03
     connected_gap: float = 0.1
     min_height: float = 0.004
@@ -52,7 +55,8 @@ class TableConfig:
     fill_px: int = 2
 
     def __post_init__(self):
-        for name in ("distance_threshold", "voxel_size", "min_inlier_fraction", "hull_margin", "max_height"):
+        for name in ("distance_threshold", "voxel_size", "min_inlier_fraction", "hull_margin", "max_height",
+                     "min_table_rise"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"TableConfig.{name} must be > 0, got {getattr(self, name)}")
         if not self.connected_gap >= 0:
@@ -192,7 +196,7 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
         )
     best = max(candidates, key=lambda c: len(c[2]))
     cos_par = np.cos(np.deg2rad(config.parallel_deg))
-    nearer = [c for c in candidates if abs(c[0] @ best[0]) > cos_par and c[1] < best[1]
+    nearer = [c for c in candidates if abs(c[0] @ best[0]) > cos_par and c[1] <= best[1] - config.min_table_rise
               and len(c[2]) >= config.nearer_fraction * len(best[2])]
     if nearer:
         log.info("a nearer parallel plane was taken as the table (the larger one is likely the floor)")

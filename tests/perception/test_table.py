@@ -74,3 +74,19 @@ def test_a_coplanar_surface_beyond_a_gap_is_not_the_table():
     assert np.allclose(table.normal, everything.normal) and table.offset == pytest.approx(everything.offset)
     with pytest.raises(ConfigError, match="connected_gap"):
         TableConfig(connected_gap=-0.01)
+
+
+def test_a_large_low_box_top_is_not_taken_for_the_table():
+    """A flat box 9 cm tall whose top holds over 30 % of the table's points is a nearer parallel plane, as a table
+    is in front of the floor. It lies too little above the table to be one, so the table stays the table; where
+    any rise would do, the box's top is taken."""
+    boxes = [synth.box(0.0, 0.05, 0.5, 0.36, 0.09)]
+    _, depth, label, K = synth.render(boxes, 160, 120)
+    table = fit_table(depth, K)
+    top = fit_table(depth, K, TableConfig(min_table_rise=1e-6))
+    pts = pixel_grid_points(depth, K)
+    assert np.median(np.abs(table.height(pts[label == 0]))) < 0.005
+    assert np.median(table.height(pts[label == 1])) == pytest.approx(0.09, abs=0.005)
+    assert np.median(np.abs(top.height(pts[label == 1]))) < 0.005
+    with pytest.raises(ConfigError, match="min_table_rise"):
+        TableConfig(min_table_rise=0.0)
