@@ -33,7 +33,8 @@ class TableConfig:
     largest plane's inliers and lying at least ``min_table_rise`` above it is the table (a table in front of a floor;
     a large box's top lies lower than that above its table: the tallest objects the simulator draws stand 30 cm, and a
     table stands 40 cm or more above the floor). ``hull_margin``: foreground points may lie
-    this far outside the table's convex hull. ``min_height``/``max_height``: foreground height band above the plane.
+    this far outside the table's convex hull; with ``near_side``, of the hull widened to the camera's foot on the
+    plane (an object at the image's near border hides the table it stands on). ``min_height``/``max_height``: foreground height band above the plane.
     ``connected_gap``: the table is the largest part of the plane's inliers whose pieces lie within this gap of each
     other (a chair seat or a shelf at the table's height beyond it is not the table); 0 keeps every inlier.
     """
@@ -46,6 +47,7 @@ class TableConfig:
     nearer_fraction: float = 0.3
     min_table_rise: float = 0.3
     hull_margin: float = 0.03
+    near_side: bool = True
     connected_gap: float = 0.1
     min_height: float = 0.004
     max_height: float = 0.5
@@ -94,9 +96,12 @@ class TablePlane:
         T = self.camera_from_table
         return points_table @ T[:3, :3].T + T[:3, 3]
 
-    def inside_hull(self, xy: np.ndarray, margin: float) -> np.ndarray:
-        """Whether table-frame xy points (N×2) lie within ``margin`` of the table's convex hull."""
-        hull = ConvexHull(self.hull)
+    def inside_hull(self, xy: np.ndarray, margin: float, *, near_side: bool = False) -> np.ndarray:
+        """Whether table-frame xy points (N×2) lie within ``margin`` of the table's convex hull; with ``near_side``,
+        of the hull together with the camera's foot on the plane (the table's part between the camera and what it
+        sees of the table, hidden under the objects that stand there)."""
+        corners = self.hull if not near_side else np.vstack([self.hull, self.to_table(np.zeros((1, 3)))[:, :2]])
+        hull = ConvexHull(corners)
         return (xy @ hull.equations[:, :2].T + hull.equations[:, 2] <= margin).all(axis=1)
 
 
@@ -234,7 +239,7 @@ def over_table_mask(depth: np.ndarray, K: Intrinsics, table: TablePlane, config:
     mask = (depth > 0) & (h > min_height) & (h < config.max_height)
     if mask.any():
         xy = table.to_table(pts[mask])[:, :2]
-        mask[mask] = table.inside_hull(xy, config.hull_margin)
+        mask[mask] = table.inside_hull(xy, config.hull_margin, near_side=config.near_side)
     return mask
 
 

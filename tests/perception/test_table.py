@@ -90,3 +90,17 @@ def test_a_large_low_box_top_is_not_taken_for_the_table():
     assert np.median(np.abs(top.height(pts[label == 1]))) < 0.005
     with pytest.raises(ConfigError, match="min_table_rise"):
         TableConfig(min_table_rise=0.0)
+
+
+def test_an_object_at_the_near_border_hides_its_table_and_still_stands_on_it():
+    """A long box across the table's near edge hides the table under and in front of it: its footprint lies outside
+    the hull of the table's visible points, but between them and the camera. With ``near_side`` it is foreground;
+    furniture beyond the far edge is not changed by it."""
+    boxes = [synth.box(0.0, -0.3, 1.2, 0.2, 0.12), synth.box(0.0, 0.6, 0.6, 0.2, 0.8, z0=-0.7)]
+    _, depth, label, K = synth.render(boxes, 160, 120)
+    table = fit_table(depth, K)
+    seen = object_mask(depth, K, table)
+    hull_only = object_mask(depth, K, table, TableConfig(near_side=False))
+    assert not (hull_only & (label == 1)).any()
+    assert (seen & (label == 1)).sum() > 0.8 * (label == 1).sum()
+    assert np.array_equal(seen & (label == 2), hull_only & (label == 2))
