@@ -30,11 +30,12 @@ class TableConfig:
     the valid points.
     ``max_planes``: planes extracted in turn (table, floor, wall...). ``parallel_deg``: planes within this angle are
     parallel; of parallel candidates the one nearest the camera holding at least ``nearer_fraction`` of the
-    largest plane's inliers and lying at least ``min_table_rise`` above it is the table (a table in front of a floor;
-    a large box's top lies lower than that above its table: the tallest objects the simulator draws stand 30 cm, and a
-    table stands 40 cm or more above the floor). ``hull_margin``: foreground points may lie
-    this far outside the table's convex hull; with ``near_side``, of the hull widened to the camera's foot on the
-    plane (an object at the image's near border hides the table it stands on). ``min_height``/``max_height``: foreground height band above the plane.
+    largest plane's inliers and lying at least ``min_table_rise`` above it is the table (a table in front of a
+    floor; a large box's top lies lower above its table: the tallest objects the simulator draws stand 30 cm, and a
+    table stands 40 cm or more above a floor).
+    ``hull_margin``: foreground points may lie this far outside the table's convex hull; with ``near_side``, the
+    hull widened to the camera's foot on the plane (an object at the image's near border hides the table it stands
+    on). ``min_height``/``max_height``: foreground height band above the plane.
     ``connected_gap``: the table is the largest part of the plane's inliers whose pieces lie within this gap of each
     other (a chair seat or a shelf at the table's height beyond it is not the table); 0 keeps every inlier.
     """
