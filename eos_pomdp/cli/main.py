@@ -24,7 +24,8 @@ def _sim_dataset(args) -> None:
     if args.train:
         from eos_pomdp.sim.randomize import TrainingDataConfig, write_training_data
 
-        config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240)
+        config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240,
+                                    p_plain=args.plain_share)
         summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, config=config,
                                       progress=not args.quiet)
     elif args.randomized:
@@ -55,6 +56,9 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
                         "held-out set closer to real images (use development or report seeds)")
     p.add_argument("--views", type=int, default=8, help="with --train: views rendered per settled scene (default 8)")
     p.add_argument("--workers", type=int, default=1, help="with --train: rendering processes (default 1)")
+    p.add_argument("--plain-share", type=float, default=0.0,
+                   help="with --train: share of scenes drawn plain, with the benchmark's object sizes on its table "
+                        "and nothing beyond it (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

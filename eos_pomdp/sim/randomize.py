@@ -36,7 +36,7 @@ from eos_pomdp.sim.config import CameraConfig, NoiseConfig, SceneConfig
 from eos_pomdp.sim.generate import generate_scene
 from eos_pomdp.sim.model import SceneModel, _rotation_quat
 from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
-from eos_pomdp.sim.spec import BackdropBox, CameraPose, TableSpec, TextureSpec
+from eos_pomdp.sim.spec import BackdropBox, CameraPose, SceneSpec, TableSpec, TextureSpec
 
 #: Scenes of the randomised development views: denser and more varied than the benchmark's, with revolved shapes,
 #: seen from a wider range of viewpoints; the benchmark's mix of groups.
@@ -48,6 +48,9 @@ RANDOMIZED_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_
 #: Scenes for training: the same with more flush pairs, of one colour more often, so that a large box is not always one
 #: object (docs/segmenter.md).
 TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, group_weights=(0.25, 0.35, 0.2, 0.2), p_flush_same_colour=0.7)
+#: Scenes of the plain share of the training views (``TrainingDataConfig.p_plain``): the benchmark's object sizes
+#: and mix of groups, on the benchmark's table with nothing beyond it, as the shipped weights' views were drawn.
+PLAIN_TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, size_scale=(1.0, 1.0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,7 +63,9 @@ class TrainingDataConfig:
     ranges); ``p_holes``: probability of blob-shaped holes in a view;
     ``table_half``: ranges of the table's half extents (x, y), ``p_round``: probability of a round table;
     ``backdrop``: the range of the number of pieces of furniture beyond the table; ``p_wall``: probability of a
-    wall behind it."""
+    wall behind it; ``p_plain``: probability that a scene is drawn plain instead
+    (:data:`PLAIN_TRAINING_SCENES` on the benchmark's table, with no surroundings; views, appearance and sensor
+    randomised as for the others), decided by a generator of its own so that the other scenes stay as drawn."""
 
     views: int = 8
     width: int = 320
@@ -75,15 +80,17 @@ class TrainingDataConfig:
     p_round: float = 0.3
     backdrop: tuple[int, int] = (0, 4)
     p_wall: float = 0.4
+    p_plain: float = 0.0
 
     def __post_init__(self):
         if self.views < 1:
             raise ConfigError(f"TrainingDataConfig.views must be >= 1, got {self.views}")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise ConfigError(f"training image size must be 16..4096 pixels, got {self.width}x{self.height}")
-        if not 0 <= self.backdrop[0] <= self.backdrop[1] or not (0 <= self.p_wall <= 1 and 0 <= self.p_round <= 1):
-            raise ConfigError("TrainingDataConfig.backdrop must be a range of counts >= 0, p_wall and p_round in "
-                              "[0, 1]")
+        if not 0 <= self.backdrop[0] <= self.backdrop[1] or not all(
+                0 <= p <= 1 for p in (self.p_wall, self.p_round, self.p_plain)):
+            raise ConfigError("TrainingDataConfig.backdrop must be a range of counts >= 0, p_wall, p_round and "
+                              "p_plain in [0, 1]")
         if any(not 0.3 <= lo <= hi for lo, hi in self.table_half):
             raise ConfigError("TrainingDataConfig.table_half must be ranges from 0.3 m up (the objects stand within "
                               f"about 0.3 m of the centre), got {self.table_half}")
@@ -274,17 +281,29 @@ def _noise_config(rng: np.random.Generator, field_rng: np.random.Generator, cfg:
 
 # --- views ----------------------------------------------------------------------------------------------------
 
-def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig()) -> list[TrainingView]:
-    """``config.views`` randomised views of the scene ``generate_scene(seed, config.scene)`` (settled once).
-    Raises :class:`EmptySceneError` when the seed yields no scene."""
+def training_scene(seed: int, config: TrainingDataConfig = TrainingDataConfig()) -> SceneSpec:
+    """The scene of seed ``seed`` with its table and surroundings, before settling: ``config.scene`` with
+    :func:`_surroundings`, or with probability ``config.p_plain`` :data:`PLAIN_TRAINING_SCENES` on the
+    benchmark's table with nothing beyond it. Raises :class:`EmptySceneError` when the seed yields no scene."""
     camera = CameraConfig(width=config.width, height=config.height)
-    spec = generate_scene(seed, config.scene, camera)
+    plain = np.random.default_rng(np.random.SeedSequence([int(seed), 0x91A1])).uniform() < config.p_plain
+    spec = generate_scene(seed, PLAIN_TRAINING_SCENES if plain else config.scene, camera)
     if not spec.objects:
         raise EmptySceneError(f"scene {seed} has no objects")
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7EA1]))
+    if plain:
+        return spec
     table, backdrop = _surroundings(np.random.default_rng(np.random.SeedSequence([int(seed), 0xBAC])), spec.table,
                                     config)
-    sm = SceneModel(dataclasses.replace(spec, table=table, backdrop=backdrop), camera)
+    return dataclasses.replace(spec, table=table, backdrop=backdrop)
+
+
+def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig()) -> list[TrainingView]:
+    """``config.views`` randomised views of :func:`training_scene` (settled once). Raises
+    :class:`EmptySceneError` when the seed yields no scene."""
+    camera = CameraConfig(width=config.width, height=config.height)
+    spec = training_scene(seed, config)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7EA1]))
+    sm = SceneModel(spec, camera)
     sm.settle(0.5)
     model, th = sm.model, spec.table.height
     table_tex = {int(model.mat_texid[m, mujoco.mjtTextureRole.mjTEXROLE_RGB]) for m in range(model.nmat)
@@ -384,5 +403,5 @@ def write_training_data(out_dir, scenes: int, seed: int, *, workers: int = 1, sc
             "seconds": round(time.perf_counter() - start, 1)}
 
 
-__all__ = ["RANDOMIZED_SCENES", "TRAINING_SCENES", "TrainingDataConfig", "TrainingView", "training_views",
-           "write_training_shard", "write_training_data"]
+__all__ = ["RANDOMIZED_SCENES", "TRAINING_SCENES", "PLAIN_TRAINING_SCENES", "TrainingDataConfig", "TrainingView",
+           "training_scene", "training_views", "write_training_shard", "write_training_data"]

@@ -75,6 +75,28 @@ def test_training_views_have_surroundings_that_are_background():
         TrainingDataConfig(table_half=((0.1, 0.3), (0.3, 0.4)))
 
 
+def test_a_plain_share_of_training_scenes_is_the_benchmarks_tabletop():
+    """With ``p_plain``, a share of the scenes is drawn at the benchmark's sizes on its table with nothing beyond;
+    the choice has a generator of its own, so every other scene is the one drawn without it."""
+    from eos_pomdp.sim.randomize import training_scene
+    from eos_pomdp.sim.spec import TableSpec
+
+    mixed = dataclasses.replace(SMALL_VIEWS, p_plain=0.5, backdrop=(2, 2))
+    varied = dataclasses.replace(SMALL_VIEWS, backdrop=(2, 2))
+    plain = 0
+    for seed in range(1_000_100, 1_000_140):
+        a, b = training_scene(seed, mixed), training_scene(seed, varied)
+        if a.backdrop:
+            assert a == b
+        else:
+            plain += 1
+            assert a.table.half_size == TableSpec().half_size and not a.table.round and a != b
+    assert 10 <= plain <= 30
+    assert not training_scene(1_000_100, dataclasses.replace(SMALL_VIEWS, p_plain=1.0)).backdrop
+    with pytest.raises(ConfigError, match="p_plain"):
+        TrainingDataConfig(p_plain=1.5)
+
+
 def test_interrupted_shard_writing_continues(shards, tmp_path):
     again = write_training_data(shards, 2, 1_000_000, scenes_per_shard=1, config=SMALL_VIEWS, progress=False)
     assert again["shards_written"] == 0  # every shard is there already
