@@ -17,26 +17,35 @@ from eos_pomdp.sim import CameraConfig, NoiseConfig, SceneConfig, TabletopSim, g
 
 
 def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int = 640, height: int = 480,
-                      noise: bool = True, scene_config: SceneConfig = SceneConfig(), progress: bool = True) -> dict:
+                      noise: bool = True, scene_config: SceneConfig = SceneConfig(), ambiguous: bool = False,
+                      progress: bool = True) -> dict:
     """Generate ``scenes`` scenes with seeds ``seed, seed+1, …``, settle, render one noisy RGB-D frame each, and
-    write them with ground-truth labels to ``out_dir``. Returns a summary: counts per ambiguity tag and timing."""
+    write them with ground-truth labels to ``out_dir``. ``ambiguous``: instead, the scenes of ``bench embodied
+    --seed seed`` (:func:`~eos_pomdp.bench.embodied.ambiguous_scenes`, the default scene config), each frame the
+    first one of its episode. Returns a summary: counts per ambiguity tag and timing."""
     camera = CameraConfig(width=width, height=height)
     noise_config = NoiseConfig(enabled=noise)
+    if ambiguous:
+        from eos_pomdp.bench.embodied import ambiguous_scenes
+
+        drawn = ((seed + j, spec) for j, spec in ambiguous_scenes(scenes, seed, camera=camera))
+    else:
+        drawn = ((seed + i, generate_scene(seed + i, scene_config, camera)) for i in range(scenes))
     tags: dict[str, int] = {}
-    objects = 0
+    objects = written = 0
     start = time.perf_counter()
     with DatasetWriter(out_dir, camera.intrinsics) as writer:
-        for i in tqdm(range(scenes), desc="sim-dataset", unit="scene", disable=not progress):
-            spec = generate_scene(seed + i, scene_config, camera)
-            with TabletopSim(spec, camera=camera, noise=noise_config, seed=seed + i) as sim:
+        for scene_seed, spec in tqdm(drawn, total=scenes, desc="sim-dataset", unit="scene", disable=not progress):
+            with TabletopSim(spec, camera=camera, noise=noise_config, seed=scene_seed) as sim:
                 obs = sim.observe()
             writer.add(obs.rgb, obs.depth, obs.label, spec.to_dict())
+            written += 1
             objects += len(spec.objects)
             for t in spec.tags:
                 tags[t] = tags.get(t, 0) + 1
     seconds = time.perf_counter() - start
-    return {"out": str(out_dir), "scenes": scenes, "seed": seed, "objects": objects, "tags": tags,
-            "seconds": round(seconds, 2), "seconds_per_scene": round(seconds / max(scenes, 1), 3)}
+    return {"out": str(out_dir), "scenes": written, "seed": seed, "objects": objects, "tags": tags,
+            "seconds": round(seconds, 2), "seconds_per_scene": round(seconds / max(written, 1), 3)}
 
 
 def write_randomized_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int = 640, height: int = 480,

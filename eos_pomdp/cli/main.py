@@ -37,7 +37,8 @@ def _sim_dataset(args) -> None:
         from eos_pomdp.bench.sim_dataset import write_sim_dataset
 
         summary = write_sim_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width or 640,
-                                    height=args.height or 480, noise=not args.no_noise, progress=not args.quiet)
+                                    height=args.height or 480, noise=not args.no_noise, ambiguous=args.ambiguous,
+                                    progress=not args.quiet)
     print(json.dumps(summary, indent=1))
 
 
@@ -48,12 +49,16 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--width", type=int, default=None, help="image width in pixels (default 640; 320 with --train)")
     p.add_argument("--height", type=int, default=None, help="image height in pixels (default 480; 240 with --train)")
     p.add_argument("--no-noise", action="store_true", help="render depth without the sensor-noise model")
-    p.add_argument("--train", action="store_true",
-                   help="domain-randomised training views for the segmentation network, as .npz shards "
-                        "(use fitting seeds: docs/seeds.md)")
-    p.add_argument("--randomized", action="store_true",
-                   help="one domain-randomised view per scene (the training views' look) in the dataset layout: a "
-                        "held-out set closer to real images (use development or report seeds)")
+    kind = p.add_mutually_exclusive_group()
+    kind.add_argument("--train", action="store_true",
+                      help="domain-randomised training views for the segmentation network, as .npz shards "
+                           "(use fitting seeds: docs/seeds.md)")
+    kind.add_argument("--randomized", action="store_true",
+                      help="one domain-randomised view per scene (the training views' look) in the dataset layout: a "
+                           "held-out set closer to real images (use development or report seeds)")
+    kind.add_argument("--ambiguous", action="store_true",
+                      help="the scenes of bench embodied --seed S (flush, stacked or two-part objects), each its "
+                           "episode's first frame (use --width 320 --height 240 for its images)")
     p.add_argument("--views", type=int, default=8, help="with --train: views rendered per settled scene (default 8)")
     p.add_argument("--workers", type=int, default=1, help="with --train: rendering processes (default 1)")
     p.add_argument("--plain-share", type=float, default=0.0,
