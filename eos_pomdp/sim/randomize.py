@@ -87,10 +87,12 @@ class TrainingDataConfig:
             raise ConfigError(f"TrainingDataConfig.views must be >= 1, got {self.views}")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise ConfigError(f"training image size must be 16..4096 pixels, got {self.width}x{self.height}")
-        if not 0 <= self.backdrop[0] <= self.backdrop[1] or not all(
-                0 <= p <= 1 for p in (self.p_wall, self.p_round, self.p_plain)):
-            raise ConfigError("TrainingDataConfig.backdrop must be a range of counts >= 0, p_wall, p_round and "
-                              "p_plain in [0, 1]")
+        if not 0 <= self.backdrop[0] <= self.backdrop[1] or not (0 <= self.p_wall <= 1 and 0 <= self.p_round <= 1):
+            raise ConfigError("TrainingDataConfig.backdrop must be a range of counts >= 0, p_wall and p_round in "
+                              "[0, 1]")
+        if not 0 <= self.p_plain <= 1:
+            raise ConfigError(f"TrainingDataConfig.p_plain (the plain share of the scenes) must lie in [0, 1], got "
+                              f"{self.p_plain}")
         if any(not 0.3 <= lo <= hi for lo, hi in self.table_half):
             raise ConfigError("TrainingDataConfig.table_half must be ranges from 0.3 m up (the objects stand within "
                               f"about 0.3 m of the centre), got {self.table_half}")
