@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -11,9 +12,11 @@ import numpy as np
 
 from tqdm import tqdm
 
-from eos_pomdp.errors import EmptySceneError
+from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.eval.datasets import DatasetWriter
 from eos_pomdp.sim import CameraConfig, NoiseConfig, SceneConfig, TabletopSim, generate_scene
+
+log = logging.getLogger(__name__)
 
 
 def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int = 640, height: int = 480,
@@ -27,6 +30,10 @@ def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int
     noise_config = NoiseConfig(enabled=noise)
     if ambiguous:
         from eos_pomdp.bench.embodied import ambiguous_scenes
+
+        if scene_config != SceneConfig():
+            raise ConfigError("ambiguous=True draws the embodied benchmark's scenes, of the default SceneConfig; "
+                              "a scene_config of its own cannot apply")
 
         drawn = ((seed + j, spec) for j, spec in ambiguous_scenes(scenes, seed, camera=camera))
     else:
@@ -44,6 +51,8 @@ def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int
             for t in spec.tags:
                 tags[t] = tags.get(t, 0) + 1
     seconds = time.perf_counter() - start
+    if written < scenes:  # ambiguous_scenes ran out of draws: say so, never skip scenes silently
+        log.warning("only %d of %d ambiguous scenes were found from seed %d", written, scenes, seed)
     return {"out": str(out_dir), "scenes": written, "seed": seed, "objects": objects, "tags": tags,
             "seconds": round(seconds, 2), "seconds_per_scene": round(seconds / max(written, 1), 3)}
 
