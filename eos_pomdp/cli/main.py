@@ -106,9 +106,10 @@ def _fit(args) -> None:
     from eos_pomdp.io import atomic_write_json
 
     check_output_file(args.fit_file, "--out")
-    content = _fit_calibration(args) if args.model == "calibration" else _fit_update(args)
+    fits = {"calibration": _fit_calibration, "update": _fit_update, "mask-quality": _fit_mask_quality}
+    content = fits[args.model](args)
     atomic_write_json(args.fit_file, content)
-    shown = ("likelihood", "calibration", "before", "after", "held_out")
+    shown = ("likelihood", "calibration", "before", "after", "held_out", "fit")
     print(json.dumps({k: content[k] for k in shown if k in content} | {"out": args.fit_file}, indent=1))
 
 
@@ -122,6 +123,16 @@ def _fit_update(args) -> dict:
         raise InputError("fit update checks on one folder of recorded pushes (--check DIR)")
     return fit_update(args.episodes, args.observation, steps=args.steps, lr=args.lr,
                       check=args.check[0] if args.check else None)
+
+
+def _fit_mask_quality(args) -> dict:
+    from eos_pomdp.errors import InputError
+    from eos_pomdp.perception.net.quality import fit_mask_quality_on
+
+    if not args.data or args.episodes or args.run_files:
+        raise InputError("fit mask-quality takes --data DIR ... (labelled images of fitting seeds)")
+    return fit_mask_quality_on(args.data, weights=args.weights, threshold=args.iou, check=args.check,
+                               progress=not args.quiet)
 
 
 def _fit_calibration(args) -> dict:
@@ -156,9 +167,17 @@ def _fit_calibration(args) -> dict:
 def _add_fit(p: argparse.ArgumentParser) -> None:
     from eos_pomdp.posterior.fit import BASES
 
-    p.add_argument("model", choices=("update", "calibration"),
-                   help="what to fit: the update's depth observation model (noise scale, outliers, temperature), or "
-                        "the calibration of the region posteriors' weights (the belief's reading confidence)")
+    p.add_argument("model", choices=("update", "calibration", "mask-quality"),
+                   help="what to fit: the update's depth observation model (noise scale, outliers, temperature), "
+                        "the calibration of the region posteriors' weights (the belief's reading confidence), or "
+                        "the network's cluster quality (the probability that a cluster is one whole object)")
+    p.add_argument("--data", nargs="+", default=None, metavar="DIR",
+                   help="mask-quality: labelled image datasets of fitting seeds (eos-pomdp sim-dataset)")
+    p.add_argument("--weights", default=None, metavar="PATH",
+                   help="mask-quality: the network's weights (default: the shipped ones)")
+    p.add_argument("--iou", type=float, default=None,
+                   help="mask-quality: the IoU with its object at which a cluster counts as one (default 0.7)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--episodes", default=None, metavar="DIR",
                    help="update: pushes recorded on fitting seeds by eos-pomdp bench predict --record DIR")
     p.add_argument("--runs", dest="run_files", nargs="+", default=None, metavar="FILE.jsonl",
@@ -170,8 +189,8 @@ def _add_fit(p: argparse.ArgumentParser) -> None:
                    help="update: the ranking fitted, the likelihood with the prior (default), or with the rigidity "
                         "update (both)")
     p.add_argument("--check", default=None, nargs="+", metavar="PATH",
-                   help="development data, scored with the fit too: recorded pushes (update: one DIR) or per-scene "
-                        "files (calibration)")
+                   help="development data, scored with the fit too: recorded pushes (update: one DIR), per-scene "
+                        "files (calibration) or labelled image datasets (mask-quality)")
     p.add_argument("--steps", type=int, default=300, help="update: Adam steps on all pushes at once (default 300)")
     p.add_argument("--lr", type=float, default=0.05, help="update: Adam's learning rate (default 0.05)")
 

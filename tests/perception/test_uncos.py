@@ -25,9 +25,17 @@ def test_two_separate_boxes_are_two_confident_objects(uncos, separate_boxes):
     assert all(iou > 0.8 for _, iou in matched)
 
 
-def test_flush_boxes_of_one_colour_are_uncertain_with_both_readings(uncos, flush_boxes):
+def _unfitted_uncos(config=UncOSConfig()):
+    """UncOS over the network with its clusters scored by persistence × foreground (no fitted quality)."""
+    from eos_pomdp.perception.net import NetSegmenter, NetSegmenterConfig
+
+    seg = NetSegmenter(NetSegmenterConfig(quality=None))
+    return UncOS(config, segmenter=seg, topdown=seg.paired_detector())
+
+
+def test_flush_boxes_of_one_colour_are_uncertain_with_both_readings(flush_boxes):
     obs = flush_boxes
-    res = uncos(obs.rgb, obs.depth, obs.K, seed=0)
+    res = _unfitted_uncos()(obs.rgb, obs.depth, obs.K, seed=0)
     assert len(res.confident) == 0 and res.num_regions == 1
     region = res.regions[0]
     assert np.isclose(region.weights.sum(), 1.0)
@@ -42,11 +50,20 @@ def test_flush_boxes_of_one_colour_are_uncertain_with_both_readings(uncos, flush
     assert res.regions[0].hypotheses[res.oracle(obs.label.astype(int))[0]].num_objects == 2
 
 
+def test_with_fitted_cluster_scores_flush_boxes_are_two_confident_objects(uncos, flush_boxes):
+    # the fitted quality rates each box 0.98 and their union 0.32 (persistence × foreground: 0.67 and 0.33), so
+    # UncOS's 12 samples never take the union: the 2 mm seam reads as two objects, without doubt
+    obs = flush_boxes
+    res = uncos(obs.rgb, obs.depth, obs.K, seed=0)
+    assert res.num_regions == 0 and len(res.confident) == 2
+    assert sorted(best_iou(m, obs.label)[0] for m in res.confident) == [1, 2]
+
+
 def test_a_class_weighs_its_samples_by_their_scores_and_keeps_the_plain_share(flush_boxes):
     obs = flush_boxes
     cfg = UncOSConfig(num_samples=8)
-    scored = UncOS(cfg)(obs.rgb, obs.depth, obs.K, seed=0).regions[0].hypotheses
-    counted = UncOS(UncOSConfig(num_samples=8, weighting="counted"))(obs.rgb, obs.depth, obs.K, seed=0)
+    scored = _unfitted_uncos(cfg)(obs.rgb, obs.depth, obs.K, seed=0).regions[0].hypotheses
+    counted = _unfitted_uncos(UncOSConfig(num_samples=8, weighting="counted"))(obs.rgb, obs.depth, obs.K, seed=0)
     counted = counted.regions[0].hypotheses
     shares = np.array([h.share for h in scored])
     assert np.isclose(shares.sum(), 1.0) and np.allclose(shares * 8, np.round(shares * 8))  # whole samples

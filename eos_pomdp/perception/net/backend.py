@@ -5,8 +5,10 @@ pixels that the network calls foreground and that lie over the fitted table's hu
 beyond) at each of ``bandwidths`` (fine to coarse, metres). A point prompt returns the clusters that
 contain it, one per bandwidth, smallest first, de-duplicated: where two objects' votes lie close (a flush pair, a
 stack) the fine answer holds the objects and the coarse one their union, so UncOS sees the doubt. ``generate``
-returns every distinct cluster. A cluster's score is its persistence, the share of the bandwidths that find it (a
-cluster every bandwidth agrees on is one object at every granularity), times its mean foreground probability.
+returns every distinct cluster. A cluster's score is the probability that it is one whole object, predicted from its
+features by the fitted :class:`~eos_pomdp.perception.net.quality.MaskQuality` (``quality``); without one, its
+persistence, the share of the bandwidths that find it (a cluster every bandwidth agrees on is one object at every
+granularity), times its mean foreground probability.
 
 The top-down detector keeps only the clusters that every bandwidth agrees on (one object at every granularity) and
 whose pixels the network is sure are foreground.
@@ -24,6 +26,8 @@ from eos_pomdp.errors import ConfigError
 from eos_pomdp.perception.base import DETECTORS, SEGMENTERS, image_key
 from eos_pomdp.perception.masks import iou_matrix, working_frame
 from eos_pomdp.perception.net.cluster import cluster_labels
+from eos_pomdp.perception.net.quality import MaskQuality, cluster_features, default_quality_path
+from eos_pomdp.perception.net.weights import weights_checksum
 from eos_pomdp.perception.table import TableConfig, TablePlane, over_table_mask
 
 
@@ -33,7 +37,10 @@ class NetSegmenterConfig:
     runs at this longer side (its training resolution). ``bandwidths`` (m): mean-shift bandwidths, fine to
     coarse. ``fg_threshold``: foreground probability above which a pixel votes. ``min_area``: smallest cluster,
     as a fraction of the image. ``duplicate_iou``: clusters of two bandwidths this alike are one answer.
-    ``topdown_fg``: the top-down detector's least mean foreground probability."""
+    ``topdown_fg``: the top-down detector's least mean foreground probability. ``quality``: how a cluster is
+    scored: ``"shipped"`` (default) by the package's :class:`~.quality.MaskQuality` fit when the weights are the
+    shipped ones, else as with ``None``; ``None`` by persistence × mean foreground probability; a path, by the
+    mask-quality file there (``eos-pomdp fit mask-quality``), which must have been fitted for these weights."""
 
     weights: str | None = None
     max_side: int = 320
@@ -42,6 +49,7 @@ class NetSegmenterConfig:
     min_area: float = 0.0008
     duplicate_iou: float = 0.9
     topdown_fg: float = 0.85
+    quality: str | None = "shipped"
     table: TableConfig = TableConfig()
 
     def __post_init__(self):
@@ -91,6 +99,14 @@ def _network(weights: str | None) -> _Network:
     return _NETWORKS[weights]
 
 
+def _quality(config: NetSegmenterConfig) -> MaskQuality | None:
+    """The cluster-quality model that ``config.quality`` names (see :class:`NetSegmenterConfig`)."""
+    if config.quality is None or (config.quality == "shipped" and config.weights is not None):
+        return None
+    path = default_quality_path() if config.quality == "shipped" else config.quality
+    return MaskQuality.load(path, weights_checksum(config.weights))
+
+
 class NetSegmenter:
     """The network as a promptable segmenter (see the module docstring). One image at a time."""
 
@@ -103,6 +119,7 @@ class NetSegmenter:
             raise ConfigError(f"config must be a NetSegmenterConfig, got {type(config).__name__}")
         self.config = config
         self.network = _network(config.weights)
+        self.quality = _quality(config)
         self._image: dict | None = None
 
     def set_image(self, rgb, depth, K, *, table: TablePlane | None = None) -> None:
@@ -133,6 +150,18 @@ class NetSegmenter:
         self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
                            level_of=level_of, alike=alike, persistence=persistence, fg_mean=fg_mean,
                            scores=fg_mean * persistence / len(cfg.bandwidths))
+        self._features_of = dict(depth=depth, xyz=xyz, offset=offset, voting=voting)
+        if self.quality is not None:
+            self._image["scores"] = self.quality(self.cluster_features())
+
+    def cluster_features(self) -> np.ndarray:
+        """M×len(FEATURES) features of the current image's clusters (:func:`~.quality.cluster_features`)."""
+        st, a = self._state, self._features_of
+        H, W = st["shape"]
+        voting = np.zeros(H * W, bool)
+        voting[a["voting"]] = True
+        return cluster_features(st["masks"], st["level_of"], st["persistence"], st["fg"], a["depth"],
+                                a["xyz"] + a["offset"], a["xyz"], voting.reshape(H, W), self.config.bandwidths)
 
     def _persistence(self, alike: np.ndarray, level_of: np.ndarray) -> np.ndarray:
         """For each cluster, the number of bandwidths that find it (its own included): a cluster of that level with

@@ -66,6 +66,20 @@ def save_weights(path: str | Path, model: SegNet, config: NetConfig, record: dic
     return path
 
 
+def weights_checksum(path: str | Path | None = None) -> str:
+    """The SHA-256 of the tensors recorded in the weights file at ``path`` (default: the shipped weights), read from
+    its metadata (``load_weights`` verifies it against the tensors)."""
+    from safetensors import SafetensorError
+    from safetensors.numpy import safe_open
+
+    path = Path(path) if path is not None else default_weights_path()
+    try:
+        with safe_open(str(path), framework="numpy") as f:
+            return (f.metadata() or {}).get("sha256", "")
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"{path} is not a readable safetensors file (truncated or corrupt?): {e}") from None
+
+
 def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dict]:
     """``(model, config, record)`` from ``path`` (default: the shipped weights), float32 on the default device."""
     from safetensors import SafetensorError
@@ -107,4 +121,4 @@ def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dic
     return model, config, json.loads(meta.get("record", "{}"))
 
 
-__all__ = ["save_weights", "load_weights", "default_weights_path", "FORMAT", "FORMAT_VERSION"]
+__all__ = ["save_weights", "load_weights", "weights_checksum", "default_weights_path", "FORMAT", "FORMAT_VERSION"]

@@ -1,0 +1,119 @@
+"""The network's cluster quality: its features, the fit, the file's checks, and the segmenter's use of it."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from eos_pomdp.cli.main import main
+from eos_pomdp.errors import CheckpointError, ConfigError
+from eos_pomdp.perception.net import NetSegmenter, NetSegmenterConfig
+from eos_pomdp.perception.net.model import NetConfig, SegNet
+from eos_pomdp.perception.net.quality import (FEATURES, MaskQuality, cluster_features, default_quality_path,
+                                              fit_mask_quality)
+from eos_pomdp.perception.net.weights import save_weights, weights_checksum
+
+
+def _box_scene():
+    """A 60×80 view of a table 0.8 m away with a 20×24 px box 4 cm proud of it; every box pixel votes for the box's
+    centre. Clusters: the whole box (fine), its left half (fine) and the box with a strip of table (coarse)."""
+    H, W = 60, 80
+    depth = np.full((H, W), 0.8)
+    box = np.zeros((H, W), bool)
+    box[20:40, 28:52] = True
+    depth[box] = 0.76
+    points = np.dstack([np.tile(np.arange(W) / 500.0, (H, 1)), np.tile(np.arange(H)[:, None] / 500.0, (1, W)),
+                        depth])
+    votes = points.copy()
+    votes[box] = points[box].mean(0)
+    fg = np.where(box, 0.98, 0.02)
+    half = box.copy()
+    half[:, 40:] = False
+    wide = box.copy()
+    wide[20:40, 52:56] = True
+    masks = np.stack([box, half, wide])
+    return masks, np.array([0, 0, 1]), np.array([2, 1, 1]), fg, depth, votes, points, box
+
+
+def test_features_tell_an_object_from_its_half_and_from_a_merge():
+    masks, level_of, persistence, fg, depth, votes, points, voting = _box_scene()
+    x = cluster_features(masks, level_of, persistence, fg, depth, votes, points, voting, (0.01, 0.02))
+    f = {name: x[:, i] for i, name in enumerate(FEATURES)}
+    assert x.shape == (3, len(FEATURES)) and np.isfinite(x).all()
+    # the whole box steps down to the table all round; its half cuts through the box's top along one side
+    assert f["edge"][0] > 0.99 and f["cut"][0] == 0
+    assert 0.2 < f["cut"][1] < 0.35 and f["edge"][1] < 0.8
+    # the box with a strip of table: its votes spread, its foreground is low at the 10th percentile
+    assert f["vote_spread"][2] > f["vote_spread"][0] and f["fg_low"][2] < 0.5 < f["fg_low"][0]
+    assert f["unites"].tolist() == [1, 0, 1]  # the box and its half lie in the box and in the wide mask
+    assert np.allclose(f["solidity"], 1.0) and f["level"].tolist() == [0, 0, 1]
+    assert cluster_features(masks[:0], level_of[:0], persistence[:0], fg, depth, votes, points, voting,
+                            (0.01, 0.02)).shape == (0, len(FEATURES))
+
+
+def test_the_fit_ranks_by_what_predicts_a_whole_object_and_is_deterministic():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(400, len(FEATURES)))
+    iou = 1 / (1 + np.exp(-3 * x[:, FEATURES.index("fg_low")] + 2 * x[:, FEATURES.index("cut")]))
+    model = fit_mask_quality(x, iou, threshold=0.5)
+    assert model.coef[FEATURES.index("fg_low")] > 1 and model.coef[FEATURES.index("cut")] < -0.5
+    p = model(x)
+    y = iou >= 0.5
+    assert p[y].mean() > 0.7 > 0.3 > p[~y].mean()
+    scores = model.scores(x, iou)
+    assert scores["log_score"] < np.log(2) and scores["spearman"] > 0.8
+    assert fit_mask_quality(x, iou, threshold=0.5) == model
+    with pytest.raises(ConfigError):
+        fit_mask_quality(x[:5], iou[:5])
+
+
+def _tiny_weights(tmp_path):
+    return save_weights(tmp_path / "tiny.safetensors", SegNet(NetConfig(widths=(8, 16), groups=4),
+                                                               jax.random.key(0)),
+                        NetConfig(widths=(8, 16), groups=4), dtype=np.float32)
+
+
+def test_quality_file_checks(tmp_path):
+    shipped = MaskQuality.load(default_quality_path(), weights_checksum())
+    assert shipped.fit["weights_sha256"] == weights_checksum() and shipped.fit["iou"] == 0.7
+    with pytest.raises(CheckpointError, match="missing.json"):
+        MaskQuality.load(tmp_path / "missing.json")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="bad.json"):
+        MaskQuality.load(tmp_path / "bad.json")
+    content = json.loads(default_quality_path().read_text())
+    (tmp_path / "short.json").write_text(json.dumps(content | {"features": ["level"]}))
+    with pytest.raises(CheckpointError, match="features"):
+        MaskQuality.load(tmp_path / "short.json")
+    (tmp_path / "nan.json").write_text(json.dumps(content | {"scale": [0.0] * len(FEATURES)}))
+    with pytest.raises(CheckpointError, match="malformed"):
+        MaskQuality.load(tmp_path / "nan.json")
+    tiny = _tiny_weights(tmp_path)
+    with pytest.raises(CheckpointError, match="fitted for the weights"):
+        NetSegmenter(NetSegmenterConfig(weights=str(tiny), quality=str(default_quality_path())))
+    # other weights with the default: the fit is for the shipped weights, so clusters are scored without one
+    assert NetSegmenter(NetSegmenterConfig(weights=str(tiny))).quality is None
+    assert NetSegmenter().quality == shipped
+
+
+def test_fit_mask_quality_writes_a_file_the_segmenter_reads(tmp_path, capsys):
+    from eos_pomdp.bench.sim_dataset import write_sim_dataset
+
+    data = tmp_path / "data"
+    write_sim_dataset(data, 4, 1_600_000, width=160, height=120, progress=False)
+    out = tmp_path / "q.json"
+    assert main(["fit", "mask-quality", "--data", str(data), "--out", str(out), "--quiet"]) == 0
+    content = json.loads(out.read_text())
+    assert content["fit"]["data"] == [{"name": "data", "seeds": [1_600_000, 1_600_003]}]
+    seg = NetSegmenter(NetSegmenterConfig(quality=str(out)))
+    from eos_pomdp.eval.datasets import open_dataset
+    from eos_pomdp.perception.table import fit_table
+
+    frame = open_dataset(data)[0]
+    seg.set_image(frame.rgb, frame.depth, frame.K, table=fit_table(frame.depth, frame.K))
+    masks, scores = seg.generate()
+    assert len(masks) and np.all((scores > 0) & (scores < 1)) and np.all(np.diff(scores) <= 0)
+    assert set(np.round(scores, 9)) <= set(np.round(seg.quality(seg.cluster_features()), 9))
+    assert main(["fit", "mask-quality", "--runs", str(out), "--out", str(tmp_path / "x.json")]) != 0
+    assert not (tmp_path / "x.json").exists()
