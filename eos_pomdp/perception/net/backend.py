@@ -138,7 +138,8 @@ class NetSegmenter:
             fg, offset = fg_w, offset_w
         xyz = pixel_grid_points(depth, K)
         on_table = over_table_mask(depth, K, table, cfg.table, points=xyz)
-        voting = np.flatnonzero((fg > cfg.fg_threshold) & on_table)
+        voting_mask = (fg > cfg.fg_threshold) & on_table
+        voting = np.flatnonzero(voting_mask)
         votes = (xyz + offset).reshape(-1, 3)[voting]
         min_px = max(1, int(cfg.min_area * H * W))
         levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]
@@ -149,19 +150,21 @@ class NetSegmenter:
         fg_mean = np.array([fg[m].mean() for m in masks]).reshape(-1)
         self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
                            level_of=level_of, alike=alike, persistence=persistence, fg_mean=fg_mean,
-                           scores=fg_mean * persistence / len(cfg.bandwidths))
-        self._features_of = dict(depth=depth, xyz=xyz, offset=offset, voting=voting)
-        if self.quality is not None:
-            self._image["scores"] = self.quality(self.cluster_features())
+                           depth=depth, xyz=xyz, offset=offset, voting=voting_mask)
+        self._image["scores"] = (fg_mean * persistence / len(cfg.bandwidths) if self.quality is None
+                                 else self.quality(self.cluster_features()))
+
+    @property
+    def cluster_masks(self) -> np.ndarray:
+        """M×H×W bool: every cluster of the current image at every bandwidth, duplicates included (the rows of
+        :meth:`cluster_features`)."""
+        return self._state["masks"]
 
     def cluster_features(self) -> np.ndarray:
         """M×len(FEATURES) features of the current image's clusters (:func:`~.quality.cluster_features`)."""
-        st, a = self._state, self._features_of
-        H, W = st["shape"]
-        voting = np.zeros(H * W, bool)
-        voting[a["voting"]] = True
-        return cluster_features(st["masks"], st["level_of"], st["persistence"], st["fg"], a["depth"],
-                                a["xyz"] + a["offset"], a["xyz"], voting.reshape(H, W), self.config.bandwidths)
+        st = self._state
+        return cluster_features(st["masks"], st["level_of"], st["persistence"], st["fg"], st["depth"],
+                                st["xyz"] + st["offset"], st["xyz"], st["voting"], self.config.bandwidths)
 
     def _persistence(self, alike: np.ndarray, level_of: np.ndarray) -> np.ndarray:
         """For each cluster, the number of bandwidths that find it (its own included): a cluster of that level with

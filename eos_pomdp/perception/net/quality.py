@@ -23,6 +23,7 @@ import scipy.optimize
 import scipy.special
 
 from eos_pomdp.errors import CheckpointError, ConfigError
+from eos_pomdp.perception.masks import areas, intersections
 
 FEATURES = ("level", "persistence", "fg_mean", "fg_low", "log_area", "vote_spread", "extent", "cut", "edge",
             "unites", "solidity")
@@ -56,33 +57,33 @@ def cluster_features(masks: np.ndarray, level_of: np.ndarray, persistence: np.nd
         return out
     H, W = depth.shape
     n_levels = len(bandwidths)
+    # pixel pairs across every outline, counted for all masks at once: right and down neighbours, both directions
+    cut = np.zeros(M, int)
+    edge = np.zeros(M, int)
+    total = np.zeros(M, int)
+    for a, b in [(np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1, :], np.s_[1:, :])]:
+        for inner, outer in ((a, b), (b, a)):
+            across = (masks[(slice(None), *inner)] & ~masks[(slice(None), *outer)]).reshape(M, -1)
+            d_in, d_out = depth[inner].ravel(), depth[outer].ravel()
+            continuous = (d_in > 0) & (d_out > 0) & voting[outer].ravel() & (np.abs(d_out - d_in) < CONTINUOUS_DEPTH)
+            behind = ~(d_out > 0) | (d_out - d_in > EDGE_DEPTH)
+            total += across.sum(1)
+            cut += (across & continuous).sum(1)
+            edge += (across & behind).sum(1)
+    area = areas(masks)
     finest = masks[level_of == 0]
-    finest_area = finest.reshape(len(finest), -1).sum(1)
-    # pixel pairs across every outline: right and down neighbours, both directions
-    pairs = [(np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1, :], np.s_[1:, :])]
+    unites = np.maximum((intersections(masks, finest) > 0.5 * areas(finest)[None, :]).sum(1) - 1, 0)
     for i, m in enumerate(masks):
-        area = int(m.sum())
         f = fg[m]
         v = votes[m]
-        p = points[m]
-        cut = edge = total = 0
-        for a, b in pairs:
-            for inner, outer in ((a, b), (b, a)):
-                across = m[inner] & ~m[outer]
-                d_in, d_out = depth[inner][across], depth[outer][across]
-                seen = (d_in > 0) & (d_out > 0)
-                total += int(across.sum())
-                cut += int((seen & voting[outer][across] & (np.abs(d_out - d_in) < CONTINUOUS_DEPTH)).sum())
-                edge += int((~(d_out > 0) | (d_out - d_in > EDGE_DEPTH)).sum())
-        centred = p - p.mean(0)
-        spread = np.sqrt(np.linalg.eigvalsh(centred.T @ centred / max(len(p), 1))[-1]) * 2.0
+        centred = points[m] - points[m].mean(0)
+        spread = np.sqrt(np.linalg.eigvalsh(centred.T @ centred / max(len(centred), 1))[-1]) * 2.0
         contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         hull = cv2.contourArea(cv2.convexHull(np.concatenate(contours))) if contours else 0.0
-        inside = (finest.reshape(len(finest), -1) & m.reshape(1, -1)).sum(1) > 0.5 * finest_area
         out[i] = (level_of[i] / max(n_levels - 1, 1), persistence[i] / n_levels, f.mean(), np.percentile(f, 10),
-                  np.log10(area / (H * W)), np.sqrt(((v - v.mean(0)) ** 2).sum(1).mean()) / bandwidths[level_of[i]],
-                  spread, cut / max(total, 1), edge / max(total, 1), max(int(inside.sum()) - 1, 0),
-                  min(area / max(hull, 1.0), 1.0))
+                  np.log10(area[i] / (H * W)), np.sqrt(((v - v.mean(0)) ** 2).sum(1).mean()) / bandwidths[level_of[i]],
+                  spread, cut[i] / max(total[i], 1), edge[i] / max(total[i], 1), unites[i],
+                  min(area[i] / max(hull, 1.0), 1.0))
     return out
 
 
@@ -104,7 +105,7 @@ def quality_samples(segmenter, frames, work_max_side: int, table_config) -> tupl
         rgb, depth, K = validate_rgbd(frame.rgb, frame.depth, frame.K)
         rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, work_max_side, config=table_config)
         segmenter.set_image(rgb_w, depth_w, K_w, table=table)
-        masks = segmenter._state["masks"]
+        masks = segmenter.cluster_masks
         label = cv2.resize(np.asarray(frame.label, np.int32), depth_w.shape[::-1], interpolation=cv2.INTER_NEAREST)
         objects = np.array([label == k for k in np.unique(label) if k > 0], bool).reshape(-1, *label.shape)
         X.append(segmenter.cluster_features())
@@ -147,7 +148,6 @@ class MaskQuality:
         return {"clusters": int(len(y)), "log_score": float(-np.mean(np.where(y, np.log(p), np.log(1 - p)))),
                 "brier": float(np.mean((p - y) ** 2)), "spearman": float(spearmanr(p, iou)[0]),
                 "spearman_unfitted": float(spearmanr(base, iou)[0])}
-
 
     @classmethod
     def load(cls, path: str | Path, weights_sha256: str | None = None) -> "MaskQuality":
@@ -211,31 +211,38 @@ def fit_mask_quality_on(data: list[str], *, weights: str | None = None, threshol
     uncos = UncOSConfig()
     segmenter = NetSegmenter(NetSegmenterConfig(weights=weights, quality=None))
 
-    def described(dirs: list[str]) -> list[dict]:
-        """Each dataset's folder name and the range of its scene seeds (the seed protocol's sets)."""
-        out = []
-        for d in dirs:
-            specs = json.loads((Path(d) / "scenes.json").read_text()) if (Path(d) / "scenes.json").is_file() else []
-            seeds = [s["seed"] for s in specs if isinstance(s, dict) and "seed" in s]
-            out.append({"name": Path(d).name} | ({"seeds": [min(seeds), max(seeds)]} if seeds else {}))
-        return out
+    def samples(dirs: list[str]) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+        """The clusters' features and IoUs over the datasets ``dirs``, read one frame at a time, and each dataset's
+        folder name with the range of its scene seeds (the seed protocol's sets)."""
+        datasets = [open_dataset(d) for d in dirs]
+        seeds: list[list[int]] = [[] for _ in dirs]
 
-    def samples(dirs: list[str]) -> tuple[np.ndarray, np.ndarray]:
-        frames = [f for d in dirs for f in open_dataset(d)]
-        if not frames or any(f.label is None for f in frames):
-            raise InputError(f"fitting the mask quality needs labelled images; {', '.join(map(str, dirs))} "
-                             "holds none or some without a label")
-        return quality_samples(segmenter, tqdm(frames, desc="mask quality", disable=not progress),
-                               uncos.work_max_side, uncos.table)
+        def frames():
+            for k, ds in enumerate(datasets):
+                for frame in ds:
+                    if frame.label is None:
+                        raise InputError(f"fitting the mask quality needs labelled images; frame {frame.name} of "
+                                         f"{dirs[k]} has no label")
+                    if frame.spec and "seed" in frame.spec:
+                        seeds[k].append(int(frame.spec["seed"]))
+                    yield frame
 
-    x, iou = samples(data)
+        if not sum(map(len, datasets)):
+            raise InputError(f"fitting the mask quality needs labelled images; {', '.join(map(str, dirs))} holds none")
+        x, iou = quality_samples(segmenter, tqdm(frames(), total=sum(map(len, datasets)), desc="mask quality",
+                                                 disable=not progress), uncos.work_max_side, uncos.table)
+        described = [{"name": Path(d).name} | ({"seeds": [min(s), max(s)]} if s else {}) for d, s in zip(dirs, seeds)]
+        return x, iou, described
+
+    x, iou, described = samples(data)
     model = fit_mask_quality(x, iou, threshold=QUALITY_IOU if threshold is None else threshold,
-                             fit={"data": described(data), "weights_sha256": weights_checksum(weights)})
+                             fit={"data": described, "weights_sha256": weights_checksum(weights)})
     content = {"features": list(FEATURES)} | dataclasses.asdict(model) | {"fitted": model.scores(x, iou)}
     if check:
-        content["held_out"] = {"data": described(check)} | model.scores(*samples(check))
+        x_check, iou_check, described_check = samples(check)
+        content["held_out"] = {"data": described_check} | model.scores(x_check, iou_check)
     return content
 
 
-__all__ = ["fit_mask_quality_on", "FEATURES", "QUALITY_IOU", "MaskQuality", "cluster_features", "default_quality_path", "fit_mask_quality",
-           "quality_samples"]
+__all__ = ["FEATURES", "QUALITY_IOU", "MaskQuality", "cluster_features", "default_quality_path", "fit_mask_quality",
+           "fit_mask_quality_on", "quality_samples"]

@@ -66,34 +66,31 @@ def save_weights(path: str | Path, model: SegNet, config: NetConfig, record: dic
     return path
 
 
-def weights_checksum(path: str | Path | None = None) -> str:
-    """The SHA-256 of the tensors recorded in the weights file at ``path`` (default: the shipped weights), read from
-    its metadata (``load_weights`` verifies it against the tensors)."""
-    from safetensors import SafetensorError
-    from safetensors.numpy import safe_open
-
-    path = Path(path) if path is not None else default_weights_path()
-    try:
-        with safe_open(str(path), framework="numpy") as f:
-            return (f.metadata() or {}).get("sha256", "")
-    except (SafetensorError, OSError, ValueError) as e:
-        raise CheckpointError(f"{path} is not a readable safetensors file (truncated or corrupt?): {e}") from None
-
-
-def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dict]:
-    """``(model, config, record)`` from ``path`` (default: the shipped weights), float32 on the default device."""
+def _read(path: Path, tensors: bool) -> tuple[dict, dict[str, np.ndarray]]:
+    """``(metadata, tensors)`` of the safetensors file at ``path`` (``tensors``: False reads the header only)."""
     from safetensors import SafetensorError
     from safetensors.numpy import load_file, safe_open
 
-    path = Path(path) if path is not None else default_weights_path()
     if not path.is_file():
         raise CheckpointError(f"segmentation network weights not found at {path}")
     try:
         with safe_open(str(path), framework="numpy") as f:
             meta = f.metadata() or {}
-        tensors = load_file(str(path))
+        return meta, load_file(str(path)) if tensors else {}
     except (SafetensorError, OSError, ValueError) as e:
         raise CheckpointError(f"{path} is not a readable safetensors file (truncated or corrupt?): {e}") from None
+
+
+def weights_checksum(path: str | Path | None = None) -> str:
+    """The SHA-256 of the tensors recorded in the weights file at ``path`` (default: the shipped weights), read from
+    its metadata (``load_weights`` verifies it against the tensors)."""
+    return _read(Path(path) if path is not None else default_weights_path(), tensors=False)[0].get("sha256", "")
+
+
+def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dict]:
+    """``(model, config, record)`` from ``path`` (default: the shipped weights), float32 on the default device."""
+    path = Path(path) if path is not None else default_weights_path()
+    meta, tensors = _read(path, tensors=True)
     if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path} holds format {meta.get('format')!r} version {meta.get('format_version')!r};"
                               f" expected {FORMAT!r} version {FORMAT_VERSION!r}")
