@@ -117,3 +117,33 @@ def test_fit_mask_quality_writes_a_file_the_segmenter_reads(tmp_path, capsys):
     assert set(np.round(scores, 9)) <= set(np.round(seg.quality(seg.cluster_features()), 9))
     assert main(["fit", "mask-quality", "--runs", str(out), "--out", str(tmp_path / "x.json")]) != 0
     assert not (tmp_path / "x.json").exists()
+
+
+def test_clusters_scored_below_the_floor_are_not_offered(tmp_path):
+    from eos_pomdp.bench.sim_dataset import write_sim_dataset
+    from eos_pomdp.eval.datasets import open_dataset
+    from eos_pomdp.perception.table import fit_table
+
+    write_sim_dataset(tmp_path, 1, 1_600_001, width=160, height=120, progress=False)  # a scene of seven clusters
+    frame = open_dataset(tmp_path)[0]
+    table = fit_table(frame.depth, frame.K)
+
+    def offered(**config):
+        seg = NetSegmenter(NetSegmenterConfig(**config))
+        seg.set_image(frame.rgb, frame.depth, frame.K, table=table)
+        return seg, *seg.generate()
+
+    seg, masks, scores = offered(min_quality=None)
+    assert len(scores) >= 2 and scores.min() < scores.max()
+    floor = float((scores.min() + scores.max()) / 2)
+    seg_f, masks_f, scores_f = offered(min_quality=floor)
+    assert np.array_equal(scores_f, scores[scores >= floor]) and np.array_equal(masks_f, masks[scores >= floor])
+    dropped = masks[int(np.argmin(scores))]
+    v, u = np.argwhere(dropped)[len(np.argwhere(dropped)) // 2]
+    answers, answer_scores = seg_f.predict_point((u, v))
+    assert np.all(answer_scores >= floor) and not any(np.array_equal(a, dropped) for a in answers)
+    assert any(np.array_equal(a, dropped) for a in seg.predict_point((u, v))[0])
+    # without a fitted model the scores are another scale, and the floor is not applied
+    assert len(offered(quality=None, min_quality=0.99)[1]) == len(offered(quality=None, min_quality=None)[1])
+    with pytest.raises(ConfigError):
+        NetSegmenterConfig(min_quality=1.5)

@@ -8,7 +8,8 @@ stack) the fine answer holds the objects and the coarse one their union, so UncO
 returns every distinct cluster. A cluster's score is the probability that it is one whole object, predicted from its
 features by the fitted :class:`~eos_pomdp.perception.net.quality.MaskQuality` (``quality``); without one, its
 persistence, the share of the bandwidths that find it (a cluster every bandwidth agrees on is one object at every
-granularity), times its mean foreground probability.
+granularity), times its mean foreground probability. With the fitted model, clusters it scores below
+``min_quality`` are not offered: fragments of objects and patches of table are then left out of every reading.
 
 The top-down detector keeps only the clusters that every bandwidth agrees on (one object at every granularity) and
 whose pixels the network is sure are foreground.
@@ -40,7 +41,10 @@ class NetSegmenterConfig:
     ``topdown_fg``: the top-down detector's least mean foreground probability. ``quality``: how a cluster is
     scored: ``"shipped"`` (default) by the package's :class:`~.quality.MaskQuality` fit when the weights are the
     shipped ones, else as with ``None``; ``None`` by persistence × mean foreground probability; a path, by the
-    mask-quality file there (``eos-pomdp fit mask-quality``), which must have been fitted for these weights."""
+    mask-quality file there (``eos-pomdp fit mask-quality``), which must have been fitted for these weights.
+    ``min_quality``: with a mask-quality model, clusters it scores below this are not offered to prompts or
+    ``generate`` (a cluster the model gives less than a one-in-ten chance of being one whole object is a fragment
+    or a patch of table; 0.1 chosen on the development sets, ``docs/segmenter.md``); ``None``: every cluster."""
 
     weights: str | None = None
     max_side: int = 320
@@ -50,6 +54,7 @@ class NetSegmenterConfig:
     duplicate_iou: float = 0.9
     topdown_fg: float = 0.85
     quality: str | None = "shipped"
+    min_quality: float | None = 0.1
     table: TableConfig = TableConfig()
 
     def __post_init__(self):
@@ -60,6 +65,8 @@ class NetSegmenterConfig:
         for name in ("fg_threshold", "duplicate_iou", "topdown_fg"):
             if not 0 < getattr(self, name) < 1 + 1e-9:
                 raise ConfigError(f"NetSegmenterConfig.{name} must lie in (0, 1], got {getattr(self, name)}")
+        if self.min_quality is not None and not 0 <= self.min_quality < 1:
+            raise ConfigError(f"NetSegmenterConfig.min_quality must lie in [0, 1) or be None, got {self.min_quality}")
         if self.max_side < 32 or not 0 <= self.min_area < 0.5:
             raise ConfigError("NetSegmenterConfig.max_side must be >= 32 and min_area in [0, 0.5)")
 
@@ -197,14 +204,22 @@ class NetSegmenter:
         if not (0 <= x < W and 0 <= y < H):
             return np.zeros((0, H, W), bool), np.zeros(0)
         idx = [int(i) for i in np.flatnonzero(st["masks"][:, y, x])]
-        idx = self._distinct(sorted(idx, key=lambda i: st["level_of"][i]))
+        idx = self._offered(self._distinct(sorted(idx, key=lambda i: st["level_of"][i])))
         idx.sort(key=lambda i: st["masks"][i].sum())
         return st["masks"][idx], st["scores"][idx]
 
     def generate(self) -> tuple[np.ndarray, np.ndarray]:
         st = self._state
-        idx = self._distinct([int(i) for i in np.argsort(-st["scores"], kind="stable")])
+        idx = self._offered(self._distinct([int(i) for i in np.argsort(-st["scores"], kind="stable")]))
         return st["masks"][idx], st["scores"][idx]
+
+    def _offered(self, idx: list[int]) -> list[int]:
+        """``idx`` without the clusters the mask-quality model scores below ``min_quality`` (all of them without a
+        model or a floor)."""
+        floor = self.config.min_quality
+        if self.quality is None or floor is None:
+            return idx
+        return [i for i in idx if self._state["scores"][i] >= floor]
 
     def label_image(self) -> np.ndarray:
         """H×W int32: the single-shot segmentation of the current image (the middle bandwidth's clusters)."""
