@@ -31,7 +31,11 @@ def robot_program(rgb, depth, K, execute, extrinsics, workspace, *, steps, seed,
     segmentation = eos.UncOS()(rgb, depth, K, seed=seed)
     belief = eos.belief_from(segmentation, rgb, depth, K)
     for step in range(steps):
-        result = eos.plan(belief, jax.random.key(seed + step), planner, extrinsics=extrinsics)
+        try:
+            result = eos.plan(belief, jax.random.key(seed + step), planner, extrinsics=extrinsics)
+        except eos.InfeasiblePushError as e:  # every candidate passes too close to a neighbour or leaves the reach
+            print(f"step {step}: no feasible push ({e})")
+            break
         if not result.worth_pushing:  # the stopping rule
             print(f"step {step}: nothing worth pushing (gain {result.gain * 1e3:.3f} mm, "
                   f"entropy {result.entropy:.3f} nats)")

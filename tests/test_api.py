@@ -41,6 +41,9 @@ def test_robot_script_through_the_public_api():
 @pytest.mark.slow
 def test_example_robot_loop_runs():
     script = Path(__file__).resolve().parent.parent / "examples" / "robot_loop.py"
-    out = subprocess.run([sys.executable, str(script), "--steps", "1"], capture_output=True, text=True, timeout=600)
+    # seed 1: a scene whose first plan finds a push within the example's 1 cm clearance (seed 0's does not, and the
+    # program stops there with "no feasible push")
+    out = subprocess.run([sys.executable, str(script), "--steps", "1", "--seed", "1"], capture_output=True, text=True,
+                         timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "push 0:" in out.stdout and "objects segmented" in out.stdout
