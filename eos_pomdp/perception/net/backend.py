@@ -160,6 +160,9 @@ class NetSegmenter:
                            depth=depth, xyz=xyz, offset=offset, voting=voting_mask)
         self._image["scores"] = (fg_mean * persistence / len(cfg.bandwidths) if self.quality is None
                                  else self.quality(self.cluster_features()))
+        # the floor applies to the fitted probability only (the unfitted score is another scale)
+        floor = None if self.quality is None else cfg.min_quality
+        self._image["offered"] = np.ones(len(masks), bool) if floor is None else self._image["scores"] >= floor
 
     @property
     def cluster_masks(self) -> np.ndarray:
@@ -214,12 +217,10 @@ class NetSegmenter:
         return st["masks"][idx], st["scores"][idx]
 
     def _offered(self, idx: list[int]) -> list[int]:
-        """``idx`` without the clusters the mask-quality model scores below ``min_quality`` (all of them without a
-        model or a floor)."""
-        floor = self.config.min_quality
-        if self.quality is None or floor is None:
-            return idx
-        return [i for i in idx if self._state["scores"][i] >= floor]
+        """``idx`` without the clusters the mask-quality model scores below ``min_quality`` (``set_image``'s
+        ``offered``)."""
+        offered = self._state["offered"]
+        return [i for i in idx if offered[i]]
 
     def label_image(self) -> np.ndarray:
         """H×W int32: the single-shot segmentation of the current image (the middle bandwidth's clusters)."""
