@@ -33,7 +33,7 @@ def robot_program(rgb, depth, K, execute, extrinsics, workspace, *, steps, seed,
     for step in range(steps):
         try:
             result = eos.plan(belief, jax.random.key(seed + step), planner, extrinsics=extrinsics)
-        except eos.InfeasiblePushError as e:  # every candidate passes too close to a neighbour or leaves the reach
+        except eos.InfeasiblePushError as e:  # no region has a push within reach that keeps clear of its neighbours
             print(f"step {step}: no feasible push ({e})")
             break
         if not result.worth_pushing:  # the stopping rule

@@ -47,13 +47,16 @@ class PlanInputs:
     entropy: jax.Array
 
 
-def plan_inputs(belief: FactoredBelief, k: int, target: jax.Array | None = None) -> PlanInputs:
+def plan_inputs(belief: FactoredBelief, k: int, target: jax.Array | None = None,
+                skip: jax.Array | None = None) -> PlanInputs:
     """The :class:`PlanInputs` of ``belief`` with its top ``k`` worlds (``k`` static: ``RolloutConfig.worlds``);
     ``target`` [O] bool: the objects under a task's pixel (:func:`~eos_pomdp.planner.task.target_objects`), or
-    ``None`` without a task."""
-    region, kappa = scoring.most_uncertain_region(belief)
+    ``None`` without a task; ``skip`` [R] bool: regions not to push (where :func:`~eos_pomdp.planner.plan` found no
+    feasible push), so that the region and the stopping rule's entropy are those of the other regions."""
+    chooser = belief if skip is None else belief.replace(region_valid=belief.region_valid & ~skip)
+    region, kappa = scoring.most_uncertain_region(chooser)
     if target is None:
-        answers, entropy = hypothesis_answers(belief, region), largest_entropy(belief)
+        answers, entropy = hypothesis_answers(belief, region), largest_entropy(chooser)
     else:  # the target's region, if one holds it; if none does, nothing is uncertain about the target
         held = task_region(belief, target)
         answers = hypothesis_answers(belief, held, target)

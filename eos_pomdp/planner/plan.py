@@ -139,7 +139,8 @@ class PlanResult:
     ``belief_worlds``: the belief's worlds the push was simulated in, reconstructed (from :func:`plan`; ``None``
     from the others), for a caller that simulates in them again (:func:`~eos_pomdp.models.rollout.predict_push`).
     ``lookahead``: the imagination's diagnostics (one-step information gains, follow-ups; ``None`` when the plan
-    imagined nothing, :attr:`PlannerConfig.imagines`).
+    imagined nothing, :attr:`PlannerConfig.imagines`). ``passed_over``: the more uncertain regions that
+    :func:`plan` found no feasible push on, in the order tried (``region`` is the first that had one).
     """
 
     push: Push
@@ -162,6 +163,7 @@ class PlanResult:
     buckets: tuple[int, ...] = ()
     belief_worlds: BeliefWorlds | None = None
     lookahead: LookaheadInfo | None = None
+    passed_over: tuple[int, ...] = ()
 
     @property
     def gain(self) -> float:
@@ -207,11 +209,15 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
         raise ConfigError(f"horizon {config.horizon} with objective {config.objective!r} imagines updates of the "
                           "worlds' hypotheses: pass hypotheses= (plan does)")
     t0 = time.perf_counter()
+    cand = candidates if candidates is not None else sample_candidates(key, objects, targets, obstacles,
+                                                                        config.actions, config.candidates)
+    feasibility = config.constraints.check(cand, objects, targets, pusher_radius=config.candidates.pusher_radius,
+                                           base_from_table=base_from_table, table_hull=table_hull)
+    feasible = feasibility.feasible
+    if not feasible.any():  # before any physics is spent on them
+        raise InfeasiblePushError(f"no candidate push satisfies the planner's constraints: {feasibility.explain()}")
+    t1 = time.perf_counter()
     with WorldModel(objects, worlds, camera_from_table, K, config.rollout) as model:
-        t1 = time.perf_counter()
-        if candidates is None:
-            candidates = sample_candidates(key, objects, targets, obstacles, config.actions, config.candidates)
-        cand = candidates
         t2 = time.perf_counter()
         pushes = PushBatch(cand.start, cand.direction, cand.distance, cand.height)
         if config.imagines:  # and each stick lowered without moving: what each world shows without the push
@@ -227,13 +233,6 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
                      unstable.sum(), n)
         objective = np.asarray(depth_discrepancy(out.depth[:, :n]))
         moves_all = (out.motion[:, :n].max(axis=-1) > config.min_motion).all(axis=0)
-        feasibility = config.constraints.check(cand, objects, targets,
-                                               pusher_radius=config.candidates.pusher_radius,
-                                               base_from_table=base_from_table, table_hull=table_hull)
-        feasible = feasibility.feasible
-        if not feasible.any():
-            raise InfeasiblePushError(
-                f"no candidate push satisfies the planner's constraints: {feasibility.explain()}")
         info = None
         if config.imagines:
             objective, info = evaluate(model, out, cand, hypotheses, depth, K, objective, feasible & ~unstable,
@@ -243,7 +242,7 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
         t4 = time.perf_counter()
     index = _best(objective, moves_all, unstable, feasible)
     t5 = time.perf_counter()
-    timings = PlanTimings(0.0, t1 - t0, t2 - t1, out.physics, out.render + (t5 - t4), t5 - t0, t4 - t3)
+    timings = PlanTimings(0.0, t2 - t1, t1 - t0, out.physics, out.render + (t5 - t4), t5 - t0, t4 - t3)
     simulated = out.simulated_rows + (info.simulated_rows if info is not None else 0)
     return PlanResult(cand.as_push(index), None, index, cand, objective, moves_all, np.asarray(worlds, bool),
                       np.arange(len(objects)), -1, timings, out.depth[:, :n] if keep_depth else None, simulated,
@@ -265,12 +264,14 @@ def _one_belief(belief) -> None:
 _plan_inputs = jax.jit(plan_inputs, static_argnames=("k",))
 
 
-def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None, target: np.ndarray | None = None):
+def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None, target: np.ndarray | None = None,
+                   skip: np.ndarray | None = None):
     """The reconstructed worlds (:class:`~eos_pomdp.models.rollout.BeliefWorlds`), targets and obstacles of a belief
     (host side), and its :class:`~eos_pomdp.planner.inputs.PlanInputs` (``target``: the objects under a task's
-    pixel, or ``None``)."""
+    pixel, or ``None``; ``skip``: regions not to push, or ``None``)."""
     inputs = _plan_inputs(belief.without_images(), k=config.rollout.worlds,
-                          target=None if target is None else jnp.asarray(target))
+                          target=None if target is None else jnp.asarray(target),
+                          skip=None if skip is None else jnp.asarray(skip))
     worlds = belief_worlds(belief, config.rollout, depth, top=inputs.worlds)
     targets = np.flatnonzero(np.asarray(inputs.targets)[worlds.used])
     points, pvalid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
@@ -291,10 +292,12 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     :func:`plan_on_models`; ``extrinsics``: the robot's :class:`~eos_pomdp.frames.Extrinsics`, for
     ``push_base`` and a base-frame workspace. ``task``: a :class:`~eos_pomdp.planner.task.Task`, a target pixel;
     the region holding the object under it is the one pushed, and with ``objective="info_gain"`` only the
-    uncertainty about that object counts (the stopping rule's ``entropy`` is the target's). Raises
+    uncertainty about that object counts (the stopping rule's ``entropy`` is the target's). When the constraints
+    reject every candidate on the most uncertain region, the next most uncertain region is tried, and so on
+    (``result.passed_over``; the stopping rule's entropy is then that of the regions left). Raises
     :class:`EmptySceneError` when nothing can be pushed (its subclass
-    :class:`~eos_pomdp.planner.constraints.InfeasiblePushError` when the constraints reject every candidate).
-    ``result.worth_pushing`` is the stopping rule.
+    :class:`~eos_pomdp.planner.constraints.InfeasiblePushError` when no region has a feasible candidate, or the
+    task's region, or given ``candidates``, none is feasible). ``result.worth_pushing`` is the stopping rule.
     """
     t0 = time.perf_counter()
     _one_belief(belief)
@@ -302,17 +305,34 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     if depth is None and belief.depth is not None:
         depth = np.asarray(belief.depth)
     target = None if task is None else target_objects(belief, task)
-    worlds, targets, obstacles, inputs = _belief_inputs(belief, config, depth, target)
     hull = config.constraints.table_hull_of(belief, depth)
     base_from_table = None if extrinsics is None else extrinsics.base_from_table(belief.camera_from_table)
-    hypotheses = None
-    if config.imagines:
-        hypotheses = Hypotheses(belief.without_images(), jnp.asarray(worlds.choice, jnp.int32),
-                                jnp.ones(len(worlds.choice), bool), inputs.answers)
-    t1 = time.perf_counter()
-    res = plan_on_models(key, worlds.objects, worlds.membership, targets, obstacles, belief.camera_from_table,
-                         belief.camera(), config, candidates=candidates, keep_depth=keep_depth,
-                         base_from_table=base_from_table, table_hull=hull, hypotheses=hypotheses, depth=depth)
+    skip = np.zeros(np.shape(belief.region_valid), bool)
+    passed_over = []  # (region, why): regions with no feasible push, in the order they were tried
+    while True:
+        worlds, targets, obstacles, inputs = _belief_inputs(belief, config, depth, target, skip)
+        hypotheses = None
+        if config.imagines:
+            hypotheses = Hypotheses(belief.without_images(), jnp.asarray(worlds.choice, jnp.int32),
+                                    jnp.ones(len(worlds.choice), bool), inputs.answers)
+        t1 = time.perf_counter()
+        try:
+            res = plan_on_models(key, worlds.objects, worlds.membership, targets, obstacles,
+                                 belief.camera_from_table, belief.camera(), config, candidates=candidates,
+                                 keep_depth=keep_depth, base_from_table=base_from_table, table_hull=hull,
+                                 hypotheses=hypotheses, depth=depth)
+            break
+        except InfeasiblePushError as e:
+            region = int(inputs.region)
+            # a task's region, the caller's own candidates or a belief without regions: nothing else to try
+            if task is not None or candidates is not None or region < 0:
+                raise
+            passed_over.append((region, str(e)))
+            skip[region] = True
+            if not (np.asarray(belief.region_valid) & ~skip).any():
+                raise InfeasiblePushError("no uncertain region has a feasible push: " + "; ".join(
+                    f"region {r}: {why}" for r, why in passed_over)) from None
+            log.info("plan: region %d has no feasible push (%s); trying the next most uncertain", region, e)
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
     push_camera = res.push.transformed(belief.camera_from_table, "camera")
@@ -321,7 +341,8 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
                                timings=timings,
                                push_base=None if extrinsics is None else extrinsics.to_base(push_camera),
                                entropy=entropy, worth_pushing=res.worth_pushing and entropy > config.min_entropy,
-                               buckets=tuple(belief.capacity) + res.buckets, belief_worlds=worlds)
+                               buckets=tuple(belief.capacity) + res.buckets, belief_worlds=worlds,
+                               passed_over=tuple(r for r, _ in passed_over))
 
 
 

@@ -136,6 +136,21 @@ def test_infeasible_candidates_are_never_chosen(scene):
         plan(belief, jax.random.key(0), nowhere, candidates=lines_candidates(lines))
 
 
+def test_a_region_with_no_feasible_push_is_passed_over_for_the_next():
+    belief, depth, centres = flush_boxes_belief(2)  # two equally uncertain regions at x < 0 and x > 0
+    assert int(B.most_uncertain_region(belief)[0]) == 0
+    assert plan(belief, jax.random.key(0), CONFIG, depth=depth).region == 0
+    right = Workspace([0.0, -0.5, -0.1], [0.5, 0.5, 0.5], frame="table")  # holds region 1 only
+    res = plan(belief, jax.random.key(0), dataclasses.replace(CONFIG, constraints=PushConstraints(workspace=right)),
+               depth=depth)
+    assert res.region == 1 and res.passed_over == (0,) and res.feasible.any()
+    assert res.push.start[0] >= 0.0 and res.push.end[0] >= 0.0 and res.entropy == pytest.approx(np.log(2), abs=1e-5)
+    nowhere = dataclasses.replace(CONFIG, constraints=PushConstraints(
+        workspace=Workspace([5.0, 5.0, 0.0], [6.0, 6.0, 1.0], frame="table")))
+    with pytest.raises(InfeasiblePushError, match="no uncertain region.*region 0: .*region 1: "):
+        plan(belief, jax.random.key(0), nowhere, depth=depth)
+
+
 def test_the_table_hull_comes_from_the_depth_and_bounds_the_pushes(scene):
     belief, depth, centres = scene
     hull = table_hull(depth, belief.camera(), np.asarray(belief.table_from_camera))
