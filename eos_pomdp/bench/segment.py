@@ -5,9 +5,10 @@ on every frame with one shared embedding per frame (:func:`eos_pomdp.perception.
 label images (:func:`eos_pomdp.eval.metrics.segmentation_metrics`), prints a table and returns
 
 ``{"dataset": str, "images": int, "methods": {name: {"P_n", "R_n", "F_n", "P", "R", "F", "seconds_per_image"}},
-"median_seconds_per_image": {name: float}, "failed": [{"scene", "error"}]}`` with scores in percent (means over
-the frames that did not fail) and seconds as the mean (and median) wall time per image of each method including the
-shared stages it needs. Each frame's scores are one row of the run's ``.jsonl``, and the summary is computed from
+"median_seconds_per_image": {name: float}, "failed": [{"scene", "error"}], "whole_by_size": {"bins_cm",
+"objects", "whole_iou", "methods": {name: [%]}}}`` with scores in percent (means over the frames that did not
+fail), seconds as the mean (and median) wall time per image of each method including the shared stages it needs,
+and per size bin of the ground-truth objects the share each method reads whole (:mod:`eos_pomdp.eval.sizes`). Each frame's scores are one row of the run's ``.jsonl``, and the summary is computed from
 those rows.
 """
 
@@ -24,6 +25,7 @@ from eos_pomdp.bench.results import SceneLog, failed, report, succeeded
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.datasets import open_dataset
 from eos_pomdp.eval.metrics import segmentation_metrics
+from eos_pomdp.eval.sizes import WHOLE_IOU, best_iou, object_lengths, size_bin_names, whole_by_size
 from eos_pomdp.perception.baselines import METHODS, run_methods
 from eos_pomdp.perception.base import DEFAULT_SEGMENTER
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
@@ -79,8 +81,12 @@ class _FrameScores:
     def __call__(self, frame) -> dict:
         out = run_methods(self.uncos, frame.rgb, frame.depth, frame.K, methods=self.methods, seed=self.seed,
                           gt_label=frame.label)
+        lengths = object_lengths(frame.label, frame.depth, frame.K)
+        ious = {m: best_iou(label, frame.label) for m, (label, _) in out.items()}
+        objects = {"length": [round(v, 4) for v in lengths.values()],
+                   "iou": {m: [round(iou[k], 4) for k in lengths] for m, iou in ious.items()}}
         return {"methods": {m: dataclasses.asdict(segmentation_metrics(label, frame.label)) | {"seconds": secs}
-                            for m, (label, secs) in out.items()}}
+                            for m, (label, secs) in out.items()}, "objects": objects}
 
 
 def segment_result(run: dict, rows: list[dict]) -> dict:
@@ -95,6 +101,15 @@ def segment_result(run: dict, rows: list[dict]) -> dict:
         result["methods"][m] = {k: 100.0 * float(np.mean([r["methods"][m][k] for r in ok])) for k in SCORES}
         result["methods"][m]["seconds_per_image"] = float(np.mean([r["methods"][m]["seconds"] for r in ok]))
         result["median_seconds_per_image"][m] = float(np.median([r["methods"][m]["seconds"] for r in ok]))
+    sized = [r["objects"] for r in ok if "objects" in r]
+    if sized:
+        lengths = [v for o in sized for v in o["length"]]
+        by_size = {"bins_cm": size_bin_names(), "objects": whole_by_size(lengths, [0.0] * len(lengths))[0],
+                   "whole_iou": WHOLE_IOU, "methods": {}}
+        for m in run["methods"]:
+            share = whole_by_size(lengths, [v for o in sized for v in o["iou"][m]])[1]
+            by_size["methods"][m] = [None if np.isnan(x) else round(100.0 * x, 2) for x in share]
+        result["whole_by_size"] = by_size
     return result
 
 
@@ -111,6 +126,13 @@ def format_table(result: dict) -> str:
         med = result.get("median_seconds_per_image", {}).get(m, float("nan"))
         lines.append(f"{m:<27}" + "".join(f"{row[k]:7.1f}" for k in SCORES)
                      + f"{row['seconds_per_image']:8.2f}{med:8.2f}")
+    sizes = result.get("whole_by_size")
+    if sizes:
+        lines += ["", f"objects read whole (IoU >= {sizes['whole_iou']}), % by visible length (cm):",
+                  f"{'':<27}" + "".join(f"{b:>8}" for b in sizes["bins_cm"]),
+                  f"{'objects':<27}" + "".join(f"{n:8d}" for n in sizes["objects"])]
+        for m, share in sizes["methods"].items():
+            lines.append(f"{m:<27}" + "".join(f"{'-':>8}" if x is None else f"{x:8.1f}" for x in share))
     return "\n".join(lines)
 
 

@@ -1,0 +1,47 @@
+"""Objects read whole by size: lengths of known bars, best IoUs by hand, and the bins."""
+
+import numpy as np
+import pytest
+
+from eos_pomdp.camera import Intrinsics
+from eos_pomdp.errors import InputError
+from eos_pomdp.eval.sizes import SIZE_BINS, best_iou, object_lengths, size_bin_names, whole_by_size
+
+K = Intrinsics(500.0, 500.0, 99.5, 49.5, 200, 100)
+
+
+def test_a_bar_facing_the_camera_is_as_long_as_it_is():
+    depth = np.full((100, 200), 0.5)
+    label = np.zeros((100, 200), int)
+    label[40:60, 20:120] = 1  # 100 px at 0.5 m and f = 500: 10 cm long, 2 cm high
+    label[40:45, 150:190] = 2  # 4 cm by 1 cm
+    label[0, 0:5] = 3  # 5 pixels: too few to measure
+    depth[45:60, 150:190] = 0.0  # (outside object 2)
+    lengths = object_lengths(label, depth, K)
+    assert lengths[1] == pytest.approx(0.10, rel=0.02) and lengths[2] == pytest.approx(0.04, rel=0.05)
+    assert np.isnan(lengths[3])
+    depth[40:60, 20:120] = 0.0  # no depth on the bar: no length
+    assert np.isnan(object_lengths(label, depth, K)[1])
+    with pytest.raises(InputError):
+        object_lengths(label[:50], depth, K)
+
+
+def test_best_iou_is_the_best_segment_of_each_object_by_hand():
+    label = np.zeros((4, 6), int)
+    label[:, :3], label[:, 3:] = 7, 9  # two objects of 12 pixels
+    pred = np.zeros((4, 6), int)
+    pred[:2, :3], pred[2:, :3] = 1, 2  # object 7 cut in halves: IoU 6/12 each
+    pred[:, 3:] = 5
+    pred[0, 5] = 0  # object 9 covered but for one pixel: 11/12
+    assert best_iou(pred, label) == pytest.approx({7: 0.5, 9: 11 / 12})
+    assert best_iou(np.zeros_like(pred), label) == {7: 0.0, 9: 0.0}
+    assert best_iou(pred, np.zeros_like(label)) == {}
+    with pytest.raises(InputError):
+        best_iou(pred[:, :5], label)
+
+
+def test_objects_fall_into_bins_and_count_whole_at_the_threshold():
+    assert size_bin_names() == ["<8", "8-12", "12-16", "16-22", ">=22"] and len(SIZE_BINS) == 4
+    counts, share = whole_by_size([0.05, 0.10, 0.11, 0.30, float("nan")], [0.9, 0.75, 0.74, 0.2, 1.0])
+    assert counts == [1, 2, 0, 0, 1]
+    assert share[0] == 1.0 and share[1] == 0.5 and np.isnan(share[2]) and share[4] == 0.0
