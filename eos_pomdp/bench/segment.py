@@ -7,9 +7,11 @@ label images (:func:`eos_pomdp.eval.metrics.segmentation_metrics`), prints a tab
 ``{"dataset": str, "images": int, "methods": {name: {"P_n", "R_n", "F_n", "P", "R", "F", "seconds_per_image"}},
 "median_seconds_per_image": {name: float}, "failed": [{"scene", "error"}], "whole_by_size": {"bins_cm",
 "objects", "whole_iou", "methods": {name: [%]}}}`` with scores in percent (means over the frames that did not
-fail), seconds as the mean (and median) wall time per image of each method including the shared stages it needs,
-and per size bin of the ground-truth objects the share each method reads whole (:mod:`eos_pomdp.eval.sizes`). Each frame's scores are one row of the run's ``.jsonl``, and the summary is computed from
-those rows.
+fail), seconds as the mean wall time per image of each method including the shared stages it needs, and as the
+median over the frames that were not the first of their process (``"timed_cold"`` in its row: its times carry the
+compilation; all frames when every one was), and per size bin of the ground-truth objects the share each method
+reads whole (:mod:`eos_pomdp.eval.sizes`). Each frame's scores are one row of the run's ``.jsonl``, and the summary
+is computed from those rows.
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ class _FrameScores:
         self.args = (config, segmenter, topdown, methods, seed)
         self.uncos = UncOS(config, segmenter=segmenter, topdown=topdown)
         self.methods, self.seed = methods, seed
+        self.frames = 0  # frames this process has scored: the first one's times carry the compilation
 
     def __reduce__(self):
         return _FrameScores, self.args
@@ -85,8 +88,10 @@ class _FrameScores:
         ious = {m: best_iou(label, frame.label) for m, (label, _) in out.items()}
         objects = {"length": [round(v, 4) for v in lengths.values()],
                    "iou": {m: [round(iou[k], 4) for k in lengths] for m, iou in ious.items()}}
-        return {"methods": {m: dataclasses.asdict(segmentation_metrics(label, frame.label)) | {"seconds": secs}
-                            for m, (label, secs) in out.items()}, "objects": objects}
+        row = {"methods": {m: dataclasses.asdict(segmentation_metrics(label, frame.label)) | {"seconds": secs}
+                           for m, (label, secs) in out.items()}, "objects": objects}
+        self.frames += 1
+        return row | {"timed_cold": True} if self.frames == 1 else row
 
 
 def segment_result(run: dict, rows: list[dict]) -> dict:
@@ -100,7 +105,8 @@ def segment_result(run: dict, rows: list[dict]) -> dict:
     for m in run["methods"]:
         result["methods"][m] = {k: 100.0 * float(np.mean([r["methods"][m][k] for r in ok])) for k in SCORES}
         result["methods"][m]["seconds_per_image"] = float(np.mean([r["methods"][m]["seconds"] for r in ok]))
-        result["median_seconds_per_image"][m] = float(np.median([r["methods"][m]["seconds"] for r in ok]))
+        warm = [r for r in ok if not r.get("timed_cold")] or ok
+        result["median_seconds_per_image"][m] = float(np.median([r["methods"][m]["seconds"] for r in warm]))
     sized = [r["objects"] for r in ok if "objects" in r]
     if sized:
         lengths = [v for o in sized for v in o["length"]]

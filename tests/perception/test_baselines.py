@@ -51,6 +51,11 @@ def test_bench_segment_on_a_tiny_dataset(tmp_path):
     assert set(row) == {"P_n", "R_n", "F_n", "P", "R", "F", "seconds_per_image"}
     assert row["F_n"] > 80 and 0 <= row["P"] <= 100
     assert json.loads((tmp_path / "b.json").read_text())["images"] == 2
+    rows = [json.loads(line) for line in (tmp_path / "b.jsonl").read_text().splitlines()][1:]
+    assert [r.get("timed_cold", False) for r in rows] == [True, False]  # the first frame carries the compilation
+    assert res["median_seconds_per_image"]["uncos"] == rows[1]["methods"]["uncos"]["seconds"]
+    sizes = res["whole_by_size"]  # boxes of 6 and 10 cm (their visible points spread wider), each read whole twice
+    assert sizes["objects"] == [0, 2, 2, 0, 0] and sizes["methods"]["uncos"] == [None, 100.0, 100.0, None, None]
 
 
 def test_segment_command_writes_overlay_and_summary(tmp_path):
