@@ -1,5 +1,5 @@
-"""eos_pomdp.eval: segmentation metrics, calibration of the region posteriors, world-model fidelity and RGB-D dataset
-readers/writers (benchmarks build on these)."""
+"""eos_pomdp.eval: segmentation metrics, objects read whole by size, calibration of the region posteriors, world-model
+fidelity and RGB-D dataset readers/writers (benchmarks build on these)."""
 
 from eos_pomdp.eval.calibration import (
     Reliability,
@@ -35,6 +35,7 @@ from eos_pomdp.eval.metrics import (
     mean_metrics,
     segmentation_metrics,
 )
+from eos_pomdp.eval.sizes import SIZE_BINS, WHOLE_IOU, best_iou, object_lengths, whole_by_size
 
 __all__ = [
     "segmentation_metrics", "mean_metrics", "SegmentationMetrics", "SCORE_FIELDS",
@@ -43,4 +44,5 @@ __all__ = [
     "OCID_DEFAULT_INTRINSICS", "fit_intrinsics_from_organized_cloud",
     "Reliability", "reliability", "expected_calibration_error", "brier_score", "region_posterior_pairs",
     "DepthErrors", "depth_errors", "first_place_credit", "motion_errors", "pooled_mask", "rotation_angle",
+    "SIZE_BINS", "WHOLE_IOU", "best_iou", "object_lengths", "whole_by_size",
 ]
