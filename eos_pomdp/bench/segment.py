@@ -6,7 +6,7 @@ label images (:func:`eos_pomdp.eval.metrics.segmentation_metrics`), prints a tab
 
 ``{"dataset": str, "images": int, "methods": {name: {"P_n", "R_n", "F_n", "P", "R", "F", "seconds_per_image"}},
 "median_seconds_per_image": {name: float}, "failed": [{"scene", "error"}], "whole_by_size": {"bins_cm",
-"objects", "whole_iou", "methods": {name: [%]}}}`` with scores in percent (means over the frames that did not
+"objects", "whole_iou", "frames", "methods": {name: [%]}}}`` with scores in percent (means over the frames that did not
 fail), seconds as the mean wall time per image of each method including the shared stages it needs, and as the
 median over the frames that were not the first of their process (``"timed_cold"`` in its row: its times carry the
 compilation; all frames when every one was), and per size bin of the ground-truth objects the share each method
@@ -111,7 +111,7 @@ def segment_result(run: dict, rows: list[dict]) -> dict:
     if sized:
         lengths = [v for o in sized for v in o["length"]]
         by_size = {"bins_cm": size_bin_names(), "objects": whole_by_size(lengths, [0.0] * len(lengths))[0],
-                   "whole_iou": WHOLE_IOU, "methods": {}}
+                   "whole_iou": WHOLE_IOU, "frames": len(sized), "methods": {}}  # rows of older runs hold no sizes
         for m in run["methods"]:
             share = whole_by_size(lengths, [v for o in sized for v in o["iou"][m]])[1]
             by_size["methods"][m] = [None if np.isnan(x) else round(100.0 * x, 2) for x in share]
@@ -134,7 +134,8 @@ def format_table(result: dict) -> str:
                      + f"{row['seconds_per_image']:8.2f}{med:8.2f}")
     sizes = result.get("whole_by_size")
     if sizes:
-        lines += ["", f"objects read whole (IoU >= {sizes['whole_iou']}), % by visible length (cm):",
+        lines += ["", f"objects read whole (IoU >= {sizes['whole_iou']}), % by visible length (cm), "
+                      f"{sizes.get('frames', result['images'])} images:",
                   f"{'':<27}" + "".join(f"{b:>8}" for b in sizes["bins_cm"]),
                   f"{'objects':<27}" + "".join(f"{n:8d}" for n in sizes["objects"])]
         for m, share in sizes["methods"].items():

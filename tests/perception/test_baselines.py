@@ -56,6 +56,7 @@ def test_bench_segment_on_a_tiny_dataset(tmp_path):
     assert res["median_seconds_per_image"]["uncos"] == rows[1]["methods"]["uncos"]["seconds"]
     sizes = res["whole_by_size"]  # boxes of 6 and 10 cm (their visible points spread wider), each read whole twice
     assert sizes["objects"] == [0, 2, 2, 0, 0] and sizes["methods"]["uncos"] == [None, 100.0, 100.0, None, None]
+    assert sizes["frames"] == 2
 
 
 def test_segment_command_writes_overlay_and_summary(tmp_path):
