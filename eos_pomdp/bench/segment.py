@@ -6,12 +6,12 @@ label images (:func:`eos_pomdp.eval.metrics.segmentation_metrics`), prints a tab
 
 ``{"dataset": str, "images": int, "methods": {name: {"P_n", "R_n", "F_n", "P", "R", "F", "seconds_per_image"}},
 "median_seconds_per_image": {name: float}, "failed": [{"scene", "error"}], "whole_by_size": {"bins_cm",
-"objects", "whole_iou", "frames", "methods": {name: [%]}}}`` with scores in percent (means over the frames that did not
-fail), seconds as the mean wall time per image of each method including the shared stages it needs, and as the
-median over the frames that were not the first of their process (``"timed_cold"`` in its row: its times carry the
-compilation; all frames when every one was), and per size bin of the ground-truth objects the share each method
-reads whole (:mod:`eos_pomdp.eval.sizes`). Each frame's scores are one row of the run's ``.jsonl``, and the summary
-is computed from those rows.
+"objects", "whole_iou", "frames", "methods": {name: [%]}}}`` with scores in percent (means over the frames that
+did not fail), seconds as the mean wall time per image of each method including the shared stages it needs, and
+as the median over the frames that were not the first of their process (``"timed_cold"`` in its row: its times
+carry the compilation; all frames when every one was), and per size bin of the ground-truth objects the share
+each method reads whole (:mod:`eos_pomdp.eval.sizes`). Each frame's scores are one row of the run's ``.jsonl``,
+and the summary is computed from those rows.
 """
 
 from __future__ import annotations
