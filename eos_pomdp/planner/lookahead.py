@@ -24,7 +24,8 @@ and known before it runs. For a first candidate push a:
 
 with one reward for r and Q: ``"info_gain"``, the expected reduction of the entropy of the hypotheses' answers
 (:func:`~eos_pomdp.planner.task.answer_entropy`: the pushed region's hypotheses, or with a task only the target's
-answer), in nats, plus the expected depth discrepancy at 1 nat per metre (:data:`TIE_BREAK`); or ``"discrepancy"``, the paper's expected depth discrepancy in metres (the first push's over the
+answer), in nats, plus the expected depth discrepancy at 1 nat per metre (:data:`TIE_BREAK`); or ``"discrepancy"``,
+the paper's expected depth discrepancy in metres (the first push's over the
 worlds alike, as the greedy planner scores it; a follow-up's weighted by the imagined posterior, so that what a
 already told apart counts no more). γ (``discount``) < 1 keeps a push that tells now ahead of one that only sets up
 the next: a pair of pushes resolves a region whichever goes first, and the robot may stop after one.
@@ -115,7 +116,8 @@ class LookaheadInfo:
     """What the imagination found, for K candidates, W worlds and M follow-ups.
 
     ``gain`` (K,) float: the expected entropy reduction (nats) of the answers from each candidate alone;
-    ``one_step`` (K,) float: each candidate's one-step value, the objective's reward; ``follow_value`` (K,) float: Σ_w p(w)·max(0, max_b Q), the follow-ups' expected value (the objective's unit; 0
+    ``one_step`` (K,) float: each candidate's one-step value, the objective's reward; ``follow_value`` (K,) float:
+    Σ_w p(w)·max(0, max_b Q), the follow-ups' expected value (the objective's unit; 0
     at horizon 1); ``follow_ups`` (M,) int: the candidates tried as follow-ups; ``best`` (K, W) int: per first push
     and imagined world, the best follow-up (a candidate index; -1: none); ``simulated_rows``: follow-up rollouts
     run; ``reused_rows``: follow-ups read from the first step's table."""
@@ -158,8 +160,8 @@ def _posteriors(hyp: Hypotheses, log_weight: jax.Array, expected: jax.Array, lik
 
 def _first_step(hyp: Hypotheses, depth, settled, previous, change, lik):
     """Imagine every candidate's outcome. ``depth`` [K,W,h,w] after each candidate, ``settled`` [K,W,h,w] with its
-    stick left still, ``previous`` [h,w] the observation now. Returns (expected [K,W,h,w], posterior log weights [K,W,R,Hmax],
-    prior world probabilities [W], one-step gain [K] nats)."""
+    stick left still, ``previous`` [h,w] the observation now. Returns (expected [K,W,h,w], posterior log weights
+    [K,W,R,Hmax], prior world probabilities [W], one-step gain [K] nats)."""
     answers = hyp.answers
     expected = jax.vmap(lambda d, s: _expected(d, s, previous, change))(depth, settled)
     post = jax.vmap(lambda e: _posteriors(hyp, hyp.belief.log_weight, e, lik))(expected)
@@ -274,7 +276,8 @@ def evaluate(model: WorldModel, out: Rollout, cand: Candidates, hyp: Hypotheses,
     """The value (K,) of each of the K candidates ``cand`` over ``horizon`` (1 or 2) pushes, and the diagnostics.
 
     ``out``: the first step's rollout in ``model`` of the candidates then each one's stick left still at its start
-    (2K pushes, with its ``state`` for horizon 2); ``hyp``: the W simulated worlds' :class:`Hypotheses`; ``depth``: the observed depth
+    (2K pushes, with its ``state`` for horizon 2); ``hyp``: the W simulated worlds' :class:`Hypotheses`; ``depth``:
+    the observed depth
     (full resolution, ``K``'s; ``None``: see :func:`previous_observation`); ``discrepancy`` (K,): the greedy
     planner's objective; ``eligible`` (K,) bool: candidates that may be chosen (feasible, stable), the only ones
     tried as follow-ups; ``objective``: one of :data:`OBJECTIVES`; ``min_motion`` (m): what counts as moving;

@@ -286,7 +286,8 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     :class:`PlannerConfig` for the horizon and the objective).
 
     ``belief``: one :class:`~eos_pomdp.belief.FactoredBelief` (not a batch of them: :class:`InputError`); ``key``:
-    a ``jax.random`` key, or an int seed meaning ``jax.random.key(seed)`` (:func:`eos_pomdp.validate.prng_key`); ``depth``: the
+    a ``jax.random`` key, or an int seed meaning ``jax.random.key(seed)`` (:func:`eos_pomdp.validate.prng_key`);
+    ``depth``: the
     observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so that
     reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in
     :func:`plan_on_models`; ``extrinsics``: the robot's :class:`~eos_pomdp.frames.Extrinsics`, for
