@@ -287,9 +287,8 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
 
     ``belief``: one :class:`~eos_pomdp.belief.FactoredBelief` (not a batch of them: :class:`InputError`); ``key``:
     a ``jax.random`` key, or an int seed meaning ``jax.random.key(seed)`` (:func:`eos_pomdp.validate.prng_key`);
-    ``depth``: the
-    observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so that
-    reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in
+    ``depth``: the observed depth image (H×W metres, the belief's camera; default the frame the belief carries) so
+    that reconstruction removes completions in seen free space; ``candidates``/``keep_depth`` as in
     :func:`plan_on_models`; ``extrinsics``: the robot's :class:`~eos_pomdp.frames.Extrinsics`, for
     ``push_base`` and a base-frame workspace. ``task``: a :class:`~eos_pomdp.planner.task.Task`, a target pixel;
     the region holding the object under it is the one pushed, and with ``objective="info_gain"`` only the
