@@ -26,8 +26,8 @@ from eos_pomdp.bench.distributed import map_scenes
 from eos_pomdp.bench.results import SceneLog, failed, report, succeeded
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.datasets import open_dataset
-from eos_pomdp.eval.metrics import segmentation_metrics
-from eos_pomdp.eval.sizes import WHOLE_IOU, best_iou, object_lengths, size_bin_names, whole_by_size
+from eos_pomdp.eval.metrics import best_iou, segmentation_metrics
+from eos_pomdp.eval.sizes import WHOLE_IOU, object_lengths, size_bin_names, whole_by_size
 from eos_pomdp.perception.baselines import METHODS, run_methods
 from eos_pomdp.perception.base import DEFAULT_SEGMENTER
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
@@ -108,14 +108,15 @@ def segment_result(run: dict, rows: list[dict]) -> dict:
         warm = [r for r in ok if not r.get("timed_cold")] or ok
         result["median_seconds_per_image"][m] = float(np.median([r["methods"][m]["seconds"] for r in warm]))
     sized = [r["objects"] for r in ok if "objects" in r]
-    if sized:
+    if sized and run["methods"]:
         lengths = [v for o in sized for v in o["length"]]
-        by_size = {"bins_cm": size_bin_names(), "objects": whole_by_size(lengths, [0.0] * len(lengths))[0],
-                   "whole_iou": WHOLE_IOU, "frames": len(sized), "methods": {}}  # rows of older runs hold no sizes
+        shares = {}
         for m in run["methods"]:
-            share = whole_by_size(lengths, [v for o in sized for v in o["iou"][m]])[1]
-            by_size["methods"][m] = [None if np.isnan(x) else round(100.0 * x, 2) for x in share]
-        result["whole_by_size"] = by_size
+            counts, share = whole_by_size(lengths, [v for o in sized for v in o["iou"][m]])
+            shares[m] = [None if np.isnan(x) else round(100.0 * x, 2) for x in share]
+        # rows of older runs hold no sizes: "frames" says how many do
+        result["whole_by_size"] = {"bins_cm": size_bin_names(), "objects": counts, "whole_iou": WHOLE_IOU,
+                                   "frames": len(sized), "methods": shares}
     return result
 
 

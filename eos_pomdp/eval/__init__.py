@@ -32,10 +32,11 @@ from eos_pomdp.eval.metrics import (
     DEFAULT_F_THRESHOLD,
     SCORE_FIELDS,
     SegmentationMetrics,
+    best_iou,
     mean_metrics,
     segmentation_metrics,
 )
-from eos_pomdp.eval.sizes import SIZE_BINS, WHOLE_IOU, best_iou, object_lengths, whole_by_size
+from eos_pomdp.eval.sizes import SIZE_BINS, WHOLE_IOU, object_lengths, whole_by_size
 
 __all__ = [
     "segmentation_metrics", "mean_metrics", "SegmentationMetrics", "SCORE_FIELDS",

@@ -125,8 +125,7 @@ def segmentation_metrics(
     if n_s == 0 or n_g == 0:
         return _empty_case(n_s, n_g)
 
-    table = np.bincount((pred_ids * (n_g + 1) + gt_ids).ravel(), minlength=(n_s + 1) * (n_g + 1))
-    table = table.reshape(n_s + 1, n_g + 1)
+    table = _contingency(pred_ids, gt_ids, n_s, n_g)
     pred_size = table[1:, :].sum(axis=1)  # N_s
     gt_size = table[:, 1:].sum(axis=0)  # N_g
     inter = table[1:, 1:].astype(np.float64)  # N_s × N_g
@@ -158,6 +157,26 @@ def segmentation_metrics(
         num_gt=n_g,
         num_F75=num_f75,
     )
+
+
+def best_iou(pred_label: np.ndarray, gt_label: np.ndarray) -> dict[int, float]:
+    """``{object id: the largest IoU of any predicted segment with it}`` for every id > 0 of ``gt_label`` (0 where
+    no segment overlaps it), from the same contingency table as :func:`segmentation_metrics`. Raises
+    :class:`InputError` as that does."""
+    pred = _check_label(pred_label, "pred_label")
+    gt = _check_label(gt_label, "gt_label")
+    if pred.shape != gt.shape:
+        raise InputError(f"pred_label shape {pred.shape} differs from gt_label shape {gt.shape}")
+    pred_ids, n_s = _compact(pred)
+    gt_ids, n_g = _compact(gt)
+    objects = np.unique(gt[gt > 0])  # the ids _compact numbered 1..n_g, in this order
+    if n_g == 0:
+        return {}
+    table = _contingency(pred_ids, gt_ids, n_s, n_g)
+    inter = table[1:, 1:]
+    union = table[1:, :].sum(axis=1)[:, None] + table[:, 1:].sum(axis=0)[None, :] - inter
+    best = (inter / union).max(axis=0) if n_s else np.zeros(n_g)
+    return {int(k): float(v) for k, v in zip(objects, best)}
 
 
 def mean_metrics(results) -> dict:
@@ -205,6 +224,13 @@ def _compact(label: np.ndarray) -> tuple[np.ndarray, int]:
     values, inverse = np.unique(flat, return_inverse=True)
     offset = 0 if values.size and values[0] == 0 else 1
     return (inverse + offset).reshape(label.shape), int(values.size - 1 + offset)
+
+
+def _contingency(pred_ids: np.ndarray, gt_ids: np.ndarray, n_s: int, n_g: int) -> np.ndarray:
+    """(n_s+1)×(n_g+1) pixel counts of every (segment, object) pair of compacted label images, row and column 0
+    the background."""
+    table = np.bincount((pred_ids * (n_g + 1) + gt_ids).ravel(), minlength=(n_s + 1) * (n_g + 1))
+    return table.reshape(n_s + 1, n_g + 1)
 
 
 def _empty_case(n_s: int, n_g: int) -> SegmentationMetrics:

@@ -3,8 +3,9 @@
 A network trained on objects of some sizes votes well for those and cuts larger ones into pieces; the mean scores
 hide where that begins. :func:`object_lengths` measures each ground-truth object by its visible points (the length
 of a uniform bar with the same spread along their principal axis, √12 times the standard deviation), and
-:func:`best_iou` gives each object's best IoU with any predicted segment. ``bench segment`` reports, per size bin
-(:data:`SIZE_BINS`), the share of objects some segment covers at IoU ≥ :data:`WHOLE_IOU`.
+:func:`whole_by_size` bins them with each one's best IoU with any predicted segment
+(:func:`~eos_pomdp.eval.metrics.best_iou`): ``bench segment`` reports, per size bin (:data:`SIZE_BINS`), the share
+of objects some segment covers at IoU ≥ :data:`WHOLE_IOU`.
 """
 
 from __future__ import annotations
@@ -51,28 +52,6 @@ def object_lengths(label: np.ndarray, depth: np.ndarray, K: Intrinsics) -> dict[
     return out
 
 
-def best_iou(pred: np.ndarray, label: np.ndarray) -> dict[int, float]:
-    """``{object id: the largest IoU of any predicted segment (id > 0 of pred) with it}`` for every id > 0 of
-    ``label``; 0 where no segment overlaps it."""
-    pred, label = np.asarray(pred).astype(np.int64), np.asarray(label).astype(np.int64)
-    if pred.shape != label.shape:
-        raise InputError(f"prediction {pred.shape} and label {label.shape} differ in shape")
-    gt_ids = np.unique(label[label > 0])
-    if len(gt_ids) == 0:
-        return {}
-    pred_ids, p = np.unique(np.where(pred > 0, pred, 0), return_inverse=True)
-    g = np.searchsorted(gt_ids, label.ravel())
-    g = np.where(label.ravel() > 0, g, len(gt_ids))  # background of the label: its own column
-    inter = np.bincount(p.ravel() * (len(gt_ids) + 1) + g, minlength=len(pred_ids) * (len(gt_ids) + 1))
-    inter = inter.reshape(len(pred_ids), len(gt_ids) + 1)
-    seg_area, gt_area = inter.sum(1), inter[:, :-1].sum(0)
-    inter = inter[pred_ids > 0, :-1]
-    union = seg_area[pred_ids > 0, None] + gt_area[None, :] - inter
-    iou = np.where(union > 0, inter / np.maximum(union, 1), 0.0)
-    best = iou.max(0) if len(iou) else np.zeros(len(gt_ids))
-    return {int(k): float(v) for k, v in zip(gt_ids, best)}
-
-
 def whole_by_size(lengths: list[float], ious: list[float], edges=SIZE_BINS) -> tuple[list[int], list[float]]:
     """Per size bin of ``edges``: the number of objects and the share of them read whole (IoU ≥
     :data:`WHOLE_IOU`; NaN for an empty bin), from parallel lists of objects' lengths (m; NaN ones are left out)
@@ -87,4 +66,4 @@ def whole_by_size(lengths: list[float], ious: list[float], edges=SIZE_BINS) -> t
     return counts.astype(int).tolist(), share.tolist()
 
 
-__all__ = ["MIN_POINTS", "SIZE_BINS", "WHOLE_IOU", "best_iou", "object_lengths", "size_bin_names", "whole_by_size"]
+__all__ = ["MIN_POINTS", "SIZE_BINS", "WHOLE_IOU", "object_lengths", "size_bin_names", "whole_by_size"]

@@ -264,19 +264,23 @@ def _one_belief(belief) -> None:
 _plan_inputs = jax.jit(plan_inputs, static_argnames=("k",))
 
 
+def _region_inputs(belief, config: PlannerConfig, target: np.ndarray | None = None, skip: np.ndarray | None = None):
+    """The belief's :class:`~eos_pomdp.planner.inputs.PlanInputs` (``target``: the objects under a task's pixel, or
+    ``None``; ``skip``: regions not to push, or ``None``)."""
+    return _plan_inputs(belief.without_images(), k=config.rollout.worlds,
+                        target=None if target is None else jnp.asarray(target),
+                        skip=None if skip is None else jnp.asarray(skip))
+
+
 def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None, target: np.ndarray | None = None,
                    skip: np.ndarray | None = None):
-    """The reconstructed worlds (:class:`~eos_pomdp.models.rollout.BeliefWorlds`), targets and obstacles of a belief
-    (host side), and its :class:`~eos_pomdp.planner.inputs.PlanInputs` (``target``: the objects under a task's
-    pixel, or ``None``; ``skip``: regions not to push, or ``None``)."""
-    inputs = _plan_inputs(belief.without_images(), k=config.rollout.worlds,
-                          target=None if target is None else jnp.asarray(target),
-                          skip=None if skip is None else jnp.asarray(skip))
+    """The reconstructed worlds (:class:`~eos_pomdp.models.rollout.BeliefWorlds`) and obstacles of a belief (host
+    side), and its :func:`_region_inputs`. The worlds are the belief's top worlds, whichever region is pushed."""
+    inputs = _region_inputs(belief, config, target, skip)
     worlds = belief_worlds(belief, config.rollout, depth, top=inputs.worlds)
-    targets = np.flatnonzero(np.asarray(inputs.targets)[worlds.used])
     points, pvalid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
     obstacles = points[np.asarray(belief.object_valid)][pvalid[np.asarray(belief.object_valid)]]
-    return worlds, targets, obstacles, inputs
+    return worlds, obstacles, inputs
 
 
 def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), *, task: Task | None = None,
@@ -309,8 +313,9 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     base_from_table = None if extrinsics is None else extrinsics.base_from_table(belief.camera_from_table)
     skip = np.zeros(np.shape(belief.region_valid), bool)
     passed_over = []  # (region, why): regions with no feasible push, in the order they were tried
+    worlds, obstacles, inputs = _belief_inputs(belief, config, depth, target, skip)
     while True:
-        worlds, targets, obstacles, inputs = _belief_inputs(belief, config, depth, target, skip)
+        targets = np.flatnonzero(np.asarray(inputs.targets)[worlds.used])
         hypotheses = None
         if config.imagines:
             hypotheses = Hypotheses(belief.without_images(), jnp.asarray(worlds.choice, jnp.int32),
@@ -333,6 +338,7 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
                 raise InfeasiblePushError("no uncertain region has a feasible push: " + "; ".join(
                     f"region {r}: {why}" for r, why in passed_over)) from None
             log.info("plan: region %d has no feasible push (%s); trying the next most uncertain", region, e)
+            inputs = _region_inputs(belief, config, target, skip)  # the same worlds: only the region changes
     t = res.timings
     timings = dataclasses.replace(t, reconstruct=t1 - t0, total=time.perf_counter() - t0)
     push_camera = res.push.transformed(belief.camera_from_table, "camera")
@@ -353,7 +359,7 @@ def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerCon
     t0 = time.perf_counter()
     _one_belief(belief)
     key = prng_key(key)
-    worlds, _, obstacles, _ = _belief_inputs(belief, config, None)
+    worlds, obstacles, _ = _belief_inputs(belief, config, None)
     t1 = time.perf_counter()
     cand = sample_candidates(key, worlds.objects, np.arange(len(worlds.objects)), obstacles, 1, config.candidates)
     t2 = time.perf_counter()

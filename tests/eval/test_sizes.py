@@ -5,7 +5,8 @@ import pytest
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
-from eos_pomdp.eval.sizes import SIZE_BINS, best_iou, object_lengths, size_bin_names, whole_by_size
+from eos_pomdp.eval.metrics import best_iou
+from eos_pomdp.eval.sizes import SIZE_BINS, object_lengths, size_bin_names, whole_by_size
 
 K = Intrinsics(500.0, 500.0, 99.5, 49.5, 200, 100)
 
