@@ -355,9 +355,9 @@ def _bench_scaling(args) -> None:
     if args.plot:
         from eos_pomdp.viz.throughput import speedup_plot
 
-        workers, speedup, ceiling = speedup_curve(result)
+        workers, speedup, ceilings = speedup_curve(result)
         title = f"bench embodied, {result['scenes']} scenes, {result['cpus']} CPUs"
-        print(f"wrote {speedup_plot(args.plot, workers, speedup, title, ceiling)}")
+        print(f"wrote {speedup_plot(args.plot, workers, speedup, title, ceilings)}")
     if not result["identical"]:
         raise SystemExit("error: the per-scene rows differ between worker counts (see the JSON's differences)")
 

@@ -52,11 +52,11 @@ def throughput_plot(path: str | Path, curves: Mapping[str, tuple], title: str = 
     return atomic_save_figure(path, fig)
 
 
-def speedup_plot(path: str | Path, workers, speedup, title: str = "", ceiling=None) -> Path:
+def speedup_plot(path: str | Path, workers, speedup, title: str = "", ceilings=None) -> Path:
     """Write the speed-up against the number of workers to ``path`` (PNG, atomically), with the line of perfect
-    scaling (speed-up = workers / the fewest workers) and, when given, the machine's ``ceiling`` per count (the
-    speed-up of as many independent CPU-bound processes); each point is labelled with its speed-up. Returns the
-    path."""
+    scaling (speed-up = workers / the fewest workers) and, when given, the machine's ``ceilings`` (label → the
+    speed-up of as many independent processes of one kind of work, per count); each point is labelled with its
+    speed-up. Returns the path."""
     workers, speedup = np.asarray(workers, float), np.asarray(speedup, float)
     if workers.ndim != 1 or workers.shape != speedup.shape or len(workers) < 2 or workers.min() < 1:
         raise InputError(f"need a speed-up for each of two or more worker counts >= 1, got {workers.shape} counts "
@@ -67,9 +67,8 @@ def speedup_plot(path: str | Path, workers, speedup, title: str = "", ceiling=No
     FigureCanvasAgg(fig)
     ax = fig.subplots()
     ax.plot(workers, workers / workers[0], color="grey", lw=0.8, ls="--", label="perfect scaling")
-    if ceiling is not None:
-        ax.plot(workers, np.asarray(ceiling, float)[order], color="tab:green", marker="s", ms=3, lw=0.8,
-                label="ceiling: as many CPU-bound processes at once")
+    for (label, ceiling), color in zip((ceilings or {}).items(), ("tab:green", "tab:purple")):
+        ax.plot(workers, np.asarray(ceiling, float)[order], color=color, marker="s", ms=3, lw=0.8, label=label)
     ax.plot(workers, speedup, marker="o", label="measured (wall time, start-up included)")
     for w, s in zip(workers, speedup):
         ax.annotate(f"{s:.1f}×", (w, s), textcoords="offset points", xytext=(4, -12), fontsize=7)

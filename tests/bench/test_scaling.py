@@ -30,8 +30,9 @@ def _stand_in(calls, differ_at=None):
 
 @pytest.fixture
 def fixed_capacity(monkeypatch):
-    """The machine's ceiling stands in as N for N processes (its own test is below)."""
+    """The machine's ceilings stand in as N and N / 2 for N processes (their own test is below)."""
     monkeypatch.setattr(scaling, "cpu_capacity", lambda counts: {n: float(n) for n in counts})
+    monkeypatch.setattr(scaling, "memory_capacity", lambda counts: {n: n / 2 for n in counts})
 
 
 def test_speedup_is_against_the_fewest_workers_and_rows_are_compared(monkeypatch, tmp_path, fixed_capacity):
@@ -43,7 +44,11 @@ def test_speedup_is_against_the_fewest_workers_and_rows_are_compared(monkeypatch
     assert out["reference_workers"] == 1 and runs[1]["speedup"] == 1.0
     assert runs[4]["speedup"] > 2 and runs[4]["efficiency"] == pytest.approx(runs[4]["speedup"] / 4)
     assert out["identical"] and runs[4]["differ"] == 0  # timings ("seconds") are not compared
-    assert scaling.speedup_curve(out)[0] == [1, 4] and scaling.speedup_curve(out)[2] == [1.0, 4.0]
+    workers, _, ceilings = scaling.speedup_curve(out)
+    assert workers == [1, 4] and list(ceilings.values()) == [[1.0, 4.0], [0.5, 2.0]]
+    assert "memory ceiling" in scaling.format_scaling(out) and " 2.0×" in scaling.format_scaling(out)
+    del runs[1]["memory_capacity"]  # a file written before the memory ceiling was measured plots the CPU's alone
+    assert list(scaling.speedup_curve(out)[2].values()) == [[1.0, 4.0]]
     assert sorted(p.name for p in tmp_path.glob("*.json")) == ["warmup.json", "workers1.json", "workers4.json"]
 
 
@@ -66,6 +71,7 @@ def test_cli_writes_the_summary_and_the_plot_and_refuses_a_plot_of_one_count(mon
                  str(png), "--quiet"]) == 0
     runs = json.loads(out.read_text())["runs"]
     assert [r["workers"] for r in runs] == [1, 2] and [r["cpu_capacity"] for r in runs] == [1.0, 2.0]
+    assert [r["memory_capacity"] for r in runs] == [0.5, 1.0]
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     capsys.readouterr()
     assert main(["bench", "scaling", "--workers", "0", "4", "--plot", str(tmp_path / "one.png")]) == 2
@@ -77,4 +83,11 @@ def test_cpu_capacity_runs_the_loop_in_as_many_processes_at_once():
     capacity = scaling.cpu_capacity([1, 2], rounds=1_000_000)
     assert sorted(capacity) == [1, 2]
     # the same loop alone twice takes about the same time; 2 processes at once can't beat 2 × one by much
+    assert 0.3 < capacity[1] < 3 and 0.3 < capacity[2] < 2 * 3
+
+
+def test_memory_capacity_streams_in_as_many_processes_at_once():
+    capacity = scaling.memory_capacity([1, 2], passes=3)
+    assert sorted(capacity) == [1, 2]
+    # the same stream alone twice takes about the same time; 2 streams at once share the memory, so no more than 2 ×
     assert 0.3 < capacity[1] < 3 and 0.3 < capacity[2] < 2 * 3
