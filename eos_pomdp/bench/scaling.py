@@ -111,7 +111,8 @@ def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int =
     "warmup_seconds", "reference_workers" (the fewest), "identical" (every run's rows equal the reference's),
     "runs": [{"workers", "wall_seconds", "speedup" (the reference's wall time over this one's), "efficiency"
     (speed-up per worker), "scenes", "failed", "compilations", "cpu_capacity", "memory_capacity"
-    (:func:`cpu_capacity` and :func:`memory_capacity` of as many processes; None for 0), "identical", "differences" (the first few), "differ" (how many values differ)}]}``.
+    (:func:`cpu_capacity` and :func:`memory_capacity` of as many processes; None for 0), "identical",
+    "differences" (the first few), "differ" (how many values differ)}]}``.
     Raises :class:`ConfigError` for no counts, a repeated or negative count."""
     if not workers or len(set(workers)) != len(workers) or min(workers) < 0:
         raise ConfigError(f"want distinct worker counts >= 0 (0: this process, without Ray), got {list(workers)}")
