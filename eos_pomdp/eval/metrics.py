@@ -111,17 +111,12 @@ def segmentation_metrics(
     Raises:
       InputError: shapes differ, an image is not 2-D, not integer, or holds negative ids; a bad tolerance.
     """
-    pred = _check_label(pred_label, "pred_label")
-    gt = _check_label(gt_label, "gt_label")
-    if pred.shape != gt.shape:
-        raise InputError(f"pred_label shape {pred.shape} differs from gt_label shape {gt.shape}")
+    (pred, pred_ids, n_s), (_, gt_ids, n_g) = _label_pair(pred_label, gt_label)
     if not (math.isfinite(boundary_tolerance) and boundary_tolerance >= 0):
         raise InputError(f"boundary_tolerance must be a finite number >= 0, got {boundary_tolerance}")
     if not 0.0 <= f_threshold < 1.0:
         raise InputError(f"f_threshold must lie in [0, 1), got {f_threshold}")
 
-    pred_ids, n_s = _compact(pred)
-    gt_ids, n_g = _compact(gt)
     if n_s == 0 or n_g == 0:
         return _empty_case(n_s, n_g)
 
@@ -163,12 +158,7 @@ def best_iou(pred_label: np.ndarray, gt_label: np.ndarray) -> dict[int, float]:
     """``{object id: the largest IoU of any predicted segment with it}`` for every id > 0 of ``gt_label`` (0 where
     no segment overlaps it), from the same contingency table as :func:`segmentation_metrics`. Raises
     :class:`InputError` as that does."""
-    pred = _check_label(pred_label, "pred_label")
-    gt = _check_label(gt_label, "gt_label")
-    if pred.shape != gt.shape:
-        raise InputError(f"pred_label shape {pred.shape} differs from gt_label shape {gt.shape}")
-    pred_ids, n_s = _compact(pred)
-    gt_ids, n_g = _compact(gt)
+    (_, pred_ids, n_s), (gt, gt_ids, n_g) = _label_pair(pred_label, gt_label)
     objects = np.unique(gt[gt > 0])  # the ids _compact numbered 1..n_g, in this order
     if n_g == 0:
         return {}
@@ -224,6 +214,16 @@ def _compact(label: np.ndarray) -> tuple[np.ndarray, int]:
     values, inverse = np.unique(flat, return_inverse=True)
     offset = 0 if values.size and values[0] == 0 else 1
     return (inverse + offset).reshape(label.shape), int(values.size - 1 + offset)
+
+
+def _label_pair(pred_label, gt_label) -> tuple[tuple, tuple]:
+    """Both label images checked (:class:`InputError` for a bad one or differing shapes), each as (the image, its
+    compacted ids, how many segments)."""
+    pred = _check_label(pred_label, "pred_label")
+    gt = _check_label(gt_label, "gt_label")
+    if pred.shape != gt.shape:
+        raise InputError(f"pred_label shape {pred.shape} differs from gt_label shape {gt.shape}")
+    return (pred, *_compact(pred)), (gt, *_compact(gt))
 
 
 def _contingency(pred_ids: np.ndarray, gt_ids: np.ndarray, n_s: int, n_g: int) -> np.ndarray:

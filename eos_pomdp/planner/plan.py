@@ -266,17 +266,17 @@ _plan_inputs = jax.jit(plan_inputs, static_argnames=("k",))
 
 def _region_inputs(belief, config: PlannerConfig, target: np.ndarray | None = None, skip: np.ndarray | None = None):
     """The belief's :class:`~eos_pomdp.planner.inputs.PlanInputs` (``target``: the objects under a task's pixel, or
-    ``None``; ``skip``: regions not to push, or ``None``)."""
+    ``None``; ``skip``: regions not to push, default none). ``skip`` is always an array, so that every plan and
+    random push of a bucket shares one compiled function."""
+    skip = np.zeros(np.shape(belief.region_valid), bool) if skip is None else skip
     return _plan_inputs(belief.without_images(), k=config.rollout.worlds,
-                        target=None if target is None else jnp.asarray(target),
-                        skip=None if skip is None else jnp.asarray(skip))
+                        target=None if target is None else jnp.asarray(target), skip=jnp.asarray(skip))
 
 
-def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None, target: np.ndarray | None = None,
-                   skip: np.ndarray | None = None):
+def _belief_inputs(belief, config: PlannerConfig, depth: np.ndarray | None, target: np.ndarray | None = None):
     """The reconstructed worlds (:class:`~eos_pomdp.models.rollout.BeliefWorlds`) and obstacles of a belief (host
     side), and its :func:`_region_inputs`. The worlds are the belief's top worlds, whichever region is pushed."""
-    inputs = _region_inputs(belief, config, target, skip)
+    inputs = _region_inputs(belief, config, target)
     worlds = belief_worlds(belief, config.rollout, depth, top=inputs.worlds)
     points, pvalid = np.asarray(belief.points, np.float64), np.asarray(belief.point_valid)
     obstacles = points[np.asarray(belief.object_valid)][pvalid[np.asarray(belief.object_valid)]]
@@ -313,7 +313,7 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     base_from_table = None if extrinsics is None else extrinsics.base_from_table(belief.camera_from_table)
     skip = np.zeros(np.shape(belief.region_valid), bool)
     passed_over = []  # (region, why): regions with no feasible push, in the order they were tried
-    worlds, obstacles, inputs = _belief_inputs(belief, config, depth, target, skip)
+    worlds, obstacles, inputs = _belief_inputs(belief, config, depth, target)
     while True:
         targets = np.flatnonzero(np.asarray(inputs.targets)[worlds.used])
         hypotheses = None
