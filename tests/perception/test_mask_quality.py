@@ -97,6 +97,20 @@ def test_quality_file_checks(tmp_path):
     assert NetSegmenter().quality == shipped
 
 
+def test_mask_quality_flag_scores_a_checkpoint_by_its_own_fit(tmp_path):
+    from eos_pomdp.perception.learned import make_perception
+
+    tiny = _tiny_weights(tmp_path)
+    seg, topdown = make_perception("net", "net", checkpoint=str(tiny))
+    assert seg.quality is None and topdown.segmenter is seg  # other weights: no fit unless one is named
+    seg, _ = make_perception("net", "net", mask_quality=str(default_quality_path()))
+    assert seg.quality == MaskQuality.load(default_quality_path(), weights_checksum())
+    with pytest.raises(CheckpointError, match="fitted for the weights"):  # the shipped fit is not tiny's
+        make_perception("net", "net", checkpoint=str(tiny), mask_quality=str(default_quality_path()))
+    with pytest.raises(ConfigError, match="--mask-quality"):
+        make_perception("embedded", "embedded", mask_quality=str(default_quality_path()))
+
+
 def test_fit_mask_quality_writes_a_file_the_segmenter_reads(tmp_path, capsys):
     from eos_pomdp.bench.sim_dataset import write_sim_dataset
 

@@ -1,7 +1,7 @@
 """Choosing the perception and tracking backends by name, from keyword options or the command line.
 
 The CLI flags (:func:`add_backend_arguments`) map onto the registries: ``--segmenter net|embedded|sam|sam2`` with
-``--checkpoint PATH`` and ``--model-config CFG`` (``SEGMENTERS[name](checkpoint=..., model_config=...)``),
+``--checkpoint PATH`` (with ``--mask-quality FILE`` for the network's cluster scores) and ``--model-config CFG`` (``SEGMENTERS[name](checkpoint=..., model_config=...)``),
 ``--topdown net|embedded|grounded`` with ``--detector PATH`` (``DETECTORS["grounded"](detector=..., segmenter=<the
 segmenter above>)``), the generator's ``--points-per-side``, ``--pred-iou-thresh``,
 ``--stability-score-thresh``, ``--min-mask-region-area`` and ``--max-background-fraction``
@@ -37,17 +37,23 @@ def make_learned_segmenter(name: str, **options):
 
 
 def make_perception(segmenter: str = DEFAULT_SEGMENTER, topdown: str = DEFAULT_SEGMENTER, *, checkpoint=None, model_config=None,
-                    detector=None, device: str = "auto", **segmenter_options):
+                    detector=None, device: str = "auto", mask_quality=None, **segmenter_options):
     """The ``(segmenter, topdown)`` pair to hand to :class:`~eos_pomdp.perception.UncOS` (or
     ``run_bench_segment``). "net" and "embedded" stay names (UncOS then shares one embedding between the segmenter
-    and the detector of the same name; ``checkpoint`` with "net" builds it from those weights); a learned
+    and the detector of the same name; ``checkpoint`` with "net" builds it from those weights, and ``mask_quality``
+    scores its clusters by that fit of ``eos-pomdp fit mask-quality``, made for those weights); a learned
     segmenter is built once and the grounded detector prompts that same instance, so each image is embedded once.
     Raises :class:`ConfigError` for inconsistent choices (a grounded detector without a learned segmenter, a
     checkpoint for the embedded one), and the backends' own errors."""
     if segmenter in WEIGHT_FREE_OR_SHIPPED:
         if model_config is not None or (checkpoint is not None and segmenter == "embedded"):
             raise ConfigError("--checkpoint / --model-config need --segmenter net (weights), sam or sam2")
-        seg = segmenter if checkpoint is None else SEGMENTERS["net"](weights=checkpoint)
+        if mask_quality is not None and segmenter != "net":
+            raise ConfigError("--mask-quality is a fit for --segmenter net")
+        seg = (segmenter if checkpoint is None and mask_quality is None
+               else SEGMENTERS["net"](weights=checkpoint, quality=mask_quality or "shipped"))
+    elif mask_quality is not None:
+        raise ConfigError("--mask-quality is a fit for --segmenter net")
     else:
         seg = make_learned_segmenter(segmenter, checkpoint=checkpoint, model_config=model_config, device=device,
                                      **segmenter_options)
@@ -65,7 +71,7 @@ def make_perception(segmenter: str = DEFAULT_SEGMENTER, topdown: str = DEFAULT_S
 
 
 def add_backend_arguments(parser: argparse.ArgumentParser, *, tracker: bool = False) -> None:
-    """Add ``--segmenter --checkpoint --model-config --topdown --detector --device`` (and ``--tracker`` with
+    """Add ``--segmenter --checkpoint --mask-quality --model-config --topdown --detector --device`` (and ``--tracker`` with
     ``tracker``) to a subcommand's parser."""
     g = parser.add_argument_group("perception backends (learned ones load local weights only)")
     g.add_argument("--segmenter", choices=WEIGHT_FREE_OR_SHIPPED + LEARNED_SEGMENTERS, default=DEFAULT_SEGMENTER,
@@ -74,6 +80,9 @@ def add_backend_arguments(parser: argparse.ArgumentParser, *, tracker: bool = Fa
     g.add_argument("--checkpoint", default=None, metavar="PATH",
                    help="weights: a .safetensors file for --segmenter net, a SAM .pth or SAM 2 .pt checkpoint for "
                         "--segmenter sam|sam2" + (" and --tracker sam2" if tracker else ""))
+    g.add_argument("--mask-quality", default=None, metavar="FILE",
+                   help="--segmenter net: score its clusters by this fit (eos-pomdp fit mask-quality), made for the "
+                        "--checkpoint weights (default: the shipped fit with the shipped weights, none with others)")
     g.add_argument("--model-config", default=None, metavar="CFG",
                    help="model config when the checkpoint is no official one: SAM preset (vit_h|vit_l|vit_b) or "
                         "JSON; SAM 2 packaged config (configs/sam2.1/sam2.1_hiera_l.yaml) or YAML file")
@@ -100,7 +109,7 @@ def perception_from_args(args: argparse.Namespace):
                 raise ConfigError(f"{flag} is a setting of --segmenter sam|sam2")
             options[flag[2:].replace("-", "_")] = value
     return make_perception(args.segmenter, args.topdown, checkpoint=args.checkpoint, model_config=args.model_config,
-                           detector=args.detector, device=args.device, **options)
+                           detector=args.detector, device=args.device, mask_quality=args.mask_quality, **options)
 
 
 def tracker_from_args(args: argparse.Namespace):
