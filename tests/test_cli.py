@@ -69,6 +69,18 @@ def test_train_command_trains_from_shards_and_draws_the_loss(tmp_path, capsys):
     assert record["steps"] == 2 and record["images"] == 2 and (out / "loss.png").stat().st_size > 0
 
 
+def test_sim_dataset_train_takes_the_correlated_share_of_the_noise(monkeypatch, tmp_path):
+    import eos_pomdp.sim.randomize as randomize
+
+    seen = []
+    monkeypatch.setattr(randomize, "write_training_data",
+                        lambda out, scenes, seed, **kw: seen.append(kw["config"]) or {"out": str(out)})
+    args = ["sim-dataset", "--train", "--scenes", "1", "--out", str(tmp_path / "d"), "--quiet"]
+    assert main(args + ["--correlated-share", "0", "0.5"]) == 0 and main(args) == 0
+    assert seen[0].correlated_fraction == (0.0, 0.5) and seen[1].correlated_fraction == (0.8, 1.0)
+    assert main(args + ["--correlated-share", "1", "0"]) == 2 and len(seen) == 2  # a reversed range: a typed error
+
+
 def test_top_level_help_imports_no_heavy_package():
     """``eos-pomdp --help`` defines no command's arguments, so it imports neither JAX nor MuJoCo nor Open3D."""
     import subprocess

@@ -25,7 +25,9 @@ def _sim_dataset(args) -> None:
         from eos_pomdp.sim.randomize import TrainingDataConfig, write_training_data
 
         config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240,
-                                    p_plain=args.plain_share)
+                                    p_plain=args.plain_share,
+                                    **({} if args.correlated_share is None
+                                       else {"correlated_fraction": tuple(args.correlated_share)}))
         summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, config=config,
                                       progress=not args.quiet)
     elif args.randomized:
@@ -64,6 +66,10 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plain-share", type=float, default=0.0,
                    help="with --train: share of scenes drawn plain, with the benchmark's object sizes on its table "
                         "and nothing beyond it (default 0)")
+    p.add_argument("--correlated-share", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="with --train: range of the share of each view's depth noise that is spatially correlated, "
+                        "as on the real sensor (default: TrainingDataConfig's, 0.8 1; 0 0: white noise, as in the "
+                        "benchmark's scenes)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
