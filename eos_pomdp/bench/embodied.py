@@ -31,6 +31,7 @@ from eos_pomdp.eval.calibration import calibrated_figures, region_posterior_pair
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.io import atomic_path
 from eos_pomdp.loop import EOS, get_policy, run_episode
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER, backend_label
 from eos_pomdp.posterior import UpdateConfig
 
 #: Scene tags that make a scene ambiguous (see :mod:`eos_pomdp.sim.spec`).
@@ -235,7 +236,8 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
                        progress: bool = True, width: int = 320, height: int = 240,
                        update: UpdateConfig | None = None, belief: BeliefConfig | None = None,
                        record_dir: str | Path | None = None, resume: bool = False, task: str | None = None,
-                       workers: int = 0, address: str | None = None) -> dict:
+                       workers: int = 0, address: str | None = None, segmenter=DEFAULT_SEGMENTER,
+                       topdown=DEFAULT_SEGMENTER) -> dict:
     """Run the benchmark on ``scenes`` ambiguous scenes (``seed``: the first scene's generator seed and every
     episode's seed offset) at ``width``×``height`` with depth noise on; ``observation``: the update's observation
     model ("rigidity", "likelihood", "both"); ``update``: the whole update config instead (its ``observation``
@@ -250,7 +252,9 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     view). Each row also holds the scene's JAX ``compilations``, ``compile_seconds``
     (:class:`~eos_pomdp.bench.compiles.CompileCounter`) and the shape ``buckets`` its episodes ran with.
     ``workers`` / ``address``: the scenes run on Ray workers (:func:`~eos_pomdp.bench.distributed.map_scenes`),
-    with the same rows; the summary is :func:`embodied_result`'s. Returns
+    with the same rows; the summary is :func:`embodied_result`'s. ``segmenter`` / ``topdown``: UncOS's backends in
+    every method (names or instances, as for :class:`~eos_pomdp.loop.EOS`; the run line names them when they are not
+    the default). Returns
     ``{"scenes" (that ran to the end), "steps", "observation", "image", "failed" ([{"scene", "error"}]),
     "compilations" (:func:`compilations_summary`), "methods": {name: {"F", "F_n" (per step, %), "dF_mean", "dF_se",
     "dF_n_mean", "dF_n_se" (%, step 0 → last, mean and standard error over scenes), "seconds_per_step", "scenes",
@@ -275,10 +279,12 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     run = {"benchmark": "embodied", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
            "image": f"{width}x{height}", "observation": update.observation, "update": repr(update),
            "belief": repr(BeliefConfig() if belief is None else belief)} | ({"task": task} if task is not None else {})
+    if (segmenter, topdown) != (DEFAULT_SEGMENTER, DEFAULT_SEGMENTER):  # runs of the default keep their run line
+        run |= {"segmenter": backend_label(segmenter), "topdown": backend_label(topdown)}
     log = SceneLog(json_out, run, resume=resume)
     episodes = _Episodes(tuple(methods), steps, seed, camera, update, belief,
                          None if record_dir is None else Path(record_dir),
-                         None if panels_dir is None else Path(panels_dir), panels, task)
+                         None if panels_dir is None else Path(panels_dir), panels, task, segmenter, topdown)
     scene_list = ambiguous_scenes(scenes, seed, camera=camera)
     rows = map_scenes(episodes, [(j, (n, j, spec)) for n, (j, spec) in enumerate(scene_list)], log,
                       workers=workers, address=address, progress="embodied" if progress else None)
@@ -302,6 +308,8 @@ class _Episodes:
     panels_dir: Path | None
     panels: int
     task: str | None = None
+    segmenter: object = DEFAULT_SEGMENTER  # UncOS's backends: names, or instances that travel to the workers
+    topdown: object = DEFAULT_SEGMENTER
 
     def __call__(self, scene: tuple[int, int, object]) -> dict:
         """``scene``: (its place n in the run, its offset j from the seed, its spec)."""
@@ -311,21 +319,22 @@ class _Episodes:
         by_push: dict[tuple, list[str]] = {}
         for m in self.methods:
             by_push.setdefault(get_policy(m).chooser, []).append(m)
-        beliefs = {} if self.belief is None else {"belief": self.belief}
+        eos_options = ({} if self.belief is None else {"belief": self.belief}) | {"segmenter": self.segmenter,
+                                                                                   "topdown": self.topdown}
         results = {}
         with CompileCounter() as counter:
             target = pointing = None
             if self.task == "target":  # the target from the method's first look; the user points at it in every frame
                 with TabletopSim(spec, camera=self.camera, noise=NoiseConfig(), seed=self.seed + j) as sim:
                     obs = sim.observe()
-                first_look = EOS(update=self.update, seed=self.seed + j, **beliefs).observe(obs.rgb, obs.depth, obs.K)
+                first_look = EOS(update=self.update, seed=self.seed + j, **eos_options).observe(obs.rgb, obs.depth, obs.K)
                 target = pick_target(first_look, obs.label)
                 pointing = functools.partial(_pointing, target)  # no target: the user points at nothing
             for group in by_push.values():
                 answers = tuple(get_policy(m).answer for m in group)
                 with TabletopSim(spec, camera=self.camera, noise=NoiseConfig(), seed=self.seed + j) as sim:
                     eps = run_episode(sim, get_policy(group[0]), self.steps, self.seed + j,
-                                      eos=EOS(update=self.update, seed=self.seed + j, **beliefs), answers=answers,
+                                      eos=EOS(update=self.update, seed=self.seed + j, **eos_options), answers=answers,
                                       task=pointing)
                 for m in group:
                     results[m] = eps[get_policy(m).answer]

@@ -29,7 +29,7 @@ from eos_pomdp.eval.datasets import open_dataset
 from eos_pomdp.eval.metrics import best_iou, segmentation_metrics
 from eos_pomdp.eval.sizes import WHOLE_IOU, object_lengths, size_bin_names, whole_by_size
 from eos_pomdp.perception.baselines import METHODS, run_methods
-from eos_pomdp.perception.base import DEFAULT_SEGMENTER
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER, backend_label
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
 
 log = logging.getLogger(__name__)
@@ -54,7 +54,7 @@ def run_bench_segment(data_dir: str | Path, limit: int | None = None, methods=No
         raise InputError(f"the dataset at {data_dir} holds no frame")
     scores = _FrameScores(config, segmenter, topdown, methods, seed)
     run = {"benchmark": "segment", "data": str(data_dir), "limit": limit, "methods": list(methods), "seed": seed,
-           "segmenter": _name(segmenter), "topdown": _name(topdown), "config": repr(config)}
+           "segmenter": backend_label(segmenter), "topdown": backend_label(topdown), "config": repr(config)}
     log = SceneLog(json_out, run, resume=resume)
 
     def labelled(frame):
@@ -118,11 +118,6 @@ def segment_result(run: dict, rows: list[dict]) -> dict:
         result["whole_by_size"] = {"bins_cm": size_bin_names(), "objects": counts, "whole_iou": WHOLE_IOU,
                                    "frames": len(sized), "methods": shares}
     return result
-
-
-def _name(backend) -> str:
-    """A backend's name for the run line: the name given, or the class of an instance."""
-    return backend if isinstance(backend, str) else type(backend).__name__
 
 
 def format_table(result: dict) -> str:

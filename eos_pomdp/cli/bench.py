@@ -148,13 +148,16 @@ def _bench_embodied(args) -> None:
     from eos_pomdp.bench.embodied import run_bench_embodied
     from eos_pomdp.posterior import UpdateConfig
 
+    from eos_pomdp.perception.learned import perception_from_args
+
     update = UpdateConfig.for_observation(args.observation).with_settings(dict(args.set)) if args.set else None
+    segmenter, topdown = perception_from_args(args)
     result = run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
                                 json_out=args.json, observation=args.observation, update=update,
                                 panels_dir=args.panels,
                                 progress=not args.quiet, width=args.width, height=args.height,
                                 record_dir=args.record, resume=args.resume, task=args.task,
-                                workers=args.workers, address=args.address)
+                                workers=args.workers, address=args.address, segmenter=segmenter, topdown=topdown)
     _reliability_png(result, args.reliability or (args.json and Path(args.json).with_suffix(".reliability.png")))
 
 
@@ -340,6 +343,9 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reliability", default=None, metavar="PNG",
                    help="draw the region posteriors' reliability diagram to PNG (default with --json OUT: "
                         "OUT's .reliability.png)")
+    from eos_pomdp.perception.learned import add_backend_arguments
+
+    add_backend_arguments(p)
 
 
 def _bench_scaling(args) -> None:

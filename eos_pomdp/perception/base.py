@@ -16,6 +16,7 @@ coordinates ``(x, y)`` = (column, row), as SAM's ``point_coords``.
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
@@ -83,6 +84,16 @@ def _make(registry: dict, kind: str, protocol, spec, options: dict):
     return spec
 
 
+def backend_label(backend) -> str:
+    """A backend's name for a benchmark's run line: the name given, or an instance's class with the files of its
+    weights and cluster-score fit where it reads some (so that a resumed run cannot mix two networks' rows)."""
+    if isinstance(backend, str):
+        return backend
+    config = getattr(backend, "config", None)
+    files = [f"{k}={Path(str(v)).name}" for k in ("weights", "quality") if (v := getattr(config, k, None)) is not None]
+    return type(backend).__name__ + (f"({', '.join(files)})" if files else "")
+
+
 def make_segmenter(spec: str | PromptableSegmenter = DEFAULT_SEGMENTER, **options) -> PromptableSegmenter:
     """A segmenter from a registered name (built with ``options``) or an instance (returned as is)."""
     return _make(SEGMENTERS, "segmenter", PromptableSegmenter, spec, options)
@@ -93,4 +104,4 @@ def make_detector(spec: str | TopDownDetector = DEFAULT_SEGMENTER, **options) ->
     return _make(DETECTORS, "top-down detector", TopDownDetector, spec, options)
 
 
-__all__ = ["image_key", "DEFAULT_SEGMENTER", "PromptableSegmenter", "TopDownDetector", "SEGMENTERS", "DETECTORS", "make_segmenter", "make_detector"]
+__all__ = ["image_key", "backend_label", "DEFAULT_SEGMENTER", "PromptableSegmenter", "TopDownDetector", "SEGMENTERS", "DETECTORS", "make_segmenter", "make_detector"]

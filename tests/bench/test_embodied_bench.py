@@ -58,3 +58,28 @@ def test_a_scene_that_fails_is_a_failure_row_counted_in_the_summary(monkeypatch,
     assert r["scenes"] == 0 and len(r["failed"]) == 2 and r["compilations"]["per_scene"] == []
     assert all(f["error"].startswith("CapacityError: the scene has 300") for f in r["failed"])
     assert "(2 failed)" in format_table(r) and "failed: scene" in format_table(r)
+
+
+@pytest.mark.slow
+def test_the_loop_runs_on_the_backends_named_and_its_run_line_says_so(tmp_path):
+    out = tmp_path / "embedded.json"
+    args = dict(scenes=1, seed=0, steps=1, methods=("final_frame",), progress=False)
+    r = run_bench_embodied(json_out=out, segmenter="embedded", topdown="embedded", **args)
+    run = read_rows(jsonl_path(out))[0]
+    assert (run["segmenter"], run["topdown"]) == ("embedded", "embedded")
+    default = run_bench_embodied(json_out=tmp_path / "net.json", **args)
+    assert "segmenter" not in read_rows(jsonl_path(tmp_path / "net.json"))[0]  # the default keeps its run line
+    # the weight-free segmenter reads the scene otherwise than the network (UncOS's first look differs)
+    assert r["methods"]["final_frame"]["F_n"] != default["methods"]["final_frame"]["F_n"]
+
+
+def test_the_command_hands_its_perception_options_to_the_benchmark(monkeypatch):
+    import eos_pomdp.bench.embodied as embodied
+    from eos_pomdp.cli.main import main
+
+    seen = {}
+    monkeypatch.setattr(embodied, "run_bench_embodied", lambda **kw: seen.update(kw) or {"methods": {}})
+    assert main(["bench", "embodied", "--scenes", "1", "--segmenter", "embedded", "--topdown", "embedded",
+                 "--quiet"]) == 0
+    assert (seen["segmenter"], seen["topdown"]) == ("embedded", "embedded")
+    assert main(["bench", "embodied", "--scenes", "1", "--segmenter", "embedded", "--mask-quality", "q.json"]) == 2
