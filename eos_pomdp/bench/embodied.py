@@ -230,6 +230,14 @@ def replay_episodes(frames_dir: str | Path, *, update: UpdateConfig | None = Non
                   f"ΔF_n {result['dF_n_mean']:+.1f}±{result['dF_n_se']:.1f}", json_out)
 
 
+def perception_run_line(segmenter, topdown) -> dict:
+    """What a run line says of UncOS's backends: nothing for the default (so that its runs resume and merge with
+    earlier files), else their :func:`~eos_pomdp.perception.base.backend_label`."""
+    if (segmenter, topdown) == (DEFAULT_SEGMENTER, DEFAULT_SEGMENTER):
+        return {}
+    return {"segmenter": backend_label(segmenter), "topdown": backend_label(topdown)}
+
+
 def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
                        methods: tuple[str, ...] = ("eos", "random", "final_frame"), json_out: str | Path | None = None,
                        observation: str = "rigidity", panels_dir: str | Path | None = None, panels: int = 3,
@@ -279,9 +287,7 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     run = {"benchmark": "embodied", "scenes": scenes, "seed": seed, "steps": steps, "methods": list(methods),
            "image": f"{width}x{height}", "observation": update.observation, "update": repr(update),
            "belief": repr(BeliefConfig() if belief is None else belief)} | ({"task": task} if task is not None else {})
-    if (segmenter, topdown) != (DEFAULT_SEGMENTER, DEFAULT_SEGMENTER):  # runs of the default keep their run line
-        run |= {"segmenter": backend_label(segmenter), "topdown": backend_label(topdown)}
-    log = SceneLog(json_out, run, resume=resume)
+    log = SceneLog(json_out, run | perception_run_line(segmenter, topdown), resume=resume)
     episodes = _Episodes(tuple(methods), steps, seed, camera, update, belief,
                          None if record_dir is None else Path(record_dir),
                          None if panels_dir is None else Path(panels_dir), panels, task, segmenter, topdown)

@@ -30,6 +30,7 @@ from eos_pomdp.bench.scenes import scene_rows, simulator
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import SegmentationMetrics, segmentation_metrics
 from eos_pomdp.loop import EOS, run_episode, step_keys, update_context
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER
 from eos_pomdp.planner import plan, random_push
 from eos_pomdp.posterior import UpdateConfig
 from eos_pomdp.push import Push
@@ -65,9 +66,9 @@ def _random_pushes(belief: B.FactoredBelief, config, key: jax.Array, count: int)
     return pushes
 
 
-def _scene(spec, seed: int, camera, step: int, randoms: int) -> dict:
+def _scene(spec, seed: int, camera, step: int, randoms: int, perception: dict) -> dict:
     """One scene's row: F_n before push ``step`` and after each candidate and each random push."""
-    eos = EOS(seed=seed)
+    eos = EOS(seed=seed, **perception)
     with simulator(spec, camera, seed) as sim:
         episode = run_episode(sim, "eos", step, seed, eos=eos)
     made = episode.pushes
@@ -144,27 +145,29 @@ def pushes_result(run: dict, rows: list[dict]) -> dict:
 
 def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: int = 8,
                      json_out: str | Path | None = None, progress: bool = True, width: int = 320,
-                     height: int = 240, resume: bool = False, workers: int = 0, address: str | None = None) -> dict:
+                     height: int = 240, resume: bool = False, workers: int = 0, address: str | None = None,
+                     segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER) -> dict:
     """Run the benchmark on ``scenes`` ambiguous scenes of ``seed`` (the embodied benchmark's scenes and episode
     seeds) at push ``step`` (0: the first), with ``randoms`` random pushes per scene. Prints the summary; writes
-    ``json_out`` and, scene by scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in
-    :func:`~eos_pomdp.bench.scenes.scene_rows`). Returns ``{"scenes", "step", "image", "failed", "summary" (:func:`summarize_pushes`),
+    ``json_out`` and, scene by scene, its ``.jsonl`` (``resume``, ``workers``, ``address``, UncOS's ``segmenter`` /
+    ``topdown``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`). Returns ``{"scenes", "step", "image", "failed", "summary" (:func:`summarize_pushes`),
     "rows" (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``
     (:func:`pushes_result`)."""
     if scenes < 1 or step < 0 or randoms < 0:
         raise ConfigError("bench pushes needs scenes >= 1, step >= 0 and randoms >= 0")
     run, rows = scene_rows(scenes, seed, width, height, progress,
                             {"benchmark": "pushes", "step": step, "randoms": randoms},
-                            functools.partial(_scene, step=step, randoms=randoms), json_out, resume, workers, address)
+                            functools.partial(_scene, step=step, randoms=randoms), json_out, resume, workers, address,
+                            segmenter, topdown)
     result = pushes_result(run, rows)
     return report(result, format_pushes(result), json_out)
 
 
-def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int) -> dict:
+def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int, perception: dict) -> dict:
     """One scene's oracle episode (F, F_n per step, seconds per push): at push t the planner's candidates under
     :func:`step_keys` and ``randoms`` random pushes are executed from the current state, and the first whose answer
     scores the best F_n is kept; no feasible push observes the scene again, as :func:`run_episode` does."""
-    eos = EOS(seed=seed)
+    eos = EOS(seed=seed, **perception)
     with simulator(spec, camera, seed) as sim:
         obs = sim.observe()
     belief = eos.observe(obs.rgb, obs.depth, obs.K)
@@ -189,10 +192,12 @@ def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int) -> dict:
 
 def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: int = 0,
                      json_out: str | Path | None = None, progress: bool = True, width: int = 320,
-                     height: int = 240, resume: bool = False, workers: int = 0, address: str | None = None) -> dict:
+                     height: int = 240, resume: bool = False, workers: int = 0, address: str | None = None,
+                     segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER) -> dict:
     """The oracle's closed loop (:func:`_oracle_scene`) on the embodied benchmark's scenes and episode seeds: a
     reference for how far a better push choice among the same candidates could take the answer, not a policy.
-    Prints the table; writes ``json_out`` (``resume``, ``workers``, ``address``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`). Returns
+    Prints the table; writes ``json_out`` (``resume``, ``workers``, ``address``, ``segmenter``, ``topdown``: as in
+    :func:`~eos_pomdp.bench.scenes.scene_rows`). Returns
     the embodied benchmark's result shape (:func:`run_bench_embodied`) with one method, "oracle", and ``randoms``;
     "seconds_per_step" is the oracle's, every candidate executed (:func:`oracle_result`)."""
     if scenes < 1 or steps < 1 or randoms < 0:
@@ -200,7 +205,7 @@ def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: i
     run, rows = scene_rows(scenes, seed, width, height, progress,
                             {"benchmark": "oracle", "steps": steps, "randoms": randoms},
                             functools.partial(_oracle_scene, steps=steps, randoms=randoms), json_out, resume,
-                            workers, address)
+                            workers, address, segmenter, topdown)
     result = oracle_result(run, rows)
     return report(result, format_table(result), json_out)
 

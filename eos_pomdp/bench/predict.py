@@ -47,6 +47,7 @@ from eos_pomdp.eval.matching import region_object_ids
 from eos_pomdp.io import atomic_path, check_output_folder
 from eos_pomdp.loop import EOS, run_episode
 from eos_pomdp.models.rollout import hypothesis_log_likelihoods
+from eos_pomdp.perception.base import DEFAULT_SEGMENTER
 from eos_pomdp.planner import PlanResult
 from eos_pomdp.posterior import LikelihoodStepConfig, UpdateContext, world_evidence
 
@@ -180,10 +181,11 @@ def _recorder(folder: str | Path, seed: int, t: int):
     return record
 
 
-def _predict_scene(spec, seed: int, camera, steps: int, record_dir: str | None = None) -> dict:
+def _predict_scene(spec, seed: int, camera, steps: int, record_dir: str | None = None, *,
+                   perception: dict) -> dict:
     """One scene's row: its tags, the episode's pushes (camera frame) and the figures of each executed push
     (``record_dir``: each push's arrays, :func:`push_row`, saved there)."""
-    eos, kept = EOS(seed=seed), []
+    eos, kept = EOS(seed=seed, **perception), []
 
     def keep(t, loop, obs):
         kept.append((t, loop.last_plan, loop.last_update, obs.label.astype(np.int32)))
@@ -311,10 +313,12 @@ def format_predict(result: dict) -> str:
 
 def run_bench_predict(scenes: int = 10, seed: int = 0, steps: int = 3, json_out: str | Path | None = None,
                       progress: bool = True, width: int = 320, height: int = 240, resume: bool = False,
-                      workers: int = 0, address: str | None = None, record_dir: str | Path | None = None) -> dict:
+                      workers: int = 0, address: str | None = None, record_dir: str | Path | None = None,
+                      segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER) -> dict:
     """Run the benchmark on the embodied benchmark's ``scenes`` ambiguous scenes of ``seed`` (its episode seeds),
     ``steps`` eos pushes each, seen at ``width``×``height``. Prints the table; writes ``json_out`` and, scene by
-    scene, its ``.jsonl`` (``resume``, ``workers``, ``address``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`);
+    scene, its ``.jsonl`` (``resume``, ``workers``, ``address``, UncOS's ``segmenter`` / ``topdown``: as in
+    :func:`~eos_pomdp.bench.scenes.scene_rows`);
     ``record_dir``: the arrays of every push with something to identify (:func:`push_row`), one ``.npz`` each, for
     ``eos-pomdp fit update``. Returns :func:`predict_result`."""
     if scenes < 1 or steps < 1:
@@ -324,7 +328,7 @@ def run_bench_predict(scenes: int = 10, seed: int = 0, steps: int = 3, json_out:
         record_dir = str(record_dir)
     run, rows = scene_rows(scenes, seed, width, height, progress, {"benchmark": "predict", "steps": steps},
                             functools.partial(_predict_scene, steps=steps, record_dir=record_dir), json_out, resume,
-                            workers, address)
+                            workers, address, segmenter, topdown)
     result = predict_result(run, rows)
     return report(result, format_predict(result), json_out)
 

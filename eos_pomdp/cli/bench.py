@@ -148,16 +148,13 @@ def _bench_embodied(args) -> None:
     from eos_pomdp.bench.embodied import run_bench_embodied
     from eos_pomdp.posterior import UpdateConfig
 
-    from eos_pomdp.perception.learned import perception_from_args
-
     update = UpdateConfig.for_observation(args.observation).with_settings(dict(args.set)) if args.set else None
-    segmenter, topdown = perception_from_args(args)
     result = run_bench_embodied(scenes=args.scenes, seed=args.seed, steps=args.steps, methods=args.methods,
                                 json_out=args.json, observation=args.observation, update=update,
                                 panels_dir=args.panels,
                                 progress=not args.quiet, width=args.width, height=args.height,
                                 record_dir=args.record, resume=args.resume, task=args.task,
-                                workers=args.workers, address=args.address, segmenter=segmenter, topdown=topdown)
+                                workers=args.workers, address=args.address, **_perception(args))
     _reliability_png(result, args.reliability or (args.json and Path(args.json).with_suffix(".reliability.png")))
 
 
@@ -217,17 +214,29 @@ def _bench_pushes(args) -> None:
 
     run_bench_pushes(scenes=args.scenes, seed=args.seed, step=args.step, randoms=args.randoms, json_out=args.json,
                      progress=not args.quiet, width=args.width, height=args.height, resume=args.resume,
-                     workers=args.workers, address=args.address)
+                     workers=args.workers, address=args.address, **_perception(args))
+
+
+def _perception(args) -> dict:
+    """UncOS's backends from the perception options, as the embodied benchmarks take them."""
+    from eos_pomdp.perception.learned import perception_from_args
+
+    segmenter, topdown = perception_from_args(args)
+    return {"segmenter": segmenter, "topdown": topdown}
 
 
 def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
-    """The arguments bench embodied, pushes and oracle share: the embodied benchmark's scenes, image and output."""
+    """The arguments bench embodied, pushes, oracle and predict share: the embodied benchmark's scenes, image, output
+    and UncOS's backends."""
     p.add_argument("--scenes", type=int, default=40, help="ambiguous simulated scenes (default 40)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
     p.add_argument("--width", type=int, default=320, help="image width in pixels (default 320)")
     p.add_argument("--height", type=int, default=240, help="image height in pixels (default 240)")
     _add_results(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from eos_pomdp.perception.learned import add_backend_arguments
+
+    add_backend_arguments(p)
 
 
 def _add_results(p: argparse.ArgumentParser) -> None:
@@ -293,7 +302,7 @@ def _bench_oracle(args) -> None:
 
     run_bench_oracle(scenes=args.scenes, seed=args.seed, steps=args.steps, randoms=args.randoms, json_out=args.json,
                      progress=not args.quiet, width=args.width, height=args.height, resume=args.resume,
-                     workers=args.workers, address=args.address)
+                     workers=args.workers, address=args.address, **_perception(args))
 
 
 def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
@@ -308,7 +317,7 @@ def _bench_predict(args) -> None:
 
     run_bench_predict(scenes=args.scenes, seed=args.seed, steps=args.steps, json_out=args.json,
                       progress=not args.quiet, width=args.width, height=args.height, resume=args.resume,
-                      workers=args.workers, address=args.address, record_dir=args.record)
+                      workers=args.workers, address=args.address, record_dir=args.record, **_perception(args))
 
 
 def _add_bench_predict(p: argparse.ArgumentParser) -> None:
@@ -343,9 +352,6 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reliability", default=None, metavar="PNG",
                    help="draw the region posteriors' reliability diagram to PNG (default with --json OUT: "
                         "OUT's .reliability.png)")
-    from eos_pomdp.perception.learned import add_backend_arguments
-
-    add_backend_arguments(p)
 
 
 def _bench_scaling(args) -> None:

@@ -73,13 +73,18 @@ def test_the_loop_runs_on_the_backends_named_and_its_run_line_says_so(tmp_path):
     assert r["methods"]["final_frame"]["F_n"] != default["methods"]["final_frame"]["F_n"]
 
 
-def test_the_command_hands_its_perception_options_to_the_benchmark(monkeypatch):
-    import eos_pomdp.bench.embodied as embodied
+@pytest.mark.parametrize("bench, module, function", [("embodied", "embodied", "run_bench_embodied"),
+                                                     ("pushes", "oracle", "run_bench_pushes"),
+                                                     ("oracle", "oracle", "run_bench_oracle"),
+                                                     ("predict", "predict", "run_bench_predict")])
+def test_the_commands_hand_their_perception_options_to_the_benchmark(monkeypatch, bench, module, function):
+    import importlib
+
     from eos_pomdp.cli.main import main
 
     seen = {}
-    monkeypatch.setattr(embodied, "run_bench_embodied", lambda **kw: seen.update(kw) or {"methods": {}})
-    assert main(["bench", "embodied", "--scenes", "1", "--segmenter", "embedded", "--topdown", "embedded",
-                 "--quiet"]) == 0
+    monkeypatch.setattr(importlib.import_module(f"eos_pomdp.bench.{module}"), function,
+                        lambda **kw: seen.update(kw) or {"methods": {}})
+    assert main(["bench", bench, "--scenes", "1", "--segmenter", "embedded", "--topdown", "embedded", "--quiet"]) == 0
     assert (seen["segmenter"], seen["topdown"]) == ("embedded", "embedded")
-    assert main(["bench", "embodied", "--scenes", "1", "--segmenter", "embedded", "--mask-quality", "q.json"]) == 2
+    assert main(["bench", bench, "--scenes", "1", "--segmenter", "embedded", "--mask-quality", "q.json"]) == 2

@@ -79,7 +79,8 @@ def test_the_command_line_passes_its_arguments(monkeypatch, tmp_path):
     assert main(["bench", "predict", "--scenes", "2", "--seed", "7", "--steps", "1", "--width", "160", "--height",
                  "120", "--json", str(out), "--resume", "--quiet"]) == 0
     assert seen == {"scenes": 2, "seed": 7, "steps": 1, "json_out": str(out), "progress": False, "width": 160,
-                    "height": 120, "resume": True, "workers": 0, "address": None, "record_dir": None}
+                    "height": 120, "resume": True, "workers": 0, "address": None, "record_dir": None,
+                    "segmenter": "net", "topdown": "net"}
 
 
 @pytest.mark.slow
