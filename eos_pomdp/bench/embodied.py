@@ -333,7 +333,8 @@ class _Episodes:
             if self.task == "target":  # the target from the method's first look; the user points at it in every frame
                 with TabletopSim(spec, camera=self.camera, noise=NoiseConfig(), seed=self.seed + j) as sim:
                     obs = sim.observe()
-                first_look = EOS(update=self.update, seed=self.seed + j, **eos_options).observe(obs.rgb, obs.depth, obs.K)
+                loop = EOS(update=self.update, seed=self.seed + j, **eos_options)
+                first_look = loop.observe(obs.rgb, obs.depth, obs.K)
                 target = pick_target(first_look, obs.label)
                 pointing = functools.partial(_pointing, target)  # no target: the user points at nothing
             for group in by_push.values():

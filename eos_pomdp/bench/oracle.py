@@ -66,7 +66,7 @@ def _random_pushes(belief: B.FactoredBelief, config, key: jax.Array, count: int)
     return pushes
 
 
-def _scene(spec, seed: int, camera, step: int, randoms: int, perception: dict) -> dict:
+def _scene(spec, seed: int, camera, step: int, randoms: int, *, perception: dict) -> dict:
     """One scene's row: F_n before push ``step`` and after each candidate and each random push."""
     eos = EOS(seed=seed, **perception)
     with simulator(spec, camera, seed) as sim:
@@ -150,7 +150,8 @@ def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: in
     """Run the benchmark on ``scenes`` ambiguous scenes of ``seed`` (the embodied benchmark's scenes and episode
     seeds) at push ``step`` (0: the first), with ``randoms`` random pushes per scene. Prints the summary; writes
     ``json_out`` and, scene by scene, its ``.jsonl`` (``resume``, ``workers``, ``address``, UncOS's ``segmenter`` /
-    ``topdown``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`). Returns ``{"scenes", "step", "image", "failed", "summary" (:func:`summarize_pushes`),
+    ``topdown``: as in :func:`~eos_pomdp.bench.scenes.scene_rows`). Returns ``{"scenes", "step", "image", "failed",
+    "summary" (:func:`summarize_pushes`),
     "rows" (per scene: "scene", "F_n_before", "chosen", "objective", "F_n_after_candidate", "F_n_after_random")}``
     (:func:`pushes_result`)."""
     if scenes < 1 or step < 0 or randoms < 0:
@@ -163,7 +164,7 @@ def run_bench_pushes(scenes: int = 40, seed: int = 0, step: int = 0, randoms: in
     return report(result, format_pushes(result), json_out)
 
 
-def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int, perception: dict) -> dict:
+def _oracle_scene(spec, seed: int, camera, steps: int, randoms: int, *, perception: dict) -> dict:
     """One scene's oracle episode (F, F_n per step, seconds per push): at push t the planner's candidates under
     :func:`step_keys` and ``randoms`` random pushes are executed from the current state, and the first whose answer
     scores the best F_n is kept; no feasible push observes the scene again, as :func:`run_episode` does."""

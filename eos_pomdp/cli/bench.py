@@ -228,14 +228,14 @@ def _perception(args) -> dict:
 def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
     """The arguments bench embodied, pushes, oracle and predict share: the embodied benchmark's scenes, image, output
     and UncOS's backends."""
+    from eos_pomdp.perception.learned import add_backend_arguments
+
     p.add_argument("--scenes", type=int, default=40, help="ambiguous simulated scenes (default 40)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
     p.add_argument("--width", type=int, default=320, help="image width in pixels (default 320)")
     p.add_argument("--height", type=int, default=240, help="image height in pixels (default 240)")
     _add_results(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    from eos_pomdp.perception.learned import add_backend_arguments
-
     add_backend_arguments(p)
 
 

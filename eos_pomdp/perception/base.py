@@ -104,4 +104,5 @@ def make_detector(spec: str | TopDownDetector = DEFAULT_SEGMENTER, **options) ->
     return _make(DETECTORS, "top-down detector", TopDownDetector, spec, options)
 
 
-__all__ = ["image_key", "backend_label", "DEFAULT_SEGMENTER", "PromptableSegmenter", "TopDownDetector", "SEGMENTERS", "DETECTORS", "make_segmenter", "make_detector"]
+__all__ = ["image_key", "backend_label", "DEFAULT_SEGMENTER", "PromptableSegmenter", "TopDownDetector", "SEGMENTERS",
+           "DETECTORS", "make_segmenter", "make_detector"]

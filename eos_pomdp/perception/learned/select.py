@@ -1,7 +1,8 @@
 """Choosing the perception and tracking backends by name, from keyword options or the command line.
 
 The CLI flags (:func:`add_backend_arguments`) map onto the registries: ``--segmenter net|embedded|sam|sam2`` with
-``--checkpoint PATH`` (with ``--mask-quality FILE`` for the network's cluster scores) and ``--model-config CFG`` (``SEGMENTERS[name](checkpoint=..., model_config=...)``),
+``--checkpoint PATH`` (with ``--mask-quality FILE`` for the network's cluster scores) and ``--model-config CFG``
+(``SEGMENTERS[name](checkpoint=..., model_config=...)``),
 ``--topdown net|embedded|grounded`` with ``--detector PATH`` (``DETECTORS["grounded"](detector=..., segmenter=<the
 segmenter above>)``), the generator's ``--points-per-side``, ``--pred-iou-thresh``,
 ``--stability-score-thresh``, ``--min-mask-region-area`` and ``--max-background-fraction``
@@ -36,8 +37,8 @@ def make_learned_segmenter(name: str, **options):
     return SEGMENTERS[name](**options)
 
 
-def make_perception(segmenter: str = DEFAULT_SEGMENTER, topdown: str = DEFAULT_SEGMENTER, *, checkpoint=None, model_config=None,
-                    detector=None, device: str = "auto", mask_quality=None, **segmenter_options):
+def make_perception(segmenter: str = DEFAULT_SEGMENTER, topdown: str = DEFAULT_SEGMENTER, *, checkpoint=None,
+                    model_config=None, detector=None, device: str = "auto", mask_quality=None, **segmenter_options):
     """The ``(segmenter, topdown)`` pair to hand to :class:`~eos_pomdp.perception.UncOS` (or
     ``run_bench_segment``). "net" and "embedded" stay names (UncOS then shares one embedding between the segmenter
     and the detector of the same name; ``checkpoint`` with "net" builds it from those weights, and ``mask_quality``
@@ -45,15 +46,13 @@ def make_perception(segmenter: str = DEFAULT_SEGMENTER, topdown: str = DEFAULT_S
     segmenter is built once and the grounded detector prompts that same instance, so each image is embedded once.
     Raises :class:`ConfigError` for inconsistent choices (a grounded detector without a learned segmenter, a
     checkpoint for the embedded one), and the backends' own errors."""
+    if mask_quality is not None and segmenter != "net":
+        raise ConfigError("--mask-quality is a fit for --segmenter net")
     if segmenter in WEIGHT_FREE_OR_SHIPPED:
         if model_config is not None or (checkpoint is not None and segmenter == "embedded"):
             raise ConfigError("--checkpoint / --model-config need --segmenter net (weights), sam or sam2")
-        if mask_quality is not None and segmenter != "net":
-            raise ConfigError("--mask-quality is a fit for --segmenter net")
         seg = (segmenter if checkpoint is None and mask_quality is None
                else SEGMENTERS["net"](weights=checkpoint, quality=mask_quality or "shipped"))
-    elif mask_quality is not None:
-        raise ConfigError("--mask-quality is a fit for --segmenter net")
     else:
         seg = make_learned_segmenter(segmenter, checkpoint=checkpoint, model_config=model_config, device=device,
                                      **segmenter_options)
@@ -71,8 +70,8 @@ def make_perception(segmenter: str = DEFAULT_SEGMENTER, topdown: str = DEFAULT_S
 
 
 def add_backend_arguments(parser: argparse.ArgumentParser, *, tracker: bool = False) -> None:
-    """Add ``--segmenter --checkpoint --mask-quality --model-config --topdown --detector --device`` (and ``--tracker`` with
-    ``tracker``) to a subcommand's parser."""
+    """Add ``--segmenter --checkpoint --mask-quality --model-config --topdown --detector --device`` (and
+    ``--tracker`` with ``tracker``) to a subcommand's parser."""
     g = parser.add_argument_group("perception backends (learned ones load local weights only)")
     g.add_argument("--segmenter", choices=WEIGHT_FREE_OR_SHIPPED + LEARNED_SEGMENTERS, default=DEFAULT_SEGMENTER,
                    help=f"promptable segmenter (default {DEFAULT_SEGMENTER}; net: the network with the weights "
