@@ -19,14 +19,20 @@ def _report(result: dict, path: str | None, title: str | None = None) -> None:
         print(f"wrote {path}")
 
 
-def _bench_segment(args) -> None:
-    from eos_pomdp.bench.segment import run_bench_segment
+def _perception(args) -> dict:
+    """UncOS's backends from the perception options, as the benchmarks take them."""
     from eos_pomdp.perception.learned import perception_from_args
 
     segmenter, topdown = perception_from_args(args)
+    return {"segmenter": segmenter, "topdown": topdown}
+
+
+def _bench_segment(args) -> None:
+    from eos_pomdp.bench.segment import run_bench_segment
+
     run_bench_segment(args.data, limit=args.limit, methods=args.methods, json_out=args.json, seed=args.seed,
-                      segmenter=segmenter, topdown=topdown, progress=not args.quiet, resume=args.resume,
-                      workers=args.workers, address=args.address)
+                      progress=not args.quiet, resume=args.resume, workers=args.workers, address=args.address,
+                      **_perception(args))
 
 
 def _add_bench_segment(p: argparse.ArgumentParser) -> None:
@@ -215,14 +221,6 @@ def _bench_pushes(args) -> None:
     run_bench_pushes(scenes=args.scenes, seed=args.seed, step=args.step, randoms=args.randoms, json_out=args.json,
                      progress=not args.quiet, width=args.width, height=args.height, resume=args.resume,
                      workers=args.workers, address=args.address, **_perception(args))
-
-
-def _perception(args) -> dict:
-    """UncOS's backends from the perception options, as the embodied benchmarks take them."""
-    from eos_pomdp.perception.learned import perception_from_args
-
-    segmenter, topdown = perception_from_args(args)
-    return {"segmenter": segmenter, "topdown": topdown}
 
 
 def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
