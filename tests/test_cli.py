@@ -81,6 +81,22 @@ def test_sim_dataset_train_takes_the_correlated_share_of_the_noise(monkeypatch, 
     assert main(args + ["--correlated-share", "1", "0"]) == 2 and len(seen) == 2  # a reversed range: a typed error
 
 
+def test_sim_dataset_takes_the_shares_of_open_containers_and_flat_objects(monkeypatch, tmp_path):
+    import eos_pomdp.bench.sim_dataset as sim_dataset
+    import eos_pomdp.sim.randomize as randomize
+
+    seen = []
+    monkeypatch.setattr(randomize, "write_training_data",
+                        lambda out, scenes, seed, **kw: seen.append(kw["config"].scene) or {"out": str(out)})
+    monkeypatch.setattr(sim_dataset, "write_randomized_dataset",
+                        lambda out, **kw: seen.append(kw["scene"]) or {"out": str(out)})
+    args = ["--scenes", "1", "--out", str(tmp_path / "d"), "--quiet"]
+    assert main(["sim-dataset", "--train", *args]) == 0 and main(["sim-dataset", "--randomized", *args]) == 0
+    assert main(["sim-dataset", "--randomized", "--hollow-share", "0.5", "--flat-share", "0.1", *args]) == 0
+    assert [(c.p_hollow, c.p_flat) for c in seen] == [(0.5, 0.08), (0.0, 0.0), (0.5, 0.1)]
+    assert main(["sim-dataset", "--train", "--hollow-share", "1.5", *args]) == 2 and len(seen) == 3  # a typed error
+
+
 def test_top_level_help_imports_no_heavy_package():
     """``eos-pomdp --help`` defines no command's arguments, so it imports neither JAX nor MuJoCo nor Open3D."""
     import subprocess

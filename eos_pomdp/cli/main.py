@@ -9,6 +9,7 @@ and every file is written atomically (:mod:`eos_pomdp.io`), so a failed or inter
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import sys
@@ -20,21 +21,29 @@ from eos_pomdp.io import check_output_file, check_output_folder
 
 
 # -- commands ------------------------------------------------------------------------------------------------
+def _shapes(scene, args):
+    """``scene`` with the shares of open containers and flat objects that the command line gives."""
+    given = {k: v for k, v in (("p_hollow", args.hollow_share), ("p_flat", args.flat_share)) if v is not None}
+    return dataclasses.replace(scene, **given)
+
+
 def _sim_dataset(args) -> None:
     if args.train:
-        from eos_pomdp.sim.randomize import TrainingDataConfig, write_training_data
+        from eos_pomdp.sim.randomize import TRAINING_SCENES, TrainingDataConfig, write_training_data
 
         config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240,
-                                    p_plain=args.plain_share,
+                                    p_plain=args.plain_share, scene=_shapes(TRAINING_SCENES, args),
                                     **({} if args.correlated_share is None
                                        else {"correlated_fraction": tuple(args.correlated_share)}))
         summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, config=config,
                                       progress=not args.quiet)
     elif args.randomized:
         from eos_pomdp.bench.sim_dataset import write_randomized_dataset
+        from eos_pomdp.sim.randomize import RANDOMIZED_SCENES
 
         summary = write_randomized_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width or 640,
-                                           height=args.height or 480, progress=not args.quiet)
+                                           height=args.height or 480, scene=_shapes(RANDOMIZED_SCENES, args),
+                                           progress=not args.quiet)
     else:
         from eos_pomdp.bench.sim_dataset import write_sim_dataset
 
@@ -70,6 +79,12 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
                    help="with --train: range of the share of each view's depth noise that is spatially correlated, "
                         "as on the real sensor (default: TrainingDataConfig's, 0.8 1; 0 0: white noise, as in the "
                         "benchmark's scenes)")
+    p.add_argument("--hollow-share", type=float, default=None, metavar="P",
+                   help="with --train or --randomized: probability that a can or bowl is an open container whose "
+                        "inside shows (default: 0.5 with --train, 0 with --randomized)")
+    p.add_argument("--flat-share", type=float, default=None, metavar="P",
+                   help="with --train or --randomized: probability that a single object is thin and flat, 3-12 mm "
+                        "at scale 1 (default: 0.08 with --train, 0 with --randomized)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

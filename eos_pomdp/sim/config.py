@@ -31,7 +31,12 @@ class SceneConfig:
     log-uniformly from this range (the sizes above are those of scale 1: parts of 4–11 cm), at most so far that the
     group stays within ``max_group_size`` (half-width, height) metres; a flush pair's seam stays the hair-line it was
     drawn as at every scale. ``p_flush_same_colour``: probability that a flush pair's boxes share one colour (else
-    the second is a shade off).
+    the second is a shade off); with ``flush_same_look`` such a pair shares its whole look (texture and gloss
+    too), and the training views' randomisation keeps it shared; without, each box keeps a look of its own.
+    ``p_hollow``: probability that a can or bowl is an open container whose inside
+    shows (a cup, a bowl; it collides as its hull). ``p_flat``: probability that a single part is a thin flat
+    object instead (3–12 mm thick at scale 1: a book, a plate). Both 0 by default, which draws nothing, so the
+    benchmark's scenes do not change.
     """
 
     p_clutter: float = 0.3
@@ -42,6 +47,9 @@ class SceneConfig:
     size_scale: tuple[float, float] = (1.0, 1.0)
     max_group_size: tuple[float, float] = (0.13, 0.3)
     p_flush_same_colour: float = 0.4
+    flush_same_look: bool = False
+    p_hollow: float = 0.0
+    p_flat: float = 0.0
     p_textured: float = 0.35  # probability that a box or cylinder part carries a procedural texture
     max_hull_vertices: int = 24  # random convex meshes sample this many points at most (MuJoCo needs <= 64)
     table_height: float = 0.75  # m
@@ -67,7 +75,7 @@ class SceneConfig:
             if (w < 0).any() or w.sum() <= 0:
                 raise ConfigError(f"{name} must be non-negative with a positive sum, got {tuple(w)}")
         _check_range("size_scale", self.size_scale, 0.2, 5.0)
-        for name in ("p_flush_same_colour", "p_textured"):
+        for name in ("p_flush_same_colour", "p_textured", "p_hollow", "p_flat"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if min(self.max_group_size) <= 0:

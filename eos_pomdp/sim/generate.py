@@ -106,8 +106,9 @@ def _rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _revolved(rng, hsv, cfg) -> PartSpec:
-    """A solid of revolution as a convex mesh: a can, a bottle with a neck, or a bowl widening upwards (its hull:
-    the collision and the rendered shape), 10 vertices a ring, at most 6 rings."""
+    """A solid of revolution as a mesh: a can, a bottle with a neck, or a bowl widening upwards, 10 vertices a ring.
+    With probability ``cfg.p_hollow`` a can or bowl is an open container (a cup, a bowl) whose inside renders;
+    otherwise its hull is the collision and the rendered shape."""
     kind = rng.integers(3)
     r, h = rng.uniform(0.025, 0.06), rng.uniform(0.04, 0.2)
     if kind == 0:  # can
@@ -118,13 +119,51 @@ def _revolved(rng, hsv, cfg) -> PartSpec:
     else:  # bowl
         h = min(h, 1.2 * r)
         profile = [(0.0, r * rng.uniform(0.4, 0.7)), (0.5 * h, r * 0.9), (h, r * rng.uniform(1.2, 1.6))]
-    a = np.linspace(0, 2 * np.pi, 10, endpoint=False)
+    faces = ()
+    if kind != 1 and cfg.p_hollow > 0 and rng.uniform() < cfg.p_hollow:
+        wall = rng.uniform(0.003, min(0.008, 0.4 * profile[0][1]))
+        profile = profile + [(max(z, wall), rad - wall) for z, rad in reversed(profile)]
+        faces = _open_surface(len(profile))
+    a = np.linspace(0, 2 * np.pi, _RING, endpoint=False)
     v = np.array([(rad * np.cos(t), rad * np.sin(t), z) for z, rad in profile for t in a])
+    if faces:
+        v = np.concatenate([v, [(0.0, 0.0, 0.0), (0.0, 0.0, profile[-1][0])]])
     v -= [0.0, 0.0, 0.5 * h]
-    return PartSpec("mesh", vertices=v, **_part_look(rng, hsv, cfg, False))
+    return PartSpec("mesh", vertices=v, faces=faces, **_part_look(rng, hsv, cfg, False))
+
+
+_RING = 10  # vertices of a ring of a solid of revolution
+
+
+def _open_surface(rings: int) -> tuple[tuple[int, int, int], ...]:
+    """Triangles of a container open at the top, from ``rings`` rings of ``_RING`` vertices (the outer wall from the
+    bottom up, then the inner wall from the rim down) and two centres after them (the outer and the inner floor):
+    the band between each ring and the next (the rim is the band from the outer to the inner top) and the two
+    floors."""
+    n, bottom, floor = _RING, rings * _RING, rings * _RING + 1
+    faces = []
+    for k in range(rings - 1):
+        for i in range(n):
+            j = (i + 1) % n
+            p, q, r, s = k * n + i, k * n + j, (k + 1) * n + i, (k + 1) * n + j
+            faces += [(p, q, s), (p, s, r)]
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [(bottom, j, i), (floor, (rings - 1) * n + i, (rings - 1) * n + j)]
+    return tuple(faces)
+
+
+def _flat(rng, hsv, cfg) -> PartSpec:
+    """A thin flat object, 3–12 mm thick: a box (a book, a phone, a tray) or a disc (a plate, a coaster)."""
+    half_h = rng.uniform(0.0015, 0.006)
+    if rng.uniform() < 0.6:
+        return _box(rng, hsv, cfg, half=(rng.uniform(0.025, 0.06), rng.uniform(0.02, 0.05), half_h))
+    return _cylinder(rng, hsv, cfg, radius=rng.uniform(0.025, 0.055), half_h=half_h)
 
 
 def _single(rng, hsv, cfg) -> PartSpec:
+    if cfg.p_flat > 0 and rng.uniform() < cfg.p_flat:
+        return _flat(rng, hsv, cfg)
     shape = rng.choice(4, p=np.asarray(cfg.shape_weights) / np.sum(cfg.shape_weights))
     return (_box, _cylinder, _hull, _revolved)[shape](rng, hsv, cfg)
 
@@ -148,9 +187,11 @@ def _group_flush(rng, cfg):
     hsv = _random_hsv(rng)
     hy, hz = rng.uniform(0.025, 0.05), rng.uniform(0.02, 0.05)
     a = _box(rng, hsv, cfg, half=(rng.uniform(0.02, 0.045), hy, hz))
-    b_hsv = hsv if rng.uniform() < cfg.p_flush_same_colour else _shade(hsv, rng, 0.08)
-    b = _box(rng, b_hsv, cfg, half=(rng.uniform(0.02, 0.045), hy * rng.uniform(0.85, 1.0),
-                                    hz + rng.uniform(-0.012, 0.012)))
+    same = rng.uniform() < cfg.p_flush_same_colour
+    b = _box(rng, hsv if same else _shade(hsv, rng, 0.08), cfg,
+             half=(rng.uniform(0.02, 0.045), hy * rng.uniform(0.85, 1.0), hz + rng.uniform(-0.012, 0.012)))
+    if same and cfg.flush_same_look:
+        b = dataclasses.replace(b, texture=a.texture, specular=a.specular, shininess=a.shininess)
     gap = rng.uniform(0.0005, 0.0015)
     off = rng.uniform(-0.008, 0.008)
     return [([a], (-a.size[0] - gap / 2, 0.0, a.size[2] + 0.001), FLUSH),
@@ -215,7 +256,8 @@ def _part_top(part: PartSpec) -> float:
 
 def _scaled_part(part: PartSpec, s: float) -> PartSpec:
     return dataclasses.replace(part, size=tuple(s * v for v in part.size), pos=tuple(s * v for v in part.pos),
-                               vertices=np.asarray(part.vertices) * s if part.shape == "mesh" else ())
+                               vertices=np.asarray(part.vertices) * s if part.shape == "mesh" else (),
+                               faces=part.faces)
 
 
 def _scaled_group(rng, members, cfg: SceneConfig):

@@ -102,7 +102,10 @@ def build_mjspec(scene: SceneSpec, camera: CameraConfig, pusher: PusherConfig) -
                               quat=list(part.quat), material=mat, density=obj.density,
                               friction=[obj.friction, 0.005, 0.0001])
             if part.shape == "mesh":
-                s.add_mesh(name=f"{obj.name}_p{j}_mesh", uservert=np.asarray(part.vertices).ravel().tolist())
+                mesh = s.add_mesh(name=f"{obj.name}_p{j}_mesh", uservert=np.asarray(part.vertices).ravel().tolist())
+                if part.faces:  # an open surface renders as given; mass and collision are its hull's
+                    mesh.userface = np.asarray(part.faces).ravel().tolist()
+                    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX
                 g.meshname = f"{obj.name}_p{j}_mesh"
             else:
                 g.size = list(part.size) + [0.0] * (3 - len(part.size))

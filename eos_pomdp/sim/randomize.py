@@ -45,9 +45,11 @@ RANDOMIZED_SCENES = SceneConfig(p_clutter=0.55, clutter_objects=(2, 20), sparse_
                                 workspace_half=(0.2, 0.16), clutter_half=(0.17, 0.14),
                                 camera_distance=(0.4, 1.0), camera_elevation_deg=(30.0, 85.0),
                                 camera_azimuth_deg=(-160.0, -20.0), view_margin=0.0, min_visible_rays=1)
-#: Scenes for training: the same with more flush pairs, of one colour more often, so that a large box is not always one
-#: object (docs/segmenter.md).
-TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, group_weights=(0.25, 0.35, 0.2, 0.2), p_flush_same_colour=0.7)
+#: Scenes for training: the same with more flush pairs, of one colour more often (and then alike through every
+#: randomisation), so that a large box is not always one object, with open containers (half the cans and bowls) and
+#: thin flat objects (docs/segmenter.md).
+TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, group_weights=(0.25, 0.35, 0.2, 0.2), p_flush_same_colour=0.7,
+                                      flush_same_look=True, p_hollow=0.5, p_flat=0.08)
 #: Scenes of the plain share of the training views (``TrainingDataConfig.p_plain``): the benchmark's object sizes
 #: and mix of groups, on the benchmark's table with nothing beyond it, as the shipped weights' views were drawn.
 PLAIN_TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, size_scale=(1.0, 1.0))
@@ -65,7 +67,10 @@ class TrainingDataConfig:
     ``backdrop``: the range of the number of pieces of furniture beyond the table; ``p_wall``: probability of a
     wall behind it; ``p_plain``: probability that a scene is drawn plain instead
     (:data:`PLAIN_TRAINING_SCENES` on the benchmark's table, with no surroundings; views, appearance and sensor
-    randomised as for the others), decided by a generator of its own so that the other scenes stay as drawn."""
+    randomised as for the others), decided by a generator of its own so that the other scenes stay as drawn;
+    ``p_contact_shadow``: probability that a view darkens the seams where two objects touch (the thin shadow a
+    real contact shows and a rasteriser does not: a hair-line gap is narrower than a pixel), drawn by a generator
+    of its own."""
 
     views: int = 8
     width: int = 320
@@ -81,6 +86,7 @@ class TrainingDataConfig:
     backdrop: tuple[int, int] = (0, 4)
     p_wall: float = 0.4
     p_plain: float = 0.0
+    p_contact_shadow: float = 0.7
 
     def __post_init__(self):
         if self.views < 1:
@@ -90,6 +96,8 @@ class TrainingDataConfig:
         if not 0 <= self.backdrop[0] <= self.backdrop[1] or not (0 <= self.p_wall <= 1 and 0 <= self.p_round <= 1):
             raise ConfigError("TrainingDataConfig.backdrop must be a range of counts >= 0, p_wall and p_round in "
                               "[0, 1]")
+        if not 0 <= self.p_contact_shadow <= 1:
+            raise ConfigError(f"TrainingDataConfig.p_contact_shadow must lie in [0, 1], got {self.p_contact_shadow}")
         if not 0 <= self.p_plain <= 1:
             raise ConfigError(f"TrainingDataConfig.p_plain (the plain share of the scenes) must lie in [0, 1], got "
                               f"{self.p_plain}")
@@ -187,6 +195,38 @@ def _jitter_colours(model: mujoco.MjModel, rng: np.random.Generator) -> None:
     model.mat_shininess[:] = rng.uniform(0.0, 0.9, model.nmat)
 
 
+def _look_groups(model: mujoco.MjModel, spec: SceneSpec) -> list[list[int]]:
+    """Materials of object parts that share one look (a flush pair of one colour): lists of material ids, the
+    first of each the one the others copy."""
+    groups: dict = {}
+    for obj in spec.objects:
+        for j, part in enumerate(obj.parts):
+            key = (part.rgba, part.texture, part.specular, part.shininess)
+            groups.setdefault(key, []).append(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL,
+                                                                f"{obj.name}_p{j}_mat"))
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def _share_texels(model: mujoco.MjModel, groups: list[list[int]]) -> None:
+    """Give every material of a group the randomised texels of its first (before a renderer uploads them)."""
+    role = mujoco.mjtTextureRole.mjTEXROLE_RGB
+    for first, *rest in groups:
+        src = int(model.mat_texid[first, role])
+        for m in rest:
+            dst = int(model.mat_texid[m, role])
+            if src >= 0 and dst >= 0:
+                n = int(model.tex_height[src] * model.tex_width[src] * model.tex_nchannel[src])
+                model.tex_data[model.tex_adr[dst]:model.tex_adr[dst] + n] = model.tex_data[
+                    model.tex_adr[src]:model.tex_adr[src] + n]
+
+
+def _share_colours(model: mujoco.MjModel, groups: list[list[int]]) -> None:
+    """Give every material of a group the jittered colour and gloss of its first."""
+    for first, *rest in groups:
+        model.mat_rgba[rest] = model.mat_rgba[first]
+        model.mat_specular[rest], model.mat_shininess[rest] = model.mat_specular[first], model.mat_shininess[first]
+
+
 def _randomise_lights(model: mujoco.MjModel, rng: np.random.Generator, table_height: float) -> None:
     for k in range(model.nlight):
         az, el = rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(35, 89))
@@ -270,6 +310,30 @@ def _sensor_holes(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator, 
     return out
 
 
+def _contact_shadows(rgb: np.ndarray, depth: np.ndarray, label: np.ndarray, rng: np.random.Generator,
+                     p: float) -> np.ndarray:
+    """``rgb`` with, with probability ``p``, the seams between touching objects darkened: pixels next to a pixel of
+    another object whose (noise-free) depth differs by less than 5 mm, widened to 1–2 pixels, times 0.5–0.9."""
+    if not rng.uniform() < p:
+        return rgb
+    seam = np.zeros(label.shape, bool)
+    for axis in (0, 1):
+        a, b = (label[1:], label[:-1]) if axis == 0 else (label[:, 1:], label[:, :-1])
+        da, db = (depth[1:], depth[:-1]) if axis == 0 else (depth[:, 1:], depth[:, :-1])
+        touch = (a > 0) & (b > 0) & (a != b) & (np.abs(da - db) < 0.005)
+        if axis == 0:
+            seam[1:] |= touch
+            seam[:-1] |= touch
+        else:
+            seam[:, 1:] |= touch
+            seam[:, :-1] |= touch
+    if rng.uniform() < 0.5:
+        seam = cv2.dilate(seam.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & (label > 0)
+    out = rgb.astype(np.float32)
+    out[seam] *= rng.uniform(0.5, 0.9)
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
 def _noise_config(rng: np.random.Generator, field_rng: np.random.Generator, cfg: TrainingDataConfig) -> NoiseConfig:
     """A view's sensor: magnitudes and drop-outs from ``rng``, the correlated share and its length from
     ``field_rng`` (the generator that also draws the correlated field)."""
@@ -313,10 +377,13 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
     if rng.uniform() < 0.5:
         table_tex = set()  # the table gets a random pattern too
     _randomise_textures(model, rng, table_tex)
+    shared = _look_groups(model, spec) if config.scene.flush_same_look else []
+    _share_texels(model, shared)
     views = []
     with mujoco.Renderer(model, config.height, config.width) as renderer:
         for view in range(config.views):
             _jitter_colours(model, rng)
+            _share_colours(model, shared)
             _randomise_lights(model, rng, th)
             T, K = _place_camera(model, sm.camera_id, rng, config, th)
             mujoco.mj_forward(model, sm.data)
@@ -331,6 +398,8 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
             depth[depth >= 0.999 * camera.far] = 0.0
             is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
             label = np.where(is_geom, sm.geom_label[np.clip(seg[..., 0], 0, None)], 0).astype(np.uint8)
+            shadow_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EA3, view]))
+            rgb = _contact_shadows(rgb, depth, label, shadow_rng, config.p_contact_shadow)
             field_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xC022, view]))
             noise = _noise_config(rng, field_rng, config)
             depth = _sensor_holes(apply_depth_noise(depth, K, noise, rng, field_rng), rgb, rng, config.p_holes)

@@ -63,7 +63,9 @@ class PartSpec:
     """One geom of a rigid body, posed in the body frame.
 
     ``size``: box half-extents (3,), cylinder (radius, half-height), mesh () — a mesh's shape is ``vertices``
-    (V×3, body-frame metres, V <= 64, their convex hull is the collision and visual shape).
+    (V×3, body-frame metres, V <= 64, their convex hull is the collision shape, and the visual one unless
+    ``faces`` are given). ``faces``: a mesh's triangles (F×3 vertex indices), the surface that renders: a hollow
+    container's inside shows, while it still collides as its hull (nothing rests inside it).
     ``collide``: False for purely visual parts (a flat sticker), which still render and share the body's label.
     """
 
@@ -73,6 +75,7 @@ class PartSpec:
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     rgba: tuple[float, float, float, float] = (0.5, 0.5, 0.5, 1.0)
     vertices: tuple[tuple[float, float, float], ...] = ()
+    faces: tuple[tuple[int, int, int], ...] = ()
     texture: TextureSpec | None = None
     specular: float = 0.3
     shininess: float = 0.3
@@ -92,6 +95,10 @@ class PartSpec:
         if self.shape == "mesh" and not (4 <= len(verts) <= 64):
             raise InputError(f"a mesh part needs 4..64 vertices, got {len(verts)}")
         object.__setattr__(self, "vertices", tuple(tuple(float(c) for c in v) for v in verts))
+        faces = np.asarray(self.faces, dtype=np.int64).reshape(-1, 3) if len(self.faces) else np.zeros((0, 3), int)
+        if len(faces) and (self.shape != "mesh" or faces.min() < 0 or faces.max() >= len(verts)):
+            raise InputError(f"faces belong to a mesh part and index its {len(verts)} vertices")
+        object.__setattr__(self, "faces", tuple(tuple(int(i) for i in f) for f in faces))
         if isinstance(self.texture, dict):
             object.__setattr__(self, "texture", TextureSpec(**self.texture))
 

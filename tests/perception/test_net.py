@@ -97,6 +97,50 @@ def test_a_plain_share_of_training_scenes_is_the_benchmarks_tabletop():
         TrainingDataConfig(p_plain=1.5)
 
 
+def test_contact_shadows_darken_only_the_seams_of_touching_objects():
+    """Two boxes flush (same depth across their seam) and a third seen in front of the table far behind it: only the
+    pixels at the flush seam darken; the occlusion edge and the rest keep their colour; p = 0 changes nothing."""
+    from eos_pomdp.sim.randomize import _contact_shadows
+
+    label = np.zeros((40, 60), np.uint8)
+    label[10:30, 10:30], label[10:30, 30:50] = 1, 2
+    label[32:38, 10:20] = 3
+    depth = np.full(label.shape, 0.9, np.float32)
+    depth[label > 0] = 0.6
+    depth[label == 3] = 0.5  # in front of box 1's side: 10 cm apart, not touching
+    depth[30:32, 10:20] = 0.5
+    label[30:32, 10:20] = 3
+    rgb = np.full((*label.shape, 3), 200, np.uint8)
+    rng = np.random.default_rng(0)
+    out = _contact_shadows(rgb, depth, label, rng, p=1.0)
+    dark = out[..., 0] < 200
+    assert dark[10:30, 28:32].any() and dark[10:30, 29:31].all()  # the seam, both sides
+    assert not dark[:, :27].any() and not dark[:, 33:].any()  # nothing else, the occlusion edge included
+    assert np.array_equal(_contact_shadows(rgb, depth, label, rng, p=0.0), rgb)
+    with pytest.raises(ConfigError, match="p_contact_shadow"):
+        TrainingDataConfig(p_contact_shadow=2.0)
+
+
+def test_a_one_colour_flush_pair_looks_alike_in_every_training_view():
+    """With ``flush_same_look`` (the training scenes) the two boxes of a one-colour flush pair keep one look through
+    the colour jitter and the texture draws: their median colours lie close (what differs is light and the faces
+    each shows); without it they lie far apart."""
+    from eos_pomdp.sim.randomize import TRAINING_SCENES
+
+    pairs = dataclasses.replace(TRAINING_SCENES, p_clutter=0.0, sparse_groups=(1, 1), group_weights=(0, 1, 0, 0),
+                                p_flush_same_colour=1.0)
+    gap = {}
+    for same in (True, False):
+        config = dataclasses.replace(SMALL_VIEWS, views=4, width=192, height=144, p_contact_shadow=0.0,
+                                     scene=dataclasses.replace(pairs, flush_same_look=same))
+        diffs = []
+        for view in training_views(1_000_021, config):
+            a, b = (np.median(view.rgb[view.label == k].astype(float), axis=0) for k in (1, 2))
+            diffs.append(np.abs(a - b).max())
+        gap[same] = np.mean(diffs)
+    assert gap[True] < 0.3 * gap[False], gap
+
+
 def test_interrupted_shard_writing_continues(shards, tmp_path):
     again = write_training_data(shards, 2, 1_000_000, scenes_per_shard=1, config=SMALL_VIEWS, progress=False)
     assert again["shards_written"] == 0  # every shard is there already

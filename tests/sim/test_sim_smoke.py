@@ -27,6 +27,8 @@ SCENES = {
     "generated_meshes": lambda: generate_scene(21, SceneConfig(shape_weights=(0.0, 0.0, 1.0, 0.0))),
     "generated_revolved": lambda: generate_scene(22, SceneConfig(shape_weights=(0.0, 0.0, 0.0, 1.0))),
     "generated_large": lambda: generate_scene(23, SceneConfig(size_scale=(2.0, 2.0))),
+    "generated_hollow_and_flat": lambda: generate_scene(24, SceneConfig(shape_weights=(0.0, 0.0, 0.0, 1.0),
+                                                                        p_hollow=1.0, p_flat=0.3)),
 }
 
 
@@ -121,3 +123,22 @@ def test_a_scaled_flush_pair_keeps_its_hair_line_seam():
     assert 0.0005 <= generate._seam(members) <= 0.0015
     assert np.isclose(generate._seam(scaled), generate._seam(members))
     assert np.allclose(scaled[0][1][1:], scale * np.asarray(members[0][1][1:]))  # only the x of the pair moved together
+
+
+def test_an_open_container_shows_its_inside_and_collides_as_its_hull():
+    # Straight down into an open bowl or cup: its floor lies deeper than its rim, while the solid drawn from the same
+    # seed is filled to the rim; both rest on the table at the same height (the hull collides, not the faces).
+    hollow, solid = (SceneConfig(p_clutter=0.0, sparse_groups=(1, 1), group_weights=(1.0, 0.0, 0.0, 0.0),
+                                 shape_weights=(0.0, 0.0, 0.0, 1.0), p_hollow=p) for p in (1.0, 0.0))
+    seed = next(s for s in range(50) if generate_scene(s, hollow).objects[0].parts[0].faces)
+    found = {}
+    for name, cfg in (("hollow", hollow), ("solid", solid)):
+        spec = generate_scene(seed, cfg)
+        spec = dataclasses.replace(spec, camera=dataclasses.replace(spec.camera, lookat=spec.objects[0].pos,
+                                                                    elevation_deg=89.9, distance=0.5))
+        with TabletopSim(spec, camera=SMALL, seed=1) as sim:
+            obs, z = sim.observe(), sim.object_poses()[1][2, 3]
+        rim = np.percentile(obs.depth[obs.label == 1], 5)
+        found[name] = (float(obs.depth[60, 80] - rim), float(z))
+    assert found["hollow"][0] > 0.01 and found["solid"][0] < 0.005, found
+    assert abs(found["hollow"][1] - found["solid"][1]) < 0.002, found
