@@ -123,6 +123,22 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _blend_weights(args) -> None:
+    from eos_pomdp.perception.net.weights import blend_weights, weights_checksum
+
+    check_output_file(args.weights_file, "--out")
+    out = blend_weights(args.start, args.end, args.alpha, args.weights_file)
+    print(json.dumps({"out": str(out), "alpha": args.alpha, "sha256": weights_checksum(out)}, indent=1))
+
+
+def _add_blend_weights(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--start", default=None, metavar="WEIGHTS",
+                   help="the weights a fine-tuning started from (default: the shipped ones)")
+    p.add_argument("--end", required=True, metavar="WEIGHTS", help="the fine-tuned weights (.safetensors)")
+    p.add_argument("--alpha", type=float, required=True, help="the share of --end: (1 - alpha)·start + alpha·end")
+    p.add_argument("--out", dest="weights_file", required=True, help="the blended weights (.safetensors)")
+
+
 def _fit(args) -> None:
     from eos_pomdp.io import atomic_write_json
 
@@ -259,6 +275,8 @@ COMMANDS = {
     "sim-dataset": ("write a simulated tabletop dataset with ground-truth labels", _add_sim_dataset, _sim_dataset),
     "segment": ("segment one RGB-D image with UncOS: overlay PNG and JSON summary", _add_segment, _segment),
     "train": ("train the segmentation network on simulated views (resumable)", _add_train, _train),
+    "blend-weights": ("blend a fine-tuned segmentation network with its start in weight space",
+                      _add_blend_weights, _blend_weights),
     "fit": ("fit the update's observation model by maximum likelihood on recorded pushes", _add_fit, _fit),
     "bench": ("benchmarks with JSON output", add_bench, run_bench),
 }

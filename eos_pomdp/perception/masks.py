@@ -121,24 +121,25 @@ def resize_masks(masks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def resize_rgbd(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, max_side: int):
+def resize_rgbd(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, max_side: int, upsample: bool = False):
     """Downsample an RGB-D frame so that its longer side is at most ``max_side`` (area-averaged colour,
-    nearest-neighbour depth so that no depth is invented across edges); returns ``(rgb, depth, K)``."""
+    nearest-neighbour depth so that no depth is invented across edges), and with ``upsample`` bring a smaller one up
+    to it (linear colour, nearest depth); returns ``(rgb, depth, K)``."""
     h, w = depth.shape
     s = max_side / max(h, w)
-    if s >= 1:
+    if s == 1 or (s > 1 and not upsample):
         return rgb, depth, K
     nw, nh = max(1, round(w * s)), max(1, round(h * s))
-    rgb_s = cv2.resize(rgb, (nw, nh), interpolation=cv2.INTER_AREA)
+    rgb_s = cv2.resize(rgb, (nw, nh), interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
     depth_s = cv2.resize(depth, (nw, nh), interpolation=cv2.INTER_NEAREST)
     return rgb_s, depth_s, K.scaled(nw, nh)
 
 
 def working_frame(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, max_side: int, table: TablePlane | None = None,
-                  config: TableConfig = TableConfig()):
+                  config: TableConfig = TableConfig(), upsample: bool = False):
     """The frame at the working resolution (:func:`resize_rgbd`) and its table plane: ``table`` when given, else
     the plane fitted to the working depth. Returns ``(rgb, depth, K, table)``."""
-    rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, max_side)
+    rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, max_side, upsample)
     return rgb_w, depth_w, K_w, table if table is not None else fit_table(depth_w, K_w, config)
 
 

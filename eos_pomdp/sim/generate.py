@@ -105,6 +105,9 @@ def _rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + vx + vx @ vx / (1.0 + c)
 
 
+_RING = 10  # vertices of a ring of a solid of revolution
+
+
 def _revolved(rng, hsv, cfg) -> PartSpec:
     """A solid of revolution as a mesh: a can, a bottle with a neck, or a bowl widening upwards, 10 vertices a ring.
     With probability ``cfg.p_hollow`` a can or bowl is an open container (a cup, a bowl) whose inside renders;
@@ -130,9 +133,6 @@ def _revolved(rng, hsv, cfg) -> PartSpec:
         v = np.concatenate([v, [(0.0, 0.0, 0.0), (0.0, 0.0, profile[-1][0])]])
     v -= [0.0, 0.0, 0.5 * h]
     return PartSpec("mesh", vertices=v, faces=faces, **_part_look(rng, hsv, cfg, False))
-
-
-_RING = 10  # vertices of a ring of a solid of revolution
 
 
 def _open_surface(rings: int) -> tuple[tuple[int, int, int], ...]:
@@ -256,8 +256,7 @@ def _part_top(part: PartSpec) -> float:
 
 def _scaled_part(part: PartSpec, s: float) -> PartSpec:
     return dataclasses.replace(part, size=tuple(s * v for v in part.size), pos=tuple(s * v for v in part.pos),
-                               vertices=np.asarray(part.vertices) * s if part.shape == "mesh" else (),
-                               faces=part.faces)
+                               vertices=np.asarray(part.vertices) * s if part.shape == "mesh" else ())
 
 
 def _scaled_group(rng, members, cfg: SceneConfig):

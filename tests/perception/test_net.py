@@ -229,9 +229,34 @@ def test_weights_round_trip_and_typed_errors(tmp_path):
         load_weights(other)
 
 
+def test_blended_weights_lie_between_their_ends(tmp_path):
+    from eos_pomdp.perception.net.weights import blend_weights, weights_checksum
+
+    a = save_weights(tmp_path / "a.safetensors", SegNet(TINY, jax.random.key(0)), TINY, {"note": "a"})
+    b = save_weights(tmp_path / "b.safetensors", SegNet(TINY, jax.random.key(1)), TINY, {"note": "b"})
+    leaves = {}
+    for alpha in (0.0, 0.5, 1.0):
+        out = blend_weights(a, b, alpha, tmp_path / f"m{alpha}.safetensors")
+        model, config, record = load_weights(out)
+        leaves[alpha] = [np.asarray(x) for x in jax.tree_util.tree_leaves(eqx.filter(model, eqx.is_inexact_array))]
+        assert config == TINY and record["blend"]["alpha"] == alpha
+        assert record["blend"]["start"] == {"record": {"note": "a"}, "sha256": weights_checksum(a)}
+    for x0, xm, x1 in zip(leaves[0.0], leaves[0.5], leaves[1.0]):
+        assert np.allclose(xm, 0.5 * (x0 + x1), atol=2e-3)
+    assert weights_checksum(tmp_path / "m1.0.safetensors") == weights_checksum(b)
+    with pytest.raises(ConfigError, match="alpha"):
+        blend_weights(a, b, 1.5, tmp_path / "bad.safetensors")
+    other = save_weights(tmp_path / "o.safetensors", SegNet(NetConfig(widths=(8, 8), groups=4), jax.random.key(0)),
+                         NetConfig(widths=(8, 8), groups=4))
+    with pytest.raises(CheckpointError, match="architecture"):
+        blend_weights(a, other, 0.5, tmp_path / "bad.safetensors")
+    assert not (tmp_path / "bad.safetensors").exists()
+
+
 def test_shipped_weights_load():
     model, config, record = load_weights(default_weights_path())
-    assert record["steps"] > 0 and record["images"] >= 10_000
+    trained = [record] if "blend" not in record else [record["blend"][end]["record"] for end in ("start", "end")]
+    assert all(r["steps"] > 0 and r["images"] >= 10_000 for r in trained)
     out = model(np.zeros((8, 48, 64), np.float32))
     assert out.shape == (4, 48, 64) and np.isfinite(np.asarray(out)).all()
 
@@ -249,6 +274,20 @@ def test_mean_shift_finds_separated_objects_deterministically():
     again = cluster_labels(votes, np.arange(700), (10, 70), 0.01, min_px=10)
     assert np.array_equal(again, cluster_labels(votes, np.arange(700), (10, 70), 0.01, min_px=10))
     assert set(np.unique(again)) == {1, 2}
+
+
+def test_the_network_sees_a_small_frame_at_its_training_side():
+    """A frame smaller than ``max_side`` is brought up to it (the network was trained at that side; at half of it
+    the tiny test set's 10 cm box came apart): linear colour, nearest depth (no depth invented), intrinsics scaled;
+    UncOS's own working frame is never enlarged."""
+    from eos_pomdp.perception.masks import resize_rgbd
+
+    view = training_views(1_000_003, TrainingDataConfig(views=1, width=160, height=120))[0]
+    rgb, depth, K = resize_rgbd(view.rgb, view.depth, view.K, 320, upsample=True)
+    assert rgb.shape == (240, 320, 3) and depth.shape == (240, 320) and (K.width, K.height) == (320, 240)
+    assert K.fx == pytest.approx(2 * view.K.fx, rel=0.01) and set(np.unique(depth)) <= set(np.unique(view.depth))
+    same = resize_rgbd(view.rgb, view.depth, view.K, 320)
+    assert same[0] is view.rgb and same[2] == view.K
 
 
 def test_backend_interface(tmp_path):

@@ -34,17 +34,18 @@ from eos_pomdp.perception.table import TableConfig, TablePlane, over_table_mask
 
 @dataclasses.dataclass(frozen=True)
 class NetSegmenterConfig:
-    """``weights``: a safetensors file (``None``: the weights shipped in the package). ``max_side``: the network
-    runs at this longer side (its training resolution). ``bandwidths`` (m): mean-shift bandwidths, fine to
-    coarse. ``fg_threshold``: foreground probability above which a pixel votes. ``min_area``: smallest cluster,
-    as a fraction of the image. ``duplicate_iou``: clusters of two bandwidths this alike are one answer.
-    ``topdown_fg``: the top-down detector's least mean foreground probability. ``quality``: how a cluster is
-    scored: ``"shipped"`` (default) by the package's :class:`~.quality.MaskQuality` fit when the weights are the
-    shipped ones, else as with ``None``; ``None`` by persistence × mean foreground probability; a path, by the
-    mask-quality file there (``eos-pomdp fit mask-quality``), which must have been fitted for these weights.
-    ``min_quality``: with a mask-quality model, clusters it scores below this are not offered to prompts or
-    ``generate`` (a cluster the model gives less than a one-in-ten chance of being one whole object is a fragment
-    or a patch of table; 0.1 chosen on the development sets, ``docs/segmenter.md``); ``None``: every cluster."""
+    """``weights``: a safetensors file (``None``: the weights shipped in the package). ``max_side``: the network runs
+    at this longer side (its training resolution): a larger frame is brought down to it, a smaller one up.
+    ``bandwidths`` (m): mean-shift bandwidths, fine to coarse. ``fg_threshold``: foreground probability above which
+    a pixel votes. ``min_area``: smallest cluster, as a fraction of the image. ``duplicate_iou``: clusters of two
+    bandwidths this alike are one answer. ``topdown_fg``: the top-down detector's least mean foreground probability.
+    ``quality``: how a cluster is scored: ``"shipped"`` (default) by the package's :class:`~.quality.MaskQuality`
+    fit when the weights are the shipped ones, else as with ``None``; ``None`` by persistence × mean foreground
+    probability; a path, by the mask-quality file there (``eos-pomdp fit mask-quality``), which must have been
+    fitted for these weights. ``min_quality``: with a mask-quality model, clusters it scores below this are not
+    offered to prompts or ``generate`` (a cluster the model gives less than a one-in-ten chance of being one whole
+    object is a fragment or a patch of table; 0.1 chosen on the development sets, ``docs/segmenter.md``); ``None``:
+    every cluster."""
 
     weights: str | None = None
     max_side: int = 320
@@ -135,7 +136,7 @@ class NetSegmenter:
         if self._image is not None and self._image["key"] == key:
             return
         cfg = self.config
-        rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.max_side, table, cfg.table)
+        rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.max_side, table, cfg.table, upsample=True)
         fg_w, offset_w = self.network(rgb_w, depth_w, K_w, table)
         H, W = depth.shape
         if fg_w.shape != (H, W):

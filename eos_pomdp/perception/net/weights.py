@@ -17,7 +17,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from eos_pomdp.errors import CheckpointError
+from eos_pomdp.errors import CheckpointError, ConfigError
 from eos_pomdp.perception.net.model import NetConfig, SegNet
 
 FORMAT = "eos_pomdp.segnet"
@@ -118,4 +118,24 @@ def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dic
     return model, config, json.loads(meta.get("record", "{}"))
 
 
-__all__ = ["save_weights", "load_weights", "weights_checksum", "default_weights_path", "FORMAT", "FORMAT_VERSION"]
+def blend_weights(start: str | Path | None, end: str | Path, alpha: float, out: str | Path) -> Path:
+    """Write to ``out`` the weights ``(1 - alpha)·start + alpha·end`` of two networks of one architecture
+    (``start``: ``None`` for the shipped weights): a fine-tuning blended with its start in weight space, which keeps
+    what the start did well (WiSE-FT, Wortsman et al. 2022). The record names both ends by their records and
+    checksums."""
+    if not 0.0 <= alpha <= 1.0:
+        raise ConfigError(f"blend: alpha must lie in [0, 1], got {alpha}")
+    a, config, record_a = load_weights(start)
+    b, config_b, record_b = load_weights(end)
+    if config_b != config:
+        raise CheckpointError(f"blend: {end} is a network of another architecture ({config_b} against {config})")
+    pa, static = eqx.partition(a, _is_tensor)
+    pb, _ = eqx.partition(b, _is_tensor)
+    mix = jax.tree_util.tree_map(lambda x, y: (1 - alpha) * x + alpha * y, pa, pb)
+    ends = {"start": {"record": record_a, "sha256": weights_checksum(start)},
+            "end": {"record": record_b, "sha256": weights_checksum(end)}}
+    return save_weights(out, eqx.combine(mix, static), config, {"blend": {"alpha": alpha, **ends}})
+
+
+__all__ = ["save_weights", "load_weights", "weights_checksum", "default_weights_path", "blend_weights", "FORMAT",
+           "FORMAT_VERSION"]
