@@ -317,16 +317,12 @@ def _contact_shadows(rgb: np.ndarray, depth: np.ndarray, label: np.ndarray, rng:
     if not rng.uniform() < p:
         return rgb
     seam = np.zeros(label.shape, bool)
-    for axis in (0, 1):
-        a, b = (label[1:], label[:-1]) if axis == 0 else (label[:, 1:], label[:, :-1])
-        da, db = (depth[1:], depth[:-1]) if axis == 0 else (depth[:, 1:], depth[:, :-1])
-        touch = (a > 0) & (b > 0) & (a != b) & (np.abs(da - db) < 0.005)
-        if axis == 0:
-            seam[1:] |= touch
-            seam[:-1] |= touch
-        else:
-            seam[:, 1:] |= touch
-            seam[:, :-1] |= touch
+    later, earlier = slice(1, None), slice(None, -1)
+    for one, other in (((later,), (earlier,)), ((slice(None), later), (slice(None), earlier))):
+        a, b = label[one], label[other]  # each pixel against its neighbour above, then to its left
+        touch = (a > 0) & (b > 0) & (a != b) & (np.abs(depth[one] - depth[other]) < 0.005)
+        seam[one] |= touch
+        seam[other] |= touch
     if rng.uniform() < 0.5:
         seam = cv2.dilate(seam.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & (label > 0)
     out = rgb.astype(np.float32)
