@@ -69,7 +69,7 @@ def test_train_command_trains_from_shards_and_draws_the_loss(tmp_path, capsys):
     assert record["steps"] == 2 and record["images"] == 2 and (out / "loss.png").stat().st_size > 0
 
 
-def test_sim_dataset_train_takes_the_correlated_share_of_the_noise(monkeypatch, tmp_path):
+def test_sim_dataset_train_takes_the_correlated_share_of_the_noise_and_the_benchmark_share(monkeypatch, tmp_path):
     import eos_pomdp.sim.randomize as randomize
 
     seen = []
@@ -79,6 +79,8 @@ def test_sim_dataset_train_takes_the_correlated_share_of_the_noise(monkeypatch, 
     assert main(args + ["--correlated-share", "0", "0.5"]) == 0 and main(args) == 0
     assert seen[0].correlated_fraction == (0.0, 0.5) and seen[1].correlated_fraction == (0.8, 1.0)
     assert main(args + ["--correlated-share", "1", "0"]) == 2 and len(seen) == 2  # a reversed range: a typed error
+    assert main(args + ["--benchmark-share", "0.3"]) == 0 and (seen[1].p_benchmark, seen[2].p_benchmark) == (0, 0.3)
+    assert main(args + ["--benchmark-share", "2"]) == 2 and len(seen) == 3
 
 
 def test_sim_dataset_takes_the_shares_of_open_containers_and_flat_objects(monkeypatch, tmp_path):

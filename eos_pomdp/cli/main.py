@@ -32,7 +32,8 @@ def _sim_dataset(args) -> None:
         from eos_pomdp.sim.randomize import TRAINING_SCENES, TrainingDataConfig, write_training_data
 
         config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240,
-                                    p_plain=args.plain_share, scene=_shapes(TRAINING_SCENES, args),
+                                    p_plain=args.plain_share, p_benchmark=args.benchmark_share,
+                                    scene=_shapes(TRAINING_SCENES, args),
                                     **({} if args.correlated_share is None
                                        else {"correlated_fraction": tuple(args.correlated_share)}))
         summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, config=config,
@@ -75,6 +76,9 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plain-share", type=float, default=0.0,
                    help="with --train: share of scenes drawn plain, with the benchmark's object sizes on its table "
                         "and nothing beyond it (default 0)")
+    p.add_argument("--benchmark-share", type=float, default=0.0, metavar="P",
+                   help="with --train: share of scenes drawn and seen as bench embodied draws and sees them (its "
+                        "look, not randomised), before and after each of three random pushes (default 0)")
     p.add_argument("--correlated-share", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="with --train: range of the share of each view's depth noise that is spatially correlated, "
                         "as on the real sensor (default: TrainingDataConfig's, 0.8 1; 0 0: white noise, as in the "

@@ -36,6 +36,7 @@ from eos_pomdp.sim.config import CameraConfig, NoiseConfig, SceneConfig
 from eos_pomdp.sim.generate import generate_scene
 from eos_pomdp.sim.model import SceneModel, _rotation_quat
 from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
+from eos_pomdp.sim.pushed import pushed_views, table_plane
 from eos_pomdp.sim.spec import BackdropBox, CameraPose, SceneSpec, TableSpec, TextureSpec
 
 #: Scenes of the randomised development views: denser and more varied than the benchmark's, with revolved shapes,
@@ -70,7 +71,10 @@ class TrainingDataConfig:
     randomised as for the others), decided by a generator of its own so that the other scenes stay as drawn;
     ``p_contact_shadow``: probability that a view darkens the seams where two objects touch (the thin shadow a
     real contact shows and a rasteriser does not: a hair-line gap is narrower than a pixel), drawn by a generator
-    of its own."""
+    of its own; ``p_benchmark``: probability that a scene is drawn as ``bench embodied`` draws and observes its
+    scenes instead, and seen before and after each of ``benchmark_pushes`` random pushes
+    (:func:`~eos_pomdp.sim.pushed.pushed_views`: the benchmark's look, not randomised; ``benchmark_pushes + 1``
+    views), decided by a generator of its own."""
 
     views: int = 8
     width: int = 320
@@ -87,6 +91,8 @@ class TrainingDataConfig:
     p_wall: float = 0.4
     p_plain: float = 0.0
     p_contact_shadow: float = 0.7
+    p_benchmark: float = 0.0
+    benchmark_pushes: int = 3
 
     def __post_init__(self):
         if self.views < 1:
@@ -98,6 +104,10 @@ class TrainingDataConfig:
                               "[0, 1]")
         if not 0 <= self.p_contact_shadow <= 1:
             raise ConfigError(f"TrainingDataConfig.p_contact_shadow must lie in [0, 1], got {self.p_contact_shadow}")
+        if not 0 <= self.p_benchmark <= 1 or self.benchmark_pushes < 0:
+            raise ConfigError("TrainingDataConfig.p_benchmark (the share of scenes seen as the benchmark sees them) "
+                              f"must lie in [0, 1] and benchmark_pushes be >= 0, got {self.p_benchmark}, "
+                              f"{self.benchmark_pushes}")
         if not 0 <= self.p_plain <= 1:
             raise ConfigError(f"TrainingDataConfig.p_plain (the plain share of the scenes) must lie in [0, 1], got "
                               f"{self.p_plain}")
@@ -359,9 +369,20 @@ def training_scene(seed: int, config: TrainingDataConfig = TrainingDataConfig())
     return dataclasses.replace(spec, table=table, backdrop=backdrop)
 
 
+def _benchmark_views(seed: int, config: TrainingDataConfig) -> list[TrainingView]:
+    """The benchmark's scene of seed ``seed`` before and after random pushes (``p_benchmark``)."""
+    camera = CameraConfig(width=config.width, height=config.height)
+    return [TrainingView(rgb=o.rgb, depth=o.depth, label=o.label.astype(np.uint8), K=o.K,
+                         plane=table_plane(o.camera_pose, o.table_height))
+            for o in pushed_views(seed, config.benchmark_pushes, camera)]
+
+
 def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig()) -> list[TrainingView]:
-    """``config.views`` randomised views of :func:`training_scene` (settled once). Raises
-    :class:`EmptySceneError` when the seed yields no scene."""
+    """``config.views`` randomised views of :func:`training_scene` (settled once), or with probability
+    ``config.p_benchmark`` the benchmark's views before and after random pushes. Raises :class:`EmptySceneError`
+    when the seed yields no scene."""
+    if np.random.default_rng(np.random.SeedSequence([int(seed), 0xBE4C])).uniform() < config.p_benchmark:
+        return _benchmark_views(seed, config)
     camera = CameraConfig(width=config.width, height=config.height)
     spec = training_scene(seed, config)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7EA1]))
@@ -400,10 +421,7 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
             noise = _noise_config(rng, field_rng, config)
             depth = _sensor_holes(apply_depth_noise(depth, K, noise, rng, field_rng), rgb, rng, config.p_holes)
             rgb = apply_rgb_noise(rgb, noise, rng)
-            n = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-            p = T[:3, :3].T @ (np.array([0.0, 0.0, th]) - T[:3, 3])
-            views.append(TrainingView(rgb=rgb, depth=depth, label=label, K=K,
-                                      plane=np.array([*n, -n @ p], np.float32)))
+            views.append(TrainingView(rgb=rgb, depth=depth, label=label, K=K, plane=table_plane(T, th)))
     return views
 
 

@@ -97,6 +97,31 @@ def test_a_plain_share_of_training_scenes_is_the_benchmarks_tabletop():
         TrainingDataConfig(p_plain=1.5)
 
 
+def test_a_benchmark_share_of_training_scenes_is_seen_as_the_benchmark_sees_it_and_pushed():
+    """With ``p_benchmark``, a share of the scenes is the benchmark's scene of that seed, observed as ``bench
+    embodied`` observes it (the same first frame) and then after each random push, with objects that move and keep
+    their labels; the choice has a generator of its own, so every other scene is the one drawn without it."""
+    from eos_pomdp.sim.config import CameraConfig
+    from eos_pomdp.sim.pushed import pushed_views
+
+    config = dataclasses.replace(SMALL_VIEWS, p_benchmark=0.5, benchmark_pushes=2)
+    drawn = {seed: training_views(seed, config) for seed in range(1_000_200, 1_000_212)}
+    benchmark = [s for s, v in drawn.items() if len(v) == 3]
+    assert 2 <= len(benchmark) <= 10 and all(len(v) in (1, 2, 3) for v in drawn.values())
+    for seed, views in drawn.items():
+        if seed not in benchmark:
+            assert all(np.array_equal(a.rgb, b.rgb) for a, b in zip(views, training_views(seed, SMALL_VIEWS)))
+    seed = benchmark[0]
+    first = pushed_views(seed, 0, CameraConfig(width=96, height=72))[0]
+    views = drawn[seed]
+    assert np.array_equal(views[0].rgb, first.rgb) and np.array_equal(views[0].label, first.label)
+    assert set(np.unique(views[-1].label)) <= set(np.unique(views[0].label))
+    moved = [np.mean(v.label != views[0].label) for v in views[1:]]
+    assert max(moved) > 0  # a push moved something
+    with pytest.raises(ConfigError, match="p_benchmark"):
+        TrainingDataConfig(p_benchmark=-0.1)
+
+
 def test_contact_shadows_darken_only_the_seams_of_touching_objects():
     """Two boxes flush (same depth across their seam) and a third seen in front of the table far behind it: only the
     pixels at the flush seam darken; the occlusion edge and the rest keep their colour; p = 0 changes nothing."""
