@@ -15,17 +15,23 @@ from tqdm import tqdm
 from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.eval.datasets import DatasetWriter
 from eos_pomdp.sim import CameraConfig, NoiseConfig, SceneConfig, TabletopSim, generate_scene
+from eos_pomdp.sim.pushed import push_rng, pushed_frames
 
 log = logging.getLogger(__name__)
 
 
 def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int = 640, height: int = 480,
                       noise: bool = True, scene_config: SceneConfig = SceneConfig(), ambiguous: bool = False,
-                      progress: bool = True) -> dict:
+                      pushes: int = 0, progress: bool = True) -> dict:
     """Generate ``scenes`` scenes with seeds ``seed, seed+1, …``, settle, render one noisy RGB-D frame each, and
     write them with ground-truth labels to ``out_dir``. ``ambiguous``: instead, the scenes of ``bench embodied
     --seed seed`` (:func:`~eos_pomdp.bench.embodied.ambiguous_scenes`, the default scene config), each frame the
-    first one of its episode. Returns a summary: counts per ambiguity tag and timing."""
+    first one of its episode. ``pushes``: each frame is the one after that many random pushes
+    (:func:`~eos_pomdp.sim.pushed.pushed_frames`, a scene where no push can start ends early; ``scenes.json`` keeps
+    the scene as drawn): scenes as a robot sees them after it pushed. Returns a summary: counts per ambiguity tag
+    and timing."""
+    if pushes < 0:
+        raise ConfigError(f"pushes must be >= 0, got {pushes}")
     camera = CameraConfig(width=width, height=height)
     noise_config = NoiseConfig(enabled=noise)
     if ambiguous:
@@ -44,7 +50,7 @@ def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int
     with DatasetWriter(out_dir, camera.intrinsics) as writer:
         for scene_seed, spec in tqdm(drawn, total=scenes, desc="sim-dataset", unit="scene", disable=not progress):
             with TabletopSim(spec, camera=camera, noise=noise_config, seed=scene_seed) as sim:
-                obs = sim.observe()
+                obs = pushed_frames(sim, pushes, push_rng(scene_seed))[-1]
             writer.add(obs.rgb, obs.depth, obs.label, spec.to_dict())
             written += 1
             objects += len(spec.objects)
@@ -53,7 +59,7 @@ def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int
     seconds = time.perf_counter() - start
     if written < scenes:  # ambiguous_scenes ran out of draws: say so, never skip scenes silently
         log.warning("only %d of %d ambiguous scenes were found from seed %d", written, scenes, seed)
-    return {"out": str(out_dir), "scenes": written, "seed": seed, "objects": objects, "tags": tags,
+    return {"out": str(out_dir), "scenes": written, "seed": seed, "pushes": pushes, "objects": objects, "tags": tags,
             "seconds": round(seconds, 2), "seconds_per_scene": round(seconds / max(written, 1), 3)}
 
 

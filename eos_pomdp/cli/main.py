@@ -50,7 +50,7 @@ def _sim_dataset(args) -> None:
 
         summary = write_sim_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width or 640,
                                     height=args.height or 480, noise=not args.no_noise, ambiguous=args.ambiguous,
-                                    progress=not args.quiet)
+                                    pushes=args.pushes, progress=not args.quiet)
     print(json.dumps(summary, indent=1))
 
 
@@ -71,6 +71,9 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
     kind.add_argument("--ambiguous", action="store_true",
                       help="the scenes of bench embodied --seed S (flush, stacked or two-part objects), each its "
                            "episode's first frame (use --width 320 --height 240 for its images)")
+    p.add_argument("--pushes", type=int, default=0, metavar="K",
+                   help="each scene's frame after K random pushes (the frames a robot sees after pushing; "
+                        "default 0)")
     p.add_argument("--views", type=int, default=8, help="with --train: views rendered per settled scene (default 8)")
     p.add_argument("--workers", type=int, default=1, help="with --train: rendering processes (default 1)")
     p.add_argument("--plain-share", type=float, default=0.0,

@@ -55,22 +55,32 @@ def random_push(sim: TabletopSim, rng: np.random.Generator) -> Push | None:
     return None
 
 
-def pushed_views(seed: int, pushes: int, camera: CameraConfig) -> list[Observation]:
-    """The benchmark's scene of seed ``seed`` observed as ``bench embodied`` observes it, then after each of
-    ``pushes`` random pushes (:func:`random_push`; a scene where no push can start ends early): at most
-    ``pushes + 1`` observations. Raises :class:`EmptySceneError` when the seed yields no scene."""
-    spec = generate_scene(seed, SceneConfig(), camera)
-    if not spec.objects:
-        raise EmptySceneError(f"scene {seed} has no objects")
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x9054]))
-    with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed) as sim:
-        frames = [sim.observe()]
-        for _ in range(pushes):
-            push = random_push(sim, rng)
-            if push is None:
-                break
-            frames.append(sim.push(push))
+def pushed_frames(sim: TabletopSim, pushes: int, rng: np.random.Generator) -> list[Observation]:
+    """``sim``'s current observation, then one after each of ``pushes`` random pushes (:func:`random_push`; a scene
+    where no push can start ends early): at most ``pushes + 1`` observations."""
+    frames = [sim.observe()]
+    for _ in range(pushes):
+        push = random_push(sim, rng)
+        if push is None:
+            break
+        frames.append(sim.push(push))
     return frames
 
 
-__all__ = ["random_push", "pushed_views", "table_plane"]
+def push_rng(seed: int) -> np.random.Generator:
+    """The generator of the random pushes of scene ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 0x9054]))
+
+
+def pushed_views(seed: int, pushes: int, camera: CameraConfig) -> list[Observation]:
+    """The benchmark's scene of seed ``seed`` observed as ``bench embodied`` observes it, then after each of
+    ``pushes`` random pushes (:func:`pushed_frames`). Raises :class:`EmptySceneError` when the seed yields no
+    scene."""
+    spec = generate_scene(seed, SceneConfig(), camera)
+    if not spec.objects:
+        raise EmptySceneError(f"scene {seed} has no objects")
+    with TabletopSim(spec, camera=camera, noise=NoiseConfig(), seed=seed) as sim:
+        return pushed_frames(sim, pushes, push_rng(seed))
+
+
+__all__ = ["random_push", "push_rng", "pushed_frames", "pushed_views", "table_plane"]
