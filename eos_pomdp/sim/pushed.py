@@ -17,7 +17,7 @@ from eos_pomdp.sim.config import CameraConfig, NoiseConfig, SceneConfig
 from eos_pomdp.sim.generate import _xy_radius, generate_scene
 from eos_pomdp.sim.world import MIN_PUSH_HEIGHT, Observation, TabletopSim
 
-PUSH_TRAVEL = (0.02, 0.05)  # m past first contact, the planner's candidates' range
+PUSH_TRAVEL = (0.02, 0.05)  # m past the bounding circle: the planner's candidates' range past first contact
 PUSH_GAP = 0.015  # m between the stick and the pushed object's bounding circle at the start
 PUSH_TRIES = 8  # draws of an object and a direction before a push is given up
 
@@ -35,8 +35,8 @@ def random_push(sim: TabletopSim, rng: np.random.Generator) -> Push | None:
     """A push of a random object in a random direction, in the world frame, from the simulator's ground truth:
     the stick's axis starts ``PUSH_GAP`` outside the object's bounding circle, on the line through its centre, its
     tip at 0.8 of the centre's height above the table (the planner's 0.4 of an object's height, for an object whose
-    centre is half-way up), and its surface travels ``PUSH_TRAVEL`` past the circle. ``None`` when every draw starts inside
-    another object's circle."""
+    centre is half-way up), and its surface travels ``PUSH_TRAVEL`` past the circle. ``None`` when every draw starts
+    inside another object's circle."""
     poses = sim.object_poses()
     ids = sorted(poses)
     centres = np.array([poses[i][:3, 3] for i in ids])
