@@ -40,7 +40,7 @@ from eos_pomdp.tracking import FlowTracker
 #: UncOS as the embodied loop runs it: with ``part_doubt``, so that pushes can test seams the prompts never voiced
 #: (embodied benchmark, 40 scenes of seed 0, measured with the weight-free segmenter and an earlier update: eos ΔF_n
 #: +2.6 without, +4.5 with). With the network it changes no row (80 scenes of development shards 112000 and 114000,
-#: docs/segmenter.md): the network's finer answers are its own clusters, which UncOS's prompts already voice.
+#: docs/segmenter.md); why was not examined.
 EMBODIED_UNCOS = UncOSConfig(part_doubt=0.2)
 
 
