@@ -35,10 +35,12 @@ def random_push(sim: TabletopSim, rng: np.random.Generator) -> Push | None:
     """A push of a random object in a random direction, in the world frame, from the simulator's ground truth:
     the stick's axis starts ``PUSH_GAP`` outside the object's bounding circle, on the line through its centre, its
     tip at 0.8 of the centre's height above the table (the planner's 0.4 of an object's height, for an object whose
-    centre is half-way up), and its surface travels ``PUSH_TRAVEL`` past the circle. ``None`` when every draw starts
-    inside another object's circle."""
+    centre is half-way up), and its surface travels ``PUSH_TRAVEL`` past the circle. ``None`` when the scene has no
+    object or every draw starts inside another object's circle."""
     poses = sim.object_poses()
     ids = sorted(poses)
+    if not ids:
+        return None
     centres = np.array([poses[i][:3, 3] for i in ids])
     radii = np.array([max(_xy_radius(p) for p in sim.spec.objects[i - 1].parts) for i in ids])
     for _ in range(PUSH_TRIES):
