@@ -154,18 +154,24 @@ def segmentation_metrics(
     )
 
 
+def object_contingency(pred_label: np.ndarray, gt_label: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(table, objects): the (segments + 1) × (objects + 1) pixel counts of every (predicted segment, ground-truth
+    object) pair, row and column 0 the background, and the ids > 0 of ``gt_label`` in the order of the table's
+    columns 1…; the contingency table of :func:`segmentation_metrics`. Raises :class:`InputError` as that does."""
+    (_, pred_ids, n_s), (gt, gt_ids, n_g) = _label_pair(pred_label, gt_label)
+    return _contingency(pred_ids, gt_ids, n_s, n_g), np.unique(gt[gt > 0])  # _compact numbered them in this order
+
+
 def best_iou(pred_label: np.ndarray, gt_label: np.ndarray) -> dict[int, float]:
     """``{object id: the largest IoU of any predicted segment with it}`` for every id > 0 of ``gt_label`` (0 where
     no segment overlaps it), from the same contingency table as :func:`segmentation_metrics`. Raises
     :class:`InputError` as that does."""
-    (_, pred_ids, n_s), (gt, gt_ids, n_g) = _label_pair(pred_label, gt_label)
-    objects = np.unique(gt[gt > 0])  # the ids _compact numbered 1..n_g, in this order
-    if n_g == 0:
+    table, objects = object_contingency(pred_label, gt_label)
+    if not len(objects):
         return {}
-    table = _contingency(pred_ids, gt_ids, n_s, n_g)
     inter = table[1:, 1:]
     union = table[1:, :].sum(axis=1)[:, None] + table[:, 1:].sum(axis=0)[None, :] - inter
-    best = (inter / union).max(axis=0) if n_s else np.zeros(n_g)
+    best = (inter / union).max(axis=0) if len(table) > 1 else np.zeros(len(objects))
     return {int(k): float(v) for k, v in zip(objects, best)}
 
 

@@ -1,4 +1,4 @@
-"""Objects read whole by size: lengths of known bars, best IoUs by hand, and the bins."""
+"""Objects read whole by size: lengths of known bars, best IoUs by hand, the bins, and each object's outcome."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,8 @@ import pytest
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.metrics import best_iou
-from eos_pomdp.eval.sizes import SIZE_BINS, object_lengths, size_bin_names, whole_by_size
+from eos_pomdp.eval.sizes import (OUTCOMES, SIZE_BINS, object_lengths, object_outcomes, outcome_counts, size_bin_names,
+                                  whole_by_size)
 
 K = Intrinsics(500.0, 500.0, 99.5, 49.5, 200, 100)
 
@@ -46,3 +47,25 @@ def test_objects_fall_into_bins_and_count_whole_at_the_threshold():
     counts, share = whole_by_size([0.05, 0.10, 0.11, 0.30, float("nan")], [0.9, 0.75, 0.74, 0.2, 1.0])
     assert counts == [1, 2, 0, 0, 1]
     assert share[0] == 1.0 and share[1] == 0.5 and np.isnan(share[2]) and share[4] == 0.0
+
+
+def test_each_object_outcome_by_hand():
+    gt = np.zeros((10, 10), int)
+    gt[:5, :5], gt[:5, 5:] = 1, 2  # two neighbours read as one segment
+    gt[6:, :3] = 3  # read whole
+    gt[6:, 4:8] = 4  # cut in two halves
+    gt[8:, 9:] = 5  # not found
+    gt[6:8, 9] = 6  # found, but its segment spills over the background
+    pred = np.zeros_like(gt)
+    pred[:5, :] = 1
+    pred[6:, :3] = 2
+    pred[6:8, 4:8], pred[8:, 4:8] = 3, 4
+    pred[5:8, 8:] = 5
+    out = object_outcomes(pred, gt)
+    assert out == {1: "merged", 2: "merged", 3: "whole", 4: "split", 5: "missed", 6: "partial"}
+    assert outcome_counts(list(out.values())) == {"whole": 1, "merged": 2, "split": 1, "missed": 1, "partial": 1}
+    assert set(out.values()) == set(OUTCOMES)
+    assert object_outcomes(np.zeros_like(gt), gt) == {k: "missed" for k in range(1, 7)}
+    assert object_outcomes(gt, gt) == {k: "whole" for k in range(1, 7)}
+    with pytest.raises(InputError):
+        object_outcomes(pred[:5], gt)

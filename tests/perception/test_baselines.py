@@ -57,6 +57,9 @@ def test_bench_segment_on_a_tiny_dataset(tmp_path):
     sizes = res["whole_by_size"]  # boxes of 6 and 10 cm (their visible points spread wider), each read whole twice
     assert sizes["objects"] == [0, 2, 2, 0, 0] and sizes["methods"]["uncos"] == [None, 100.0, 100.0, None, None]
     assert sizes["frames"] == 2
+    assert res["outcomes"] == {"frames": 2, "objects": 4,
+                               "methods": {m: {"whole": 4, "merged": 0, "split": 0, "missed": 0, "partial": 0}
+                                           for m in ("cluster", "uncos")}}
 
 
 def test_segment_command_writes_overlay_and_summary(tmp_path):
