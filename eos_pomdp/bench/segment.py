@@ -7,12 +7,13 @@ label images (:func:`eos_pomdp.eval.metrics.segmentation_metrics`), prints a tab
 ``{"dataset": str, "images": int, "methods": {name: {"P_n", "R_n", "F_n", "P", "R", "F", "seconds_per_image"}},
 "median_seconds_per_image": {name: float}, "failed": [{"scene", "error"}], "whole_by_size": {"bins_cm",
 "objects", "whole_iou", "frames", "methods": {name: [%]}}, "outcomes": {"frames", "objects", "methods": {name:
-{outcome: count}}}}`` with scores in percent (means over the frames that did not fail), seconds as the mean wall
+{outcome: count}}, "segments": {name: {outcome: count}}}}`` with scores in percent (means over the frames that did not fail), seconds as the mean wall
 time per image of each method including the shared stages it needs, and as the median over the frames that were not
 the first of their process (``"timed_cold"`` in its row: its times carry the compilation; all frames when every one
 was), per size bin of the ground-truth objects the share each method reads whole (:mod:`eos_pomdp.eval.sizes`), and
 how many objects each method reads whole, merges, splits, misses or covers in part
-(:func:`~eos_pomdp.eval.sizes.object_outcomes`). Each frame's scores are one row of the run's ``.jsonl``, and the
+(:func:`~eos_pomdp.eval.sizes.object_outcomes`) and how many of its segments are an object's, fragments of one or
+false (:func:`~eos_pomdp.eval.sizes.segment_outcomes`). Each frame's scores are one row of the run's ``.jsonl``, and the
 summary is computed from those rows.
 """
 
@@ -29,8 +30,8 @@ from eos_pomdp.bench.results import SceneLog, failed, report, succeeded
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.datasets import open_dataset
 from eos_pomdp.eval.metrics import best_iou, segmentation_metrics
-from eos_pomdp.eval.sizes import (OUTCOMES, WHOLE_IOU, object_lengths, object_outcomes, outcome_counts, size_bin_names,
-                                  whole_by_size)
+from eos_pomdp.eval.sizes import (OUTCOMES, SEGMENT_OUTCOMES, WHOLE_IOU, object_lengths, object_outcomes,
+                                  outcome_counts, segment_outcomes, size_bin_names, whole_by_size)
 from eos_pomdp.perception.baselines import METHODS, run_methods
 from eos_pomdp.perception.base import DEFAULT_SEGMENTER, backend_label
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
@@ -92,7 +93,9 @@ class _FrameScores:
         outcomes = {m: object_outcomes(label, frame.label) for m, (label, _) in out.items()}
         objects = {"length": [round(v, 4) for v in lengths.values()],
                    "iou": {m: [round(iou[k], 4) for k in lengths] for m, iou in ious.items()},
-                   "outcome": {m: [o[k] for k in lengths] for m, o in outcomes.items()}}
+                   "outcome": {m: [o[k] for k in lengths] for m, o in outcomes.items()},
+                   "segments": {m: outcome_counts(segment_outcomes(label, frame.label), SEGMENT_OUTCOMES)
+                                for m, (label, _) in out.items()}}
         row = {"methods": {m: dataclasses.asdict(segmentation_metrics(label, frame.label)) | {"seconds": secs}
                            for m, (label, secs) in out.items()}, "objects": objects}
         self.frames += 1
@@ -126,7 +129,9 @@ def segment_result(run: dict, rows: list[dict]) -> dict:
     if told and run["methods"]:
         result["outcomes"] = {"frames": len(told), "objects": sum(len(o["length"]) for o in told),
                               "methods": {m: outcome_counts([v for o in told for v in o["outcome"][m]])
-                                          for m in run["methods"]}}
+                                          for m in run["methods"]},
+                              "segments": {m: {k: sum(o["segments"][m][k] for o in told) for k in SEGMENT_OUTCOMES}
+                                           for m in run["methods"]}}
     return result
 
 
@@ -152,6 +157,9 @@ def format_table(result: dict) -> str:
                   f"{'':<27}" + "".join(f"{k:>8}" for k in OUTCOMES)]
         for m, counts in outcomes["methods"].items():
             lines.append(f"{m:<27}" + "".join(f"{counts[k]:8d}" for k in OUTCOMES))
+        lines += ["", "predicted segments by outcome:", f"{'':<27}" + "".join(f"{k:>9}" for k in SEGMENT_OUTCOMES)]
+        for m, counts in outcomes["segments"].items():
+            lines.append(f"{m:<27}" + "".join(f"{counts[k]:9d}" for k in SEGMENT_OUTCOMES))
     return "\n".join(lines)
 
 

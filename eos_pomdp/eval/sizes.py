@@ -7,7 +7,8 @@ of a uniform bar with the same spread along their principal axis, √12 times th
 (:func:`~eos_pomdp.eval.metrics.best_iou`): ``bench segment`` reports, per size bin (:data:`SIZE_BINS`), the share
 of objects some segment covers at IoU ≥ :data:`WHOLE_IOU`. :func:`object_outcomes` says, of each object, whether
 it is read whole and, if not, how it fails (:data:`OUTCOMES`): merged with a neighbour, split into pieces, missed,
-or covered in part. A push can separate a merge and show a split to be one body; a miss it cannot mend.
+or covered in part; :func:`segment_outcomes` says of each predicted segment whether it is an object's, a fragment
+of one, or on no object at all. A push can separate a merge and show a split to be one body; a miss it cannot mend.
 """
 
 from __future__ import annotations
@@ -30,6 +31,11 @@ OUTCOMES = ("whole", "merged", "split", "missed", "partial")
 :data:`WHOLE_IOU`); ``merged`` (the segment that covers most of it also covers :data:`MERGED_SHARE` or more of
 another object); ``split`` (two or more segments each cover :data:`PIECE_SHARE` or more of it); ``missed`` (more
 than half of it is background); ``partial`` (any other: one segment covers it, too little or spilling over)."""
+
+SEGMENT_OUTCOMES = ("object", "fragment", "false")
+"""What :func:`segment_outcomes` says of a predicted segment: ``false`` (half of it or more lies on no object: the
+table, the background); ``object`` (it is the segment that covers most of the object it overlaps most);
+``fragment`` (any other: a piece of an object beside the segment that covers most of it)."""
 
 MERGED_SHARE = 0.3
 PIECE_SHARE = 0.15
@@ -92,9 +98,24 @@ def object_outcomes(pred_label: np.ndarray, gt_label: np.ndarray) -> dict[int, s
     return out
 
 
-def outcome_counts(outcomes: list[str]) -> dict[str, int]:
-    """How many of ``outcomes`` are each of :data:`OUTCOMES`."""
-    return {name: int(sum(o == name for o in outcomes)) for name in OUTCOMES}
+def segment_outcomes(pred_label: np.ndarray, gt_label: np.ndarray) -> list[str]:
+    """The outcome (:data:`SEGMENT_OUTCOMES`) of each predicted segment of ``pred_label`` (ids > 0, increasing), from
+    the same contingency table as :func:`object_outcomes`. Raises :class:`InputError` as that does."""
+    table, objects = object_contingency(pred_label, gt_label)
+    segs = table[1:]
+    main = segs[:, 1:].argmax(axis=0) if len(objects) and len(segs) else None  # per object: the segment covering most
+    out = []
+    for i, row in enumerate(segs):
+        if not len(objects) or 2 * row[0] >= row.sum():
+            out.append("false")
+        else:
+            out.append("object" if main[row[1:].argmax()] == i else "fragment")
+    return out
+
+
+def outcome_counts(outcomes: list[str], names: tuple[str, ...] = OUTCOMES) -> dict[str, int]:
+    """How many of ``outcomes`` are each of ``names``."""
+    return {name: int(sum(o == name for o in outcomes)) for name in names}
 
 
 def whole_by_size(lengths: list[float], ious: list[float], edges=SIZE_BINS) -> tuple[list[int], list[float]]:
@@ -111,5 +132,6 @@ def whole_by_size(lengths: list[float], ious: list[float], edges=SIZE_BINS) -> t
     return counts.astype(int).tolist(), share.tolist()
 
 
-__all__ = ["MERGED_SHARE", "MIN_POINTS", "OUTCOMES", "PIECE_SHARE", "SIZE_BINS", "WHOLE_IOU", "object_lengths",
-           "object_outcomes", "outcome_counts", "size_bin_names", "whole_by_size"]
+__all__ = ["MERGED_SHARE", "MIN_POINTS", "OUTCOMES", "PIECE_SHARE", "SEGMENT_OUTCOMES", "SIZE_BINS", "WHOLE_IOU",
+           "object_lengths", "object_outcomes", "outcome_counts", "segment_outcomes", "size_bin_names",
+           "whole_by_size"]

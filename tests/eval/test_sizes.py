@@ -6,8 +6,8 @@ import pytest
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.metrics import best_iou
-from eos_pomdp.eval.sizes import (OUTCOMES, SIZE_BINS, object_lengths, object_outcomes, outcome_counts, size_bin_names,
-                                  whole_by_size)
+from eos_pomdp.eval.sizes import (OUTCOMES, SEGMENT_OUTCOMES, SIZE_BINS, object_lengths, object_outcomes,
+                                  outcome_counts, segment_outcomes, size_bin_names, whole_by_size)
 
 K = Intrinsics(500.0, 500.0, 99.5, 49.5, 200, 100)
 
@@ -69,3 +69,9 @@ def test_each_object_outcome_by_hand():
     assert object_outcomes(gt, gt) == {k: "whole" for k in range(1, 7)}
     with pytest.raises(InputError):
         object_outcomes(pred[:5], gt)
+    # segment 1 is object 1's (and 2's), 3 the first of object 4's equal halves and 4 the other half; 5 lies mostly
+    # on the table
+    assert segment_outcomes(pred, gt) == ["object", "object", "object", "fragment", "false"]
+    assert outcome_counts(segment_outcomes(pred, gt), SEGMENT_OUTCOMES) == {"object": 3, "fragment": 1, "false": 1}
+    assert segment_outcomes(pred, np.zeros_like(gt)) == ["false"] * 5
+    assert segment_outcomes(np.zeros_like(gt), gt) == []

@@ -59,7 +59,8 @@ def test_bench_segment_on_a_tiny_dataset(tmp_path):
     assert sizes["frames"] == 2
     assert res["outcomes"] == {"frames": 2, "objects": 4,
                                "methods": {m: {"whole": 4, "merged": 0, "split": 0, "missed": 0, "partial": 0}
-                                           for m in ("cluster", "uncos")}}
+                                           for m in ("cluster", "uncos")},
+                               "segments": {m: {"object": 4, "fragment": 0, "false": 0} for m in ("cluster", "uncos")}}
 
 
 def test_segment_command_writes_overlay_and_summary(tmp_path):
