@@ -279,10 +279,12 @@ class RebaseConfig:
     """The ``rebase`` step: the belief is rebuilt on UncOS's look at t; a fresh mask is a tracked object's at IoU
     ``iou`` or more and takes over its points and rigidity record; a fresh reading h gains
     log L(h) = ``gain``·Σ_o a_o·log q(p_o), p_o the tracked belief's probability that o's tracked object is one
-    object, q(p) = ``floor`` + (1 − ``floor``)·p."""
+    object, q(p) = ``floor`` + (1 − ``floor``)·p. The default ``gain`` lets the tracked belief only break near-ties
+    between the look's readings: with the network, stronger gains lost in replays of development episodes
+    (docs/tuning.md#rebase)."""
 
     iou: float = 0.7
-    gain: float = 1.0
+    gain: float = 0.001
     floor: float = 0.1
 
     def __post_init__(self):

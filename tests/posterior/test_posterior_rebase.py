@@ -39,12 +39,13 @@ def _context(tracked, seg):
     return still_context(tracked, depth=depth, fresh=seg)
 
 
-def test_a_reading_the_pushes_settled_outweighs_the_new_look():
-    """The pushes left the whole at 0.9; the look at t prefers the halves (0.7): the rebased belief holds the look's
-    masks, its most likely world is the whole, and the whole took over object 0's points and rigidity record."""
+def test_a_reading_the_pushes_settled_outweighs_the_new_look_at_a_full_gain():
+    """The pushes left the whole at 0.9; the look at t prefers the halves (0.7): at gain 1 the rebased belief holds
+    the look's masks, its most likely world is the whole, and the whole took over object 0's points and rigidity
+    record."""
     tracked = _tracked(0.9)
     masks = np.asarray(tracked.masks)[:4]
-    out, info = rebase(_context(tracked, _look(masks)), RebaseConfig())
+    out, info = rebase(_context(tracked, _look(masks)), RebaseConfig(gain=1.0))
     b = out.belief
     valid = np.flatnonzero(np.asarray(b.object_valid))
     assert len(valid) == 4 and all(any(np.array_equal(np.asarray(b.masks)[i], m) for i in valid) for m in masks)
@@ -59,6 +60,20 @@ def test_a_reading_the_pushes_settled_outweighs_the_new_look():
     assert int(b.step) == 2 and b.capacity == tracked.capacity
 
 
+def test_at_the_default_gain_the_tracked_belief_only_breaks_near_ties():
+    """The same pushes and look at the default gain: the look's preference (the halves) stands, the whole's weight
+    moves toward the tracked belief by a hair, and a look that weighs both readings alike goes the pushes' way."""
+    tracked = _tracked(0.9)
+    masks = np.asarray(tracked.masks)[:4]
+    look = _look(masks)
+    out, _ = rebase(_context(tracked, look), RebaseConfig())
+    assert np.asarray(B.most_likely_world(out.belief).active).sum() == 3  # the two halves and the confident object
+    w = np.exp(np.asarray(out.belief.log_weight)[0, :2])
+    assert 0.3 < w.min() / w.sum() < 0.31  # the whole: 0.3 in the look
+    tied, _ = rebase(_context(tracked, _look(masks, weights=(0.5, 0.5))), RebaseConfig())
+    assert np.asarray(B.most_likely_world(tied.belief).active).sum() == 2  # the whole and the confident object
+
+
 def test_without_evidence_from_the_pushes_the_new_look_decides():
     """A tracked belief still at 50/50 says nothing between the readings: the look's own preference (the halves)
     stays, and a fresh mask that matches no tracked object counts as the floor."""
@@ -69,7 +84,7 @@ def test_without_evidence_from_the_pushes_the_new_look_decides():
     assert world.sum() == 3  # the two halves and the confident object
     fresh = out.belief
     match = np.full(fresh.capacity.objects, -1)
-    table = rebase_log_likelihoods(fresh, tracked, match, RebaseConfig(floor=0.2))
+    table = rebase_log_likelihoods(fresh, tracked, match, RebaseConfig(gain=1.0, floor=0.2))
     valid = np.asarray(fresh.hyp_valid) & np.asarray(fresh.region_valid)[:, None]
     assert np.allclose(table[valid], np.log(0.2))
 
