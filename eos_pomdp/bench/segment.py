@@ -7,14 +7,14 @@ label images (:func:`eos_pomdp.eval.metrics.segmentation_metrics`), prints a tab
 ``{"dataset": str, "images": int, "methods": {name: {"P_n", "R_n", "F_n", "P", "R", "F", "seconds_per_image"}},
 "median_seconds_per_image": {name: float}, "failed": [{"scene", "error"}], "whole_by_size": {"bins_cm",
 "objects", "whole_iou", "frames", "methods": {name: [%]}}, "outcomes": {"frames", "objects", "methods": {name:
-{outcome: count}}, "segments": {name: {outcome: count}}}}`` with scores in percent (means over the frames that did not fail), seconds as the mean wall
-time per image of each method including the shared stages it needs, and as the median over the frames that were not
-the first of their process (``"timed_cold"`` in its row: its times carry the compilation; all frames when every one
-was), per size bin of the ground-truth objects the share each method reads whole (:mod:`eos_pomdp.eval.sizes`), and
-how many objects each method reads whole, merges, splits, misses or covers in part
-(:func:`~eos_pomdp.eval.sizes.object_outcomes`) and how many of its segments are an object's, fragments of one or
-false (:func:`~eos_pomdp.eval.sizes.segment_outcomes`). Each frame's scores are one row of the run's ``.jsonl``, and the
-summary is computed from those rows.
+{outcome: count}}, "segments": {name: {outcome: count}}}}`` with scores in percent (means over the frames that did
+not fail), seconds as the mean wall time per image of each method including the shared stages it needs, and as the
+median over the frames that were not the first of their process (``"timed_cold"`` in its row: its times carry the
+compilation; all frames when every one was), per size bin of the ground-truth objects the share each method reads
+whole (:mod:`eos_pomdp.eval.sizes`), how many objects each method reads whole, merges, splits, misses or covers in
+part (:func:`~eos_pomdp.eval.sizes.object_outcomes`), and how many of its segments are an object's, fragments of one
+or false (:func:`~eos_pomdp.eval.sizes.segment_outcomes`). Each frame's scores are one row of the run's
+``.jsonl``, and the summary is computed from those rows.
 """
 
 from __future__ import annotations
@@ -94,8 +94,7 @@ class _FrameScores:
         objects = {"length": [round(v, 4) for v in lengths.values()],
                    "iou": {m: [round(iou[k], 4) for k in lengths] for m, iou in ious.items()},
                    "outcome": {m: [o[k] for k in lengths] for m, o in outcomes.items()},
-                   "segments": {m: outcome_counts(segment_outcomes(label, frame.label), SEGMENT_OUTCOMES)
-                                for m, (label, _) in out.items()}}
+                   "segments": {m: segment_outcomes(label, frame.label) for m, (label, _) in out.items()}}
         row = {"methods": {m: dataclasses.asdict(segmentation_metrics(label, frame.label)) | {"seconds": secs}
                            for m, (label, secs) in out.items()}, "objects": objects}
         self.frames += 1
@@ -130,8 +129,8 @@ def segment_result(run: dict, rows: list[dict]) -> dict:
         result["outcomes"] = {"frames": len(told), "objects": sum(len(o["length"]) for o in told),
                               "methods": {m: outcome_counts([v for o in told for v in o["outcome"][m]])
                                           for m in run["methods"]},
-                              "segments": {m: {k: sum(o["segments"][m][k] for o in told) for k in SEGMENT_OUTCOMES}
-                                           for m in run["methods"]}}
+                              "segments": {m: outcome_counts([v for o in told for v in o["segments"][m]],
+                                                             SEGMENT_OUTCOMES) for m in run["methods"]}}
     return result
 
 

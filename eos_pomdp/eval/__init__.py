@@ -36,7 +36,8 @@ from eos_pomdp.eval.metrics import (
     mean_metrics,
     segmentation_metrics,
 )
-from eos_pomdp.eval.sizes import OUTCOMES, SIZE_BINS, WHOLE_IOU, object_lengths, object_outcomes, whole_by_size
+from eos_pomdp.eval.sizes import (OUTCOMES, SEGMENT_OUTCOMES, SIZE_BINS, WHOLE_IOU, object_lengths, object_outcomes,
+                                  segment_outcomes, whole_by_size)
 
 __all__ = [
     "segmentation_metrics", "mean_metrics", "SegmentationMetrics", "SCORE_FIELDS",
@@ -46,4 +47,5 @@ __all__ = [
     "Reliability", "reliability", "expected_calibration_error", "brier_score", "region_posterior_pairs",
     "DepthErrors", "depth_errors", "first_place_credit", "motion_errors", "pooled_mask", "rotation_angle",
     "SIZE_BINS", "WHOLE_IOU", "best_iou", "object_lengths", "whole_by_size", "OUTCOMES", "object_outcomes",
+    "SEGMENT_OUTCOMES", "segment_outcomes",
 ]
