@@ -9,6 +9,7 @@ Pixel coordinates follow OpenCV: pixel (u, v) has its centre at integer (u, v), 
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -18,13 +19,17 @@ from eos_pomdp.io import atomic_write_json
 from eos_pomdp.validate import depth_image, integer, number, read_json, rgb_image
 
 FIELDS = ("fx", "fy", "cx", "cy", "width", "height")
+#: The field of view (degrees, along either image axis) a camera of the intrinsics may have: a telephoto lens gives a
+#: few degrees, a fisheye close to 180; outside this range the focal length is not in pixels (or not this image's).
+FIELD_OF_VIEW_DEG = (1.0, 170.0)
 
 
 @dataclasses.dataclass(frozen=True)
 class Intrinsics:
     """Pinhole intrinsics in pixels; ``width``×``height`` is the image size. Validates itself: finite positive focal
     lengths, a principal point inside the image (``-0.5 <= cx <= width - 0.5``, the image's extent in pixel-centre
-    coordinates), a whole positive size; numbers are stored as float (and int for the size)."""
+    coordinates), a whole positive size, and a field of view within :data:`FIELD_OF_VIEW_DEG` along both axes;
+    numbers are stored as float (and int for the size)."""
 
     fx: float
     fy: float
@@ -43,6 +48,13 @@ class Intrinsics:
             if not -0.5 <= values[c] <= values[size] - 0.5:
                 raise InputError(f"{c} = {values[c]} lies outside the {values['width']}x{values['height']} image "
                                  f"(expected -0.5 <= {c} <= {size} - 0.5 = {values[size] - 0.5})")
+        low, high = FIELD_OF_VIEW_DEG
+        for f, size in (("fx", "width"), ("fy", "height")):
+            view = math.degrees(2 * math.atan(values[size] / (2 * values[f])))
+            if not low <= view <= high:
+                raise InputError(f"{f} = {values[f]:.4g} pixels gives a {size} of {values[size]} pixels a field of "
+                                 f"view of {view:.3g} degrees (expected {low:g}-{high:g}): is the focal length in "
+                                 "pixels, and for this image size?")
 
     @property
     def matrix(self) -> np.ndarray:

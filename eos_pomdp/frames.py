@@ -27,24 +27,30 @@ from eos_pomdp.push import Push
 from eos_pomdp.validate import read_json
 
 #: Tolerance of the orthonormality test of the rotation (|RᵀR − I| and |det R − 1|): a calibration stored with six
-#: decimals passes, a scaled or sheared matrix (or one in millimetres) does not.
+#: decimals passes, a scaled or sheared matrix does not.
 ORTHONORMAL_TOLERANCE = 1e-4
+#: The farthest a robot's base may be from its camera (m): a translation beyond this is in millimetres.
+MAX_CAMERA_DISTANCE_M = 10.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Extrinsics:
     """``base_from_camera``: 4×4 float64 rigid transform, camera-frame points to the robot's base frame (metres).
 
-    Validated on construction: shape 4×4, finite, last row (0, 0, 0, 1), rotation orthonormal with determinant +1
-    (within :data:`ORTHONORMAL_TOLERANCE`); anything else raises :class:`~eos_pomdp.errors.InputError`."""
+    Validated on construction: numbers (not booleans), shape 4×4, finite, last row (0, 0, 0, 1), rotation
+    orthonormal with determinant +1 (within :data:`ORTHONORMAL_TOLERANCE`), a translation within
+    :data:`MAX_CAMERA_DISTANCE_M`; anything else raises :class:`~eos_pomdp.errors.InputError`."""
 
     base_from_camera: np.ndarray
 
     def __post_init__(self):
         try:
-            T = np.array(self.base_from_camera, dtype=np.float64)
+            given = np.asarray(self.base_from_camera)
+            T = given.astype(np.float64)
         except (TypeError, ValueError):
             raise InputError(f"base_from_camera must be a 4×4 numeric matrix, got {self.base_from_camera!r}") from None
+        if given.dtype == bool:
+            raise InputError("base_from_camera must be a 4×4 numeric matrix, got booleans")
         if T.shape != (4, 4):
             raise InputError(f"base_from_camera must be 4×4, got shape {T.shape}")
         if not np.isfinite(T).all():
@@ -56,6 +62,10 @@ class Extrinsics:
         if error > ORTHONORMAL_TOLERANCE or abs(np.linalg.det(R) - 1.0) > ORTHONORMAL_TOLERANCE:
             raise InputError(f"base_from_camera's rotation must be orthonormal with determinant +1 (|RᵀR − I| = "
                              f"{error:.2g}, det = {np.linalg.det(R):.4f}): a rigid transform in metres was expected")
+        distance = float(np.linalg.norm(T[:3, 3]))
+        if distance > MAX_CAMERA_DISTANCE_M:
+            raise InputError(f"base_from_camera puts the camera {distance:.4g} m from the base, beyond "
+                             f"{MAX_CAMERA_DISTANCE_M:g} m: the translation must be in metres (millimetres × 0.001)")
         T[3] = (0.0, 0.0, 0.0, 1.0)
         T.setflags(write=False)
         object.__setattr__(self, "base_from_camera", T)
@@ -116,4 +126,4 @@ class Extrinsics:
         return push.transformed(self.base_from_table(camera_from_table), "base")
 
 
-__all__ = ["Extrinsics", "ORTHONORMAL_TOLERANCE"]
+__all__ = ["Extrinsics", "MAX_CAMERA_DISTANCE_M", "ORTHONORMAL_TOLERANCE"]

@@ -59,8 +59,9 @@ def check_output_file(path: str | Path, flag: str = "output file") -> Path:
 @contextlib.contextmanager
 def atomic_paths(*paths: str | Path) -> Iterator[list[Path]]:
     """Temporary paths to write ``paths`` under; on leaving the block without error each is renamed onto its path,
-    else (any exception, KeyboardInterrupt included) the temporaries are removed and ``paths`` left as they were.
-    Folders are made as needed. An ``OSError`` while writing or renaming raises :class:`OutputError`."""
+    all of them or none: a rename that fails puts back the files the earlier ones replaced. Else (any exception,
+    KeyboardInterrupt included) the temporaries are removed and ``paths`` left as they were. Folders are made as
+    needed. An ``OSError`` while writing or renaming raises :class:`OutputError`."""
     finals = [Path(p) for p in paths]
     token = secrets.token_hex(4)
     temps = [p.with_name(f".{p.stem}.{token}.tmp{p.suffix}") for p in finals]
@@ -68,8 +69,7 @@ def atomic_paths(*paths: str | Path) -> Iterator[list[Path]]:
         for p in finals:
             p.parent.mkdir(parents=True, exist_ok=True)
         yield temps
-        for tmp, final in zip(temps, finals):
-            os.replace(tmp, final)
+        _replace_all(temps, finals, token)
     except BaseException as e:
         for tmp in temps:
             with contextlib.suppress(OSError):
@@ -77,6 +77,34 @@ def atomic_paths(*paths: str | Path) -> Iterator[list[Path]]:
         if isinstance(e, OSError) and not isinstance(e, OutputError):
             raise OutputError(f"cannot write {', '.join(map(str, finals))}: {e.strerror or e}") from e
         raise
+
+
+def _replace_all(temps: list[Path], finals: list[Path], token: str) -> None:
+    """Rename each of ``temps`` onto its final path, all or none: each file replaced is kept aside until every
+    rename has succeeded, and put back (the new files removed) when one fails."""
+    done = []  # (final, its former file set aside or None)
+    try:
+        for tmp, final in zip(temps, finals):
+            if final.is_dir():
+                raise IsADirectoryError(21, "is a folder", str(final))
+            former = None
+            if final.exists():
+                former = final.with_name(f".{final.stem}.{token}.old{final.suffix}")
+                os.replace(final, former)
+            done.append((final, former))
+            os.replace(tmp, final)
+    except BaseException:
+        for final, former in reversed(done):
+            with contextlib.suppress(OSError):
+                final.unlink()  # absent when its own rename failed
+            if former is not None:
+                with contextlib.suppress(OSError):
+                    os.replace(former, final)
+        raise
+    for _, former in done:
+        if former is not None:
+            with contextlib.suppress(OSError):
+                former.unlink()
 
 
 @contextlib.contextmanager

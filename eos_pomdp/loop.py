@@ -28,13 +28,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp import belief as B
-from eos_pomdp.camera import validate_rgbd
+from eos_pomdp.camera import pixel_grid_points, validate_rgbd
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.perception import DEFAULT_SEGMENTER, UncOS, UncOSConfig
 from eos_pomdp.planner import PlannerConfig, PlanResult, Task, plan, random_push
 from eos_pomdp.posterior import UpdateChain, UpdateConfig, UpdateContext, UpdateInfo, make_update
 from eos_pomdp.push import Push
 from eos_pomdp.tracking import FlowTracker
+from eos_pomdp.validate import seed as check_seed
 
 
 #: UncOS as the embodied loop runs it: with ``part_doubt``, so that pushes can test seams the prompts never voiced
@@ -62,7 +63,7 @@ class EOS:
                  segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER, tracker=None, seed: int = 0):
         if update.uses_likelihood and belief.selection == "score":
             belief = dataclasses.replace(belief, selection="posterior")
-        self.seed = int(seed)
+        self.seed = check_seed(seed)
         update = dataclasses.replace(update, seed=self.seed)
         self.belief_config, self.planner_config, self.update_config = belief, planner, update
         self.uncos = UncOS(uncos, segmenter=segmenter, topdown=topdown)
@@ -124,6 +125,10 @@ def update_context(belief: B.FactoredBelief, push: Push | None, rgb, depth, chai
                    ) -> tuple[UpdateContext, UpdateInfo]:
     """Run ``chain`` from the frame ``belief`` carries to the new one; the chain's final context and every step's
     info."""
+    B.check_belief(belief, "update")
+    if push is not None and not isinstance(push, Push):
+        raise InputError(f"update takes the executed push as an eos.Push (Push.from_dict(d) reads a saved one) or "
+                         f"None, got {type(push).__name__}")
     if belief.rgb is None or belief.depth is None:
         raise InputError("the belief carries no frame to track from: build it with belief_from(seg, rgb, depth, K)")
     prev_rgb, prev_depth, K = np.asarray(belief.rgb), np.asarray(belief.depth), belief.camera()
@@ -131,6 +136,12 @@ def update_context(belief: B.FactoredBelief, push: Push | None, rgb, depth, chai
     if rgb.shape[:2] != prev_rgb.shape[:2]:
         raise InputError(f"the new frame is {rgb.shape[1]}x{rgb.shape[0]}, the belief's is "
                          f"{prev_rgb.shape[1]}x{prev_rgb.shape[0]}")
+    before, now = (_on_table_share(d, K, np.asarray(belief.table_from_camera, np.float64))
+                   for d in (prev_depth, depth))
+    if now < MIN_TABLE_KEPT * before:
+        raise InputError(f"the new frame does not show the belief's table: {100 * now:.1f} % of its pixels lie on "
+                         f"the table's plane against {100 * before:.1f} % in the belief's frame (did the camera "
+                         "move, or is it another camera's frame?)")
     if push is not None:
         if push.frame == "camera":
             push = push.transformed(np.asarray(belief.table_from_camera, np.float64), "table")
@@ -138,6 +149,19 @@ def update_context(belief: B.FactoredBelief, push: Push | None, rgb, depth, chai
             raise InputError(f"an update takes a push in frame 'table' or 'camera', got {push.frame!r}")
     ctx, info = chain(UpdateContext(belief, belief, prev_rgb, prev_depth, rgb, depth, K, push))
     return ctx.replace(belief=ctx.belief.replace(rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))), info
+
+
+#: The share of the belief's table that a frame after a push must still show: a push moves objects over a part of the
+#: table, never most of it away.
+MIN_TABLE_KEPT = 0.5
+#: Distance from the table's plane (m) within which a pixel counts as on it.
+ON_TABLE_M = 0.01
+
+
+def _on_table_share(depth: np.ndarray, K, table_from_camera: np.ndarray) -> float:
+    """The share of the image's pixels whose depth lies within :data:`ON_TABLE_M` of the table's plane."""
+    heights = pixel_grid_points(depth, K) @ table_from_camera[2, :3] + table_from_camera[2, 3]
+    return float(np.mean((depth > 0) & (np.abs(heights) < ON_TABLE_M)))
 
 
 @functools.lru_cache(maxsize=8)

@@ -7,9 +7,13 @@ import dataclasses
 import numpy as np
 
 from eos_pomdp.errors import InputError
+from eos_pomdp.validate import number
 
 MIN_PUSH_DISTANCE_M = 0.0
 MAX_PUSH_DISTANCE_M = 0.30
+#: The push's height above the table plane (m): on the table, and at most above the tallest tabletop object.
+MIN_PUSH_HEIGHT_M = 0.0
+MAX_PUSH_HEIGHT_M = 0.5
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -32,8 +36,12 @@ class Push:
     frame: str = "table"
 
     def __post_init__(self):
-        start = np.asarray(self.start, dtype=np.float64).reshape(-1)
-        direction = np.asarray(self.direction, dtype=np.float64).reshape(-1)
+        try:
+            start = np.asarray(self.start, dtype=np.float64).reshape(-1)
+            direction = np.asarray(self.direction, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise InputError(f"push start and direction must be 3-vectors of numbers, got {self.start!r} and "
+                             f"{self.direction!r}") from None
         if start.shape != (3,) or direction.shape != (3,):
             raise InputError(f"push start and direction must be 3-vectors, got {start.shape} and {direction.shape}")
         if not (np.isfinite(start).all() and np.isfinite(direction).all()):
@@ -41,14 +49,18 @@ class Push:
         norm = np.linalg.norm(direction)
         if norm < 1e-9:
             raise InputError("push direction must be non-zero")
-        if not (MIN_PUSH_DISTANCE_M <= float(self.distance) <= MAX_PUSH_DISTANCE_M):
-            raise InputError(f"push distance {self.distance} m outside [{MIN_PUSH_DISTANCE_M}, {MAX_PUSH_DISTANCE_M}] m")
+        distance, height = number(self.distance, "push distance"), number(self.height, "push height")
+        if not MIN_PUSH_DISTANCE_M <= distance <= MAX_PUSH_DISTANCE_M:
+            raise InputError(f"push distance {distance} m outside [{MIN_PUSH_DISTANCE_M}, {MAX_PUSH_DISTANCE_M}] m")
+        if not MIN_PUSH_HEIGHT_M <= height <= MAX_PUSH_HEIGHT_M:
+            raise InputError(f"push height {height} m above the table outside [{MIN_PUSH_HEIGHT_M}, "
+                             f"{MAX_PUSH_HEIGHT_M}] m")
         if self.frame not in ("table", "camera", "world", "base"):
             raise InputError(f"push frame must be 'table', 'camera', 'world' or 'base', got {self.frame!r}")
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "direction", direction / norm)
-        object.__setattr__(self, "distance", float(self.distance))
-        object.__setattr__(self, "height", float(self.height))
+        object.__setattr__(self, "distance", distance)
+        object.__setattr__(self, "height", height)
 
     @property
     def end(self) -> np.ndarray:

@@ -19,6 +19,9 @@ from eos_pomdp.errors import DepthUnitsError, EmptyDepthError, InputError
 
 #: A median depth above this (in the units given) is no tabletop in metres: almost surely millimetres.
 MAX_PLAUSIBLE_MEDIAN_DEPTH_M = 10.0
+#: Depth beyond this (m) is no sensor's reading: RGB-D cameras return a few metres at most, and a far-plane value
+#: of a renderer or a bit pattern read as a float is far larger. Missing returns are 0, NaN or inf.
+MAX_SENSOR_RANGE_M = 100.0
 #: The fitted table plane's distance from the camera above which the depth's units are taken to be wrong: tabletop
 #: cameras see the table from 0.2–1.5 m (a head or wrist camera); 2.5 m is a camera on the ceiling.
 MAX_TABLE_DISTANCE_M = 2.5
@@ -51,6 +54,11 @@ def integer(value, name: str, *, minimum: int = 1) -> int:
     return int(as_float)
 
 
+def seed(value, name: str = "seed") -> int:
+    """``value`` as a seed of numpy's and JAX's generators: a whole number >= 0 (not a bool or a string)."""
+    return integer(value, name, minimum=0)
+
+
 def rgb_image(rgb) -> np.ndarray:
     """An H×W×3 uint8 colour image."""
     rgb = np.asarray(rgb)
@@ -64,24 +72,25 @@ def rgb_image(rgb) -> np.ndarray:
 def depth_image(depth, shape: tuple[int, int] | None = None) -> np.ndarray:
     """An H×W float depth image in metres (of ``shape`` when given) as float32, NaN and ±inf read as missing (0).
 
-    Raises :class:`InputError` (shape, dtype, negative values), :class:`DepthUnitsError` (integer depth units, or a
-    median too far for metres) and :class:`EmptyDepthError` (no valid pixel)."""
+    Raises :class:`InputError` (shape, dtype, negative values, values beyond :data:`MAX_SENSOR_RANGE_M`),
+    :class:`DepthUnitsError` (integer depth units, or a median too far for metres) and :class:`EmptyDepthError`
+    (no valid pixel)."""
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise InputError(f"depth must be H×W, got shape {depth.shape}")
     if shape is not None and depth.shape != tuple(shape):
-        raise InputError(f"depth shape {depth.shape} does not match rgb shape {tuple(shape)}")
+        raise InputError(f"depth shape {depth.shape} does not match the image's {tuple(shape)}")
     if np.issubdtype(depth.dtype, np.integer):
         raise DepthUnitsError(
             f"depth has integer dtype {depth.dtype}: pass float32 metres (e.g. depth_mm.astype(np.float32) * 0.001)"
         )
     if not np.issubdtype(depth.dtype, np.floating):
         raise InputError(f"depth must be float32 metres, got dtype {depth.dtype}")
-    depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
-    if (depth < 0).any():
-        raise InputError(f"depth has negative values (min {float(depth.min()):.3g}); expected metres >= 0 with "
-                         "0 = missing")
-    valid = depth > 0
+    finite = np.isfinite(depth)
+    if (depth[finite] < 0).any():
+        raise InputError(f"depth has negative values (min {float(depth[finite].min()):.3g}); expected metres >= 0 "
+                         "with 0 = missing")
+    valid = finite & (depth > 0)
     if not valid.any():
         raise EmptyDepthError("depth has no valid (> 0, finite) pixel")
     median = float(np.median(depth[valid]))
@@ -90,7 +99,11 @@ def depth_image(depth, shape: tuple[int, int] | None = None) -> np.ndarray:
             f"median depth is {median:.1f}, implausible in metres for a tabletop (expected < "
             f"{MAX_PLAUSIBLE_MEDIAN_DEPTH_M:g}); it is likely in {_likely_unit(median)}"
         )
-    return depth
+    farthest = float(depth[valid].max())
+    if farthest > MAX_SENSOR_RANGE_M:
+        raise InputError(f"depth has values up to {farthest:.3g} m, beyond any RGB-D sensor's range "
+                         f"({MAX_SENSOR_RANGE_M:g} m): mark pixels without a return as 0, NaN or inf")
+    return np.where(finite, depth, 0.0).astype(np.float32)
 
 
 def _likely_unit(metres: float) -> str:
@@ -152,5 +165,5 @@ def read_json(path, what: str):
         raise InputError(f"{what} {path} is not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}") from None
 
 
-__all__ = ["MAX_PLAUSIBLE_MEDIAN_DEPTH_M", "MAX_TABLE_DISTANCE_M", "depth_image", "input_file", "integer", "number",
-           "prng_key", "read_json", "rgb_image", "table_distance"]
+__all__ = ["MAX_PLAUSIBLE_MEDIAN_DEPTH_M", "MAX_SENSOR_RANGE_M", "MAX_TABLE_DISTANCE_M", "depth_image", "input_file",
+           "integer", "number", "prng_key", "read_json", "rgb_image", "seed", "table_distance"]

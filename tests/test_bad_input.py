@@ -77,6 +77,12 @@ def _camera(scene, tmp_path, **changes) -> Path:
 _DROP = object()
 
 
+def _folder(path: Path) -> Path:
+    """``path`` made a folder; returns the folder above it (the command's --out)."""
+    path.mkdir(parents=True)
+    return path.parent
+
+
 def _files(folder: Path) -> list[Path]:
     return [p for p in folder.rglob("*") if p.is_file()] if folder.exists() else []
 
@@ -119,6 +125,8 @@ CLI_CASES = [
      EmptySceneError, 4),
     ("--out an existing file", lambda s, t: _segment(s, t, out=s.root / "rgb.png"), OutputError, 8),
     ("--out under a file", lambda s, t: _segment(s, t, out=s.root / "rgb.png" / "out"), OutputError, 8),
+    ("an output's name is a folder", lambda s, t: _segment(s, t, out=_folder(t / "out" / "rgb_segmentation.json")),
+     OutputError, 8),
     ("checkpoint missing", lambda s, t: _segment(s, t, extra=["--segmenter", "net", "--checkpoint",
                                                               str(t / "nope.safetensors")]), CheckpointError, 6),
     ("checkpoint corrupt", lambda s, t: _segment(s, t, extra=["--segmenter", "net", "--checkpoint",
@@ -141,7 +149,6 @@ CLI_CASES = [
      InputError, 2),
     ("bench segment of a missing dataset", lambda s, t: ["bench", "segment", "--data", str(t / "nope"), "--quiet",
                                                          *EMBEDDED], DatasetError, 2),
-    ("bench embodied with no scene", lambda s, t: ["bench", "embodied", "--scenes", "0", "--quiet"], ConfigError, 2),
     ("sim-dataset --out an existing file", lambda s, t: ["sim-dataset", "--out", str(s.root / "rgb.png"),
                                                          "--quiet"], OutputError, 8),
 ]
@@ -188,11 +195,18 @@ def test_an_interrupted_run_exits_130_and_leaves_no_file(where, scene, tmp_path,
     assert _files(tmp_path / "out") == []
 
 
-def test_a_usage_error_exits_2_without_traceback(capsys):
+@pytest.mark.parametrize("argv, says", [
+    (["segment", "--rgb", "x.png"], "required"),
+    (["bench", "embodied", "--scenes", "0", "--quiet"], "argument --scenes: want a whole number >= 1, got 0"),
+    (["sim-dataset", "--out", "o", "--width", "0"], "argument --width: want a whole number >= 48, got 0"),
+    (["segment", "--rgb", "a", "--depth", "b", "--camera", "c", "--seed", "-1"], "argument --seed"),
+    (["bench", "embodied", "--workers", "two"], "want a whole number >= 0, got 'two'"),
+])
+def test_a_usage_error_exits_2_without_traceback(argv, says, capsys):
     with pytest.raises(SystemExit) as stop:
-        main(["segment", "--rgb", "x.png"])
+        main(argv)
     err = capsys.readouterr().err
-    assert stop.value.code == 2 and "Traceback" not in err and "required" in err
+    assert stop.value.code == 2 and "Traceback" not in err and says in err
 
 
 def test_the_command_as_a_subprocess_prints_one_line_and_debug_prints_the_traceback(scene, tmp_path):
@@ -284,3 +298,61 @@ def test_a_read_only_output_folder_is_found_before_the_work(scene, tmp_path, cap
     assert capsys.readouterr().err.strip() == (f"error: OutputError: --out {tmp_path / 'out'}: cannot write in "
                                                f"{tmp_path} (Permission denied)")
     assert _files(tmp_path) == []
+
+
+def _spiked(depth, value, dtype=np.float32):
+    out = depth.astype(dtype)
+    out[::7, ::5] = value
+    return out
+
+
+# Inputs that once reached deep into a library or gave an answer where they should not (case, call, error)
+MORE_API_CASES = [
+    ("depth spikes of 1e30 m", lambda s, u: u(s.rgb, _spiked(s.depth, 1e30), s.K), InputError),
+    ("float64 depth spikes of 1e300 m", lambda s, u: u(s.rgb, _spiked(s.depth, 1e300, np.float64), s.K), InputError),
+    ("focal length of 1e-6 pixels", lambda s, u: u(s.rgb, s.depth, {**s.K.to_dict(), "fx": 1e-6, "fy": 1e-6}),
+     InputError),
+    ("focal length of 1e12 pixels", lambda s, u: u(s.rgb, s.depth, {**s.K.to_dict(), "fx": 1e12}), InputError),
+    ("seed -1", lambda s, u: u(s.rgb, s.depth, s.K, seed=-1), InputError),
+    ("seed 1.5", lambda s, u: u(s.rgb, s.depth, s.K, seed=1.5), InputError),
+    ("EOS seed a string", lambda s, u: eos.EOS(seed="a"), InputError),
+    ("belief_from of None", lambda s, u: eos.belief_from(None, s.rgb, s.depth, s.K), InputError),
+    ("most_likely of None", lambda s, u: eos.most_likely(None), InputError),
+    ("object_confidence of a segmentation", lambda s, u: eos.object_confidence(s.segmentation), InputError),
+    ("plan of None", lambda s, u: eos.plan(None, 0), InputError),
+    ("plan with depth H×W×1", lambda s, u: eos.plan(s.belief, 0, depth=s.depth[..., None]), InputError),
+    ("plan with depth in millimetres", lambda s, u: eos.plan(s.belief, 0, depth=s.depth * 1000), DepthUnitsError),
+    ("plan with depth of another size", lambda s, u: eos.plan(s.belief, 0, depth=s.depth[:-1]), InputError),
+    ("update with a push as a dict", lambda s, u: eos.update(s.belief, s.push.to_dict(), s.rgb, s.depth),
+     InputError),
+    ("update with a frame of a wall", lambda s, u: eos.update(s.belief, s.push, s.rgb, np.full_like(s.depth, 0.8)),
+     InputError),
+    ("push distance a string", lambda s, u: eos.Push([0, 0, 0], [1, 0, 0], "x", 0.02), InputError),
+    ("push height NaN", lambda s, u: eos.Push([0, 0, 0], [1, 0, 0], 0.1, math.nan), InputError),
+    ("push height below the table", lambda s, u: eos.Push([0, 0, 0], [1, 0, 0], 0.1, -5.0), InputError),
+    ("extrinsics in millimetres", lambda s, u: eos.Extrinsics([[1, 0, 0, 1157], [0, 1, 0, 0], [0, 0, 1, 697],
+                                                               [0, 0, 0, 1]]), InputError),
+    ("extrinsics of booleans", lambda s, u: eos.Extrinsics(np.eye(4, dtype=bool)), InputError),
+    ("dataset path None", lambda s, u: eos.eval.open_dataset(None), DatasetError),
+    ("dataset limit 1.5", lambda s, u: eos.eval.open_dataset(s.dataset, limit=1.5), DatasetError),
+]
+
+
+@pytest.fixture(scope="module")
+def looked(scene, uncos):
+    """The scene with UncOS's result, the belief built from it and a push on the table."""
+    segmentation = uncos(scene.rgb, scene.depth, scene.K)
+    belief = eos.belief_from(segmentation, scene.rgb, scene.depth, scene.K)
+    dataset = scene.root / "dataset"
+    writer = eos.eval.DatasetWriter(dataset, scene.K)
+    with writer:
+        writer.add(scene.rgb, scene.depth, render(BOXES)[2], None)
+    return SimpleNamespace(**vars(scene), segmentation=segmentation, belief=belief, dataset=dataset,
+                           push=eos.Push([0.0, -0.15, 0.0], [0.0, 1.0, 0.0], 0.05, 0.02))
+
+
+@pytest.mark.parametrize("case, call, error", MORE_API_CASES, ids=[c[0] for c in MORE_API_CASES])
+def test_more_bad_input_raises_its_typed_error(case, call, error, looked, uncos):
+    with pytest.raises(error) as raised:
+        call(looked, uncos)
+    assert str(raised.value)

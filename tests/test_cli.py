@@ -168,6 +168,12 @@ def test_atomic_writes_replace_whole_files_or_leave_them_as_they_were(tmp_path):
         ta.write_text("new")
         np.savez(tb, x=np.ones(2))
     assert a.read_text() == "new" and np.load(b)["x"].sum() == 2
+    (tmp_path / "c.png").mkdir()  # the last rename fails: the first is undone and a.json is put back
+    with pytest.raises(OutputError, match="is a folder"):
+        with atomic_paths(a, tmp_path / "c.png") as (ta, tc):
+            ta.write_text("newer")
+            tc.write_bytes(b"png")
+    assert a.read_text() == "new" and sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "c.png", "sub"]
     with pytest.raises(OutputError, match="is a file"):
         check_output_folder(a / "deeper", "--out")
     assert check_output_folder(tmp_path / "new" / "folder") and not (tmp_path / "new").exists()

@@ -38,7 +38,7 @@ from eos_pomdp.belief.config import BeliefConfig, Capacity, bucket
 from eos_pomdp.belief.ops import (ReweightInfo, WholenessInfo, add_hypothesis, add_objects, add_region, grow,
                                   join_regions, merge_hypotheses, refresh_region_areas, remove, replace_object)
 from eos_pomdp.belief.scoring import World, world_masks
-from eos_pomdp.belief.state import FactoredBelief
+from eos_pomdp.belief.state import FactoredBelief, check_belief
 
 
 def _compile(fn, *, returns_belief: bool = False, static_argnames: tuple[str, ...] = ()):
@@ -48,7 +48,7 @@ def _compile(fn, *, returns_belief: bool = False, static_argnames: tuple[str, ..
 
     @functools.wraps(fn)
     def call(belief: FactoredBelief, *args, **kwargs):
-        out = compiled(belief.without_images(), *args, **kwargs)
+        out = compiled(check_belief(belief, fn.__name__).without_images(), *args, **kwargs)
         if returns_belief:
             new, info = out
             return new.with_images_of(belief), info
@@ -76,13 +76,14 @@ def label_image(belief: FactoredBelief, active) -> np.ndarray:
     """H×W int32 labels of a world's objects (:func:`~eos_pomdp.belief.scoring.labels`): label i+1 is object i of
     the belief's table (stable across steps), 0 = background; where masks overlap the lower index wins.
     ``active``: [O] bool (e.g. ``most_likely_world(b).active``)."""
-    return np.array(_labels(belief.masks, jnp.asarray(active, bool)))
+    return np.array(_labels(check_belief(belief, "label_image").masks, jnp.asarray(active, bool)))
 
 
 def most_likely_labels(belief: FactoredBelief) -> np.ndarray:
     """H×W int32 labels of the most likely segmentation (confident objects plus the selected hypothesis of every
     region); label i+1 is object i of the belief, 0 is background. One belief; under ``jax.vmap`` use
     :func:`eos_pomdp.belief.scoring.most_likely_labels`."""
+    check_belief(belief, "most_likely")
     return label_image(belief, most_likely_world(belief).active)
 
 
@@ -90,6 +91,7 @@ def object_confidence(belief: FactoredBelief) -> dict[int, float]:
     """{label: probability} for the objects of :func:`most_likely_labels` (label i+1 = object i): the probability
     that the object is whole and alone, the posterior mass of the hypotheses holding its mask as one object (see
     :func:`~eos_pomdp.belief.confidence.whole_and_alone`)."""
+    check_belief(belief, "object_confidence")
     active = np.asarray(most_likely_world(belief).active)
     mass = np.asarray(whole_and_alone(belief))
     return {int(i) + 1: float(mass[i]) for i in np.flatnonzero(active)}

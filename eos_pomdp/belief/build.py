@@ -172,6 +172,8 @@ def from_segmentation(result: SegmentationHypotheses, rgb: np.ndarray, depth: np
     frame (``belief.rgb``, ``belief.depth``) for the next update to track from.
     ``table``: the fitted plane; default ``result.table`` if the result carries one, else :func:`fit_table`.
     Raises :class:`CapacityError` (naming the capacity to raise) before any lifting work."""
+    if not isinstance(result, SegmentationHypotheses):
+        raise InputError(f"belief_from takes UncOS's result (eos.UncOS()(rgb, depth, K)), got {type(result).__name__}")
     rgb, depth, K = validate_rgbd(rgb, depth, K)
     if tuple(result.shape) != depth.shape:
         raise InputError(f"segmentation is {result.shape} but depth is {depth.shape}")

@@ -189,4 +189,12 @@ class FactoredBelief:
         return cls(**fields, config=config)
 
 
-__all__ = ["FactoredBelief", "IMAGE_FIELDS", "FRAME_FIELDS"]
+def check_belief(value, where: str) -> FactoredBelief:
+    """``value`` if it is a :class:`FactoredBelief`, else :class:`InputError` saying what ``where`` takes."""
+    if not isinstance(value, FactoredBelief):
+        raise InputError(f"{where} takes a FactoredBelief (eos.belief_from(segmentation, rgb, depth, K)), "
+                         f"got {type(value).__name__}")
+    return value
+
+
+__all__ = ["FactoredBelief", "IMAGE_FIELDS", "FRAME_FIELDS", "check_belief"]

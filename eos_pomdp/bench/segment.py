@@ -27,6 +27,7 @@ import numpy as np
 
 from eos_pomdp.bench.distributed import map_scenes
 from eos_pomdp.bench.results import SceneLog, failed, report, succeeded
+from eos_pomdp.camera import validate_rgbd
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.datasets import open_dataset
 from eos_pomdp.eval.metrics import best_iou, segmentation_metrics
@@ -53,20 +54,16 @@ def run_bench_segment(data_dir: str | Path, limit: int | None = None, methods=No
     ``workers`` / ``address``: the frames run on Ray workers (:func:`~eos_pomdp.bench.distributed.map_scenes`), each
     building its own backends from the names (an instance is pickled to every worker)."""
     methods = tuple(METHODS if methods is None else methods)
-    ds = open_dataset(data_dir, limit=limit)
+    ds = open_dataset(data_dir, limit=limit).check(labels=True)
     if len(ds) == 0:
         raise InputError(f"the dataset at {data_dir} holds no frame")
+    first = ds[0]  # a wrong depth scale or camera fails every frame: found before the results file is begun
+    validate_rgbd(first.rgb, first.depth, first.K)
     scores = _FrameScores(config, segmenter, topdown, methods, seed)
     run = {"benchmark": "segment", "data": str(data_dir), "limit": limit, "methods": list(methods), "seed": seed,
            "segmenter": backend_label(segmenter), "topdown": backend_label(topdown), "config": repr(config)}
     log = SceneLog(json_out, run, resume=resume)
-
-    def labelled(frame):
-        if frame.label is None:  # the dataset's fault, not the frame's segmentation: the run stops
-            raise InputError(f"frame {frame.name} has no ground-truth label; the benchmark needs one")
-        return frame.name, frame
-
-    rows = map_scenes(scores, map(labelled, ds), log, workers=workers, address=address, total=len(ds),
+    rows = map_scenes(scores, ((frame.name, frame) for frame in ds), log, workers=workers, address=address, total=len(ds),
                       progress="bench segment" if progress else None)
     result = segment_result(log.run, rows)
     return report(result, format_table(result), json_out)
@@ -86,6 +83,8 @@ class _FrameScores:
         return _FrameScores, self.args
 
     def __call__(self, frame) -> dict:
+        if not (frame.label > 0).any():  # recorded as the frame's failure, never scored as F = 0
+            raise InputError(f"frame {frame.name}: its label holds no object, so its F-measures are undefined")
         out = run_methods(self.uncos, frame.rgb, frame.depth, frame.K, methods=self.methods, seed=self.seed,
                           gt_label=frame.label)
         lengths = object_lengths(frame.label, frame.depth, frame.K)
@@ -138,6 +137,9 @@ def format_table(result: dict) -> str:
     """The benchmark result as a plain-text table (scores in percent, seconds per image)."""
     head = f"{'method':<27}" + "".join(f"{k:>7}" for k in SCORES) + f"{'s/img':>8}{'median':>8}"
     lines = [f"{result['dataset']}: {result['images']} images", head, "-" * len(head)]
+    if result.get("failed"):
+        lines.insert(1, f"failed, not scored: {len(result['failed'])} frames ("
+                        + "; ".join(f"{f['scene']}: {f['error']}" for f in result["failed"]) + ")")
     for m, row in result["methods"].items():
         med = result.get("median_seconds_per_image", {}).get(m, float("nan"))
         lines.append(f"{m:<27}" + "".join(f"{row[k]:7.1f}" for k in SCORES)

@@ -13,7 +13,7 @@ from PIL import Image
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import InputError
-from eos_pomdp.io import atomic_paths
+from eos_pomdp.io import atomic_paths, check_output_file
 from eos_pomdp.perception.base import DEFAULT_SEGMENTER
 from eos_pomdp.perception.uncos import UncOS, UncOSConfig
 from eos_pomdp.validate import input_file
@@ -62,14 +62,16 @@ def run_segment(rgb_path: str | Path, depth_path: str | Path, camera_path: str |
     ``<stem>_hypotheses.npz`` (the full result, :meth:`SegmentationHypotheses.load`). Returns the summary with
     the written paths and the seconds taken. The three files are written together (:func:`eos_pomdp.io.atomic_paths`)
     or not at all; a table with nothing on it raises :class:`~eos_pomdp.errors.EmptySceneError`."""
-    rgb, depth, K = read_rgbd(rgb_path, depth_path, camera_path)
-    t = time.perf_counter()
-    result = UncOS(config, segmenter=segmenter, topdown=topdown)(rgb, depth, K, seed=seed)
-    seconds = time.perf_counter() - t
     out = Path(out_dir)
     stem = Path(rgb_path).stem.replace("-color", "")
     paths = {"overlay": out / f"{stem}_overlay.png", "summary": out / f"{stem}_segmentation.json",
              "hypotheses": out / f"{stem}_hypotheses.npz"}
+    for path in paths.values():  # before the seconds of work
+        check_output_file(path, "output")
+    rgb, depth, K = read_rgbd(rgb_path, depth_path, camera_path)
+    t = time.perf_counter()
+    result = UncOS(config, segmenter=segmenter, topdown=topdown)(rgb, depth, K, seed=seed)
+    seconds = time.perf_counter() - t
     summary = {**summarize(result), "seconds": round(seconds, 3), "files": {k: str(v) for k, v in paths.items()}}
     panel = hypotheses_panel(rgb, result)
     with atomic_paths(*paths.values()) as (overlay, summary_json, hypotheses):

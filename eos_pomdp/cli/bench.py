@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from eos_pomdp.cli.arguments import MIN_IMAGE_SIDE, whole
+
 
 def _report(result: dict, path: str | None, title: str | None = None) -> None:
     """Print ``result`` as a table (unless ``title`` is None: the benchmark printed its own) and write it as JSON to
@@ -40,10 +42,10 @@ def _add_bench_segment(p: argparse.ArgumentParser) -> None:
     from eos_pomdp.perception.learned import add_backend_arguments
 
     p.add_argument("--data", required=True, help="dataset folder (this project's layout, OCID, or color/depth PNGs)")
-    p.add_argument("--limit", type=int, default=None, help="use only the first N images")
+    p.add_argument("--limit", type=whole(1), default=None, help="use only the first N images")
     p.add_argument("--methods", type=_csv(METHODS), default=None,
                    help=f"comma-separated methods (default all: {','.join(METHODS)})")
-    p.add_argument("--seed", type=int, default=0, help="UncOS seed (default 0)")
+    p.add_argument("--seed", type=whole(0), default=0, help="UncOS seed (default 0)")
     _add_results(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_backend_arguments(p)
@@ -73,16 +75,17 @@ def _bench_belief(args) -> None:
 def _image_size(text: str) -> tuple[int, int]:
     """``WxH`` (e.g. ``640x480``) as (height, width) in pixels."""
     w, sep, h = text.lower().partition("x")
-    if not (sep and w.isdigit() and h.isdigit() and int(w) >= 48 and int(h) >= 48):
-        raise argparse.ArgumentTypeError(f"want WIDTHxHEIGHT of at least 48x48 pixels, e.g. 640x480, got {text!r}")
+    if not (sep and w.isdigit() and h.isdigit() and int(w) >= MIN_IMAGE_SIDE and int(h) >= MIN_IMAGE_SIDE):
+        raise argparse.ArgumentTypeError(f"want WIDTHxHEIGHT of at least {MIN_IMAGE_SIDE}x{MIN_IMAGE_SIDE} pixels, "
+                                         f"e.g. 640x480, got {text!r}")
     return int(h), int(w)
 
 
 def _add_bench_belief(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--batch", type=int, nargs="*", default=None, metavar="B",
+    p.add_argument("--batch", type=whole(1), nargs="*", default=None, metavar="B",
                    help="measure the throughput (beliefs/s) of the step vmapped over batches of B beliefs instead "
                         "(default sizes without values: 1 4 16 64 256)")
-    p.add_argument("--repeats", type=int, default=None,
+    p.add_argument("--repeats", type=whole(1), default=None,
                    help="timed repetitions after compilation (default 200; 30 per batch size with --batch)")
     p.add_argument("--image", type=_image_size, default=(480, 640), metavar="WxH",
                    help="image size of the synthetic belief (default 640x480; a batch holds no image field)")
@@ -117,8 +120,9 @@ ENGINE_NAMES = ("auto", "mjx", "mjx-warp", "native")
 
 
 def _add_bench_planner(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--worlds", type=int, default=16, help="hypothesis worlds simulated per push (default 16)")
-    p.add_argument("--actions", type=int, nargs="+", default=[32], metavar="K",
+    p.add_argument("--worlds", type=whole(1), default=16,
+                   help="hypothesis worlds simulated per push (default 16)")
+    p.add_argument("--actions", type=whole(1), nargs="+", default=[32], metavar="K",
                    help="candidate pushes per plan (default 32); several: one run each, a throughput curve")
     p.add_argument("--engine", nargs="+", choices=ENGINE_NAMES, default=["native"],
                    help="physics engine(s): native MuJoCo (fast on a CPU), mjx (pure JAX), mjx-warp (MuJoCo Warp "
@@ -128,8 +132,8 @@ def _add_bench_planner(p: argparse.ArgumentParser) -> None:
                    help="object collision shapes (default: mesh for native alone, box otherwise)")
     p.add_argument("--no-share", action="store_true",
                    help="simulate every (world, push) row, even rows that differ only in objects out of reach")
-    p.add_argument("--repeats", type=int, default=5, help="timed plans after warm-up (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the candidate pushes (default 0)")
+    p.add_argument("--repeats", type=whole(1), default=5, help="timed plans after warm-up (default 5)")
+    p.add_argument("--seed", type=whole(0), default=0, help="seed of the candidate pushes (default 0)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
     p.add_argument("--plot", default=None, metavar="PNG",
                    help="with several --actions or --engine: rollouts/s against the batch, one curve per engine")
@@ -143,10 +147,11 @@ def _bench_tracking(args) -> None:
 
 
 def _add_bench_tracking(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenes", type=int, default=10, help="simulated scenes, one push each (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first scene (default 0)")
-    p.add_argument("--width", type=int, default=640, help="image width (default 640)")
-    p.add_argument("--height", type=int, default=480, help="image height (default 480)")
+    p.add_argument("--scenes", type=whole(1), default=10,
+                   help="simulated scenes, one push each (default 10)")
+    p.add_argument("--seed", type=whole(0), default=0, help="seed of the first scene (default 0)")
+    p.add_argument("--width", type=whole(MIN_IMAGE_SIDE), default=640, help="image width (default 640)")
+    p.add_argument("--height", type=whole(MIN_IMAGE_SIDE), default=480, help="image height (default 480)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON to OUT")
 
 
@@ -228,10 +233,13 @@ def _add_embodied_scenes(p: argparse.ArgumentParser) -> None:
     and UncOS's backends."""
     from eos_pomdp.perception.learned import add_backend_arguments
 
-    p.add_argument("--scenes", type=int, default=40, help="ambiguous simulated scenes (default 40)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
-    p.add_argument("--width", type=int, default=320, help="image width in pixels (default 320)")
-    p.add_argument("--height", type=int, default=240, help="image height in pixels (default 240)")
+    p.add_argument("--scenes", type=whole(1), default=40, help="ambiguous simulated scenes (default 40)")
+    p.add_argument("--seed", type=whole(0), default=0,
+                   help="seed of the first scene and of every episode (default 0)")
+    p.add_argument("--width", type=whole(MIN_IMAGE_SIDE), default=320,
+                   help="image width in pixels (default 320)")
+    p.add_argument("--height", type=whole(MIN_IMAGE_SIDE), default=240,
+                   help="image height in pixels (default 240)")
     _add_results(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_backend_arguments(p)
@@ -244,7 +252,7 @@ def _add_results(p: argparse.ArgumentParser) -> None:
                    help="write the results as JSON to OUT, and one line per scene to OUT's .jsonl as it finishes")
     p.add_argument("--resume", action="store_true",
                    help="with --json: keep the scenes already in OUT's .jsonl (same arguments) and run the others")
-    p.add_argument("--workers", type=int, default=0, metavar="N",
+    p.add_argument("--workers", type=whole(0), default=0, metavar="N",
                    help="run the scenes on N Ray worker processes (default 0: one after the other in this process; "
                         "needs eos_pomdp[distributed])")
     p.add_argument("--address", default=None, metavar="ADDR",
@@ -290,9 +298,10 @@ def _add_bench_compare(p: argparse.ArgumentParser) -> None:
 
 def _add_bench_pushes(p: argparse.ArgumentParser) -> None:
     _add_embodied_scenes(p)
-    p.add_argument("--step", type=int, default=0,
+    p.add_argument("--step", type=whole(0), default=0,
                    help="the push whose choice is judged: eos makes the pushes before it (default 0, the first)")
-    p.add_argument("--randoms", type=int, default=8, help="random pushes executed per scene (default 8)")
+    p.add_argument("--randoms", type=whole(0), default=8,
+                   help="random pushes executed per scene (default 8)")
 
 
 def _bench_oracle(args) -> None:
@@ -305,8 +314,8 @@ def _bench_oracle(args) -> None:
 
 def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
     _add_embodied_scenes(p)
-    p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
-    p.add_argument("--randoms", type=int, default=0,
+    p.add_argument("--steps", type=whole(0), default=3, help="pushes per episode (default 3)")
+    p.add_argument("--randoms", type=whole(0), default=0,
                    help="random pushes executed beside the planner's candidates at each push (default 0)")
 
 
@@ -320,7 +329,7 @@ def _bench_predict(args) -> None:
 
 def _add_bench_predict(p: argparse.ArgumentParser) -> None:
     _add_embodied_scenes(p)
-    p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
+    p.add_argument("--steps", type=whole(0), default=3, help="pushes per episode (default 3)")
     p.add_argument("--record", default=None, metavar="DIR",
                    help="save the arrays of every push with something to identify in DIR, one .npz each, for "
                         "eos-pomdp fit update")
@@ -331,7 +340,7 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
     from eos_pomdp.posterior import OBSERVATIONS
 
     _add_embodied_scenes(p)
-    p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
+    p.add_argument("--steps", type=whole(0), default=3, help="pushes per episode (default 3)")
     default = ("eos", "random", "final_frame")
     p.add_argument("--methods", type=_csv(tuple(POLICIES)), default=default,
                    help=f"comma-separated policies of {','.join(POLICIES)} (default {','.join(default)}; eos_task "
@@ -375,16 +384,20 @@ def _bench_scaling(args) -> None:
 def _add_bench_scaling(p: argparse.ArgumentParser) -> None:
     from eos_pomdp.loop import POLICIES
 
-    p.add_argument("--workers", type=int, nargs="+", default=[1, 4, 8, 16], metavar="N",
+    p.add_argument("--workers", type=whole(0), nargs="+", default=[1, 4, 8, 16], metavar="N",
                    help="Ray worker counts, one timed run each, in this order (0: this process, without Ray; "
                         "default 1 4 8 16); the speed-up is against the fewest")
-    p.add_argument("--scenes", type=int, default=32, help="ambiguous simulated scenes per run (default 32)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first scene and of every episode (default 0)")
-    p.add_argument("--steps", type=int, default=3, help="pushes per episode (default 3)")
+    p.add_argument("--scenes", type=whole(1), default=32,
+                   help="ambiguous simulated scenes per run (default 32)")
+    p.add_argument("--seed", type=whole(0), default=0,
+                   help="seed of the first scene and of every episode (default 0)")
+    p.add_argument("--steps", type=whole(0), default=3, help="pushes per episode (default 3)")
     p.add_argument("--methods", type=_csv(tuple(POLICIES)), default=("eos",),
                    help=f"comma-separated policies of {','.join(POLICIES)} (default eos)")
-    p.add_argument("--width", type=int, default=320, help="image width in pixels (default 320)")
-    p.add_argument("--height", type=int, default=240, help="image height in pixels (default 240)")
+    p.add_argument("--width", type=whole(MIN_IMAGE_SIDE), default=320,
+                   help="image width in pixels (default 320)")
+    p.add_argument("--height", type=whole(MIN_IMAGE_SIDE), default=240,
+                   help="image height in pixels (default 240)")
     p.add_argument("--no-warmup", action="store_true",
                    help="no warm-up run before the timed ones (the compilation cache may then be cold)")
     p.add_argument("--runs", default=None, metavar="DIR",

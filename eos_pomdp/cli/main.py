@@ -15,6 +15,7 @@ import logging
 import sys
 
 from eos_pomdp import __version__
+from eos_pomdp.cli.arguments import MIN_IMAGE_SIDE, whole
 from eos_pomdp.cli.bench import add_bench, run_bench
 from eos_pomdp.errors import INTERRUPTED, EOSError, exit_code
 from eos_pomdp.io import check_output_file, check_output_folder
@@ -55,11 +56,14 @@ def _sim_dataset(args) -> None:
 
 
 def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenes", type=int, default=20, help="number of scenes (default 20)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first scene; scene i uses seed+i (default 0)")
+    p.add_argument("--scenes", type=whole(1), default=20, help="number of scenes (default 20)")
+    p.add_argument("--seed", type=whole(0), default=0,
+                   help="seed of the first scene; scene i uses seed+i (default 0)")
     p.add_argument("--out", required=True, help="output folder (rgb/, depth/, label/, camera.json, scenes.json)")
-    p.add_argument("--width", type=int, default=None, help="image width in pixels (default 640; 320 with --train)")
-    p.add_argument("--height", type=int, default=None, help="image height in pixels (default 480; 240 with --train)")
+    p.add_argument("--width", type=whole(MIN_IMAGE_SIDE), default=None,
+                   help="image width in pixels (default 640; 320 with --train)")
+    p.add_argument("--height", type=whole(MIN_IMAGE_SIDE), default=None,
+                   help="image height in pixels (default 480; 240 with --train)")
     p.add_argument("--no-noise", action="store_true", help="render depth without the sensor-noise model")
     kind = p.add_mutually_exclusive_group()
     kind.add_argument("--train", action="store_true",
@@ -71,11 +75,13 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
     kind.add_argument("--ambiguous", action="store_true",
                       help="the scenes of bench embodied --seed S (flush, stacked or two-part objects), each its "
                            "episode's first frame (use --width 320 --height 240 for its images)")
-    p.add_argument("--pushes", type=int, default=0, metavar="K",
+    p.add_argument("--pushes", type=whole(0), default=0, metavar="K",
                    help="each scene's frame after K random pushes (the frames a robot sees after pushing; "
                         "default 0)")
-    p.add_argument("--views", type=int, default=8, help="with --train: views rendered per settled scene (default 8)")
-    p.add_argument("--workers", type=int, default=1, help="with --train: rendering processes (default 1)")
+    p.add_argument("--views", type=whole(1), default=8,
+                   help="with --train: views rendered per settled scene (default 8)")
+    p.add_argument("--workers", type=whole(1), default=1,
+                   help="with --train: rendering processes (default 1)")
     p.add_argument("--plain-share", type=float, default=0.0,
                    help="with --train: share of scenes drawn plain, with the benchmark's object sizes on its table "
                         "and nothing beyond it (default 0)")
@@ -117,12 +123,13 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="folder of training shards (eos-pomdp sim-dataset --train)")
     p.add_argument("--out", required=True,
                    help="output folder: segnet.safetensors, loss.jsonl and train_state.eqx (a run resumes from it)")
-    p.add_argument("--seed", type=int, default=0, help="initialisation and batch seed (default 0)")
-    p.add_argument("--steps", type=int, default=None, help="total optimiser steps (default: TrainConfig's)")
-    p.add_argument("--batch", type=int, default=None, help="images per step (default: TrainConfig's)")
+    p.add_argument("--seed", type=whole(0), default=0, help="initialisation and batch seed (default 0)")
+    p.add_argument("--steps", type=whole(1), default=None,
+                   help="total optimiser steps (default: TrainConfig's)")
+    p.add_argument("--batch", type=whole(1), default=None, help="images per step (default: TrainConfig's)")
     p.add_argument("--lr", type=float, default=None, help="peak learning rate (default: TrainConfig's)")
     p.add_argument("--minutes", type=float, default=None, help="stop after this long (a later run resumes)")
-    p.add_argument("--snapshot-every", type=int, default=None, metavar="N",
+    p.add_argument("--snapshot-every", type=whole(1), default=None, metavar="N",
                    help="also write the weights every N steps (segnet_stepN.safetensors), to choose a step on "
                         "development data")
     p.add_argument("--init", default=None, metavar="WEIGHTS",
@@ -235,7 +242,8 @@ def _add_fit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", default=None, nargs="+", metavar="PATH",
                    help="development data, scored with the fit too: recorded pushes (update: one DIR), per-scene "
                         "files (calibration) or labelled image datasets (mask-quality)")
-    p.add_argument("--steps", type=int, default=300, help="update: Adam steps on all pushes at once (default 300)")
+    p.add_argument("--steps", type=whole(1), default=300,
+                   help="update: Adam steps on all pushes at once (default 300)")
     p.add_argument("--lr", type=float, default=0.05, help="update: Adam's learning rate (default 0.05)")
 
 
@@ -256,7 +264,7 @@ def _add_segment(p: argparse.ArgumentParser) -> None:
     p.add_argument("--depth", required=True, help="depth image: 16-bit PNG in depth units (camera.json depth_scale)")
     p.add_argument("--camera", required=True, help="camera JSON: fx, fy, cx, cy, width, height, depth_scale")
     p.add_argument("--out", default=".", help="output folder for the overlay PNG and the JSON summary (default .)")
-    p.add_argument("--seed", type=int, default=0, help="UncOS seed (default 0)")
+    p.add_argument("--seed", type=whole(0), default=0, help="UncOS seed (default 0)")
     add_backend_arguments(p)
 
 
@@ -268,11 +276,11 @@ def _demo(args) -> None:
 
 
 def _add_demo(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=0, help="scene and planner seed (default 0)")
+    p.add_argument("--seed", type=whole(0), default=0, help="scene and planner seed (default 0)")
     p.add_argument("--out", default="out/demo", help="output folder for the pictures (default out/demo)")
-    p.add_argument("--steps", type=int, default=3, help="pushes (default 3)")
-    p.add_argument("--width", type=int, default=640, help="image width (default 640)")
-    p.add_argument("--height", type=int, default=480, help="image height (default 480)")
+    p.add_argument("--steps", type=whole(0), default=3, help="pushes (default 3)")
+    p.add_argument("--width", type=whole(MIN_IMAGE_SIDE), default=640, help="image width (default 640)")
+    p.add_argument("--height", type=whole(MIN_IMAGE_SIDE), default=480, help="image height (default 480)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -127,6 +127,28 @@ class Dataset:
     def names(self) -> tuple[str, ...]:
         return tuple(e.name for e in self.entries)
 
+    def check(self, *, labels: bool = False) -> "Dataset":
+        """Raise :class:`DatasetError` for a frame whose files cannot be opened or whose images differ in size from
+        one another or from the camera (``labels``: also for a frame without a label), reading only the image
+        files' headers, so that a run finds a broken frame before it starts rather than when it comes to it."""
+        from PIL import Image, UnidentifiedImageError
+
+        for e in self.entries:
+            if labels and e.label is None:
+                raise DatasetError(f"frame {e.name} has no ground-truth label; the benchmark needs one")
+            for what, path in (("colour image", e.rgb), ("depth", e.depth), ("label", e.label)):
+                if path is None:
+                    continue
+                try:
+                    with Image.open(path) as image:
+                        size = image.size
+                except (OSError, UnidentifiedImageError) as err:
+                    raise DatasetError(f"frame {e.name}: cannot read its {what} {path} ({err})") from None
+                if size != (self.K.width, self.K.height):
+                    raise DatasetError(f"frame {e.name}: its {what} {path} is {size[0]}x{size[1]} but the camera "
+                                       f"({self.camera_source}) is {self.K.width}x{self.K.height}")
+        return self
+
     def _load(self, e: _Entry) -> Frame:
         rgb = cv2.imread(str(e.rgb), cv2.IMREAD_COLOR)
         if rgb is None:
@@ -161,11 +183,14 @@ def open_dataset(path: str | Path, camera=None, *, limit: int | None = None) -> 
       DatasetError: the folder does not exist, matches no layout (the message lists them), lacks a camera,
         or has inconsistent contents.
     """
+    if not isinstance(path, (str, Path)):
+        raise DatasetError(f"the dataset folder must be a path, got {type(path).__name__}")
     root = Path(path)
     if not root.is_dir():
         raise DatasetError(f"dataset folder {root} does not exist or is not a folder")
-    if limit is not None and limit < 0:
-        raise DatasetError(f"limit must be >= 0 or None, got {limit}")
+    if limit is not None and (isinstance(limit, (bool, np.bool_)) or not isinstance(limit, (int, np.integer))
+                              or limit < 0):
+        raise DatasetError(f"limit must be a whole number >= 0 or None, got {limit!r}")
     override = _camera_override(camera)
     if (root / "rgb").is_dir() and any(_FRAME_NAME.match(p.stem) for p in (root / "rgb").glob("*.png")):
         ds = _open_project(root, override)
@@ -319,7 +344,8 @@ def _open_project(root: Path, override) -> Dataset:
     if (root / "scenes.json").is_file():
         specs = read_json(root / "scenes.json", "scene specifications")
         if not isinstance(specs, list) or len(specs) != len(names):
-            raise DatasetError(f"{root / 'scenes.json'} must list one spec per frame ({len(names)}), got {len(specs)}")
+            got = f"{len(specs)}" if isinstance(specs, list) else f"a {type(specs).__name__}"
+            raise DatasetError(f"{root / 'scenes.json'} must list one spec per frame ({len(names)}), got {got}")
     entries = []
     for name, spec in zip(names, specs):
         depth = root / "depth" / f"{name}.png"

@@ -43,6 +43,7 @@ import eos_pomdp.perception.embedded  # noqa: F401  (registers the "embedded" se
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
 from eos_pomdp.perception.masks import areas, iom_matrix, iou_matrix, is_flat, resize_masks, working_frame
 from eos_pomdp.perception.table import TableConfig, TablePlane, object_mask
+from eos_pomdp.validate import seed as check_seed
 
 log = logging.getLogger(__name__)
 
@@ -179,6 +180,7 @@ class UncOS:
             self.topdown = None if topdown is None else make_detector(topdown)
 
     def __call__(self, rgb, depth, K, seed: int = 0) -> SegmentationHypotheses:
+        seed = check_seed(seed)  # before the look's seconds of work
         trace = self.observe(rgb, depth, K)
         return self.hypotheses(trace, seed=seed)
 
@@ -237,7 +239,7 @@ class UncOS:
         """Partition, sample hypotheses and weigh them (the segmenter must still hold ``trace``'s image).
         ``use_topdown=False`` / ``flat_filter=False`` are the paper's ablations (``flat_filter=None``: the
         configuration's choice)."""
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(check_seed(seed))
         if flat_filter is None:
             flat_filter = self.config.flat_filter
         dense = trace.dense[~trace.dense_flat] if flat_filter else trace.dense

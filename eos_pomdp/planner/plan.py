@@ -25,10 +25,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.belief.batch import batch_size
+from eos_pomdp.belief.state import check_belief
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.frames import Extrinsics
-from eos_pomdp.validate import prng_key
+from eos_pomdp.validate import depth_image, prng_key
 from eos_pomdp.models.reconstruction import ObjectModel
 from eos_pomdp.models.rollout import BeliefWorlds, RolloutConfig, WorldModel, belief_worlds
 from eos_pomdp.models.simulate import PushBatch
@@ -253,6 +254,7 @@ def plan_on_models(key: jax.Array, objects: list[ObjectModel], worlds: np.ndarra
 def _one_belief(belief) -> None:
     """Raise :class:`InputError` for a batch of beliefs (leading axes, as ``stack_beliefs`` makes): the planner
     reconstructs and simulates one scene at a time."""
+    check_belief(belief, "plan")
     if batch_size(belief) is not None:
         raise InputError(f"plan takes one belief; this one is batched (object_valid has shape "
                          f"{tuple(belief.object_valid.shape)}): plan each of eos.unstack_beliefs(batch) on its own. "
@@ -306,7 +308,9 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     t0 = time.perf_counter()
     _one_belief(belief)
     key = prng_key(key)
-    if depth is None and belief.depth is not None:
+    if depth is not None:
+        depth = depth_image(depth, None if belief.masks is None else belief.image_shape)
+    elif belief.depth is not None:
         depth = np.asarray(belief.depth)
     target = None if task is None else target_objects(belief, task)
     hull = config.constraints.table_hull_of(belief, depth)

@@ -1,7 +1,6 @@
 """Building beliefs from a segmentation of a synthetic RGB-D scene, capacities, persistence and the update hooks."""
 
 import dataclasses
-import types
 
 import jax.numpy as jnp
 import numpy as np
@@ -74,8 +73,7 @@ def test_from_segmentation_uses_the_results_table(scene):
     up = np.eye(4)
     up[2, 3] = 1.0  # a table frame 1 m lower: the lifted points must follow the result's table
     shifted = dataclasses.replace(table, table_from_camera=up @ table.table_from_camera)
-    with_table = types.SimpleNamespace(confident=result.confident, regions=result.regions, shape=result.shape,
-                                       table=shifted)
+    with_table = dataclasses.replace(result, table=shifted)
     b = B.from_segmentation(with_table, rgb, depth, K, SMALL)
     np.testing.assert_allclose(np.asarray(b.points[0, :, 2]), HEIGHT + 1.0, atol=2e-3)
 

@@ -63,6 +63,37 @@ def test_bench_segment_on_a_tiny_dataset(tmp_path):
                                "segments": {m: {"object": 4, "fragment": 0, "false": 0} for m in ("cluster", "uncos")}}
 
 
+def test_bench_segment_records_a_frame_without_objects_as_failed_and_scores_the_rest(tmp_path):
+    rgb, depth, label, K = synth.render(BOXES, 160, 120, noise=0.001)
+    with DatasetWriter(tmp_path / "ds", K) as w:
+        w.add(rgb, depth, label)
+        w.add(rgb, depth, np.zeros_like(label))
+    res = run_bench_segment(tmp_path / "ds", methods=["cluster"], progress=False)
+    assert res["images"] == 1 and res["methods"]["cluster"]["F_n"] > 80
+    assert [f["scene"] for f in res["failed"]] == ["000001"] and "holds no object" in res["failed"][0]["error"]
+
+
+@pytest.mark.parametrize("broken", ["label of another size", "corrupt depth", "depth in millimetres as metres"])
+def test_bench_segment_finds_a_broken_dataset_before_it_writes_anything(broken, tmp_path):
+    from eos_pomdp.eval.datasets import DatasetError
+
+    rgb, depth, label, K = synth.render(BOXES, 160, 120, noise=0.001)
+    with DatasetWriter(tmp_path / "ds", K) as w:
+        for _ in range(3):
+            w.add(rgb, depth, label)
+    if broken == "label of another size":
+        cv2.imwrite(str(tmp_path / "ds" / "label" / "000002.png"), np.zeros((60, 80), np.uint8))
+    elif broken == "corrupt depth":
+        (tmp_path / "ds" / "depth" / "000002.png").write_bytes(b"not a png")
+    else:
+        camera = json.loads((tmp_path / "ds" / "camera.json").read_text())
+        (tmp_path / "ds" / "camera.json").write_text(json.dumps({**camera, "depth_scale": 1.0}))
+    with pytest.raises(InputError) as raised:
+        run_bench_segment(tmp_path / "ds", methods=["cluster"], json_out=tmp_path / "out" / "b.json", progress=False)
+    assert broken == "depth in millimetres as metres" or isinstance(raised.value, DatasetError)
+    assert not (tmp_path / "out").exists()
+
+
 def test_segment_command_writes_overlay_and_summary(tmp_path):
     rgb, depth, _, K = synth.render(BOXES, 320, 240)
     cv2.imwrite(str(tmp_path / "a-color.png"), rgb[:, :, ::-1])
