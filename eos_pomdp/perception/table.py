@@ -32,7 +32,10 @@ class TableConfig:
     parallel; of parallel candidates the one nearest the camera holding at least ``nearer_fraction`` of the
     largest plane's inliers and lying at least ``min_table_rise`` above it is the table (a table in front of a
     floor; a large box's top lies lower above its table: the tallest objects the simulator draws stand 30 cm, and a
-    table stands 40 cm or more above a floor).
+    table stands 40 cm or more above a floor). A parallel plane below the one so chosen, by less than
+    ``min_table_rise``, and seen through it (most of its points within the chosen plane's footprint, which a table
+    would hide) is what it stands on: the tops of many objects of one height can hold more points than the table
+    seen between them.
     ``hull_margin``: foreground points may lie this far outside the table's convex hull; with ``near_side``, the
     hull widened to the camera's foot on the plane (an object at the image's near border hides the table it stands
     on). ``min_height``/``max_height``: foreground height band above the plane.
@@ -127,6 +130,20 @@ def _table_frame(normal: np.ndarray, offset: float, inliers: np.ndarray) -> np.n
     return T
 
 
+def _seen_through(upper: tuple, lower: tuple) -> float:
+    """The share of the ``lower`` plane's inlier points that lie within the ``upper`` one's footprint (the convex
+    hull of its inliers, both projected on it): a table hides what is under it, the gaps between objects' tops do
+    not. ``upper``/``lower``: (normal, offset, inlier points) candidates."""
+    from scipy.spatial import Delaunay
+
+    T = _table_frame(*upper)
+    xy_upper, xy_lower = ((points @ T[:3, :3].T + T[:3, 3])[:, :2] for points in (upper[2], lower[2]))
+    try:
+        return float(np.mean(Delaunay(xy_upper).find_simplex(xy_lower) >= 0))
+    except QhullError:
+        return 0.0
+
+
 def _least_squares_plane(points: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, float]:
     """Total-least-squares plane through ``points`` (N×3), its normal on the side of ``normal``, facing the camera."""
     centre = points.mean(axis=0)
@@ -207,6 +224,12 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
     if nearer:
         log.info("a nearer parallel plane was taken as the table (the larger one is likely the floor)")
         best = min(nearer, key=lambda c: c[1])
+    under = [c for c in candidates if abs(c[0] @ best[0]) > cos_par and best[1] < c[1] < best[1] + config.min_table_rise
+             and _seen_through(best, c) > 0.5]
+    if under:
+        log.info("a parallel plane seen through the chosen one, less than a table's height below it, was taken as "
+                 "the table (the tops of objects of one height cover most of it)")
+        best = max(under, key=lambda c: c[1])
     n, d, inl = best
     if config.refit:
         # Least squares on the inliers, re-selected from the whole cloud until the set is stable.

@@ -92,6 +92,18 @@ def test_a_large_low_box_top_is_not_taken_for_the_table():
         TableConfig(min_table_rise=0.0)
 
 
+def test_the_table_under_a_crowd_of_boxes_of_one_height_is_the_table():
+    """99 boxes 4 cm tall cover 85 % of the image: their tops are the largest plane, and the table seen between them
+    the plane 4 cm below, which is the one they stand on."""
+    boxes = [synth.box(x, y, 0.08, 0.08, 0.04) for x in np.arange(-0.5, 0.51, 0.1) for y in np.arange(-0.4, 0.41, 0.1)]
+    _, depth, label, K = synth.render(boxes, 160, 120)
+    table = fit_table(depth, K)
+    pts = pixel_grid_points(depth, K)
+    assert (label > 0).mean() > 0.8
+    tops = np.percentile(table.height(pts[label > 0]), 90)  # the boxes' pixels are their tops and their sides
+    assert tops == pytest.approx(0.04, abs=0.005)  # not 0: the tops are no table
+
+
 def test_an_object_at_the_near_border_hides_its_table_and_still_stands_on_it():
     """A long box across the table's near edge hides the table under and in front of it: its footprint lies outside
     the hull of the table's visible points, but between them and the camera. With ``near_side`` it is foreground;
