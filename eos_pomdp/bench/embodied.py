@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import time
 import zipfile
 from pathlib import Path
 from types import SimpleNamespace
@@ -258,7 +259,8 @@ def run_bench_embodied(scenes: int = 40, seed: int = 0, steps: int = 3,
     frame's belief) is pointed at in every frame, ``eos_task`` plans for it, and each method gets ``target_F`` (per
     step, %, over the ``target_scenes`` with a target; per scene ``target_F_per_scene``, None where it was out of
     view). Each row also holds the scene's JAX ``compilations``, ``compile_seconds``
-    (:class:`~eos_pomdp.bench.compiles.CompileCounter`) and the shape ``buckets`` its episodes ran with.
+    (:class:`~eos_pomdp.bench.compiles.CompileCounter`), the shape ``buckets`` its episodes ran with, and when it
+    began (``start_time``, seconds since the epoch on its worker's clock) and how long it took (``scene_seconds``).
     ``workers`` / ``address``: the scenes run on Ray workers (:func:`~eos_pomdp.bench.distributed.map_scenes`),
     with the same rows; the summary is :func:`embodied_result`'s. ``segmenter`` / ``topdown``: UncOS's backends in
     every method (names or instances, as for :class:`~eos_pomdp.loop.EOS`; the run line names them when they are not
@@ -322,6 +324,7 @@ class _Episodes:
         from eos_pomdp.sim import NoiseConfig, TabletopSim
 
         n, j, spec = scene
+        start_time = time.time()
         by_push: dict[tuple, list[str]] = {}
         for m in self.methods:
             by_push.setdefault(get_policy(m).chooser, []).append(m)
@@ -360,7 +363,8 @@ class _Episodes:
                     _save_panels(ep, j, m, self.panels_dir)
         buckets = sorted({b for ep in results.values() for b in ep.buckets})
         return {"methods": out, "compilations": counter.count, "compile_seconds": round(counter.seconds, 2),
-                "buckets": [list(b) for b in buckets]}
+                "buckets": [list(b) for b in buckets], "start_time": start_time,
+                "scene_seconds": round(time.time() - start_time, 3)}
 
 
 def _pointing(target, frame):

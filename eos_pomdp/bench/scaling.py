@@ -8,17 +8,24 @@ another found in the cache. Every run's per-scene rows are compared with those o
 reporting when the rows are the same. Beside it, two ceilings the machine sets: :func:`cpu_capacity`, the speed-up of
 N processes running the same CPU-bound loop at once (cores shared by hyper-threads, or a virtual machine's CPUs, give
 less than N), and :func:`memory_capacity`, the same for a stream over arrays larger than the processor's caches
-(N processes share the memory's bandwidth, so work bound by memory gives less than its CPUs).
+(N processes share the memory's bandwidth, so work bound by memory gives less than its CPUs). And a third, from the
+runs themselves: :func:`schedule_capacity`, the speed-up that N workers would reach if every scene took as long as in
+the reference run, each worker's first scene its compilation's extra time too, and the start-up and the end cost
+what they cost the reference run: what the fixed costs and the share of scenes per worker allow whatever the
+machine.
 """
 
 from __future__ import annotations
 
+import heapq
 import multiprocessing
 import os
 import platform
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from eos_pomdp.errors import ConfigError
 
@@ -90,6 +97,35 @@ def memory_capacity(counts, passes: int = STREAM_PASSES) -> dict[int, float]:
     return _capacity(_stream, counts, passes)
 
 
+def schedule_capacity(durations: list[float], fixed: float, workers: int) -> float:
+    """The speed-up over one worker that ``workers`` workers reach when the scenes take ``durations`` (seconds, in
+    the order they are handed out; the first one cold, as it is in a one-worker run) and the run's start-up and end
+    take ``fixed`` seconds: each worker's first scene takes the first scene's extra time over the median of the
+    others (compilations and imports loaded in every worker), each later scene goes to the worker free first (as
+    :func:`~eos_pomdp.bench.distributed.map_scenes` hands them out), and nothing slows a scene down."""
+    if not durations or workers < 1:
+        raise ConfigError(f"want scene durations and workers >= 1, got {len(durations)} and {workers}")
+    cold = max(0.0, durations[0] - float(np.median(durations[1:]))) if len(durations) > 1 else 0.0
+    free = [0.0] * workers  # when each worker is next free
+    for i, d in enumerate(durations):
+        start = heapq.heappop(free)
+        heapq.heappush(free, start + d + (cold if 0 < i < workers else 0.0))
+    return (fixed + sum(durations)) / (fixed + max(free))
+
+
+def _run_timing(rows: list[dict], started: float, seconds: float) -> dict:
+    """When a run's first scene began after its call (``startup_seconds``), how long its scenes took
+    (``scene_seconds``, in the order they were handed out) and how long the run went on after its last one ended
+    (``end_seconds``), from the rows' ``start_time`` and ``scene_seconds``."""
+    ok = sorted((r for r in rows if "start_time" in r), key=lambda r: r["scene"])
+    if not ok:
+        return {"startup_seconds": None, "end_seconds": None, "scene_seconds": []}
+    first = min(r["start_time"] for r in ok)
+    last = max(r["start_time"] + r["scene_seconds"] for r in ok)
+    return {"startup_seconds": first - started, "end_seconds": started + seconds - last,
+            "scene_seconds": [r["scene_seconds"] for r in ok]}
+
+
 def cpu_model() -> str:
     """The processor's name (Linux's ``/proc/cpuinfo``), else the machine's architecture."""
     try:
@@ -111,8 +147,10 @@ def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int =
     "warmup_seconds", "reference_workers" (the fewest), "identical" (every run's rows equal the reference's),
     "runs": [{"workers", "wall_seconds", "speedup" (the reference's wall time over this one's), "efficiency"
     (speed-up per worker), "scenes", "failed", "compilations", "cpu_capacity", "memory_capacity"
-    (:func:`cpu_capacity` and :func:`memory_capacity` of as many processes; None for 0), "identical",
-    "differences" (the first few), "differ" (how many values differ)}]}``.
+    (:func:`cpu_capacity` and :func:`memory_capacity` of as many processes; None for 0), "schedule_capacity"
+    (:func:`schedule_capacity` of the reference run's scenes and fixed seconds), "startup_seconds" (from the call
+    to its first scene's start), "end_seconds" (from its last scene's end to the summary), "scene_seconds_total",
+    "identical", "differences" (the first few), "differ" (how many values differ)}]}``.
     Raises :class:`ConfigError` for no counts, a repeated or negative count."""
     if not workers or len(set(workers)) != len(workers) or min(workers) < 0:
         raise ConfigError(f"want distinct worker counts >= 0 (0: this process, without Ray), got {list(workers)}")
@@ -122,32 +160,39 @@ def run_bench_scaling(workers: tuple[int, ...] = (1, 4, 8, 16), *, scenes: int =
                                      height=height, warmup=warmup, runs_dir=tmp, progress=progress)
     from eos_pomdp.bench.compare import compare
     from eos_pomdp.bench.embodied import run_bench_embodied
+    from eos_pomdp.bench.results import jsonl_path, read_rows
 
     runs_dir = Path(runs_dir)
 
-    def timed(n: int, name: str) -> tuple[float, dict, Path]:
+    def timed(n: int, name: str) -> tuple[float, dict, Path, dict]:
         path = runs_dir / f"{name}.json"
-        start = time.perf_counter()
+        started, start = time.time(), time.perf_counter()
         result = run_bench_embodied(scenes=scenes, seed=seed, steps=steps, methods=tuple(methods), json_out=path,
                                     progress=progress, width=width, height=height, workers=n)
         seconds = time.perf_counter() - start
         print(f"{name}: {n} worker(s), {seconds:.1f} s", flush=True)  # a run cut off later still leaves this
-        return seconds, result, path
+        return seconds, result, path, _run_timing(read_rows(jsonl_path(path))[1], started, seconds)
 
     counts = [n for n in workers if n >= 1]
     capacity, memory = cpu_capacity(counts), memory_capacity(counts)
     warmup_seconds = timed(max(workers), "warmup")[0] if warmup else None
     timings = {n: timed(n, f"workers{n}") for n in workers}
     reference = min(workers)
-    base_seconds, _, base_path = timings[reference]
+    base_seconds, _, base_path, base_timing = timings[reference]
+    base_fixed = (None if base_timing["startup_seconds"] is None  # clocks of other machines may disagree a little
+                  else max(0.0, base_timing["startup_seconds"]) + max(0.0, base_timing["end_seconds"]))
     runs = []
-    for n, (seconds, result, path) in timings.items():
+    for n, (seconds, result, path, timing) in timings.items():
         comparison = compare(base_path, path)
         speedup = base_seconds / seconds
         runs.append({"workers": n, "wall_seconds": seconds, "speedup": speedup,
                      "efficiency": speedup / max(n, 1), "scenes": result["scenes"], "failed": len(result["failed"]),
                      "compilations": result["compilations"]["total"], "cpu_capacity": capacity.get(n),
                      "memory_capacity": memory.get(n),
+                     "schedule_capacity": (None if base_fixed is None or n < 1 else
+                                           schedule_capacity(base_timing["scene_seconds"], base_fixed, n)),
+                     "startup_seconds": timing["startup_seconds"], "end_seconds": timing["end_seconds"],
+                     "scene_seconds_total": sum(timing["scene_seconds"]),
                      "identical": comparison.identical,
                      "differ": len(comparison.differences),
                      "differences": comparison.differences[:SHOWN_DIFFERENCES]})
@@ -163,20 +208,23 @@ def format_scaling(result: dict) -> str:
     """The scaling run as a table: workers, wall time, speed-up, efficiency, and whether the rows matched."""
     lines = [f"scaling of bench embodied: {result['scenes']} scenes, methods {','.join(result['methods'])}, "
              f"{result['cpus']} CPUs; speed-up against {result['reference_workers']} worker(s)",
-             f"{'workers':>8} {'wall s':>8} {'speed-up':>9} {'efficiency':>11} {'CPU ceiling':>12} "
-             f"{'memory ceiling':>15}  rows"]
+             f"{'workers':>8} {'wall s':>8} {'start s':>8} {'speed-up':>9} {'efficiency':>11} {'CPU ceiling':>12} "
+             f"{'memory ceiling':>15} {'schedule ceiling':>17}  rows"]
     for r in result["runs"]:
         same = "identical" if r["identical"] else f"{r['differ']} values differ"
         failed = f", {r['failed']} failed" if r["failed"] else ""
-        cpu, memory = ("" if r.get(key) is None else f"{r[key]:.1f}×" for key in ("cpu_capacity", "memory_capacity"))
-        lines.append(f"{r['workers']:>8} {r['wall_seconds']:>8.1f} {r['speedup']:>8.2f}× {r['efficiency']:>11.2f} "
-                     f"{cpu:>12} {memory:>15}  {same}{failed}")
+        cpu, memory, schedule = ("" if r.get(key) is None else f"{r[key]:.1f}×"
+                                 for key in ("cpu_capacity", "memory_capacity", "schedule_capacity"))
+        start = "" if r.get("startup_seconds") is None else f"{r['startup_seconds']:.1f}"
+        lines.append(f"{r['workers']:>8} {r['wall_seconds']:>8.1f} {start:>8} {r['speedup']:>8.2f}× "
+                     f"{r['efficiency']:>11.2f} {cpu:>12} {memory:>15} {schedule:>17}  {same}{failed}")
     return "\n".join(lines)
 
 
 #: The ceilings of a scaling run as :func:`speedup_curve` labels them: result key → label.
 CEILINGS = {"cpu_capacity": "ceiling: as many CPU-bound processes at once",
-            "memory_capacity": "ceiling: as many streams over memory at once"}
+            "memory_capacity": "ceiling: as many streams over memory at once",
+            "schedule_capacity": "ceiling: the scenes' own times, the start-up and each worker's first scene"}
 
 
 def speedup_curve(result: dict) -> tuple[list[int], list[float], dict[str, list[float]]]:
@@ -189,4 +237,4 @@ def speedup_curve(result: dict) -> tuple[list[int], list[float], dict[str, list[
 
 
 __all__ = ["CEILINGS", "cpu_capacity", "cpu_model", "format_scaling", "memory_capacity", "run_bench_scaling",
-           "speedup_curve"]
+           "schedule_capacity", "speedup_curve"]

@@ -91,3 +91,37 @@ def test_memory_capacity_streams_in_as_many_processes_at_once():
     assert sorted(capacity) == [1, 2]
     # the same stream alone twice takes about the same time; 2 streams at once share the memory, so no more than 2 ×
     assert 0.3 < capacity[1] < 3 and 0.3 < capacity[2] < 2 * 3
+
+
+def test_schedule_capacity_hands_scenes_to_the_worker_free_first_and_every_first_scene_is_cold():
+    durations = [5.0, 2.0, 2.0, 2.0, 2.0, 2.0]  # the first scene 3 s over the others' median: its compilations
+    assert scaling.schedule_capacity(durations, 4.0, 1) == pytest.approx(1.0)
+    # two workers: 5 | 2 + 3, then the four others two by two: the last ends at 9
+    assert scaling.schedule_capacity(durations, 4.0, 2) == pytest.approx(19 / 13)
+    assert scaling.schedule_capacity(durations, 4.0, 6) == pytest.approx(19 / 9)  # every worker's one scene cold
+    assert scaling.schedule_capacity(durations, 0.0, 6) == pytest.approx(15 / 5)
+    with pytest.raises(ConfigError):
+        scaling.schedule_capacity([], 1.0, 2)
+
+
+def test_runs_report_their_start_up_and_the_schedule_ceiling_from_the_rows_times(monkeypatch, tmp_path,
+                                                                                  fixed_capacity):
+    def run(*, scenes, seed, steps, methods, json_out, progress, width, height, workers):
+        log = SceneLog(json_out, {"benchmark": "embodied", "scenes": scenes, "seed": seed})
+        time.sleep(0.05)  # the start-up
+        for j in range(scenes):
+            start, seconds = time.time(), 0.3 if j == 0 else 0.1
+            time.sleep(seconds)
+            log.add({"scene": j, "F_n": 0.5, "start_time": start, "scene_seconds": seconds})
+        result = {"scenes": scenes, "failed": [], "compilations": {"total": 3}}
+        write_json(json_out, result)
+        return result
+
+    monkeypatch.setattr(embodied, "run_bench_embodied", run)
+    out = scaling.run_bench_scaling((1, 2), scenes=4, warmup=False, runs_dir=tmp_path)
+    runs = {r["workers"]: r for r in out["runs"]}
+    assert runs[1]["startup_seconds"] == pytest.approx(0.05, abs=0.04)
+    assert runs[1]["scene_seconds_total"] == pytest.approx(0.6)
+    assert runs[1]["schedule_capacity"] == pytest.approx(1.0)
+    assert 1.0 < runs[2]["schedule_capacity"] < 2.0  # the second worker's first scene is cold too
+    assert "schedule ceiling" in scaling.format_scaling(out) and len(scaling.speedup_curve(out)[2]) == 3
