@@ -70,10 +70,10 @@ def test_train_command_trains_from_shards_and_draws_the_loss(tmp_path, capsys):
 
 
 def test_sim_dataset_train_takes_the_correlated_share_of_the_noise_and_the_benchmark_share(monkeypatch, tmp_path):
-    import eos_pomdp.sim.randomize as randomize
+    import eos_pomdp.bench.sim_dataset as sim_dataset
 
     seen = []
-    monkeypatch.setattr(randomize, "write_training_data",
+    monkeypatch.setattr(sim_dataset, "write_training_data",
                         lambda out, scenes, seed, **kw: seen.append(kw["config"]) or {"out": str(out)})
     args = ["sim-dataset", "--train", "--scenes", "1", "--out", str(tmp_path / "d"), "--quiet"]
     assert main(args + ["--correlated-share", "0", "0.5"]) == 0 and main(args) == 0
@@ -85,10 +85,9 @@ def test_sim_dataset_train_takes_the_correlated_share_of_the_noise_and_the_bench
 
 def test_sim_dataset_takes_the_shares_of_open_containers_and_flat_objects(monkeypatch, tmp_path):
     import eos_pomdp.bench.sim_dataset as sim_dataset
-    import eos_pomdp.sim.randomize as randomize
 
     seen = []
-    monkeypatch.setattr(randomize, "write_training_data",
+    monkeypatch.setattr(sim_dataset, "write_training_data",
                         lambda out, scenes, seed, **kw: seen.append(kw["config"].scene) or {"out": str(out)})
     monkeypatch.setattr(sim_dataset, "write_randomized_dataset",
                         lambda out, **kw: seen.append(kw["scene"]) or {"out": str(out)})

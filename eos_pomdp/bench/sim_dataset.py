@@ -1,6 +1,7 @@
 """``eos-pomdp sim-dataset``: render simulated scenes into this project's dataset layout: the benchmark's scenes
 (:func:`write_sim_dataset`) or domain-randomised views like the segmentation network's training views
-(:func:`write_randomized_dataset`)."""
+(:func:`write_randomized_dataset`); or the training views themselves, in shards (:func:`write_training_data`), on Ray
+workers as the benchmarks' scenes are (:func:`~eos_pomdp.bench.distributed.map_scenes`)."""
 
 from __future__ import annotations
 
@@ -12,10 +13,13 @@ import numpy as np
 
 from tqdm import tqdm
 
+from eos_pomdp.bench.distributed import map_scenes
+from eos_pomdp.bench.results import SceneLog, failed, succeeded
 from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.eval.datasets import DatasetWriter
 from eos_pomdp.sim import CameraConfig, NoiseConfig, SceneConfig, TabletopSim, generate_scene
 from eos_pomdp.sim.pushed import push_rng, pushed_frames
+from eos_pomdp.sim.randomize import TrainingDataConfig, write_training_shard
 
 log = logging.getLogger(__name__)
 
@@ -92,3 +96,36 @@ def write_randomized_dataset(out_dir: str | Path, scenes: int, seed: int, *, wid
     seconds = time.perf_counter() - start
     return {"out": str(out_dir), "scenes": scenes - len(empty), "seed": seed, "visible_objects": objects,
             "empty_seeds": empty, "seconds": round(seconds, 2)}
+
+
+def _training_shard(job: tuple[str, range, TrainingDataConfig]) -> dict:
+    """One shard's task: its file written (:func:`~eos_pomdp.sim.randomize.write_training_shard`)."""
+    path, seeds, config = job
+    return write_training_shard(path, seeds, config)
+
+
+def write_training_data(out_dir: str | Path, scenes: int, seed: int, *, workers: int = 0, address: str | None = None,
+                        scenes_per_shard: int = 8, config: TrainingDataConfig = TrainingDataConfig(),
+                        progress: bool = True) -> dict:
+    """Shards ``out_dir/shard_SSSSSSSS.npz`` of the scenes ``seed … seed + scenes - 1`` (``scenes_per_shard``
+    each, named by their first seed), each shard a task: in this process (``workers`` 0), on N local Ray workers, or
+    on the Ray cluster at ``address`` (whose workers write where ``out_dir`` is on their machine: a shared folder).
+    A shard depends on its seeds alone, so any number of workers writes the same files. Shards already present are
+    kept, so an interrupted run continues where it stopped. Returns a summary; a shard that failed is named in
+    ``failed_shards``."""
+    if scenes < 1 or scenes_per_shard < 1:
+        raise ConfigError(f"scenes and scenes_per_shard must be >= 1, got {scenes} and {scenes_per_shard}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for first in range(seed, seed + scenes, scenes_per_shard):
+        path = out / f"shard_{first:08d}.npz"
+        if not path.exists():
+            jobs.append((path.name, (str(path), range(first, min(first + scenes_per_shard, seed + scenes)), config)))
+    start = time.perf_counter()
+    rows = map_scenes(_training_shard, jobs, SceneLog(None, {"benchmark": "training data"}), workers=workers,
+                      address=address, progress="training views" if progress else None)
+    done = succeeded(rows)
+    return {"out": str(out), "shards_written": len(done), "images_written": sum(r["images"] for r in done),
+            "failed_seeds": [s for r in done for s in r["failed_seeds"]], "failed_shards": failed(rows),
+            "seconds": round(time.perf_counter() - start, 1)}

@@ -30,15 +30,16 @@ def _shapes(scene, args):
 
 def _sim_dataset(args) -> None:
     if args.train:
-        from eos_pomdp.sim.randomize import TRAINING_SCENES, TrainingDataConfig, write_training_data
+        from eos_pomdp.bench.sim_dataset import write_training_data
+        from eos_pomdp.sim.randomize import TRAINING_SCENES, TrainingDataConfig
 
         config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240,
                                     p_plain=args.plain_share, p_benchmark=args.benchmark_share,
                                     scene=_shapes(TRAINING_SCENES, args),
                                     **({} if args.correlated_share is None
                                        else {"correlated_fraction": tuple(args.correlated_share)}))
-        summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, config=config,
-                                      progress=not args.quiet)
+        summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, address=args.address,
+                                      config=config, progress=not args.quiet)
     elif args.randomized:
         from eos_pomdp.bench.sim_dataset import write_randomized_dataset
         from eos_pomdp.sim.randomize import RANDOMIZED_SCENES
@@ -80,8 +81,12 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
                         "default 0)")
     p.add_argument("--views", type=whole(1), default=8,
                    help="with --train: views rendered per settled scene (default 8)")
-    p.add_argument("--workers", type=whole(1), default=1,
-                   help="with --train: rendering processes (default 1)")
+    p.add_argument("--workers", type=whole(0), default=0, metavar="N",
+                   help="with --train: render the shards on N Ray workers (default 0: in this process; needs "
+                        "eos_pomdp[distributed])")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="with --train: on the Ray cluster at ADDR ('auto', HOST:PORT), whose workers write to --out "
+                        "on their machine (a shared folder)")
     p.add_argument("--plain-share", type=float, default=0.0,
                    help="with --train: share of scenes drawn plain, with the benchmark's object sizes on its table "
                         "and nothing beyond it (default 0)")

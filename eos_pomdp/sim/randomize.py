@@ -20,7 +20,6 @@ training targets only: the segmenter itself fits the plane). Everything is a pur
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
 import time
 from functools import lru_cache
 from pathlib import Path
@@ -28,7 +27,6 @@ from pathlib import Path
 import cv2
 import mujoco
 import numpy as np
-from tqdm import tqdm
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, EmptySceneError
@@ -450,43 +448,5 @@ def write_training_shard(path, seeds, config: TrainingDataConfig = TrainingDataC
     return {"path": str(path), "images": len(rgb), "failed_seeds": failed}
 
 
-def _shard_job(args) -> dict:
-    path, seeds, config = args
-    return write_training_shard(path, seeds, config)
-
-
-def write_training_data(out_dir, scenes: int, seed: int, *, workers: int = 1, scenes_per_shard: int = 8,
-                        config: TrainingDataConfig = TrainingDataConfig(), progress: bool = True) -> dict:
-    """Shards ``out_dir/shard_SSSSSSSS.npz`` of the scenes ``seed … seed + scenes - 1`` (``scenes_per_shard``
-    each, named by their first seed), rendered by ``workers`` processes. Shards already present are kept, so an
-    interrupted run continues where it stopped. Returns a summary."""
-    if scenes < 1 or workers < 1 or scenes_per_shard < 1:
-        raise ConfigError("scenes, workers and scenes_per_shard must be >= 1")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    jobs = []
-    for first in range(seed, seed + scenes, scenes_per_shard):
-        path = out / f"shard_{first:08d}.npz"
-        if not path.exists():
-            jobs.append((path, range(first, min(first + scenes_per_shard, seed + scenes)), config))
-    start, images, failed = time.perf_counter(), 0, []
-    bar = tqdm(total=len(jobs), desc="training views", unit="shard", disable=not progress)
-    if workers == 1:
-        results = map(_shard_job, jobs)
-    else:
-        pool = mp.get_context("spawn").Pool(workers)
-        results = pool.imap_unordered(_shard_job, jobs)
-    for r in results:
-        images += r["images"]
-        failed += r["failed_seeds"]
-        bar.update(1)
-    bar.close()
-    if workers > 1:
-        pool.close()
-        pool.join()
-    return {"out": str(out), "shards_written": len(jobs), "images_written": images, "failed_seeds": failed,
-            "seconds": round(time.perf_counter() - start, 1)}
-
-
 __all__ = ["RANDOMIZED_SCENES", "TRAINING_SCENES", "PLAIN_TRAINING_SCENES", "TrainingDataConfig", "TrainingView",
-           "training_scene", "training_views", "write_training_shard", "write_training_data"]
+           "training_scene", "training_views", "write_training_shard"]

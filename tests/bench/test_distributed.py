@@ -64,3 +64,21 @@ def test_without_workers_the_scenes_run_here_and_ray_is_not_imported(monkeypatch
         map_scenes(dict, SCENES, SceneLog(None, {"benchmark": "fake"}), workers=2)
     with pytest.raises(ConfigError):
         map_scenes(dict, SCENES, SceneLog(None, {"benchmark": "fake"}), workers=-1)
+
+
+@pytest.mark.slow
+def test_training_shards_written_on_two_workers_are_the_serial_ones(tmp_path):
+    import numpy as np
+
+    from eos_pomdp.bench.sim_dataset import write_training_data
+    from eos_pomdp.sim.randomize import TrainingDataConfig
+
+    config = TrainingDataConfig(views=2, width=96, height=72)
+    serial = write_training_data(tmp_path / "serial", 2, 1_000_000, scenes_per_shard=1, config=config,
+                                 progress=False)
+    spread = write_training_data(tmp_path / "ray", 2, 1_000_000, scenes_per_shard=1, config=config, workers=2,
+                                 progress=False)
+    assert serial["shards_written"] == spread["shards_written"] == 2 and not spread["failed_shards"]
+    for path in sorted((tmp_path / "serial").glob("shard_*.npz")):
+        a, b = np.load(path), np.load(tmp_path / "ray" / path.name)
+        assert sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)

@@ -8,12 +8,13 @@ import jax
 import numpy as np
 import pytest
 
+from eos_pomdp.bench.sim_dataset import write_training_data
 from eos_pomdp.errors import CheckpointError, ConfigError
 from eos_pomdp.perception.net.cluster import cluster_labels, mean_shift
 from eos_pomdp.perception.net.model import NetConfig, SegNet
 from eos_pomdp.perception.net.train import TrainConfig, centre_targets, loss_fn, train, ShardPool
 from eos_pomdp.perception.net.weights import default_weights_path, load_weights, save_weights
-from eos_pomdp.sim.randomize import TrainingDataConfig, training_views, write_training_data
+from eos_pomdp.sim.randomize import TrainingDataConfig, training_views
 
 TINY = NetConfig(widths=(8, 16), groups=4)
 SMALL_VIEWS = TrainingDataConfig(views=2, width=96, height=72)
