@@ -61,6 +61,10 @@ class EOS:
                  uncos: UncOSConfig = EMBODIED_UNCOS,
                  planner: PlannerConfig = PlannerConfig(), update: UpdateConfig = UpdateConfig(),
                  segmenter=DEFAULT_SEGMENTER, topdown=DEFAULT_SEGMENTER, tracker=None, seed: int = 0):
+        for name, value, kind in (("belief", belief, B.BeliefConfig), ("uncos", uncos, UncOSConfig),
+                                  ("planner", planner, PlannerConfig), ("update", update, UpdateConfig)):
+            if not isinstance(value, kind):
+                raise InputError(f"EOS's {name} is a {kind.__name__}, got {type(value).__name__}")
         if update.uses_likelihood and belief.selection == "score":
             belief = dataclasses.replace(belief, selection="posterior")
         self.seed = check_seed(seed)

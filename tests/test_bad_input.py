@@ -335,7 +335,51 @@ MORE_API_CASES = [
     ("extrinsics of booleans", lambda s, u: eos.Extrinsics(np.eye(4, dtype=bool)), InputError),
     ("dataset path None", lambda s, u: eos.eval.open_dataset(None), DatasetError),
     ("dataset limit 1.5", lambda s, u: eos.eval.open_dataset(s.dataset, limit=1.5), DatasetError),
+    ("most_likely of a batch", lambda s, u: eos.most_likely(eos.stack_beliefs([s.belief, s.belief])), InputError),
+    ("unstack_beliefs of None", lambda s, u: eos.unstack_beliefs(None), InputError),
+    ("plan with a dict for its config", lambda s, u: eos.plan(s.belief, 0, {"horizon": 2}), InputError),
+    ("plan with a tuple for its task", lambda s, u: eos.plan(s.belief, 0, task=(3, 4)), InputError),
+    ("EOS with planner None", lambda s, u: eos.EOS(planner=None), InputError),
+    ("PlannerConfig actions a string", lambda s, u: eos.PlannerConfig(actions="8"), ConfigError),
+    ("PlannerConfig actions 1.5", lambda s, u: eos.PlannerConfig(actions=1.5), ConfigError),
+    ("PlannerConfig rollout None", lambda s, u: eos.PlannerConfig(rollout=None), ConfigError),
+    ("PlannerConfig min_motion NaN", lambda s, u: eos.PlannerConfig(min_motion=math.nan), ConfigError),
+    ("save_belief of a string", lambda s, u: eos.save_belief(s.root / "b.npz", "abc"), InputError),
+    ("load_belief of None", lambda s, u: eos.load_belief(None), InputError),
+    ("a belief file whose masks are of another size", lambda s, u: eos.load_belief(
+        _edited_belief(s, masks=lambda m: m[:, :10, :10])), InputError),
+    ("a belief file with a NaN log weight", lambda s, u: eos.load_belief(
+        _edited_belief(s, hyp_valid=lambda v: np.ones_like(v), log_weight=lambda w: w * np.nan)), InputError),
+    ("a belief file with a float object_valid", lambda s, u: eos.load_belief(
+        _edited_belief(s, object_valid=lambda v: v.astype(np.float32))), InputError),
+    ("a segmentation file truncated", lambda s, u: eos.SegmentationHypotheses.load(_truncated_segmentation(s)),
+     InputError),
+    ("an update setting that is no number", lambda s, u: __import__("eos_pomdp.posterior", fromlist=["x"])
+     .UpdateConfig().with_settings(
+        {"coherence.rigid_gain": "abc"}), ConfigError),
+    ("training with a NaN learning rate", lambda s, u: __import__("eos_pomdp.perception.net.train", fromlist=["x"])
+     .TrainConfig(lr=math.nan), ConfigError),
 ]
+
+
+def _edited_belief(scene, **edits) -> Path:
+    """The scene's belief saved, with each of ``edits``' fields changed by its function, as another file."""
+    path = scene.root / "belief.npz"
+    eos.save_belief(path, scene.belief)
+    arrays = dict(np.load(path))
+    for name, edit in edits.items():
+        arrays[name] = edit(arrays[name])
+    edited = scene.root / f"belief_{'_'.join(edits)}.npz"
+    np.savez(edited, **arrays)
+    return edited
+
+
+def _truncated_segmentation(scene) -> Path:
+    path = scene.root / "segmentation.npz"
+    scene.segmentation.save(path)
+    cut = scene.root / "segmentation_cut.npz"
+    cut.write_bytes(path.read_bytes()[:300])
+    return cut
 
 
 @pytest.fixture(scope="module")
@@ -356,3 +400,65 @@ def test_more_bad_input_raises_its_typed_error(case, call, error, looked, uncos)
     with pytest.raises(error) as raised:
         call(looked, uncos)
     assert str(raised.value)
+
+
+def _results_file(folder: Path, *lines: str) -> Path:
+    path = folder / "r.jsonl"
+    path.write_text("".join(line + "\n" for line in lines))
+    return path
+
+
+RUN_LINE = json.dumps({"run": {"benchmark": "embodied", "scenes": 1, "seed": 0, "steps": 1, "methods": ["eos"]}})
+
+# Result files and options that once crashed or passed for a result (case, argv builder (tmp_path), error class)
+RESULT_CASES = [
+    ("merge of a file whose first line is a number", lambda t: ["bench", "merge", str(_results_file(t, "5"))],
+     InputError),
+    ("merge of a row without its scene", lambda t: ["bench", "merge", str(_results_file(t, RUN_LINE, '{"foo": 1}'))],
+     InputError),
+    ("merge of a row without its methods", lambda t: ["bench", "merge", str(_results_file(t, RUN_LINE,
+                                                                                          '{"scene": 0}'))],
+     InputError),
+    ("merge of a run line alone", lambda t: ["bench", "merge", str(_results_file(t, RUN_LINE))], InputError),
+    ("merge of a missing file", lambda t: ["bench", "merge", str(t / "nope.jsonl")], InputError),
+    ("fit calibration of a missing file", lambda t: ["fit", "calibration", "--runs", str(t / "nope.jsonl"), "--out",
+                                                     str(t / "o.json")], InputError),
+    ("compare of a list", lambda t: ["bench", "compare", str(_json(t / "a.json", [1, 2])),
+                                     str(_json(t / "b.json", {"x": 1}))], InputError),
+    ("compare with a NaN tolerance", lambda t: ["bench", "compare", str(_json(t / "a.json", {"x": 1})),
+                                                str(_json(t / "b.json", {"x": 1})), "--tolerance", "nan"],
+     ConfigError),
+    ("an update setting that is no number", lambda t: ["bench", "replay", "--frames", str(t),
+                                                       "--set", "coherence.rigid_gain=abc"], ConfigError),
+    ("a cluster address that answers nothing", lambda t: ["bench", "embodied", "--scenes", "1", "--quiet",
+                                                          "--address", "127.0.0.1:1"], ConfigError),
+    ("training on a folder without shards", lambda t: ["train", "segmenter", "--data", str(t), "--out",
+                                                       str(t / "out"), "--steps", "1", "--quiet"], InputError),
+]
+
+
+def _json(path: Path, value) -> Path:
+    path.write_text(json.dumps(value))
+    return path
+
+
+@pytest.mark.parametrize("case, argv, error", RESULT_CASES, ids=[c[0] for c in RESULT_CASES])
+def test_result_files_and_options_get_their_typed_error(case, argv, error, tmp_path, capsys):
+    assert main(argv(tmp_path)) == exit_code(error("x"))
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {error.__name__}: ") and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_compare_of_files_with_nothing_in_common_is_not_identical(tmp_path):
+    from eos_pomdp.bench.compare import compare
+
+    assert not compare(_json(tmp_path / "a.json", {"x": 1}), _json(tmp_path / "b.json", {"y": 1})).identical
+    assert compare(_json(tmp_path / "c.json", {"x": 1}), _json(tmp_path / "d.json", {"x": 1})).identical
+
+
+@pytest.mark.parametrize("argv", [["bench", "embodied", "--methods", ""], ["bench", "belief", "--image", "100000x100"]])
+def test_an_empty_method_list_and_a_huge_image_are_usage_errors(argv, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2 and "Traceback" not in capsys.readouterr().err

@@ -39,6 +39,7 @@ from eos_pomdp.belief.ops import (ReweightInfo, WholenessInfo, add_hypothesis, a
                                   join_regions, merge_hypotheses, refresh_region_areas, remove, replace_object)
 from eos_pomdp.belief.scoring import World, world_masks
 from eos_pomdp.belief.state import FactoredBelief, check_belief
+from eos_pomdp.errors import InputError
 
 
 def _compile(fn, *, returns_belief: bool = False, static_argnames: tuple[str, ...] = ()):
@@ -72,6 +73,14 @@ reweight = _compile(_ops.reweight, returns_belief=True)
 _labels = jax.jit(_scoring.labels)
 
 
+def _single(belief, where: str) -> None:
+    """Raise :class:`InputError` for anything but one belief (a batch included)."""
+    if batch_size(check_belief(belief, where)) is not None:
+        raise InputError(f"{where} takes one belief; this one is a batch (object_valid "
+                         f"{tuple(belief.object_valid.shape)}): vmap eos_pomdp.belief.scoring's functions over it, "
+                         "or take each of eos.unstack_beliefs(batch)")
+
+
 def label_image(belief: FactoredBelief, active) -> np.ndarray:
     """H×W int32 labels of a world's objects (:func:`~eos_pomdp.belief.scoring.labels`): label i+1 is object i of
     the belief's table (stable across steps), 0 = background; where masks overlap the lower index wins.
@@ -83,7 +92,7 @@ def most_likely_labels(belief: FactoredBelief) -> np.ndarray:
     """H×W int32 labels of the most likely segmentation (confident objects plus the selected hypothesis of every
     region); label i+1 is object i of the belief, 0 is background. One belief; under ``jax.vmap`` use
     :func:`eos_pomdp.belief.scoring.most_likely_labels`."""
-    check_belief(belief, "most_likely")
+    _single(belief, "most_likely")
     return label_image(belief, most_likely_world(belief).active)
 
 
@@ -91,7 +100,7 @@ def object_confidence(belief: FactoredBelief) -> dict[int, float]:
     """{label: probability} for the objects of :func:`most_likely_labels` (label i+1 = object i): the probability
     that the object is whole and alone, the posterior mass of the hypotheses holding its mask as one object (see
     :func:`~eos_pomdp.belief.confidence.whole_and_alone`)."""
-    check_belief(belief, "object_confidence")
+    _single(belief, "object_confidence")
     active = np.asarray(most_likely_world(belief).active)
     mass = np.asarray(whole_and_alone(belief))
     return {int(i) + 1: float(mass[i]) for i in np.flatnonzero(active)}

@@ -21,7 +21,7 @@ import numpy as np
 
 from eos_pomdp.belief.config import Capacity
 from eos_pomdp.belief.ops import grow
-from eos_pomdp.belief.state import FactoredBelief
+from eos_pomdp.belief.state import FactoredBelief, check_belief
 from eos_pomdp.errors import InputError
 
 
@@ -78,7 +78,7 @@ def stack_beliefs(beliefs: Sequence[FactoredBelief]) -> FactoredBelief:
 def unstack_beliefs(batch: FactoredBelief) -> list[FactoredBelief]:
     """The B beliefs of a stacked ``batch`` (:func:`stack_beliefs`, or a ``jax.vmap`` result), in order; each has
     the batch's capacity. :class:`InputError` for a belief that is not a batch."""
-    size = batch_size(batch)
+    size = batch_size(check_belief(batch, "unstack_beliefs"))
     if size is None:
         raise InputError(f"unstack_beliefs takes a batch of beliefs; this one is single (object_valid "
                          f"{tuple(batch.object_valid.shape)})")

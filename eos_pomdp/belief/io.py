@@ -11,7 +11,7 @@ import os
 import zipfile
 from pathlib import Path
 
-from eos_pomdp.belief.state import FactoredBelief
+from eos_pomdp.belief.state import FactoredBelief, check_belief
 from eos_pomdp.errors import ConfigError, InputError, OutputError
 from eos_pomdp.io import atomic_path
 
@@ -22,7 +22,9 @@ class BeliefFileError(InputError):
 
 def save_belief(path: str | Path, belief: FactoredBelief) -> Path:
     """Write ``belief`` to ``path`` atomically (the name is kept as given; ``.npz`` is the customary suffix) and
-    return the path. Raises :class:`BeliefFileError` when the folder does not exist or cannot be written."""
+    return the path. Raises :class:`BeliefFileError` when the folder does not exist or cannot be written, and
+    :class:`InputError` for something other than a belief."""
+    check_belief(belief, "save_belief")
     path = Path(path)
     if not path.parent.is_dir():
         raise BeliefFileError(f"cannot save the belief to {path}: folder {path.parent} does not exist")
@@ -39,6 +41,8 @@ def save_belief(path: str | Path, belief: FactoredBelief) -> Path:
 def load_belief(path: str | Path) -> FactoredBelief:
     """The belief saved at ``path`` by :func:`save_belief` (or :meth:`FactoredBelief.save`). Raises
     :class:`BeliefFileError` for a missing, truncated or foreign file."""
+    if not isinstance(path, (str, Path)):
+        raise BeliefFileError(f"a belief file's path is a str or Path, got {type(path).__name__}")
     path = Path(path)
     if not path.is_file():
         raise BeliefFileError(f"belief file {path} does not exist")

@@ -186,7 +186,32 @@ class FactoredBelief:
             log.warning("%s holds no FactoredBelief.perceived (saved by an earlier version): NaN for every object",
                         path)
             fields["perceived"] = jnp.full(fields["object_valid"].shape, jnp.nan, jnp.float32)
-        return cls(**fields, config=config)
+        belief = cls(**fields, config=config)
+        _check_loaded(belief, path)
+        return belief
+
+
+def _check_loaded(belief: FactoredBelief, path) -> None:
+    """Raise :class:`InputError` unless a loaded belief's arrays fit together: the scoring traces on them (shapes
+    and dtypes), its masks and frame are of one image size, and its valid hypotheses' log weights are finite."""
+    from eos_pomdp.belief.scoring import most_likely_world
+
+    try:
+        jax.eval_shape(most_likely_world, belief.without_images())
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{path}: its arrays do not fit together as a belief's ({err})") from None
+    sizes = {name: tuple(np.shape(getattr(belief, name))[-2:]) for name in ("masks", "region_area")
+             if getattr(belief, name) is not None}
+    sizes |= {name: tuple(np.shape(getattr(belief, name))[:2]) for name in FRAME_FIELDS
+              if getattr(belief, name) is not None}
+    if len(set(sizes.values())) > 1:
+        raise InputError(f"{path}: its image fields are of different sizes ({sizes})")
+    members = np.asarray(belief.members)
+    if ((members < -1) | (members >= belief.capacity.objects)).any():
+        raise InputError(f"{path}: a hypothesis names an object outside the belief's {belief.capacity.objects}")
+    weights = np.asarray(belief.log_weight)[np.asarray(belief.hyp_valid, bool)]
+    if not np.isfinite(weights).all():
+        raise InputError(f"{path}: a valid hypothesis' log weight is NaN or infinite")
 
 
 def check_belief(value, where: str) -> FactoredBelief:

@@ -17,6 +17,7 @@ import re
 from pathlib import Path
 
 from eos_pomdp.bench.results import jsonl_path, read_rows
+from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.validate import read_json
 
 #: Keys whose values are timings, not figures.
@@ -41,8 +42,8 @@ class Comparison:
 
     @property
     def identical(self) -> bool:
-        """No compared value differs (keys present in one file only do not count)."""
-        return not self.differences
+        """Some values were compared and none differs (keys present in one file only do not count)."""
+        return self.compared > 0 and not self.differences
 
 
 def _walk(value, path: str, out: dict, ignored: set) -> None:
@@ -78,6 +79,9 @@ def _equal(a, b, tolerance: float) -> bool:
 def _documents(path: Path) -> dict:
     """The summary of a result file, and its per-scene rows keyed by scene when they are beside it."""
     doc = {"summary": read_json(path, "result file")}
+    if not isinstance(doc["summary"], dict):
+        raise InputError(f"result file {path} holds a {type(doc['summary']).__name__}, not a benchmark's summary "
+                         "(a JSON object)")
     rows = jsonl_path(path)
     if rows.is_file() and rows != path:
         run, scene_rows, _ = read_rows(rows)
@@ -87,6 +91,8 @@ def _documents(path: Path) -> dict:
 
 def compare(a: str | Path, b: str | Path, *, tolerance: float = 0.0) -> Comparison:
     """Compare result files ``a`` and ``b``: numbers equal within ``tolerance`` (absolute), everything else equal."""
+    if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance >= 0):
+        raise ConfigError(f"the tolerance must be a finite number >= 0, got {tolerance!r}")
     docs = [_documents(Path(p)) for p in (a, b)]
     if ("rows" in docs[0]) != ("rows" in docs[1]):
         for d in docs:

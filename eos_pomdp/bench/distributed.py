@@ -184,7 +184,29 @@ def _start(ray, workers: int, address: str | None) -> None:
         if address is None:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         else:
+            _reachable(address)
             ray.init(address=address, log_to_driver=False)
+
+
+#: Seconds to wait for a cluster's head to answer before the run is given up (Ray itself retries for minutes).
+CONNECT_TIMEOUT_S = 10.0
+
+
+def _reachable(address: str) -> None:
+    """Raise :class:`ConfigError` unless a ``HOST:PORT`` address accepts a connection within
+    :data:`CONNECT_TIMEOUT_S` (``"auto"`` and ``ray://`` addresses are left to Ray)."""
+    import socket
+
+    host, sep, port = address.rpartition(":")
+    if address == "auto" or "://" in address:
+        return
+    if not sep or not host or not port.isdigit():
+        raise ConfigError(f"a Ray cluster's address is 'auto' or HOST:PORT (e.g. head:6379), got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        raise ConfigError(f"no Ray cluster answers at {address} ({err.strerror or err}); start one with "
+                          f"`ray start --head` or give its head's HOST:PORT") from None
 
 
 __all__ = ["INHERITED_ENV", "SceneWorker", "map_scenes", "worker_env"]

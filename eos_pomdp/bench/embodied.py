@@ -108,6 +108,9 @@ def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")) -> tu
     p, hit, scenes = [], [], []
     for path in paths:
         run, rows, _ = read_rows(path)
+        if run.get("benchmark") != "embodied" or not all(isinstance(r.get("methods"), dict) for r in succeeded(rows)):
+            raise InputError(f"{path} is not the per-scene file of a bench embodied run (benchmark "
+                             f"{run.get('benchmark')!r}, or rows without their methods)")
         for row in succeeded(rows):
             for m in methods:
                 pairs = row["methods"].get(m, {}).get("calibration")
@@ -192,8 +195,13 @@ class _RecordedEpisode:
                 self.pushes = tuple(Push.from_dict(p) if p is not None else None
                                     for p in json.loads(str(z["pushes"])))
                 self.seed = int(z["seed"])
-        except (OSError, ValueError, KeyError) as e:
+        except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as e:
             raise InputError(f"{path} is not a recorded episode (bench embodied --record): {e}") from None
+        frames = {len(self.rgb), len(self.depth), len(self.label)}
+        if len(frames) != 1 or frames.pop() != len(self.pushes) + 1:
+            raise InputError(f"{path} is not a whole recorded episode: {len(self.pushes)} pushes want "
+                             f"{len(self.pushes) + 1} frames of colour, depth and label, it holds {len(self.rgb)}, "
+                             f"{len(self.depth)} and {len(self.label)}")
         self._next = 0
 
     def observe(self) -> SimpleNamespace:

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from eos_pomdp.bench.compare import figures
-from eos_pomdp.bench.results import jsonl_path, read_rows, write_json
+from eos_pomdp.bench.results import jsonl_path, read_rows, succeeded, write_json
 from eos_pomdp.errors import InputError
 from eos_pomdp.io import atomic_write_text
 
@@ -83,7 +83,13 @@ def merge_results(paths: Sequence[str | Path], json_out: str | Path | None = Non
     to its ``.jsonl``; returns the summary."""
     run, rows = merge_rows(paths, shards=shards)
     result_of, table = _benchmark(run.get("benchmark"))
-    result = result_of(run, rows)
+    if not succeeded(rows):
+        raise InputError(f"{', '.join(map(str, paths))}: no scene ran to the end; nothing to summarize")
+    try:
+        result = result_of(run, rows)
+    except (KeyError, TypeError, AttributeError, IndexError, ValueError) as err:  # a file edited or of another kind
+        raise InputError(f"{', '.join(map(str, paths))}: its rows lack the {run.get('benchmark')} benchmark's "
+                         f"figures ({type(err).__name__}: {err})") from None
     print(table(result))
     if json_out is not None:
         atomic_write_text(jsonl_path(json_out), "".join(json.dumps(line) + "\n" for line in [{"run": run}] + rows))

@@ -28,9 +28,13 @@ def jsonl_path(json_out: str | Path) -> Path:
 
 def read_rows(path: str | Path) -> tuple[dict, list[dict], int]:
     """``(run, rows, size)`` of a per-scene file: its run line, its scene rows, and the byte length of its complete
-    lines. A last line that does not parse or lacks its newline is torn and left out; any other bad line raises
+    lines. A last line that does not parse or lacks its newline is torn and left out; any other bad line (not JSON,
+    a run line that is no object, a scene row that is no object with a ``"scene"``), and a missing file, raise
     :class:`InputError`."""
-    data = Path(path).read_bytes()
+    try:
+        data = Path(path).read_bytes()
+    except OSError as err:
+        raise InputError(f"per-scene results file {path}: {err.strerror or err}") from None
     lines = data.split(b"\n")
     complete = lines[:-1]  # the part after the last newline is torn (or empty)
     parsed, size = [], 0
@@ -42,8 +46,11 @@ def read_rows(path: str | Path) -> tuple[dict, list[dict], int]:
                 break  # a torn last line that happened to end in a newline
             raise InputError(f"{path}: line {i + 1} is not JSON") from None
         size += len(line) + 1
-    if not parsed or "run" not in parsed[0]:
-        raise InputError(f"{path}: no run line; not a per-scene results file")
+    if not parsed or not isinstance(parsed[0], dict) or not isinstance(parsed[0].get("run"), dict):
+        raise InputError(f"{path}: no run line ({{\"run\": {{...}}}}); not a per-scene results file")
+    for i, row in enumerate(parsed[1:], start=2):
+        if not isinstance(row, dict) or row.get("scene") is None:
+            raise InputError(f"{path}: line {i} is no scene row (an object with a \"scene\")")
     return parsed[0]["run"], parsed[1:], size
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import argparse
 
-#: The smallest image side the commands accept (pixels), as ``--image WxH`` does.
+#: The image sides the commands accept (pixels), as ``--image WxH`` does; depth cameras give 1280 at most.
 MIN_IMAGE_SIDE = 48
+MAX_IMAGE_SIDE = 4096
 
 
 def whole(minimum: int):
@@ -24,4 +25,4 @@ def whole(minimum: int):
     return parse
 
 
-__all__ = ["MIN_IMAGE_SIDE", "whole"]
+__all__ = ["MAX_IMAGE_SIDE", "MIN_IMAGE_SIDE", "whole"]

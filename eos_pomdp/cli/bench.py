@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from eos_pomdp.cli.arguments import MIN_IMAGE_SIDE, whole
+from eos_pomdp.cli.arguments import MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, whole
 
 
 def _report(result: dict, path: str | None, title: str | None = None) -> None:
@@ -75,8 +75,9 @@ def _bench_belief(args) -> None:
 def _image_size(text: str) -> tuple[int, int]:
     """``WxH`` (e.g. ``640x480``) as (height, width) in pixels."""
     w, sep, h = text.lower().partition("x")
-    if not (sep and w.isdigit() and h.isdigit() and int(w) >= MIN_IMAGE_SIDE and int(h) >= MIN_IMAGE_SIDE):
-        raise argparse.ArgumentTypeError(f"want WIDTHxHEIGHT of at least {MIN_IMAGE_SIDE}x{MIN_IMAGE_SIDE} pixels, "
+    if not (sep and w.isdigit() and h.isdigit()
+            and MIN_IMAGE_SIDE <= int(w) <= MAX_IMAGE_SIDE and MIN_IMAGE_SIDE <= int(h) <= MAX_IMAGE_SIDE):
+        raise argparse.ArgumentTypeError(f"want WIDTHxHEIGHT of {MIN_IMAGE_SIDE} to {MAX_IMAGE_SIDE} pixels a side, "
                                          f"e.g. 640x480, got {text!r}")
     return int(h), int(w)
 
@@ -411,8 +412,9 @@ def _csv(choices):
     def parse(text: str) -> tuple[str, ...]:
         names = tuple(t.strip() for t in text.split(",") if t.strip())
         unknown = [n for n in names if n not in choices]
-        if unknown:
-            raise argparse.ArgumentTypeError(f"unknown {unknown}; choose from {','.join(choices)}")
+        if unknown or not names:
+            raise argparse.ArgumentTypeError(f"{'unknown ' + str(unknown) if unknown else 'no name'}; choose one or "
+                                             f"more of {','.join(choices)}")
         return names
 
     return parse

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ import numpy as np
 from eos_pomdp.errors import InputError
 from eos_pomdp.eval.matching import matched_overlap, region_objects
 from eos_pomdp.perception.table import TablePlane
+from eos_pomdp.validate import input_file
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,18 +164,28 @@ class SegmentationHypotheses:
 
     @classmethod
     def load(cls, path: str | Path) -> "SegmentationHypotheses":
-        with np.load(path) as z:
-            meta = json.loads(str(z["meta"]))
-            shape = tuple(meta["shape"])
-            regions = tuple(
-                Region(z[f"r{r}_area"], tuple(Hypothesis(z[f"r{r}_h{j}"], h["weight"], h["score"], h.get("share"))
-                                              for j, h in enumerate(hyps)))
-                for r, hyps in enumerate(meta["regions"])
-            )
-            table = None
-            if "table_normal" in z:
-                table = TablePlane(z["table_normal"], float(z["table_offset"]), z["table_T"], z["table_hull"])
-            return cls(z["confident"], regions, shape, table=table)
+        """The result :meth:`save` wrote to ``path``. Raises :class:`InputError` for a missing file, or one that is
+        not such a result, or whose masks do not have the size its header names."""
+        path = input_file(path, "segmentation file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                shape = tuple(int(s) for s in meta["shape"])
+                masks = [z["confident"]] + [z[f"r{r}_area"] for r in range(len(meta["regions"]))]
+                regions = tuple(
+                    Region(z[f"r{r}_area"], tuple(Hypothesis(z[f"r{r}_h{j}"], h["weight"], h["score"], h.get("share"))
+                                                  for j, h in enumerate(hyps)))
+                    for r, hyps in enumerate(meta["regions"]))
+                masks += [h.masks for region in regions for h in region.hypotheses]
+                if any(m.shape[-2:] != shape for m in masks if m.size):
+                    raise ValueError(f"masks of another size than the header's {shape}")
+                table = None
+                if "table_normal" in z:
+                    table = TablePlane(z["table_normal"], float(z["table_offset"]), z["table_T"], z["table_hull"])
+                return cls(z["confident"], regions, shape, table=table)
+        except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as err:
+            raise InputError(f"{path} is not a segmentation saved by SegmentationHypotheses.save "
+                             f"({type(err).__name__}: {err})") from None
 
 
 __all__ = ["Hypothesis", "Region", "SegmentationHypotheses"]

@@ -78,8 +78,15 @@ class PlannerConfig:
     lookahead: LookaheadConfig = LookaheadConfig()
 
     def __post_init__(self):
-        if self.actions < 1:
-            raise ConfigError("PlannerConfig needs actions >= 1")
+        for name, kind in (("candidates", CandidateConfig), ("rollout", RolloutConfig),
+                           ("constraints", PushConstraints), ("lookahead", LookaheadConfig)):
+            if not isinstance(getattr(self, name), kind):
+                raise ConfigError(f"PlannerConfig.{name} must be a {kind.__name__}, got "
+                                  f"{type(getattr(self, name)).__name__}")
+        if isinstance(self.actions, bool) or not isinstance(self.actions, (int, np.integer)) or self.actions < 1:
+            raise ConfigError(f"PlannerConfig.actions must be a whole number >= 1, got {self.actions!r}")
+        if not (isinstance(self.min_motion, (int, float)) and np.isfinite(self.min_motion) and self.min_motion >= 0):
+            raise ConfigError(f"PlannerConfig.min_motion must be a finite displacement >= 0 m, got {self.min_motion!r}")
         if self.horizon not in (1, 2):
             raise ConfigError(f"PlannerConfig.horizon must be 1 or 2, got {self.horizon}")
         if self.objective not in OBJECTIVES:
@@ -307,6 +314,11 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     """
     t0 = time.perf_counter()
     _one_belief(belief)
+    if not isinstance(config, PlannerConfig):
+        raise InputError(f"plan's config is a PlannerConfig (eos.PlannerConfig(horizon=2, ...)), got "
+                         f"{type(config).__name__}")
+    if task is not None and not isinstance(task, Task):
+        raise InputError(f"plan's task is an eos.Task (eos.Task(pixel=(u, v))) or None, got {type(task).__name__}")
     key = prng_key(key)
     if depth is not None:
         depth = depth_image(depth, None if belief.masks is None else belief.image_shape)
@@ -362,6 +374,11 @@ def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerCon
     ``region`` is -1 (none targeted). ``belief`` and ``key`` as in :func:`plan`."""
     t0 = time.perf_counter()
     _one_belief(belief)
+    if not isinstance(config, PlannerConfig):
+        raise InputError(f"plan's config is a PlannerConfig (eos.PlannerConfig(horizon=2, ...)), got "
+                         f"{type(config).__name__}")
+    if task is not None and not isinstance(task, Task):
+        raise InputError(f"plan's task is an eos.Task (eos.Task(pixel=(u, v))) or None, got {type(task).__name__}")
     key = prng_key(key)
     worlds, obstacles, _ = _belief_inputs(belief, config, None)
     t1 = time.perf_counter()

@@ -9,9 +9,12 @@ the input image, nats for log-likelihood terms, fractions otherwise. Why each de
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Mapping
+
+import numpy as np
 
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.tracking import LikelihoodConfig, MotionSplitConfig, RegistrationConfig
@@ -25,24 +28,31 @@ def _check(ok: bool, message: str) -> None:
         raise ConfigError(message)
 
 
+def _number(value) -> bool:
+    """Whether ``value`` is a real number that is not NaN (a bool or a string is not)."""
+    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+            and not math.isnan(value))
+
+
 def _within(owner: str, name: str, value, low: float, high: float, *, open_low: bool = False,
             optional: bool = False) -> None:
-    """Raise unless ``low <= value <= high`` (``low < value`` with ``open_low``); None passes when ``optional``."""
+    """Raise unless ``value`` is a number with ``low <= value <= high`` (``low < value`` with ``open_low``); None
+    passes when ``optional``."""
     if optional and value is None:
         return
-    inside = value is not None and (low < value if open_low else low <= value) and value <= high
+    inside = _number(value) and (low < value if open_low else low <= value) and value <= high
     bounds = f"{'(' if open_low else '['}{low}, {high}]"
     _check(inside, f"{owner}.{name} must lie in {bounds}{' or be None' if optional else ''}, got {value!r}")
 
 
 def _positive(owner: str, *pairs) -> None:
     for name, value in pairs:
-        _check(value is not None and value > 0, f"{owner}.{name} must be > 0, got {value!r}")
+        _check(_number(value) and value > 0, f"{owner}.{name} must be a number > 0, got {value!r}")
 
 
 def _non_negative(owner: str, *pairs) -> None:
     for name, value in pairs:
-        _check(value is not None and value >= 0, f"{owner}.{name} must be >= 0, got {value!r}")
+        _check(_number(value) and value >= 0, f"{owner}.{name} must be a number >= 0, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -92,6 +92,13 @@ def load_pushes(folder: str | Path, observation: str = "likelihood") -> Pushes:
     if not paths:
         raise InputError(f"no recorded pushes (*.npz) under {folder}: run eos-pomdp bench predict --record {folder}")
     records = [_load(p) for p in paths]
+    for p, r in zip(paths, records):
+        reading = np.asarray(r["world_reading"])
+        if reading.shape != (len(r["predicted"]),) or ((reading < 0) | (reading >= len(r["closeness"]))).any():
+            raise InputError(f"{p}: each simulated world must name one of the record's {len(r['closeness'])} "
+                             f"hypotheses (world_reading {reading.tolist()})")
+        if not np.isfinite(r["predicted"]).any():
+            raise InputError(f"{p}: no simulated world predicts a finite depth")
     shapes = {r["observed"].shape for r in records}
     if len(shapes) != 1 or any(r["predicted"].shape[1:] != r["observed"].shape for r in records):
         raise InputError(f"the recorded pushes under {folder} have different image sizes {sorted(shapes)}")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from eos_pomdp.bench.sim_dataset import write_training_data
-from eos_pomdp.errors import CheckpointError, ConfigError
+from eos_pomdp.errors import CheckpointError, ConfigError, InputError
 from eos_pomdp.perception.net.cluster import cluster_labels, mean_shift
 from eos_pomdp.perception.net.model import NetConfig, SegNet
 from eos_pomdp.perception.net.train import TrainConfig, centre_targets, loss_fn, train, ShardPool
@@ -335,3 +335,15 @@ def test_backend_interface(tmp_path):
     detector = seg.paired_detector()
     td, td_scores = detector.detect(view.rgb, view.depth, view.K, table=seg.table)
     assert td.shape[1:] == (120, 160) and (td.sum(0) <= 1).all()  # disjoint
+
+
+def test_weights_of_a_diverged_run_and_a_corrupt_shard_are_refused(tmp_path):
+    model = SegNet(TINY, jax.random.key(0))
+    diverged = jax.tree_util.tree_map(lambda x: x * np.nan if eqx.is_inexact_array(x) else x, model)
+    path = save_weights(tmp_path / "nan.safetensors", diverged, TINY, dtype=np.float32)
+    with pytest.raises(CheckpointError, match="NaN"):
+        load_weights(path)
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "shard_00000000.npz").write_bytes(b"not a zip")
+    with pytest.raises(InputError, match="shard_00000000.npz"):
+        ShardPool(tmp_path / "data")

@@ -20,7 +20,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 import time
+import zipfile
 from pathlib import Path
 
 import equinox as eqx
@@ -65,8 +67,10 @@ class TrainConfig:
     def __post_init__(self):
         if self.steps < 1 or self.batch < 1 or self.warmup < 0 or self.snapshot_every < 0:
             raise ConfigError("TrainConfig.steps and batch must be >= 1, warmup and snapshot_every >= 0")
-        if self.lr <= 0 or self.huber_delta <= 0 or not 0 < self.scale_range[0] <= self.scale_range[1]:
-            raise ConfigError("TrainConfig.lr, huber_delta and scale_range must be positive")
+        finite = all(math.isfinite(v) for v in (self.lr, self.weight_decay, self.huber_delta, *self.scale_range))
+        if not finite or self.lr <= 0 or self.huber_delta <= 0 or not 0 < self.scale_range[0] <= self.scale_range[1]:
+            raise ConfigError("TrainConfig.lr, huber_delta and scale_range must be finite and positive, got "
+                              f"{self.lr}, {self.huber_delta}, {self.scale_range}")
 
 
 class ShardPool:
@@ -85,12 +89,15 @@ class ShardPool:
         for path in sorted(self.folder.glob("*.npz")):
             if path.name.endswith(".part.npz") or path.name in self.files:
                 continue
-            with np.load(path) as z:
-                if len(z["rgb"]) == 0:
-                    self.files.append(path.name)
-                    continue
+            try:
+                with np.load(path) as z:
+                    shard = {k: z[k] for k in self.arrays}
+            except (OSError, ValueError, KeyError, zipfile.BadZipFile) as err:
+                raise InputError(f"training shard {path} cannot be read as one of sim-dataset --train's shards "
+                                 f"({type(err).__name__}: {err})") from None
+            if len(shard["rgb"]):
                 for k in self.arrays:
-                    self.arrays[k].append(z[k])
+                    self.arrays[k].append(shard[k])
             self.files.append(path.name)
         self._index = np.concatenate([np.stack([np.full(len(a), i), np.arange(len(a))], 1)
                                       for i, a in enumerate(self.arrays["rgb"])]) if self.arrays["rgb"] else \
@@ -227,8 +234,9 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
     folder that is still being written."""
     from tqdm import tqdm
 
+    if time_limit_s is not None and not time_limit_s > 0:
+        raise ConfigError(f"the time limit must be > 0 seconds, got {time_limit_s}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     state_path, log_path = out / STATE_FILE, out / LOG_FILE
     resume = state_path.is_file()
     model, opt_state, step0 = _initial_state(config, net, None if resume else init)
@@ -240,6 +248,9 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
     while not len(pool) and time.perf_counter() - start < wait_s:
         time.sleep(2.0)
         pool.refresh()
+    if not len(pool):  # before anything is written: a failed run leaves no folder behind
+        raise InputError(f"no training images in {pool.folder} (shards of eos-pomdp sim-dataset --train)")
+    out.mkdir(parents=True, exist_ok=True)
     step_fn = make_train_step(config, net)
     metrics, step = {}, first
     bar = tqdm(total=config.steps, initial=first, desc="train segmenter", unit="step", disable=not progress)

@@ -111,6 +111,8 @@ def load_weights(path: str | Path | None = None) -> tuple[SegNet, NetConfig, dic
     for name, leaf in names:
         if tensors[name].shape != leaf.shape:
             raise CheckpointError(f"{path}: tensor {name} has shape {tensors[name].shape}, expected {leaf.shape}")
+        if not np.isfinite(tensors[name]).all():
+            raise CheckpointError(f"{path}: tensor {name} holds NaN or inf (a training run that diverged)")
         values.append(jax.numpy.asarray(tensors[name], dtype=np.float32))
     params, static = eqx.partition(skeleton, _is_tensor)
     treedef = jax.tree_util.tree_structure(params)
