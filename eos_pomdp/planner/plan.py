@@ -269,6 +269,16 @@ def _one_belief(belief) -> None:
                          "jax.vmap(functools.partial(eos_pomdp.planner.plan_inputs, k=config.rollout.worlds))(batch)")
 
 
+def _check_arguments(where: str, config, task=None) -> None:
+    """Raise :class:`InputError` for a ``config`` that is no :class:`PlannerConfig` or a ``task`` that is no
+    :class:`~eos_pomdp.planner.task.Task`."""
+    if not isinstance(config, PlannerConfig):
+        raise InputError(f"{where}'s config is a PlannerConfig (eos.PlannerConfig(horizon=2, ...)), got "
+                         f"{type(config).__name__}")
+    if task is not None and not isinstance(task, Task):
+        raise InputError(f"{where}'s task is an eos.Task (eos.Task(pixel=(u, v))) or None, got {type(task).__name__}")
+
+
 #: :func:`plan_inputs` compiled (the belief without its image fields, which it does not read).
 _plan_inputs = jax.jit(plan_inputs, static_argnames=("k",))
 
@@ -314,11 +324,7 @@ def plan(belief, key: jax.Array | int, config: PlannerConfig = PlannerConfig(), 
     """
     t0 = time.perf_counter()
     _one_belief(belief)
-    if not isinstance(config, PlannerConfig):
-        raise InputError(f"plan's config is a PlannerConfig (eos.PlannerConfig(horizon=2, ...)), got "
-                         f"{type(config).__name__}")
-    if task is not None and not isinstance(task, Task):
-        raise InputError(f"plan's task is an eos.Task (eos.Task(pixel=(u, v))) or None, got {type(task).__name__}")
+    _check_arguments("plan", config, task)
     key = prng_key(key)
     if depth is not None:
         depth = depth_image(depth, None if belief.masks is None else belief.image_shape)
@@ -374,11 +380,7 @@ def random_push(belief, key: jax.Array | int, config: PlannerConfig = PlannerCon
     ``region`` is -1 (none targeted). ``belief`` and ``key`` as in :func:`plan`."""
     t0 = time.perf_counter()
     _one_belief(belief)
-    if not isinstance(config, PlannerConfig):
-        raise InputError(f"plan's config is a PlannerConfig (eos.PlannerConfig(horizon=2, ...)), got "
-                         f"{type(config).__name__}")
-    if task is not None and not isinstance(task, Task):
-        raise InputError(f"plan's task is an eos.Task (eos.Task(pixel=(u, v))) or None, got {type(task).__name__}")
+    _check_arguments("random_push", config)
     key = prng_key(key)
     worlds, obstacles, _ = _belief_inputs(belief, config, None)
     t1 = time.perf_counter()
