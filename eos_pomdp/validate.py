@@ -32,9 +32,14 @@ def _shown(value) -> str:
     return f"{type(value).__name__} {text if len(text) <= 40 else text[:37] + '...'}"
 
 
+def is_real(value) -> bool:
+    """Whether ``value`` is a real number, Python's or NumPy's (not a bool, a string or None); NaN and inf are."""
+    return not isinstance(value, (bool, np.bool_)) and isinstance(value, (numbers.Real, np.floating, np.integer))
+
+
 def number(value, name: str, *, positive: bool = False) -> float:
     """``value`` as a finite float (a Python or NumPy real; not a bool or a string); ``positive``: also > 0."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
+    if not is_real(value):
         raise InputError(f"{name} must be a number, got {_shown(value)}")
     value = float(value)
     if not math.isfinite(value):
@@ -166,4 +171,4 @@ def read_json(path, what: str):
 
 
 __all__ = ["MAX_PLAUSIBLE_MEDIAN_DEPTH_M", "MAX_SENSOR_RANGE_M", "MAX_TABLE_DISTANCE_M", "depth_image", "input_file",
-           "integer", "number", "prng_key", "read_json", "rgb_image", "seed", "table_distance"]
+           "integer", "is_real", "number", "prng_key", "read_json", "rgb_image", "seed", "table_distance"]

@@ -63,8 +63,8 @@ def run_bench_segment(data_dir: str | Path, limit: int | None = None, methods=No
     run = {"benchmark": "segment", "data": str(data_dir), "limit": limit, "methods": list(methods), "seed": seed,
            "segmenter": backend_label(segmenter), "topdown": backend_label(topdown), "config": repr(config)}
     log = SceneLog(json_out, run, resume=resume)
-    rows = map_scenes(scores, ((frame.name, frame) for frame in ds), log, workers=workers, address=address, total=len(ds),
-                      progress="bench segment" if progress else None)
+    rows = map_scenes(scores, ((frame.name, frame) for frame in ds), log, workers=workers, address=address,
+                      total=len(ds), progress="bench segment" if progress else None)
     result = segment_result(log.run, rows)
     return report(result, format_table(result), json_out)
 

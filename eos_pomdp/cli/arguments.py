@@ -25,4 +25,15 @@ def whole(minimum: int):
     return parse
 
 
-__all__ = ["MAX_IMAGE_SIDE", "MIN_IMAGE_SIDE", "whole"]
+def add_ray_options(p: argparse.ArgumentParser, tasks: str = "the scenes", when: str = "", note: str = "") -> None:
+    """``--workers N`` and ``--address ADDR``: where ``tasks`` run (Ray, :mod:`eos_pomdp.bench.distributed`);
+    ``when`` prefixes both helps (``"with --train: "``), ``note`` ends the address's."""
+    p.add_argument("--workers", type=whole(0), default=0, metavar="N",
+                   help=f"{when}run {tasks} on N Ray worker processes (default 0: one after the other in this "
+                        "process; needs eos_pomdp[distributed])")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help=f"{when}run {tasks} on the Ray cluster at ADDR (auto, or HOST:PORT of `ray start --head`); "
+                        f"its CPUs are the workers unless --workers says how many{note}")
+
+
+__all__ = ["MAX_IMAGE_SIDE", "MIN_IMAGE_SIDE", "add_ray_options", "whole"]

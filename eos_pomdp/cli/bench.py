@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from eos_pomdp.cli.arguments import MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, whole
+from eos_pomdp.cli.arguments import MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, add_ray_options, whole
 
 
 def _report(result: dict, path: str | None, title: str | None = None) -> None:
@@ -253,12 +253,7 @@ def _add_results(p: argparse.ArgumentParser) -> None:
                    help="write the results as JSON to OUT, and one line per scene to OUT's .jsonl as it finishes")
     p.add_argument("--resume", action="store_true",
                    help="with --json: keep the scenes already in OUT's .jsonl (same arguments) and run the others")
-    p.add_argument("--workers", type=whole(0), default=0, metavar="N",
-                   help="run the scenes on N Ray worker processes (default 0: one after the other in this process; "
-                        "needs eos_pomdp[distributed])")
-    p.add_argument("--address", default=None, metavar="ADDR",
-                   help="run the scenes on the Ray cluster at ADDR (auto, or HOST:PORT of `ray start --head`); "
-                        "its CPUs are the workers unless --workers says how many")
+    add_ray_options(p)
 
 
 def _bench_merge(args) -> None:

@@ -15,7 +15,7 @@ import logging
 import sys
 
 from eos_pomdp import __version__
-from eos_pomdp.cli.arguments import MIN_IMAGE_SIDE, whole
+from eos_pomdp.cli.arguments import MIN_IMAGE_SIDE, add_ray_options, whole
 from eos_pomdp.cli.bench import add_bench, run_bench
 from eos_pomdp.errors import INTERRUPTED, EOSError, exit_code
 from eos_pomdp.io import check_output_file, check_output_folder
@@ -81,12 +81,7 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
                         "default 0)")
     p.add_argument("--views", type=whole(1), default=8,
                    help="with --train: views rendered per settled scene (default 8)")
-    p.add_argument("--workers", type=whole(0), default=0, metavar="N",
-                   help="with --train: render the shards on N Ray workers (default 0: in this process; needs "
-                        "eos_pomdp[distributed])")
-    p.add_argument("--address", default=None, metavar="ADDR",
-                   help="with --train: on the Ray cluster at ADDR ('auto', HOST:PORT), whose workers write to --out "
-                        "on their machine (a shared folder)")
+    add_ray_options(p, "the shards", "with --train: ", "; they write to --out on their machine (a shared folder)")
     p.add_argument("--plain-share", type=float, default=0.0,
                    help="with --train: share of scenes drawn plain, with the benchmark's object sizes on its table "
                         "and nothing beyond it (default 0)")

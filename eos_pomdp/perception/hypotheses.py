@@ -171,12 +171,11 @@ class SegmentationHypotheses:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
                 shape = tuple(int(s) for s in meta["shape"])
-                masks = [z["confident"]] + [z[f"r{r}_area"] for r in range(len(meta["regions"]))]
                 regions = tuple(
                     Region(z[f"r{r}_area"], tuple(Hypothesis(z[f"r{r}_h{j}"], h["weight"], h["score"], h.get("share"))
                                                   for j, h in enumerate(hyps)))
                     for r, hyps in enumerate(meta["regions"]))
-                masks += [h.masks for region in regions for h in region.hypotheses]
+                masks = [z["confident"], *(r.area for r in regions), *(h.masks for r in regions for h in r.hypotheses)]
                 if any(m.shape[-2:] != shape for m in masks if m.size):
                     raise ValueError(f"masks of another size than the header's {shape}")
                 table = None

@@ -29,7 +29,7 @@ from eos_pomdp.belief.state import check_belief
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError, InputError
 from eos_pomdp.frames import Extrinsics
-from eos_pomdp.validate import depth_image, prng_key
+from eos_pomdp.validate import depth_image, is_real, prng_key
 from eos_pomdp.models.reconstruction import ObjectModel
 from eos_pomdp.models.rollout import BeliefWorlds, RolloutConfig, WorldModel, belief_worlds
 from eos_pomdp.models.simulate import PushBatch
@@ -83,9 +83,9 @@ class PlannerConfig:
             if not isinstance(getattr(self, name), kind):
                 raise ConfigError(f"PlannerConfig.{name} must be a {kind.__name__}, got "
                                   f"{type(getattr(self, name)).__name__}")
-        if isinstance(self.actions, bool) or not isinstance(self.actions, (int, np.integer)) or self.actions < 1:
+        if not (is_real(self.actions) and self.actions == int(self.actions) and self.actions >= 1):
             raise ConfigError(f"PlannerConfig.actions must be a whole number >= 1, got {self.actions!r}")
-        if not (isinstance(self.min_motion, (int, float)) and np.isfinite(self.min_motion) and self.min_motion >= 0):
+        if not (is_real(self.min_motion) and np.isfinite(self.min_motion) and self.min_motion >= 0):
             raise ConfigError(f"PlannerConfig.min_motion must be a finite displacement >= 0 m, got {self.min_motion!r}")
         if self.horizon not in (1, 2):
             raise ConfigError(f"PlannerConfig.horizon must be 1 or 2, got {self.horizon}")

@@ -14,10 +14,9 @@ import types
 import typing
 from collections.abc import Mapping
 
-import numpy as np
-
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.tracking import LikelihoodConfig, MotionSplitConfig, RegistrationConfig
+from eos_pomdp.validate import is_real
 
 #: The observation models of the update (:meth:`UpdateConfig.for_observation`): which steps read the push's outcome.
 OBSERVATIONS = ("rigidity", "likelihood", "both")
@@ -30,8 +29,7 @@ def _check(ok: bool, message: str) -> None:
 
 def _number(value) -> bool:
     """Whether ``value`` is a real number that is not NaN (a bool or a string is not)."""
-    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-            and not math.isnan(value))
+    return is_real(value) and not math.isnan(value)
 
 
 def _within(owner: str, name: str, value, low: float, high: float, *, open_low: bool = False,
