@@ -86,11 +86,14 @@ def _make(registry: dict, kind: str, protocol, spec, options: dict):
 
 def backend_label(backend) -> str:
     """A backend's name for a benchmark's run line: the name given, or an instance's class with the files of its
-    weights and cluster-score fit where it reads some (so that a resumed run cannot mix two networks' rows)."""
+    weights and cluster-score fit where it reads some, and its stress test (so that a resumed run cannot mix two
+    networks' rows)."""
     if isinstance(backend, str):
         return backend
     config = getattr(backend, "config", None)
     files = [f"{k}={Path(str(v)).name}" for k in ("weights", "quality") if (v := getattr(config, k, None)) is not None]
+    if (stress := getattr(config, "short_votes", None)) is not None:
+        files.append(f"short_votes={stress[0]:g},{stress[1]:g}")
     return type(backend).__name__ + (f"({', '.join(files)})" if files else "")
 
 

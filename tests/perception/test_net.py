@@ -10,7 +10,7 @@ import pytest
 
 from eos_pomdp.bench.sim_dataset import write_training_data
 from eos_pomdp.errors import CheckpointError, ConfigError, InputError
-from eos_pomdp.perception.net.cluster import cluster_labels, mean_shift
+from eos_pomdp.perception.net.cluster import cluster_labels, join_continuous, mean_shift
 from eos_pomdp.perception.net.model import NetConfig, SegNet
 from eos_pomdp.perception.net.train import TrainConfig, centre_targets, loss_fn, train, ShardPool
 from eos_pomdp.perception.net.weights import default_weights_path, load_weights, save_weights
@@ -302,6 +302,32 @@ def test_mean_shift_finds_separated_objects_deterministically():
     assert set(np.unique(again)) == {1, 2}
 
 
+def test_join_continuous_joins_a_drifting_vote_field_and_keeps_a_jump():
+    """Votes that drift smoothly across a border (an object whose offsets fell short, cut by mean shift) join; votes
+    that jump at the border (two objects that touch) stay apart, and so does a border shorter than ``min_border``."""
+    H, W = 20, 60
+    x = np.arange(W) * 0.001  # 1 mm a pixel
+    votes = np.zeros((H, W, 3))
+    votes[..., 0] = x[None, :]
+    labels = np.zeros((H, W), int)
+    labels[:, :20], labels[:, 20:40], labels[:, 40:] = 1, 2, 3
+    votes[:, 40:, 0] += 0.05  # the third cluster's votes jump 5 cm at its border
+    joined = join_continuous(labels, votes, distance=0.005, share=0.5)
+    assert len(np.unique(joined[:, :40])) == 1 and joined[0, 0] == 1  # the larger cluster first
+    assert set(np.unique(joined[:, 40:])) == {2} and (joined > 0).all()
+    short = labels.copy()
+    short[:17, 18:22] = 0  # a border of 3 pixel pairs between clusters 1 and 2
+    assert len(np.unique(join_continuous(short, votes, 0.005, 0.5, min_border=5)[short > 0])) == 3
+    assert np.array_equal(join_continuous(np.zeros((H, W), int), votes, 0.005, 0.5), np.zeros((H, W), int))
+    from eos_pomdp.perception.net import NetSegmenterConfig
+
+    assert NetSegmenterConfig().join_distances == (0.0025, 0.005, 0.005)  # the finest keeps a flush pair's seam
+    for bad in (dict(join_fine=0.01), dict(join_fine=0.0), dict(join_share=0.0)):
+        with pytest.raises(ConfigError, match="join"):
+            NetSegmenterConfig(**bad)
+    assert NetSegmenterConfig(join_distance=None, join_fine=0.01).join_distance is None  # no joining at all
+
+
 def test_the_network_sees_a_small_frame_at_its_training_side():
     """A frame smaller than ``max_side`` is brought up to it (the network was trained at that side; at half of it
     the tiny test set's 10 cm box came apart): linear colour, nearest depth (no depth invented), intrinsics scaled;
@@ -335,6 +361,33 @@ def test_backend_interface(tmp_path):
     detector = seg.paired_detector()
     td, td_scores = detector.detect(view.rgb, view.depth, view.K, table=seg.table)
     assert td.shape[1:] == (120, 160) and (td.sum(0) <= 1).all()  # disjoint
+
+
+def test_short_votes_shorten_the_offsets_and_are_checked():
+    """The stress test of ``short_votes`` scales the offsets and caps their length; its numbers are checked, and only
+    the network takes it."""
+    from eos_pomdp.perception.base import backend_label
+    from eos_pomdp.perception.learned import make_perception
+    from eos_pomdp.perception.net import NetSegmenter, NetSegmenterConfig
+    from eos_pomdp.perception.table import fit_table
+
+    for bad in ((0.0, 0.03), (0.7, -1.0), (0.7,), (1.5, 0.03)):
+        with pytest.raises(ConfigError):
+            NetSegmenterConfig(short_votes=bad)
+    with pytest.raises(ConfigError, match="--short-votes"):
+        make_perception("embedded", "embedded", short_votes=(0.7, 0.035))
+    view = training_views(1_000_003, TrainingDataConfig(views=1, width=160, height=120))[0]
+    table = fit_table(view.depth, view.K)
+    plain = NetSegmenter(NetSegmenterConfig(max_side=160))
+    plain.set_image(view.rgb, view.depth, view.K, table=table)
+    seg, _ = make_perception("net", "net", short_votes=(0.5, 0.01))
+    assert seg.config.short_votes == (0.5, 0.01) and "short_votes=0.5,0.01" in backend_label(seg)
+    seg = NetSegmenter(dataclasses.replace(seg.config, max_side=160))
+    seg.set_image(view.rgb, view.depth, view.K, table=table)
+    full, short = (np.linalg.norm(s._state["offset"], axis=-1) for s in (plain, seg))
+    assert short.max() <= 0.01 + 1e-6 and full.max() > 0.01
+    small = full < 0.01
+    assert np.allclose(short[small], np.minimum(0.5 * full[small], 0.01), atol=1e-6)
 
 
 def test_weights_of_a_diverged_run_and_a_corrupt_shard_are_refused(tmp_path):

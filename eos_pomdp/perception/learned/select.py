@@ -38,21 +38,23 @@ def make_learned_segmenter(name: str, **options):
 
 
 def make_perception(segmenter: str = DEFAULT_SEGMENTER, topdown: str = DEFAULT_SEGMENTER, *, checkpoint=None,
-                    model_config=None, detector=None, device: str = "auto", mask_quality=None, **segmenter_options):
+                    model_config=None, detector=None, device: str = "auto", mask_quality=None, short_votes=None,
+                    **segmenter_options):
     """The ``(segmenter, topdown)`` pair to hand to :class:`~eos_pomdp.perception.UncOS` (or
     ``run_bench_segment``). "net" and "embedded" stay names (UncOS then shares one embedding between the segmenter
     and the detector of the same name; ``checkpoint`` with "net" builds it from those weights, and ``mask_quality``
-    scores its clusters by that fit of ``eos-pomdp fit mask-quality``, made for those weights); a learned
+    scores its clusters by that fit of ``eos-pomdp fit mask-quality``, made for those weights; ``short_votes``
+    ``(gain, cap)`` shortens its votes, a stress test: ``NetSegmenterConfig.short_votes``); a learned
     segmenter is built once and the grounded detector prompts that same instance, so each image is embedded once.
     Raises :class:`ConfigError` for inconsistent choices (a grounded detector without a learned segmenter, a
     checkpoint for the embedded one), and the backends' own errors."""
-    if mask_quality is not None and segmenter != "net":
-        raise ConfigError("--mask-quality is a fit for --segmenter net")
+    if (mask_quality is not None or short_votes is not None) and segmenter != "net":
+        raise ConfigError("--mask-quality and --short-votes are for --segmenter net")
     if segmenter in WEIGHT_FREE_OR_SHIPPED:
         if model_config is not None or (checkpoint is not None and segmenter == "embedded"):
             raise ConfigError("--checkpoint / --model-config need --segmenter net (weights), sam or sam2")
-        seg = (segmenter if checkpoint is None and mask_quality is None
-               else SEGMENTERS["net"](weights=checkpoint, quality=mask_quality or "shipped"))
+        seg = (segmenter if checkpoint is None and mask_quality is None and short_votes is None
+               else SEGMENTERS["net"](weights=checkpoint, quality=mask_quality or "shipped", short_votes=short_votes))
     else:
         seg = make_learned_segmenter(segmenter, checkpoint=checkpoint, model_config=model_config, device=device,
                                      **segmenter_options)
@@ -82,6 +84,9 @@ def add_backend_arguments(parser: argparse.ArgumentParser, *, tracker: bool = Fa
     g.add_argument("--mask-quality", default=None, metavar="FILE",
                    help="--segmenter net: score its clusters by this fit (eos-pomdp fit mask-quality), made for the "
                         "--checkpoint weights (default: the shipped fit with the shipped weights, none with others)")
+    g.add_argument("--short-votes", type=float, nargs=2, default=None, metavar=("GAIN", "CAP"),
+                   help="--segmenter net, a stress test: its centre offsets scaled by GAIN and capped at CAP metres, "
+                        "as they fall short on real images (docs/segmenter.md)")
     g.add_argument("--model-config", default=None, metavar="CFG",
                    help="model config when the checkpoint is no official one: SAM preset (vit_h|vit_l|vit_b) or "
                         "JSON; SAM 2 packaged config (configs/sam2.1/sam2.1_hiera_l.yaml) or YAML file")
@@ -108,7 +113,8 @@ def perception_from_args(args: argparse.Namespace):
                 raise ConfigError(f"{flag} is a setting of --segmenter sam|sam2")
             options[flag[2:].replace("-", "_")] = value
     return make_perception(args.segmenter, args.topdown, checkpoint=args.checkpoint, model_config=args.model_config,
-                           detector=args.detector, device=args.device, mask_quality=args.mask_quality, **options)
+                           detector=args.detector, device=args.device, mask_quality=args.mask_quality,
+                           short_votes=args.short_votes, **options)
 
 
 def tracker_from_args(args: argparse.Namespace):

@@ -26,7 +26,7 @@ from eos_pomdp.camera import pixel_grid_points, validate_rgbd
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.perception.base import DETECTORS, SEGMENTERS, image_key
 from eos_pomdp.perception.masks import iou_matrix, working_frame
-from eos_pomdp.perception.net.cluster import cluster_labels
+from eos_pomdp.perception.net.cluster import cluster_labels, join_continuous
 from eos_pomdp.perception.net.quality import MaskQuality, cluster_features, default_quality_path
 from eos_pomdp.perception.net.weights import weights_checksum
 from eos_pomdp.perception.table import TableConfig, TablePlane, over_table_mask
@@ -45,7 +45,15 @@ class NetSegmenterConfig:
     fitted for these weights. ``min_quality``: with a mask-quality model, clusters it scores below this are not
     offered to prompts or ``generate`` (a cluster the model gives less than a one-in-ten chance of being one whole
     object is a fragment or a patch of table; 0.1 chosen on the development sets, ``docs/segmenter.md``); ``None``:
-    every cluster."""
+    every cluster. ``join_distance`` / ``join_fine`` (m) and ``join_share``: at each bandwidth, two clusters are
+    joined where at least ``join_share`` of the neighbouring pixel pairs along their border have votes closer than
+    ``join_distance`` (``join_fine`` at the finest bandwidth; :func:`~.cluster.join_continuous`: a vote field that
+    runs on across a border is one object's, whose offsets fell short of its centre); the finest bandwidth's
+    distance lies below the vote jump at a flush pair's hair-line seam (3–5 mm), so that its clusters keep the
+    pair apart; ``join_distance`` ``None``: mean shift's clusters as they are (chosen on development sets with and
+    without short votes, ``docs/segmenter.md``). ``short_votes`` ``(gain, cap)``: a
+    stress test, not a setting: the predicted offsets are scaled by ``gain`` and their length capped at ``cap`` (m),
+    the failure measured on real images, whose votes fall short of large objects' centres (``docs/segmenter.md``)."""
 
     weights: str | None = None
     max_side: int = 320
@@ -56,7 +64,16 @@ class NetSegmenterConfig:
     topdown_fg: float = 0.85
     quality: str | None = "shipped"
     min_quality: float | None = 0.1
+    join_distance: float | None = 0.005
+    join_share: float = 0.5
+    join_fine: float = 0.0025
+    short_votes: tuple[float, float] | None = None
     table: TableConfig = TableConfig()
+
+    @property
+    def join_distances(self) -> tuple[float, ...]:
+        """The joining distance at each bandwidth: ``join_fine`` at the finest, ``join_distance`` at the others."""
+        return (self.join_fine,) + (self.join_distance,) * (len(self.bandwidths) - 1)
 
     def __post_init__(self):
         object.__setattr__(self, "bandwidths", tuple(float(b) for b in self.bandwidths))
@@ -68,6 +85,15 @@ class NetSegmenterConfig:
                 raise ConfigError(f"NetSegmenterConfig.{name} must lie in (0, 1], got {getattr(self, name)}")
         if self.min_quality is not None and not 0 <= self.min_quality < 1:
             raise ConfigError(f"NetSegmenterConfig.min_quality must lie in [0, 1) or be None, got {self.min_quality}")
+        joins = self.join_distance is None or 0 < self.join_fine <= self.join_distance and 0 < self.join_share <= 1
+        if not joins:
+            raise ConfigError("NetSegmenterConfig needs 0 < join_fine <= join_distance (or join_distance None) and "
+                              f"join_share in (0, 1], got {self.join_fine}, {self.join_distance} and {self.join_share}")
+        if self.short_votes is not None:
+            object.__setattr__(self, "short_votes", tuple(float(v) for v in self.short_votes))
+            if len(self.short_votes) != 2 or not (0 < self.short_votes[0] <= 1 and self.short_votes[1] > 0):
+                raise ConfigError("NetSegmenterConfig.short_votes is (gain in (0, 1], cap > 0 m), "
+                                  f"got {self.short_votes}")
         if self.max_side < 32 or not 0 <= self.min_area < 0.5:
             raise ConfigError("NetSegmenterConfig.max_side must be >= 32 and min_area in [0, 0.5)")
 
@@ -138,6 +164,10 @@ class NetSegmenter:
         cfg = self.config
         rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.max_side, table, cfg.table, upsample=True)
         fg_w, offset_w = self.network(rgb_w, depth_w, K_w, table)
+        if cfg.short_votes is not None:
+            gain, cap = cfg.short_votes
+            length = np.linalg.norm(offset_w, axis=-1, keepdims=True)
+            offset_w = offset_w * gain * np.minimum(1.0, cap / np.maximum(gain * length, 1e-9))
         H, W = depth.shape
         if fg_w.shape != (H, W):
             fg = cv2.resize(fg_w, (W, H), interpolation=cv2.INTER_LINEAR)
@@ -151,6 +181,11 @@ class NetSegmenter:
         votes = (xyz + offset).reshape(-1, 3)[voting]
         min_px = max(1, int(cfg.min_area * H * W))
         levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]
+        if cfg.join_distance is not None:
+            field = np.zeros((H * W, 3))
+            field[voting] = votes
+            levels = [join_continuous(lab, field.reshape(H, W, 3), d, cfg.join_share)
+                      for lab, d in zip(levels, cfg.join_distances)]
         masks = np.array([lab == k for lab in levels for k in range(1, lab.max() + 1)], bool).reshape(-1, H, W)
         level_of = np.array([i for i, lab in enumerate(levels) for _ in range(lab.max())], int)
         alike = iou_matrix(masks, masks) >= cfg.duplicate_iou  # clusters that are one answer, computed once

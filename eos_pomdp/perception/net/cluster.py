@@ -4,11 +4,19 @@ Each foreground pixel with depth votes for its object's centre (its point plus t
 object gather at one point, so the modes of the votes' density are the objects. The bandwidth is a length: two
 objects whose centres lie closer than about twice the bandwidth come out as one. Run at several bandwidths, the
 answers nest (fine to coarse), which is the granularity a promptable segmenter offers.
+
+Where the network's offsets fall short of an object's centre (a large object seen by a real sensor), its votes do
+not gather: they drift with the pixel across the object, and mean shift cuts the drift into pieces. The drift is
+smooth, while the votes of two objects that touch jump at their common border by about the distance between their
+centres. :func:`join_continuous` therefore joins two clusters whose common border the vote field crosses without a
+jump.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 
 def mean_shift(votes: np.ndarray, bandwidth: float, *, max_points: int = 2500, max_seeds: int = 300,
@@ -69,4 +77,38 @@ def cluster_labels(votes: np.ndarray, pixels: np.ndarray, shape: tuple[int, int]
     return labels.reshape(shape)
 
 
-__all__ = ["mean_shift", "cluster_labels"]
+def join_continuous(labels: np.ndarray, votes: np.ndarray, distance: float, share: float,
+                    min_border: int = 5) -> np.ndarray:
+    """``labels`` (H×W int, 0 = none) with every two clusters joined whose border is continuous: of the pairs of
+    4-neighbouring pixels, one in each, at least ``min_border``, and at least ``share`` of them with votes
+    (``votes``, H×W×3 m) closer than ``distance``. Joins chain (a joined with b, b with c: one cluster). Labels
+    1.. in order of decreasing size."""
+    H, W = labels.shape
+    flat, field = labels.reshape(-1), votes.reshape(-1, 3)
+    pairs = []
+    for step in (1, W):  # right and down neighbours
+        p = np.arange(H * W - step)
+        if step == 1:
+            p = p[p % W < W - 1]
+        a, b = flat[p], flat[p + step]
+        border = (a > 0) & (b > 0) & (a != b)
+        p = p[border]
+        close = np.linalg.norm(field[p] - field[p + step], axis=1) < distance
+        pairs.append((np.minimum(a, b)[border], np.maximum(a, b)[border], close))
+    lo, hi, close = (np.concatenate(x) for x in zip(*pairs))
+    n = int(flat.max()) + 1
+    key = lo.astype(np.int64) * n + hi
+    border_keys, inverse = np.unique(key, return_inverse=True)
+    length, continuous = np.bincount(inverse), np.bincount(inverse, weights=close.astype(float))
+    joined = border_keys[(length >= min_border) & (continuous >= share * length)]
+    graph = coo_matrix((np.ones(len(joined)), (joined // n, joined % n)), shape=(n, n))
+    _, root = connected_components(graph, directed=False)
+    root = np.where(np.arange(n) > 0, root + 1, 0)[flat]  # background stays 0
+    sizes = np.bincount(root)
+    order = [k for k in np.argsort(-sizes, kind="stable") if k > 0 and sizes[k] > 0]
+    relabel = np.zeros(len(sizes), np.int32)
+    relabel[order] = np.arange(1, len(order) + 1)
+    return relabel[root].reshape(H, W)
+
+
+__all__ = ["mean_shift", "cluster_labels", "join_continuous"]
