@@ -183,7 +183,7 @@ def _fit_mask_quality(args) -> dict:
     if not args.data or args.episodes or args.run_files:
         raise InputError("fit mask-quality takes --data DIR ... (labelled images of fitting seeds)")
     return fit_mask_quality_on(args.data, weights=args.weights, threshold=args.iou, check=args.check,
-                               progress=not args.quiet)
+                               short_votes=args.short_votes, progress=not args.quiet)
 
 
 def _fit_calibration(args) -> dict:
@@ -228,6 +228,10 @@ def _add_fit(p: argparse.ArgumentParser) -> None:
                    help="mask-quality: the network's weights (default: the shipped ones)")
     p.add_argument("--iou", type=float, default=None,
                    help="mask-quality: the IoU with its object at which a cluster counts as one (default 0.7)")
+    p.add_argument("--short-votes", type=float, nargs=2, default=None, metavar=("GAIN", "CAP"),
+                   help="mask-quality: read each image twice, as it is and with the network's centre offsets scaled "
+                        "by GAIN and capped at CAP metres, as they fall short on real images (the shipped fit: "
+                        "0.85 0.05)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--episodes", default=None, metavar="DIR",
                    help="update: pushes recorded on fitting seeds by eos-pomdp bench predict --record DIR")

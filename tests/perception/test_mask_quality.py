@@ -131,6 +131,16 @@ def test_fit_mask_quality_writes_a_file_the_segmenter_reads(tmp_path, capsys):
     assert set(np.round(scores, 9)) <= set(np.round(seg.quality(seg.cluster_features()), 9))
     assert main(["fit", "mask-quality", "--runs", str(out), "--out", str(tmp_path / "x.json")]) != 0
     assert not (tmp_path / "x.json").exists()
+    # with short votes every image is read twice: more clusters, and the stress is recorded in the fit
+    stressed = tmp_path / "q_short.json"
+    assert main(["fit", "mask-quality", "--data", str(data), "--out", str(stressed), "--short-votes", "0.85", "0.05",
+                 "--quiet"]) == 0
+    twice = json.loads(stressed.read_text())
+    assert twice["fit"]["short_votes"] == [0.85, 0.05] and "short_votes" not in content["fit"]
+    assert twice["fit"]["clusters"] > content["fit"]["clusters"]
+    assert main(["fit", "mask-quality", "--data", str(data), "--out", str(tmp_path / "y.json"), "--short-votes", "2",
+                 "0.05", "--quiet"]) != 0
+    assert not (tmp_path / "y.json").exists()
 
 
 def test_clusters_scored_below_the_floor_are_not_offered(tmp_path):

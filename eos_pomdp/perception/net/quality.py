@@ -196,10 +196,14 @@ def fit_mask_quality(features: np.ndarray, iou: np.ndarray, *, threshold: float 
 
 
 def fit_mask_quality_on(data: list[str], *, weights: str | None = None, threshold: float | None = None,
-                        check: list[str] | None = None, progress: bool = True) -> dict:
+                        check: list[str] | None = None, short_votes: tuple[float, float] | None = None,
+                        progress: bool = True) -> dict:
     """Fit :class:`MaskQuality` on the clusters the network with ``weights`` (default: the shipped ones) finds on
     the labelled datasets ``data`` (UncOS's working resolution and table fit); ``check``: datasets scored with the
-    fit too (``held_out``). Returns the file's content, which :meth:`MaskQuality.load` reads."""
+    fit too (``held_out``). ``short_votes`` ``(gain, cap)``: every image is read twice, as it is and with the
+    network's offsets shortened so (``NetSegmenterConfig.short_votes``), so that the model learns what the slices
+    of an object whose votes fell short look like. Returns the file's content, which :meth:`MaskQuality.load`
+    reads."""
     from tqdm import tqdm
 
     from eos_pomdp.errors import InputError
@@ -209,9 +213,10 @@ def fit_mask_quality_on(data: list[str], *, weights: str | None = None, threshol
     from eos_pomdp.perception.uncos import UncOSConfig
 
     uncos = UncOSConfig()
-    segmenter = NetSegmenter(NetSegmenterConfig(weights=weights, quality=None))
+    config = NetSegmenterConfig(weights=weights, quality=None)
+    readings = [config] + ([] if short_votes is None else [dataclasses.replace(config, short_votes=short_votes)])
 
-    def samples(dirs: list[str]) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+    def samples(dirs: list[str], segmenter: NetSegmenter) -> tuple[np.ndarray, np.ndarray, list[dict]]:
         """The clusters' features and IoUs over the datasets ``dirs``, read one frame at a time, and each dataset's
         folder name with the range of its scene seeds (the seed protocol's sets)."""
         datasets = [open_dataset(d) for d in dirs]
@@ -234,12 +239,14 @@ def fit_mask_quality_on(data: list[str], *, weights: str | None = None, threshol
         described = [{"name": Path(d).name} | ({"seeds": [min(s), max(s)]} if s else {}) for d, s in zip(dirs, seeds)]
         return x, iou, described
 
-    x, iou, described = samples(data)
+    read = [samples(data, NetSegmenter(c)) for c in readings]
+    x, iou, described = np.concatenate([r[0] for r in read]), np.concatenate([r[1] for r in read]), read[0][2]
+    stress = {} if short_votes is None else {"short_votes": list(readings[1].short_votes)}
     model = fit_mask_quality(x, iou, threshold=QUALITY_IOU if threshold is None else threshold,
-                             fit={"data": described, "weights_sha256": weights_checksum(weights)})
+                             fit={"data": described, "weights_sha256": weights_checksum(weights)} | stress)
     content = {"features": list(FEATURES)} | dataclasses.asdict(model) | {"fitted": model.scores(x, iou)}
     if check:
-        x_check, iou_check, described_check = samples(check)
+        x_check, iou_check, described_check = samples(check, NetSegmenter(config))
         content["held_out"] = {"data": described_check} | model.scores(x_check, iou_check)
     return content
 
