@@ -371,7 +371,7 @@ def test_short_votes_shorten_the_offsets_and_are_checked():
     from eos_pomdp.perception.net import NetSegmenter, NetSegmenterConfig
     from eos_pomdp.perception.table import fit_table
 
-    for bad in ((0.0, 0.03), (0.7, -1.0), (0.7,), (1.5, 0.03)):
+    for bad in ((0.0, 0.03), (0.7, -1.0), (0.7,), (1.5, 0.03), ("0.7", 0.03), 0.7, (float("nan"), 0.03)):
         with pytest.raises(ConfigError):
             NetSegmenterConfig(short_votes=bad)
     with pytest.raises(ConfigError, match="--short-votes"):

@@ -30,6 +30,7 @@ from eos_pomdp.perception.net.cluster import cluster_labels, join_continuous
 from eos_pomdp.perception.net.quality import MaskQuality, cluster_features, default_quality_path
 from eos_pomdp.perception.net.weights import weights_checksum
 from eos_pomdp.perception.table import TableConfig, TablePlane, over_table_mask
+from eos_pomdp.validate import is_real
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,10 +91,11 @@ class NetSegmenterConfig:
             raise ConfigError("NetSegmenterConfig needs 0 < join_fine <= join_distance (or join_distance None) and "
                               f"join_share in (0, 1], got {self.join_fine}, {self.join_distance} and {self.join_share}")
         if self.short_votes is not None:
-            object.__setattr__(self, "short_votes", tuple(float(v) for v in self.short_votes))
-            if len(self.short_votes) != 2 or not (0 < self.short_votes[0] <= 1 and self.short_votes[1] > 0):
+            stress = tuple(self.short_votes) if isinstance(self.short_votes, (tuple, list)) else ()
+            if not (len(stress) == 2 and all(is_real(v) for v in stress) and 0 < stress[0] <= 1 and stress[1] > 0):
                 raise ConfigError("NetSegmenterConfig.short_votes is (gain in (0, 1], cap > 0 m), "
-                                  f"got {self.short_votes}")
+                                  f"got {self.short_votes!r}")
+            object.__setattr__(self, "short_votes", tuple(float(v) for v in stress))
         if self.max_side < 32 or not 0 <= self.min_area < 0.5:
             raise ConfigError("NetSegmenterConfig.max_side must be >= 32 and min_area in [0, 0.5)")
 
