@@ -180,13 +180,12 @@ class NetSegmenter:
         on_table = over_table_mask(depth, K, table, cfg.table, points=xyz)
         voting_mask = (fg > cfg.fg_threshold) & on_table
         voting = np.flatnonzero(voting_mask)
-        votes = (xyz + offset).reshape(-1, 3)[voting]
+        field = xyz + offset  # every pixel's vote (only the voting pixels' are read)
+        votes = field.reshape(-1, 3)[voting]
         min_px = max(1, int(cfg.min_area * H * W))
         levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]
         if cfg.join_distance is not None:
-            field = np.zeros((H * W, 3))
-            field[voting] = votes
-            levels = [join_continuous(lab, field.reshape(H, W, 3), d, cfg.join_share)
+            levels = [join_continuous(lab, field, d, cfg.join_share)
                       for lab, d in zip(levels, cfg.join_distances)]
         masks = np.array([lab == k for lab in levels for k in range(1, lab.max() + 1)], bool).reshape(-1, H, W)
         level_of = np.array([i for i, lab in enumerate(levels) for _ in range(lab.max())], int)

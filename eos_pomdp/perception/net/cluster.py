@@ -69,12 +69,18 @@ def cluster_labels(votes: np.ndarray, pixels: np.ndarray, shape: tuple[int, int]
     if len(votes) == 0:
         return labels.reshape(shape)
     _, assign = mean_shift(votes, bandwidth, seed=seed)
+    labels[pixels] = _by_size(assign, min_px, background=None)
+    return labels.reshape(shape)
+
+
+def _by_size(assign: np.ndarray, min_size: int = 1, background: int | None = 0) -> np.ndarray:
+    """``assign`` (ints) relabelled 1.. in order of decreasing count (stable), groups under ``min_size`` and the
+    ``background`` value (if any) to 0."""
     counts = np.bincount(assign)
-    order = [k for k in np.argsort(-counts, kind="stable") if counts[k] >= min_px]
+    order = [k for k in np.argsort(-counts, kind="stable") if counts[k] >= max(min_size, 1) and k != background]
     relabel = np.zeros(len(counts), np.int32)
     relabel[order] = np.arange(1, len(order) + 1)
-    labels[pixels] = relabel[assign]
-    return labels.reshape(shape)
+    return relabel[assign]
 
 
 def join_continuous(labels: np.ndarray, votes: np.ndarray, distance: float, share: float,
@@ -104,11 +110,7 @@ def join_continuous(labels: np.ndarray, votes: np.ndarray, distance: float, shar
     graph = coo_matrix((np.ones(len(joined)), (joined // n, joined % n)), shape=(n, n))
     _, root = connected_components(graph, directed=False)
     root = np.where(np.arange(n) > 0, root + 1, 0)[flat]  # background stays 0
-    sizes = np.bincount(root)
-    order = [k for k in np.argsort(-sizes, kind="stable") if k > 0 and sizes[k] > 0]
-    relabel = np.zeros(len(sizes), np.int32)
-    relabel[order] = np.arange(1, len(order) + 1)
-    return relabel[root].reshape(H, W)
+    return _by_size(root).reshape(H, W)
 
 
 __all__ = ["mean_shift", "cluster_labels", "join_continuous"]
