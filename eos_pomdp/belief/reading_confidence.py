@@ -4,8 +4,8 @@ A region's posterior weights are the bootstrap weights of UncOS's readings times
 not probabilities of being right as they stand (``bench embodied`` measures them: the ``ece`` of the region
 posteriors). The probability that a region's most likely reading (highest weight) is the one closest to the truth is
 modelled as a logistic function of the logit of that weight, p' = σ(a·logit(p) + b) (Platt scaling), with (a, b)
-fitted by the log score, a proper scoring rule, on the (p, hit) pairs of ``bench embodied`` runs on fitting seeds
-(``eos-pomdp fit calibration``; :data:`FITTED` is the shipped fit, :func:`shipped` reads it). The map is monotone:
+fitted by a proper scoring rule, the Brier score (or the log score), on the (p, hit) pairs of ``bench embodied`` runs
+on fitting seeds (``eos-pomdp fit calibration``; :data:`FITTED` is the shipped fit, :func:`shipped` reads it). The map is monotone:
 it changes no answer, only how sure the answer says it is.
 """
 
@@ -59,28 +59,38 @@ class ReadingCalibration:
         return cls(slope, offset)
 
 
-def fit_reading_calibration(p, hit) -> tuple[ReadingCalibration, dict]:
-    """(slope, offset) minimising the mean log score −[hit·log p' + (1 − hit)·log(1 − p')] of N (p, hit) pairs
-    (weights of regions' top readings, whether each was the closest), by L-BFGS-B from the identity with the slope
-    kept at ``MIN_SLOPE`` or more, so that the map stays increasing (SciPy; deterministic). Returns the map and
-    ``{"pairs", "log_score_before", "log_score_after"}`` (nats a pair)."""
+#: The proper scoring rules a calibration is fitted by: the mean of each over the (p, hit) pairs.
+SCORES = ("brier", "log")
+
+
+def fit_reading_calibration(p, hit, score: str = "brier") -> tuple[ReadingCalibration, dict]:
+    """(slope, offset) minimising the mean ``score`` of N (p, hit) pairs (weights of regions' top readings, whether
+    each was the closest): the Brier score (p' − hit)² or the log score −[hit·log p' + (1 − hit)·log(1 − p')], by
+    L-BFGS-B from the identity with the slope kept at ``MIN_SLOPE`` or more, so that the map stays increasing (SciPy;
+    deterministic). Returns the map and ``{"pairs", "score", "before", "after"}`` (the mean score of the identity and
+    of the fit)."""
     from scipy.optimize import minimize
 
+    from eos_pomdp.errors import InputError
     from eos_pomdp.eval.calibration import check_pairs
 
+    if score not in SCORES:
+        raise InputError(f"a calibration is fitted by one of the scores {', '.join(SCORES)}, not {score!r}")
     p, hit = check_pairs(p, hit)
     q = np.clip(p, EPS, 1 - EPS)
     logit = np.log(q) - np.log1p(-q)
 
-    def log_score(x):
+    def mean_score(x):
         z = x[0] * logit + x[1]
+        if score == "brier":
+            return float(np.mean((1.0 / (1.0 + np.exp(-z)) - hit) ** 2))
         # −log σ(z) = log(1 + e^−z), −log(1 − σ(z)) = log(1 + e^z)
         return float(np.mean(hit * np.logaddexp(0, -z) + (1 - hit) * np.logaddexp(0, z)))
 
-    best = minimize(log_score, np.array([1.0, 0.0]), method="L-BFGS-B", bounds=[(MIN_SLOPE, None), (None, None)])
+    best = minimize(mean_score, np.array([1.0, 0.0]), method="L-BFGS-B", bounds=[(MIN_SLOPE, None), (None, None)])
     calibration = ReadingCalibration(float(best.x[0]), float(best.x[1]))
-    return calibration, {"pairs": int(p.size), "log_score_before": log_score([1.0, 0.0]),
-                         "log_score_after": log_score(best.x)}
+    return calibration, {"pairs": int(p.size), "score": score, "before": mean_score([1.0, 0.0]),
+                         "after": mean_score(best.x)}
 
 
 def top_reading_weight(belief: FactoredBelief) -> jax.Array:
@@ -103,5 +113,5 @@ def shipped() -> ReadingCalibration:
     """The shipped fit (:data:`FITTED`), read on first use: ``fit calibration`` runs where there is none yet."""
     return ReadingCalibration.read()
 
-__all__ = ["FITTED", "CALIBRATION_FORMAT_VERSION", "ReadingCalibration", "fit_reading_calibration", "shipped",
-           "top_reading_weight", "reading_confidence"]
+__all__ = ["FITTED", "CALIBRATION_FORMAT_VERSION", "SCORES", "ReadingCalibration", "fit_reading_calibration",
+           "shipped", "top_reading_weight", "reading_confidence"]

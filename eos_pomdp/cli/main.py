@@ -197,7 +197,7 @@ def _fit_calibration(args) -> dict:
     if not args.run_files or args.episodes:
         raise InputError("fit calibration takes --runs FILE.jsonl ... (bench embodied rows), not --episodes")
     p, hit, scenes = calibration_pairs(args.run_files, args.methods)
-    calibration, fitted = fit_reading_calibration(p, hit)
+    calibration, fitted = fit_reading_calibration(p, hit, args.score)
 
     def figures(p, hit) -> dict:
         out = calibrated_figures(p, hit, calibration)
@@ -206,16 +206,19 @@ def _fit_calibration(args) -> dict:
 
     content = {"version": CALIBRATION_FORMAT_VERSION,
                "calibration": {"slope": calibration.slope, "offset": calibration.offset},
-               "before": fitted["log_score_before"], "after": fitted["log_score_after"],
+               "score": fitted["score"], "before": fitted["before"], "after": fitted["after"],
                "fitted_on": {"runs": [Path(r).name for r in args.run_files], "methods": list(args.methods),
                              "scenes": scenes} | figures(p, hit)}
     if args.check:
         p_check, hit_check, _ = calibration_pairs(args.check, args.methods)
-        content["held_out"] = {"runs": [Path(r).name for r in args.check]} | figures(p_check, hit_check)
+        by_method = {m: figures(*calibration_pairs(args.check, (m,))[:2]) for m in args.methods}
+        content["held_out"] = ({"runs": [Path(r).name for r in args.check]} | figures(p_check, hit_check)
+                               | {"by_method": by_method})
     return content
 
 
 def _add_fit(p: argparse.ArgumentParser) -> None:
+    from eos_pomdp.belief.reading_confidence import SCORES
     from eos_pomdp.posterior.fit import BASES
 
     p.add_argument("model", choices=("update", "calibration", "mask-quality"),
@@ -246,6 +249,8 @@ def _add_fit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", default=None, nargs="+", metavar="PATH",
                    help="development data, scored with the fit too: recorded pushes (update: one DIR), per-scene "
                         "files (calibration) or labelled image datasets (mask-quality)")
+    p.add_argument("--score", choices=SCORES, default=SCORES[0],
+                   help="calibration: the proper scoring rule the map is fitted by (default brier)")
     p.add_argument("--steps", type=whole(1), default=300,
                    help="update: Adam steps on all pushes at once (default 300)")
     p.add_argument("--lr", type=float, default=0.05, help="update: Adam's learning rate (default 0.05)")

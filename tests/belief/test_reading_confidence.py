@@ -37,11 +37,27 @@ def test_the_fit_recovers_an_overconfident_source():
     p = rng.uniform(0.3, 0.999, 20000)
     truth = ReadingCalibration(0.5, 0.2)
     hit = rng.random(p.size) < np.asarray(truth(p))
-    fitted, info = fit_reading_calibration(p, hit)
-    assert fitted.slope == pytest.approx(0.5, abs=0.05) and fitted.offset == pytest.approx(0.2, abs=0.08)
-    assert info["pairs"] == p.size and info["log_score_after"] < info["log_score_before"]
+    for score in ("brier", "log"):
+        fitted, info = fit_reading_calibration(p, hit, score)
+        assert fitted.slope == pytest.approx(0.5, abs=0.05) and fitted.offset == pytest.approx(0.2, abs=0.08)
+        assert info["pairs"] == p.size and info["score"] == score and info["after"] < info["before"]
     with pytest.raises(InputError):
         fit_reading_calibration([1.2], [1])
+    with pytest.raises(InputError, match="brier"):
+        fit_reading_calibration(p, hit, "accuracy")
+
+
+def test_each_fit_is_best_by_its_own_score():
+    """On pairs the map cannot make exact (hits that depend on more than the weight), the Brier fit has the lower
+    Brier score and the log fit the lower log score."""
+    rng = np.random.default_rng(1)
+    p = rng.uniform(0.3, 0.999, 5000)
+    hit = rng.random(p.size) < np.where(p > 0.9, 0.97, 0.5 + 0.3 * np.sin(9 * p) ** 2)
+    maps = {score: fit_reading_calibration(p, hit, score)[0] for score in ("brier", "log")}
+    q = {score: np.clip(np.asarray(m(p), float), 1e-6, 1 - 1e-6) for score, m in maps.items()}
+    brier = {score: np.mean((v - hit) ** 2) for score, v in q.items()}
+    log = {score: -np.mean(np.where(hit, np.log(v), np.log1p(-v))) for score, v in q.items()}
+    assert brier["brier"] < brier["log"] and log["log"] < log["brier"]
 
 
 def test_a_missing_or_bad_calibration_file_names_the_path(tmp_path):
