@@ -5,8 +5,8 @@ not probabilities of being right as they stand (``bench embodied`` measures them
 posteriors). The probability that a region's most likely reading (highest weight) is the one closest to the truth is
 modelled as a logistic function of the logit of that weight, p' = σ(a·logit(p) + b) (Platt scaling), with (a, b)
 fitted by a proper scoring rule, the Brier score (or the log score), on the (p, hit) pairs of ``bench embodied`` runs
-on fitting seeds (``eos-pomdp fit calibration``; :data:`FITTED` is the shipped fit, :func:`shipped` reads it). The map is monotone:
-it changes no answer, only how sure the answer says it is.
+on fitting seeds (``eos-pomdp fit calibration``; :data:`FITTED` is the shipped fit, :func:`shipped` reads it). The
+map is monotone: it changes no answer, only how sure the answer says it is.
 """
 
 from __future__ import annotations
