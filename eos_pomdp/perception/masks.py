@@ -30,11 +30,31 @@ def intersections(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (_flat(a) @ _flat(b).T).astype(np.float64)
 
 
+def label_intersections(labels) -> np.ndarray:
+    """(M, M) pixel counts of pairwise intersections of the masks that the H×W int label images ``labels`` hold,
+    in the order ``[lab == k for lab in labels for k in range(1, lab.max() + 1)]`` (0 is no mask; the masks of one
+    image are disjoint): one joint histogram of each pair of images, instead of a product of M×H×W stacks."""
+    flat = [np.asarray(lab).ravel().astype(np.int64) for lab in labels]
+    counts = [int(lab.max(initial=0)) for lab in flat]
+    start = np.cumsum([0, *counts])
+    out = np.zeros((start[-1], start[-1]))
+    for i, (a, na) in enumerate(zip(flat, counts)):
+        for j in range(i, len(flat)):
+            nb = counts[j]
+            joint = np.bincount(a * (nb + 1) + flat[j], minlength=(na + 1) * (nb + 1)).reshape(na + 1, nb + 1)
+            out[start[i]:start[i + 1], start[j]:start[j + 1]] = joint[1:, 1:]
+            out[start[j]:start[j + 1], start[i]:start[i + 1]] = joint[1:, 1:].T
+    return out
+
+
+def iou_from_intersections(inter: np.ndarray, sa: np.ndarray, sb: np.ndarray) -> np.ndarray:
+    """(A, B) intersection over union from the (A, B) intersections and the areas ``sa`` (A,) and ``sb`` (B,)."""
+    return inter / np.maximum(sa[:, None] + sb[None, :] - inter, 1)
+
+
 def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(A, B) intersection over union."""
-    inter = intersections(a, b)
-    sa, sb = areas(a), areas(b)
-    return inter / np.maximum(sa[:, None] + sb[None, :] - inter, 1)
+    return iou_from_intersections(intersections(a, b), areas(a), areas(b))
 
 
 def iom_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -143,5 +163,5 @@ def working_frame(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, max_side: i
     return rgb_w, depth_w, K_w, table if table is not None else fit_table(depth_w, K_w, config)
 
 
-__all__ = ["intersections", "iou_matrix", "iom_matrix", "nms", "smallest_extent", "stands_clear", "is_flat",
-           "label_image", "resize_masks", "resize_rgbd", "working_frame"]
+__all__ = ["intersections", "label_intersections", "iou_from_intersections", "iou_matrix", "iom_matrix", "nms",
+           "smallest_extent", "stands_clear", "is_flat", "label_image", "resize_masks", "resize_rgbd", "working_frame"]

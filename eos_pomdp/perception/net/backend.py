@@ -25,7 +25,7 @@ import numpy as np
 from eos_pomdp.camera import pixel_grid_points, validate_rgbd
 from eos_pomdp.errors import ConfigError
 from eos_pomdp.perception.base import DETECTORS, SEGMENTERS, image_key
-from eos_pomdp.perception.masks import iou_matrix, working_frame
+from eos_pomdp.perception.masks import iou_from_intersections, label_intersections, working_frame
 from eos_pomdp.perception.net.cluster import cluster_labels, join_continuous
 from eos_pomdp.perception.net.quality import MaskQuality, cluster_features, default_quality_path
 from eos_pomdp.perception.net.weights import weights_checksum
@@ -189,7 +189,9 @@ class NetSegmenter:
                       for lab, d in zip(levels, cfg.join_distances)]
         masks = np.array([lab == k for lab in levels for k in range(1, lab.max() + 1)], bool).reshape(-1, H, W)
         level_of = np.array([i for i, lab in enumerate(levels) for _ in range(lab.max())], int)
-        alike = iou_matrix(masks, masks) >= cfg.duplicate_iou  # clusters that are one answer, computed once
+        inter = label_intersections(levels)
+        # clusters that are one answer, computed once
+        alike = iou_from_intersections(inter, np.diag(inter), np.diag(inter)) >= cfg.duplicate_iou
         persistence = self._persistence(alike, level_of)
         fg_mean = np.array([fg[m].mean() for m in masks]).reshape(-1)
         self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
