@@ -160,7 +160,7 @@ def _fit(args) -> None:
     fits = {"calibration": _fit_calibration, "update": _fit_update, "mask-quality": _fit_mask_quality}
     content = fits[args.model](args)
     atomic_write_json(args.fit_file, content)
-    shown = ("likelihood", "calibration", "before", "after", "held_out", "fit")
+    shown = ("likelihood", "calibration", "score", "before", "after", "held_out", "fit")
     print(json.dumps({k: content[k] for k in shown if k in content} | {"out": args.fit_file}, indent=1))
 
 
