@@ -211,7 +211,12 @@ def _fit_calibration(args) -> dict:
                              "scenes": scenes} | figures(p, hit)}
     if args.check:
         p_check, hit_check, _ = calibration_pairs(args.check, args.methods)
-        by_method = {m: figures(*calibration_pairs(args.check, (m,))[:2]) for m in args.methods}
+        by_method = {}
+        for m in args.methods:
+            try:
+                by_method[m] = figures(*calibration_pairs(args.check, (m,))[:2])
+            except InputError:  # the runs hold pairs of the other methods only (final_frame keeps no belief)
+                by_method[m] = None
         content["held_out"] = ({"runs": [Path(r).name for r in args.check]} | figures(p_check, hit_check)
                                | {"by_method": by_method})
     return content

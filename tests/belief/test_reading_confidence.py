@@ -88,12 +88,15 @@ def test_fit_calibration_writes_a_file_the_belief_reads(tmp_path, capsys):
         pairs.append((p.tolist(), (rng.random(20) < 0.7).tolist()))
     runs = _rows(tmp_path / "fit.jsonl", pairs)
     out = tmp_path / "cal.json"
-    assert main(["fit", "calibration", "--runs", str(runs), "--methods", "eos", "--out", str(out),
+    assert main(["fit", "calibration", "--runs", str(runs), "--methods", "eos,random", "--out", str(out),
                  "--check", str(runs)]) == 0
     fitted = ReadingCalibration.read(out)
     content = json.loads(out.read_text())
     assert content["fitted_on"]["pairs"] == 600 and content["fitted_on"]["scenes"] == [[1400000, i] for i in range(30)]
-    assert content["after"] <= content["before"] and content["held_out"]["pairs"] == 600
+    assert content["score"] == "brier" and content["after"] <= content["before"]
+    held_out = content["held_out"]
+    assert held_out["pairs"] == 600 and held_out["by_method"]["eos"]["pairs"] == 600
+    assert held_out["by_method"]["random"] is None  # these runs hold eos's pairs only
     assert fitted.slope > 0 and float(fitted(0.99)) < 0.9  # hits at 0.7 whatever the weight
     assert main(["fit", "calibration", "--episodes", str(tmp_path), "--out", str(tmp_path / "x.json")]) != 0
     assert not (tmp_path / "x.json").exists()
