@@ -105,7 +105,15 @@ def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")) -> tu
     """(p, hit, scenes): the region posteriors' (p, hit) pairs of ``methods`` in the per-scene files ``paths`` of
     ``bench embodied`` runs (every step, every scene that ran), and the scenes they come from, ``[run seed, scene]``
     (the scene of a merged file of shards is ``[seed, scene]`` already)."""
-    p, hit, scenes = [], [], []
+    p, hit, _, scenes = method_calibration_pairs(paths, methods)
+    return p, hit, scenes
+
+
+def method_calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+    """:func:`calibration_pairs` with the method of each pair: ``(p, hit, method, scenes)``, ``method`` (N,) str.
+    Raises :class:`InputError` for a file that is not a ``bench embodied`` run's, or where no pair is found."""
+    p, hit, method, scenes = [], [], [], []
     for path in paths:
         run, rows, _ = read_rows(path)
         if run.get("benchmark") != "embodied" or not all(isinstance(r.get("methods"), dict) for r in succeeded(rows)):
@@ -117,10 +125,11 @@ def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")) -> tu
                 if pairs:
                     p += pairs["p"]
                     hit += pairs["hit"]
+                    method += [m] * len(pairs["p"])
             scenes.append(row["scene"] if isinstance(row["scene"], list) else [run.get("seed"), row["scene"]])
     if not p:
         raise InputError(f"no calibration pairs of {', '.join(methods)} in {', '.join(map(str, paths))}")
-    return np.asarray(p, np.float64), np.asarray(hit, np.float64), scenes
+    return np.asarray(p, np.float64), np.asarray(hit, np.float64), np.asarray(method, str), scenes
 
 
 def _shown(value, spec: str) -> str:
@@ -411,5 +420,5 @@ def compilations_summary(rows: list[dict]) -> dict:
             "in_seen_buckets": sum(r["compilations"] for r, n in zip(ran, new) if not n)}
 
 
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "calibration_pairs", "compilations_summary", "embodied_result",
-           "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "calibration_pairs", "method_calibration_pairs", "compilations_summary",
+           "embodied_result", "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]

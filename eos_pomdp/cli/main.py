@@ -190,7 +190,7 @@ def _fit_calibration(args) -> dict:
     from pathlib import Path
 
     from eos_pomdp.belief.reading_confidence import CALIBRATION_FORMAT_VERSION, fit_reading_calibration
-    from eos_pomdp.bench.embodied import calibration_pairs
+    from eos_pomdp.bench.embodied import calibration_pairs, method_calibration_pairs
     from eos_pomdp.errors import InputError
     from eos_pomdp.eval.calibration import calibrated_figures
 
@@ -210,13 +210,10 @@ def _fit_calibration(args) -> dict:
                "fitted_on": {"runs": [Path(r).name for r in args.run_files], "methods": list(args.methods),
                              "scenes": scenes} | figures(p, hit)}
     if args.check:
-        p_check, hit_check, _ = calibration_pairs(args.check, args.methods)
-        by_method = {}
-        for m in args.methods:
-            try:
-                by_method[m] = figures(*calibration_pairs(args.check, (m,))[:2])
-            except InputError:  # the runs hold pairs of the other methods only (final_frame keeps no belief)
-                by_method[m] = None
+        p_check, hit_check, method, _ = method_calibration_pairs(args.check, args.methods)
+        # null for a method without pairs in these runs (final_frame keeps no belief)
+        by_method = {m: figures(p_check[method == m], hit_check[method == m]) if (method == m).any() else None
+                     for m in args.methods}
         content["held_out"] = ({"runs": [Path(r).name for r in args.check]} | figures(p_check, hit_check)
                                | {"by_method": by_method})
     return content

@@ -195,8 +195,8 @@ class NetSegmenter:
         persistence = self._persistence(alike, level_of)
         fg_mean = np.array([fg[m].mean() for m in masks]).reshape(-1)
         self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
-                           level_of=level_of, alike=alike, persistence=persistence, fg_mean=fg_mean,
-                           depth=depth, xyz=xyz, offset=offset, voting=voting_mask)
+                           level_of=level_of, overlaps=inter, alike=alike, persistence=persistence,
+                           fg_mean=fg_mean, depth=depth, xyz=xyz, offset=offset, voting=voting_mask)
         self._image["scores"] = (fg_mean * persistence / len(cfg.bandwidths) if self.quality is None
                                  else self.quality(self.cluster_features()))
         # the floor applies to the fitted probability only (the unfitted score is another scale)
@@ -213,7 +213,8 @@ class NetSegmenter:
         """M×len(FEATURES) features of the current image's clusters (:func:`~.quality.cluster_features`)."""
         st = self._state
         return cluster_features(st["masks"], st["level_of"], st["persistence"], st["fg"], st["depth"],
-                                st["xyz"] + st["offset"], st["xyz"], st["voting"], self.config.bandwidths)
+                                st["xyz"] + st["offset"], st["xyz"], st["voting"], self.config.bandwidths,
+                                st["overlaps"])
 
     def _persistence(self, alike: np.ndarray, level_of: np.ndarray) -> np.ndarray:
         """For each cluster, the number of bandwidths that find it (its own included): a cluster of that level with

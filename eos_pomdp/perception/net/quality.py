@@ -46,11 +46,12 @@ EDGE_DEPTH = 0.015  # m: an outer neighbour this far behind is what the object o
 
 def cluster_features(masks: np.ndarray, level_of: np.ndarray, persistence: np.ndarray, fg: np.ndarray,
                      depth: np.ndarray, votes: np.ndarray, points: np.ndarray, voting: np.ndarray,
-                     bandwidths: tuple[float, ...]) -> np.ndarray:
+                     bandwidths: tuple[float, ...], overlaps: np.ndarray | None = None) -> np.ndarray:
     """M×len(FEATURES) float64 features of the clusters ``masks`` (M×H×W bool; ``level_of`` (M,) bandwidth index,
     ``persistence`` (M,) count of bandwidths) given the foreground probability ``fg`` (H×W), ``depth`` (H×W m),
     each pixel's vote ``votes`` and point ``points`` (H×W×3, camera frame, m) and the voting pixels ``voting``
-    (H×W bool)."""
+    (H×W bool). ``overlaps``: the masks' M×M pixel overlaps where the caller has them (the segmenter counts them
+    from its label images, :func:`~eos_pomdp.perception.masks.label_intersections`)."""
     M = len(masks)
     out = np.zeros((M, len(FEATURES)))
     if M == 0:
@@ -70,9 +71,12 @@ def cluster_features(masks: np.ndarray, level_of: np.ndarray, persistence: np.nd
             total += across.sum(1)
             cut += (across & continuous).sum(1)
             edge += (across & behind).sum(1)
-    area = areas(masks)
-    finest = masks[level_of == 0]
-    unites = np.maximum((intersections(masks, finest) > 0.5 * areas(finest)[None, :]).sum(1) - 1, 0)
+    finest = level_of == 0
+    if overlaps is None:
+        area, in_finest = areas(masks), intersections(masks, masks[finest])
+    else:
+        area, in_finest = np.diag(overlaps), overlaps[:, finest]
+    unites = np.maximum((in_finest > 0.5 * area[finest][None, :]).sum(1) - 1, 0)
     for i, m in enumerate(masks):
         f = fg[m]
         v = votes[m]
