@@ -68,7 +68,8 @@ def write_sim_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int
 
 
 def write_randomized_dataset(out_dir: str | Path, scenes: int, seed: int, *, width: int = 640, height: int = 480,
-                             scene: SceneConfig | None = None, progress: bool = True) -> dict:
+                             scene: SceneConfig | None = None, flying_px: int = 0, skirt_px: int = 0,
+                             progress: bool = True) -> dict:
     """One domain-randomised view per scene (:func:`~eos_pomdp.sim.randomize.training_views` of
     :data:`~eos_pomdp.sim.randomize.RANDOMIZED_SCENES`: the training scenes' shapes, sizes, textures, lights,
     viewpoints and sensor artefacts, with the benchmark's mix of groups; no contact shadows, as the scenes of
@@ -76,11 +77,14 @@ def write_randomized_dataset(out_dir: str | Path, scenes: int, seed: int, *, wid
     with ground-truth labels to ``out_dir``; every view keeps the default focal length, so the dataset has one camera.
     A held-out set that looks like the network's training data (drawn from development seeds, it is never trained
     on): closer to real images than the benchmark's scenes. ``scene``: other scenes than those (the same with open
-    containers, say). Seeds that yield no scene are listed and skipped."""
+    containers, say); ``flying_px``, ``skirt_px``: every view's band of flying pixels and width of skirts, in pixels (0:
+    none; ``NoiseConfig``). Seeds that
+    yield no scene are listed and skipped."""
     from eos_pomdp.sim.randomize import RANDOMIZED_SCENES, TrainingDataConfig, training_views
 
     config = TrainingDataConfig(views=1, width=width, height=height, focal_scale=(1.0, 1.0), p_contact_shadow=0.0,
-                                scene=RANDOMIZED_SCENES if scene is None else scene)
+                                scene=RANDOMIZED_SCENES if scene is None else scene,
+                                flying_px=(flying_px, flying_px), skirt_px=(skirt_px, skirt_px))
     camera = CameraConfig(width=width, height=height)
     objects, empty = 0, []
     start = time.perf_counter()

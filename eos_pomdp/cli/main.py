@@ -17,7 +17,7 @@ import sys
 from eos_pomdp import __version__
 from eos_pomdp.cli.arguments import MIN_IMAGE_SIDE, add_ray_options, whole
 from eos_pomdp.cli.bench import add_bench, run_bench
-from eos_pomdp.errors import INTERRUPTED, EOSError, exit_code
+from eos_pomdp.errors import INTERRUPTED, ConfigError, EOSError, exit_code
 from eos_pomdp.io import check_output_file, check_output_folder
 
 
@@ -28,14 +28,27 @@ def _shapes(scene, args):
     return dataclasses.replace(scene, **given)
 
 
+def _one_width(args, name: str) -> int:
+    """The one width that ``--NAME K K`` gives every view of a ``--randomized`` set (0 without it)."""
+    given = getattr(args, name)
+    if given is None:
+        return 0
+    if given[0] != given[1]:
+        raise ConfigError(f"--randomized draws one width for every view: give --{name} K K, got {given[0]} {given[1]}")
+    return given[0]
+
+
 def _sim_dataset(args) -> None:
     if args.train:
         from eos_pomdp.bench.sim_dataset import write_training_data
-        from eos_pomdp.sim.randomize import TRAINING_SCENES, TrainingDataConfig
+        from eos_pomdp.sim.randomize import FLYING_SHARE, TRAINING_SCENES, TrainingDataConfig
 
         config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240,
                                     p_plain=args.plain_share, p_benchmark=args.benchmark_share,
                                     scene=_shapes(TRAINING_SCENES, args),
+                                    **({} if args.flying is None else {"flying_px": tuple(args.flying),
+                                                                          "flying_share": FLYING_SHARE}),
+                                    **({} if args.skirts is None else {"skirt_px": tuple(args.skirts)}),
                                     **({} if args.correlated_share is None
                                        else {"correlated_fraction": tuple(args.correlated_share)}))
         summary = write_training_data(args.out, args.scenes, args.seed, workers=args.workers, address=args.address,
@@ -46,7 +59,8 @@ def _sim_dataset(args) -> None:
 
         summary = write_randomized_dataset(args.out, scenes=args.scenes, seed=args.seed, width=args.width or 640,
                                            height=args.height or 480, scene=_shapes(RANDOMIZED_SCENES, args),
-                                           progress=not args.quiet)
+                                           flying_px=_one_width(args, "flying"),
+                                           skirt_px=_one_width(args, "skirts"), progress=not args.quiet)
     else:
         from eos_pomdp.bench.sim_dataset import write_sim_dataset
 
@@ -92,6 +106,14 @@ def _add_sim_dataset(p: argparse.ArgumentParser) -> None:
                    help="with --train: range of the share of each view's depth noise that is spatially correlated, "
                         "as on the real sensor (default: TrainingDataConfig's, 0.8 1; 0 0: white noise, as in the "
                         "benchmark's scenes)")
+    p.add_argument("--flying", type=whole(0), nargs=2, default=None, metavar=("LO", "HI"),
+                   help="with --train: range of the width in pixels of each view's band of flying pixels, points "
+                        "hanging behind an object's outline as on the real sensor (default 0 0: none); with "
+                        "--randomized: K K, every view's width")
+    p.add_argument("--skirts", type=whole(0), nargs=2, default=None, metavar=("LO", "HI"),
+                   help="with --train: range of the width in pixels of each view's skirts, the depth ramping down "
+                        "from an object's outline to what lies behind it as on the real sensor (default 0 0: none); "
+                        "with --randomized: K K, every view's width")
     p.add_argument("--hollow-share", type=float, default=None, metavar="P",
                    help="with --train or --randomized: probability that a can or bowl is an open container whose "
                         "inside shows (default: 0.5 with --train, 0 with --randomized)")

@@ -12,7 +12,7 @@ from eos_pomdp.sim.config import CameraConfig, NoiseConfig, PusherConfig, SceneC
 from eos_pomdp.sim.fixtures import (box_with_flat_label, single_box, stack, two_flush_boxes, two_part_object,
                                     two_separate_boxes)
 from eos_pomdp.sim.generate import ambiguity_counts, generate_scene
-from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
+from eos_pomdp.sim.noise import apply_depth_noise, apply_outline_artefacts, apply_rgb_noise
 from eos_pomdp.sim.preview import observation_panel, overlay_labels, render_preview
 from eos_pomdp.sim.spec import (AMBIGUITY_TAGS, BackdropBox, CameraPose, LightSpec, ObjectSpec, PartSpec, SceneSpec,
                                 TableSpec, TextureSpec)
@@ -24,6 +24,6 @@ __all__ = [
     "AMBIGUITY_TAGS",
     "generate_scene", "ambiguity_counts",
     "single_box", "two_separate_boxes", "two_flush_boxes", "box_with_flat_label", "two_part_object", "stack",
-    "TabletopSim", "Observation", "apply_depth_noise", "apply_rgb_noise",
+    "TabletopSim", "Observation", "apply_depth_noise", "apply_outline_artefacts", "apply_rgb_noise",
     "render_preview", "observation_panel", "overlay_labels",
 ]

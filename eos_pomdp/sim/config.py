@@ -145,6 +145,15 @@ class NoiseConfig:
     correlates 0.64–0.80 at 8 pixels of 640 and 0.22–0.46 at 16, which a smoothing of 7–12 pixels at a focal
     length of 613 reproduces (least squares over both images: 9 pixels, 0.0146 rad). The benchmark's sensor keeps
     white noise (``correlated_fraction`` 0).
+
+    ``flying_px``: flying pixels. A pixel without depth within ``flying_px`` pixels of one with depth takes, with
+    probability ``flying_share``, a depth behind the nearest surface there by up to ``flying_reach`` metres
+    (:func:`~eos_pomdp.sim.noise.flying_pixels`): points hanging in the air beside an object's outline, where a
+    real sensor mixes the object with what lies behind it. On the real images of ``real_ucn_dev`` the depth across
+    an outline is intermediate, neither the object's nor the background's, at 77 % of the pixels within two of a
+    jump of 5 cm (31 % on the randomised views without them). ``skirt_px``: the band beside an outline over which
+    the depth ramps down from the object to what lies behind it (:func:`~eos_pomdp.sim.noise.skirts`; about 8
+    pixels of 640 beside a canister on those images). The benchmark's sensor has neither (0).
     """
 
     enabled: bool = True
@@ -161,8 +170,15 @@ class NoiseConfig:
     rgb_sigma: float = 1.5
     correlated_fraction: float = 0.0
     correlation_angle: float = 0.0146
+    flying_px: int = 0
+    flying_share: float = 1.0
+    flying_reach: float = 0.3
+    skirt_px: int = 0
 
     def __post_init__(self):
+        if self.skirt_px < 0 or self.flying_px < 0 or not 0.0 <= self.flying_share <= 1.0 or self.flying_reach < 0:
+            raise ConfigError(f"skirt_px, flying_px and flying_reach must be >= 0 and flying_share a probability, got "
+                              f"{self.flying_px}, {self.flying_share}, {self.flying_reach}")
         if not 0.0 <= self.correlated_fraction <= 1.0 or self.correlation_angle <= 0:
             raise ConfigError("correlated_fraction must lie in [0, 1] and correlation_angle be positive, got "
                               f"{self.correlated_fraction}, {self.correlation_angle}")

@@ -61,12 +61,43 @@ def correlated_field(shape: tuple[int, int], sigma_px: float, rng: np.random.Gen
     return field / float((k ** 2).sum())
 
 
+def flying_pixels(depth: np.ndarray, px: int, share: float, reach: float, rng: np.random.Generator) -> np.ndarray:
+    """``depth`` (H×W metres, 0 = missing) with a real sensor's flying pixels: a pixel without depth within ``px``
+    pixels of one with depth takes, with probability ``share``, a depth behind the nearest surface in that window
+    by ``u²·reach``, ``u`` uniform: points that hang in the air beside an object's outline."""
+    if px <= 0 or share <= 0:
+        return depth
+    near = ndimage.minimum_filter(np.where(depth > 0, depth, np.inf), size=2 * px + 1, mode="nearest")
+    hit = (depth <= 0) & np.isfinite(near) & (rng.uniform(size=depth.shape) < share)
+    behind = reach * rng.uniform(size=depth.shape) ** 2
+    return np.where(hit, np.where(hit, near, 0.0) + behind, depth).astype(depth.dtype)
+
+
+def skirts(depth: np.ndarray, px: int, jump: float) -> np.ndarray:
+    """``depth`` (H×W metres, 0 = missing) with a stereo matcher's skirts: the ``px`` pixels beside a surface more
+    than ``jump`` metres nearer, holes included, take depths that ramp from that surface's to their own over the
+    band (a hole's own is 5 cm behind it), so that an outline slopes down to what lies behind it."""
+    if px <= 0:
+        return depth
+    d = depth.astype(np.float64)
+    own = np.where(d > 0, d, np.inf)
+    out, done = d.copy(), np.zeros(d.shape, bool)
+    for j in range(1, px + 1):
+        near = ndimage.minimum_filter(own, size=2 * j + 1, mode="nearest")
+        ring = np.isfinite(near) & (near < own - jump) & ~done
+        far = np.where(d > 0, d, np.where(ring, near, 0.0) + 0.05)
+        out = np.where(ring, np.where(ring, near, 0.0) + (far - np.where(ring, near, 0.0)) * j / (px + 1), out)
+        done |= ring
+    return out.astype(depth.dtype)
+
+
 def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng: np.random.Generator,
                       field_rng: np.random.Generator | None = None) -> np.ndarray:
     """A noisy copy of exact ``depth`` (H×W float32 metres, 0 = missing): drop-outs, Gaussian noise (partly
-    spatially correlated, ``config.correlated_fraction``), quantisation.
+    spatially correlated, ``config.correlated_fraction``), quantisation. The sensor's last step, once every hole is
+    made, is :func:`apply_flying_pixels`.
 
-    Drop-outs are decided on the exact depth (where a real sensor's matcher fails), then the noise is added. The
+    Drop-outs are decided on the exact depth (where a real sensor's matcher fails), then the noise is added, . The
     correlated field is drawn from ``field_rng`` (default ``rng``); white noise alone draws nothing from it.
     """
     if not config.enabled:
@@ -84,10 +115,24 @@ def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng
         rho = config.correlated_fraction
         field = correlated_field(z.shape, config.correlation_angle * K.fx, rng if field_rng is None else field_rng)
         unit = np.sqrt(1.0 - rho) * unit + np.sqrt(rho) * field
-    noisy = z + sigma * unit
+    noisy = np.where(valid & ~drop & (z + sigma * unit > 0), z + sigma * unit, 0.0)
     if config.quantisation > 0:
         noisy = np.round(noisy / config.quantisation) * config.quantisation
-    return np.where(valid & ~drop & (noisy > 0), noisy, 0.0).astype(np.float32)
+    return noisy.astype(np.float32)
+
+
+def apply_outline_artefacts(depth: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+    """The sensor's last step, on the finished ``depth`` with all its holes: :func:`skirts`, then
+    :func:`flying_pixels` in the holes left, the new depths quantised as the rest (nothing is drawn without
+    flying pixels)."""
+    if not config.enabled or (config.skirt_px <= 0 and (config.flying_px <= 0 or config.flying_share <= 0)):
+        return depth
+    out = skirts(depth, config.skirt_px, config.edge_jump)
+    out = flying_pixels(out, config.flying_px, config.flying_share, config.flying_reach, rng)
+    new = out.astype(np.float64)
+    if config.quantisation > 0:
+        new = np.round(new / config.quantisation) * config.quantisation
+    return np.where(out == depth, depth, new).astype(np.float32)
 
 
 def apply_rgb_noise(rgb: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:

@@ -33,7 +33,7 @@ from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.sim.config import CameraConfig, NoiseConfig, SceneConfig
 from eos_pomdp.sim.generate import generate_scene
 from eos_pomdp.sim.model import SceneModel, _rotation_quat
-from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
+from eos_pomdp.sim.noise import apply_depth_noise, apply_outline_artefacts, apply_rgb_noise
 from eos_pomdp.sim.pushed import pushed_views, table_plane
 from eos_pomdp.sim.spec import BackdropBox, CameraPose, SceneSpec, TableSpec, TextureSpec
 
@@ -54,6 +54,9 @@ TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, group_weights=(0.25, 0.
 PLAIN_TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, size_scale=(1.0, 1.0))
 
 
+FLYING_SHARE = (0.3, 1.0)  # with --flying, the range of a view's probability that a hole beside an outline flies
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainingDataConfig:
     """How training views are drawn. ``views``: renderings per settled scene; ``width``/``height``: image size;
@@ -72,7 +75,10 @@ class TrainingDataConfig:
     of its own; ``p_benchmark``: probability that a scene is drawn as ``bench embodied`` draws and observes its
     scenes instead, and seen before and after each of ``benchmark_pushes`` random pushes
     (:func:`~eos_pomdp.sim.pushed.pushed_views`: the benchmark's look, not randomised; ``benchmark_pushes + 1``
-    views), decided by a generator of its own."""
+    views), decided by a generator of its own; ``flying_px``: the range (inclusive) of the width in pixels of
+    each view's band of flying pixels, ``flying_share`` of their probability and ``skirt_px`` of the width of its
+    skirts (:class:`~eos_pomdp.sim.config.NoiseConfig`), drawn by a generator of their own (the default draws
+    none)."""
 
     views: int = 8
     width: int = 320
@@ -91,8 +97,16 @@ class TrainingDataConfig:
     p_contact_shadow: float = 0.7
     p_benchmark: float = 0.0
     benchmark_pushes: int = 3
+    flying_px: tuple[int, int] = (0, 0)
+    flying_share: tuple[float, float] = (1.0, 1.0)
+    skirt_px: tuple[int, int] = (0, 0)
 
     def __post_init__(self):
+        if not 0 <= self.flying_px[0] <= self.flying_px[1] or not 0 <= self.skirt_px[0] <= self.skirt_px[1] or not (
+                0 <= self.flying_share[0] <= self.flying_share[1] <= 1):
+            raise ConfigError("TrainingDataConfig.flying_px and skirt_px must be ranges of widths >= 0 and "
+                              f"flying_share one of probabilities, got {self.flying_px}, {self.skirt_px}, "
+                              f"{self.flying_share}")
         if self.views < 1:
             raise ConfigError(f"TrainingDataConfig.views must be >= 1, got {self.views}")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
@@ -338,15 +352,24 @@ def _contact_shadows(rgb: np.ndarray, depth: np.ndarray, label: np.ndarray, rng:
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def _noise_config(rng: np.random.Generator, field_rng: np.random.Generator, cfg: TrainingDataConfig) -> NoiseConfig:
+def _noise_config(rng: np.random.Generator, field_rng: np.random.Generator, cfg: TrainingDataConfig,
+                  flying_rng: np.random.Generator) -> NoiseConfig:
     """A view's sensor: magnitudes and drop-outs from ``rng``, the correlated share and its length from
-    ``field_rng`` (the generator that also draws the correlated field)."""
+    ``field_rng`` (the generator that also draws the correlated field), the flying pixels from ``flying_rng``
+    (nothing is drawn where their ranges are one value)."""
+    lo, hi = cfg.flying_px
+    px = lo if lo == hi else int(flying_rng.integers(lo, hi + 1))
+    share = cfg.flying_share[0] if cfg.flying_share[0] == cfg.flying_share[1] else float(
+        flying_rng.uniform(*cfg.flying_share))
+    skirt = cfg.skirt_px[0] if cfg.skirt_px[0] == cfg.skirt_px[1] else int(
+        flying_rng.integers(cfg.skirt_px[0], cfg.skirt_px[1] + 1))
     s = rng.uniform(*cfg.depth_noise_scale)
     return NoiseConfig(sigma_base=0.0005 * s, sigma_quadratic=0.0015 * s, edge_dropout=float(rng.uniform(0.3, 0.9)),
                        edge_width_px=int(rng.integers(1, 3)), grazing_deg=float(rng.uniform(70, 85)),
                        random_dropout=float(rng.uniform(0.0, 0.01)), rgb_sigma=float(rng.uniform(0.5, 5.0)),
                        correlated_fraction=float(field_rng.uniform(*cfg.correlated_fraction)),
-                       correlation_angle=float(field_rng.uniform(*cfg.correlation_angle)))
+                       correlation_angle=float(field_rng.uniform(*cfg.correlation_angle)),
+                       flying_px=px, flying_share=share, skirt_px=skirt)
 
 
 # --- views ----------------------------------------------------------------------------------------------------
@@ -416,8 +439,10 @@ def training_views(seed: int, config: TrainingDataConfig = TrainingDataConfig())
             shadow_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EA3, view]))
             rgb = _contact_shadows(rgb, depth, label, shadow_rng, config.p_contact_shadow)
             field_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xC022, view]))
-            noise = _noise_config(rng, field_rng, config)
+            flying_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xFA77, view]))
+            noise = _noise_config(rng, field_rng, config, flying_rng)
             depth = _sensor_holes(apply_depth_noise(depth, K, noise, rng, field_rng), rgb, rng, config.p_holes)
+            depth = apply_outline_artefacts(depth, noise, flying_rng)
             rgb = apply_rgb_noise(rgb, noise, rng)
             views.append(TrainingView(rgb=rgb, depth=depth, label=label, K=K, plane=table_plane(T, th)))
     return views

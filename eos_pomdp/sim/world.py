@@ -17,7 +17,7 @@ from eos_pomdp.errors import InputError
 from eos_pomdp.push import Push
 from eos_pomdp.sim.config import CameraConfig, NoiseConfig, PusherConfig
 from eos_pomdp.sim.model import PUSHER_PARK, TIMESTEP, SceneModel
-from eos_pomdp.sim.noise import apply_depth_noise, apply_rgb_noise
+from eos_pomdp.sim.noise import apply_depth_noise, apply_outline_artefacts, apply_rgb_noise
 from eos_pomdp.sim.spec import SceneSpec
 
 MIN_PUSH_HEIGHT = 0.003  # m: lower stick tips would drag along the table
@@ -92,7 +92,7 @@ class TabletopSim:
     def observe(self) -> Observation:
         """The current RGB-D frame (with sensor noise unless ``noise.enabled`` is False) and its ground truth."""
         rgb, depth, label = self.render_clean()
-        depth = apply_depth_noise(depth, self.K, self.noise, self._rng)
+        depth = apply_outline_artefacts(apply_depth_noise(depth, self.K, self.noise, self._rng), self.noise, self._rng)
         rgb = apply_rgb_noise(rgb, self.noise, self._rng)
         return Observation(rgb=rgb, depth=depth, K=self.K, label=label, camera_pose=self.camera_pose.copy(),
                            table_height=self.table_height)

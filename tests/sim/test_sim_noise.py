@@ -5,8 +5,8 @@ import pytest
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError
-from eos_pomdp.sim import NoiseConfig, TabletopSim, apply_depth_noise, apply_rgb_noise, single_box
-from eos_pomdp.sim.noise import correlated_field
+from eos_pomdp.sim import NoiseConfig, TabletopSim, apply_depth_noise, apply_outline_artefacts, apply_rgb_noise, single_box
+from eos_pomdp.sim.noise import correlated_field, flying_pixels, skirts
 
 from sim_helpers import CLEAN, SMALL
 
@@ -122,3 +122,41 @@ def test_sim_noise_on_and_off():
     assert 0.0003 < diff.mean() < 0.004
     assert (noisy.depth == 0).sum() > (clean.depth == 0).sum()
     assert np.array_equal(noisy.label, clean.label)
+
+
+def test_flying_pixels_hang_behind_the_outline_only_in_its_holes():
+    depth = np.zeros((150, 200), np.float32)
+    depth[:, 100:] = 0.7  # an object's surface; no depth to its left (a hole beside its outline)
+    depth[:, :60] = 1.2  # the background, far from the outline
+    flying = flying_pixels(depth, 2, 1.0, 0.3, np.random.default_rng(0))
+    assert np.array_equal(flying[:, 100:], depth[:, 100:]) and np.array_equal(flying[:, :60], depth[:, :60])
+    band = flying[:, 98:100]  # the two pixels beside the outline all fly, behind the surface by at most the reach
+    assert (band > 0.7).all() and (band <= 1.0 + 1e-6).all()
+    assert (flying[:, 60:62] > 1.2).all()  # beside the background's outline too
+    assert not flying[:, 62:98].any()  # farther from any surface than the band: still holes
+    half = flying_pixels(depth, 2, 0.5, 0.3, np.random.default_rng(0))
+    assert (half[:, 98:100] > 0).mean() == pytest.approx(0.5, abs=0.08)
+    assert flying_pixels(depth, 0, 1.0, 0.3, np.random.default_rng(0)) is depth
+
+
+def test_the_default_sensor_has_no_flying_pixels_and_a_bad_band_is_a_config_error():
+    step = _plane(0.8)
+    step[:, 100:] = 0.7
+    a = apply_depth_noise(step, K, NoiseConfig(), np.random.default_rng(0))
+    assert apply_outline_artefacts(a, NoiseConfig(), np.random.default_rng(1)) is a
+    b = apply_outline_artefacts(a, NoiseConfig(flying_px=2), np.random.default_rng(1))
+    holes = a == 0
+    assert (b[~holes] == a[~holes]).all() and (b[holes] > 0).any()  # only holes beside surfaces change
+    for bad in (dict(flying_px=-1), dict(flying_share=1.5), dict(flying_reach=-0.1)):
+        with pytest.raises(ConfigError):
+            NoiseConfig(**bad)
+
+
+def test_skirts_ramp_from_the_outline_down_to_what_lies_behind():
+    depth = np.full((20, 40), 1.0, np.float32)
+    depth[:, 20:] = 0.7  # a surface 30 cm nearer than the background, to the right
+    out = skirts(depth, 3, 0.015)
+    np.testing.assert_array_equal(out[:, 20:], depth[:, 20:])  # the nearer surface keeps its depth
+    np.testing.assert_array_equal(out[:, :17], depth[:, :17])  # beyond the band, the background too
+    np.testing.assert_allclose(out[5, 17:20], [0.925, 0.85, 0.775], atol=1e-6)  # a ramp down from the outline
+    assert skirts(depth, 0, 0.015) is depth
