@@ -5,7 +5,8 @@ import pytest
 
 from eos_pomdp.camera import Intrinsics
 from eos_pomdp.errors import ConfigError
-from eos_pomdp.sim import NoiseConfig, TabletopSim, apply_depth_noise, apply_outline_artefacts, apply_rgb_noise, single_box
+from eos_pomdp.sim import (NoiseConfig, TabletopSim, apply_depth_noise, apply_outline_artefacts, apply_rgb_noise,
+                           single_box)
 from eos_pomdp.sim.noise import correlated_field, flying_pixels, skirts
 
 from sim_helpers import CLEAN, SMALL
