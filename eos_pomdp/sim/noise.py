@@ -85,8 +85,9 @@ def skirts(depth: np.ndarray, px: int, jump: float) -> np.ndarray:
     for j in range(1, px + 1):
         near = ndimage.minimum_filter(own, size=2 * j + 1, mode="nearest")
         ring = np.isfinite(near) & (near < own - jump) & ~done
-        far = np.where(d > 0, d, np.where(ring, near, 0.0) + 0.05)
-        out = np.where(ring, np.where(ring, near, 0.0) + (far - np.where(ring, near, 0.0)) * j / (px + 1), out)
+        near = np.where(ring, near, 0.0)
+        far = np.where(d > 0, d, near + 0.05)
+        out = np.where(ring, near + (far - near) * j / (px + 1), out)
         done |= ring
     return out.astype(depth.dtype)
 
@@ -95,9 +96,9 @@ def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng
                       field_rng: np.random.Generator | None = None) -> np.ndarray:
     """A noisy copy of exact ``depth`` (H×W float32 metres, 0 = missing): drop-outs, Gaussian noise (partly
     spatially correlated, ``config.correlated_fraction``), quantisation. The sensor's last step, once every hole is
-    made, is :func:`apply_flying_pixels`.
+    made, is :func:`apply_outline_artefacts`.
 
-    Drop-outs are decided on the exact depth (where a real sensor's matcher fails), then the noise is added, . The
+    Drop-outs are decided on the exact depth (where a real sensor's matcher fails), then the noise is added. The
     correlated field is drawn from ``field_rng`` (default ``rng``); white noise alone draws nothing from it.
     """
     if not config.enabled:
@@ -115,10 +116,10 @@ def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng
         rho = config.correlated_fraction
         field = correlated_field(z.shape, config.correlation_angle * K.fx, rng if field_rng is None else field_rng)
         unit = np.sqrt(1.0 - rho) * unit + np.sqrt(rho) * field
-    noisy = np.where(valid & ~drop & (z + sigma * unit > 0), z + sigma * unit, 0.0)
+    noisy = z + sigma * unit
     if config.quantisation > 0:
         noisy = np.round(noisy / config.quantisation) * config.quantisation
-    return noisy.astype(np.float32)
+    return np.where(valid & ~drop & (noisy > 0), noisy, 0.0).astype(np.float32)
 
 
 def apply_outline_artefacts(depth: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:

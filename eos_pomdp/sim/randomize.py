@@ -352,17 +352,21 @@ def _contact_shadows(rgb: np.ndarray, depth: np.ndarray, label: np.ndarray, rng:
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+def _drawn(rng: np.random.Generator, bounds: tuple):
+    """A value within ``bounds`` (inclusive integers, or a float interval), drawing nothing when it is one value."""
+    lo, hi = bounds
+    if lo == hi:
+        return lo
+    return int(rng.integers(lo, hi + 1)) if isinstance(lo, int) else float(rng.uniform(lo, hi))
+
+
 def _noise_config(rng: np.random.Generator, field_rng: np.random.Generator, cfg: TrainingDataConfig,
                   flying_rng: np.random.Generator) -> NoiseConfig:
     """A view's sensor: magnitudes and drop-outs from ``rng``, the correlated share and its length from
     ``field_rng`` (the generator that also draws the correlated field), the flying pixels from ``flying_rng``
     (nothing is drawn where their ranges are one value)."""
-    lo, hi = cfg.flying_px
-    px = lo if lo == hi else int(flying_rng.integers(lo, hi + 1))
-    share = cfg.flying_share[0] if cfg.flying_share[0] == cfg.flying_share[1] else float(
-        flying_rng.uniform(*cfg.flying_share))
-    skirt = cfg.skirt_px[0] if cfg.skirt_px[0] == cfg.skirt_px[1] else int(
-        flying_rng.integers(cfg.skirt_px[0], cfg.skirt_px[1] + 1))
+    px, share, skirt = (_drawn(flying_rng, cfg.flying_px), _drawn(flying_rng, cfg.flying_share),
+                        _drawn(flying_rng, cfg.skirt_px))
     s = rng.uniform(*cfg.depth_noise_scale)
     return NoiseConfig(sigma_base=0.0005 * s, sigma_quadratic=0.0015 * s, edge_dropout=float(rng.uniform(0.3, 0.9)),
                        edge_width_px=int(rng.integers(1, 3)), grazing_deg=float(rng.uniform(70, 85)),
