@@ -101,17 +101,11 @@ def _calibration_summary(rows: list[dict]) -> dict:
     return calibrated_figures(p, hit, shipped())
 
 
-def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")) -> tuple[np.ndarray, np.ndarray, list]:
-    """(p, hit, scenes): the region posteriors' (p, hit) pairs of ``methods`` in the per-scene files ``paths`` of
-    ``bench embodied`` runs (every step, every scene that ran), and the scenes they come from, ``[run seed, scene]``
-    (the scene of a merged file of shards is ``[seed, scene]`` already)."""
-    p, hit, _, scenes = method_calibration_pairs(paths, methods)
-    return p, hit, scenes
-
-
-def method_calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")
-                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
-    """:func:`calibration_pairs` with the method of each pair: ``(p, hit, method, scenes)``, ``method`` (N,) str.
+def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+    """(p, hit, method, scenes): the region posteriors' (p, hit) pairs of ``methods`` in the per-scene files
+    ``paths`` of ``bench embodied`` runs (every step, every scene that ran), each pair's method (N,) str, and the
+    scenes they come from, ``[run seed, scene]`` (the scene of a merged file of shards is ``[seed, scene]`` already).
     Raises :class:`InputError` for a file that is not a ``bench embodied`` run's, or where no pair is found."""
     p, hit, method, scenes = [], [], [], []
     for path in paths:
@@ -420,5 +414,5 @@ def compilations_summary(rows: list[dict]) -> dict:
             "in_seen_buckets": sum(r["compilations"] for r, n in zip(ran, new) if not n)}
 
 
-__all__ = ["AMBIGUOUS", "ambiguous_scenes", "calibration_pairs", "method_calibration_pairs", "compilations_summary",
-           "embodied_result", "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]
+__all__ = ["AMBIGUOUS", "ambiguous_scenes", "calibration_pairs", "compilations_summary", "embodied_result",
+           "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]

@@ -84,7 +84,8 @@ def write_randomized_dataset(out_dir: str | Path, scenes: int, seed: int, *, wid
 
     config = TrainingDataConfig(views=1, width=width, height=height, focal_scale=(1.0, 1.0), p_contact_shadow=0.0,
                                 scene=RANDOMIZED_SCENES if scene is None else scene,
-                                flying_px=(flying_px, flying_px), skirt_px=(skirt_px, skirt_px))
+                                flying_px=(flying_px, flying_px), flying_share=(1.0, 1.0),
+                                skirt_px=(skirt_px, skirt_px))
     camera = CameraConfig(width=width, height=height)
     objects, empty = 0, []
     start = time.perf_counter()

@@ -41,13 +41,12 @@ def _one_width(args, name: str) -> int:
 def _sim_dataset(args) -> None:
     if args.train:
         from eos_pomdp.bench.sim_dataset import write_training_data
-        from eos_pomdp.sim.randomize import FLYING_SHARE, TRAINING_SCENES, TrainingDataConfig
+        from eos_pomdp.sim.randomize import TRAINING_SCENES, TrainingDataConfig
 
         config = TrainingDataConfig(views=args.views, width=args.width or 320, height=args.height or 240,
                                     p_plain=args.plain_share, p_benchmark=args.benchmark_share,
                                     scene=_shapes(TRAINING_SCENES, args),
-                                    **({} if args.flying is None else {"flying_px": tuple(args.flying),
-                                                                          "flying_share": FLYING_SHARE}),
+                                    **({} if args.flying is None else {"flying_px": tuple(args.flying)}),
                                     **({} if args.skirts is None else {"skirt_px": tuple(args.skirts)}),
                                     **({} if args.correlated_share is None
                                        else {"correlated_fraction": tuple(args.correlated_share)}))
@@ -212,13 +211,13 @@ def _fit_calibration(args) -> dict:
     from pathlib import Path
 
     from eos_pomdp.belief.reading_confidence import CALIBRATION_FORMAT_VERSION, fit_reading_calibration
-    from eos_pomdp.bench.embodied import calibration_pairs, method_calibration_pairs
+    from eos_pomdp.bench.embodied import calibration_pairs
     from eos_pomdp.errors import InputError
     from eos_pomdp.eval.calibration import calibrated_figures
 
     if not args.run_files or args.episodes:
         raise InputError("fit calibration takes --runs FILE.jsonl ... (bench embodied rows), not --episodes")
-    p, hit, scenes = calibration_pairs(args.run_files, args.methods)
+    p, hit, _, scenes = calibration_pairs(args.run_files, args.methods)
     calibration, fitted = fit_reading_calibration(p, hit, args.score)
 
     def figures(p, hit) -> dict:
@@ -232,7 +231,7 @@ def _fit_calibration(args) -> dict:
                "fitted_on": {"runs": [Path(r).name for r in args.run_files], "methods": list(args.methods),
                              "scenes": scenes} | figures(p, hit)}
     if args.check:
-        p_check, hit_check, method, _ = method_calibration_pairs(args.check, args.methods)
+        p_check, hit_check, method, _ = calibration_pairs(args.check, args.methods)
         # null for a method without pairs in these runs (final_frame keeps no belief)
         by_method = {m: figures(p_check[method == m], hit_check[method == m]) if (method == m).any() else None
                      for m in args.methods}

@@ -70,7 +70,7 @@ def flying_pixels(depth: np.ndarray, px: int, share: float, reach: float, rng: n
     near = ndimage.minimum_filter(np.where(depth > 0, depth, np.inf), size=2 * px + 1, mode="nearest")
     hit = (depth <= 0) & np.isfinite(near) & (rng.uniform(size=depth.shape) < share)
     behind = reach * rng.uniform(size=depth.shape) ** 2
-    return np.where(hit, np.where(hit, near, 0.0) + behind, depth).astype(depth.dtype)
+    return np.where(hit, near + behind, depth).astype(depth.dtype)
 
 
 def skirts(depth: np.ndarray, px: int, jump: float) -> np.ndarray:
@@ -81,13 +81,13 @@ def skirts(depth: np.ndarray, px: int, jump: float) -> np.ndarray:
         return depth
     d = depth.astype(np.float64)
     own = np.where(d > 0, d, np.inf)
-    out, done = d.copy(), np.zeros(d.shape, bool)
+    out, done, near = d.copy(), np.zeros(d.shape, bool), own
     for j in range(1, px + 1):
-        near = ndimage.minimum_filter(own, size=2 * j + 1, mode="nearest")
+        near = ndimage.minimum_filter(near, size=3, mode="nearest")  # the nearest depth within j pixels
         ring = np.isfinite(near) & (near < own - jump) & ~done
-        near = np.where(ring, near, 0.0)
-        far = np.where(d > 0, d, near + 0.05)
-        out = np.where(ring, near + (far - near) * j / (px + 1), out)
+        base = np.where(ring, near, 0.0)
+        far = np.where(d > 0, d, base + 0.05)
+        out = np.where(ring, base + (far - base) * j / (px + 1), out)
         done |= ring
     return out.astype(depth.dtype)
 

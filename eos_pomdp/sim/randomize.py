@@ -54,9 +54,6 @@ TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, group_weights=(0.25, 0.
 PLAIN_TRAINING_SCENES = dataclasses.replace(RANDOMIZED_SCENES, size_scale=(1.0, 1.0))
 
 
-FLYING_SHARE = (0.3, 1.0)  # with --flying, the range of a view's probability that a hole beside an outline flies
-
-
 @dataclasses.dataclass(frozen=True)
 class TrainingDataConfig:
     """How training views are drawn. ``views``: renderings per settled scene; ``width``/``height``: image size;
@@ -98,7 +95,7 @@ class TrainingDataConfig:
     p_benchmark: float = 0.0
     benchmark_pushes: int = 3
     flying_px: tuple[int, int] = (0, 0)
-    flying_share: tuple[float, float] = (1.0, 1.0)
+    flying_share: tuple[float, float] = (0.3, 1.0)
     skirt_px: tuple[int, int] = (0, 0)
 
     def __post_init__(self):
@@ -352,12 +349,12 @@ def _contact_shadows(rgb: np.ndarray, depth: np.ndarray, label: np.ndarray, rng:
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def _drawn(rng: np.random.Generator, bounds: tuple):
+def _drawn(rng: np.random.Generator, bounds: tuple, integer: bool):
     """A value within ``bounds`` (inclusive integers, or a float interval), drawing nothing when it is one value."""
     lo, hi = bounds
     if lo == hi:
         return lo
-    return int(rng.integers(lo, hi + 1)) if isinstance(lo, int) else float(rng.uniform(lo, hi))
+    return int(rng.integers(lo, hi + 1)) if integer else float(rng.uniform(lo, hi))
 
 
 def _noise_config(rng: np.random.Generator, field_rng: np.random.Generator, cfg: TrainingDataConfig,
@@ -365,8 +362,9 @@ def _noise_config(rng: np.random.Generator, field_rng: np.random.Generator, cfg:
     """A view's sensor: magnitudes and drop-outs from ``rng``, the correlated share and its length from
     ``field_rng`` (the generator that also draws the correlated field), the flying pixels from ``flying_rng``
     (nothing is drawn where their ranges are one value)."""
-    px, share, skirt = (_drawn(flying_rng, cfg.flying_px), _drawn(flying_rng, cfg.flying_share),
-                        _drawn(flying_rng, cfg.skirt_px))
+    px, share, skirt = (_drawn(flying_rng, cfg.flying_px, integer=True),
+                        _drawn(flying_rng, cfg.flying_share, integer=False),
+                        _drawn(flying_rng, cfg.skirt_px, integer=True))
     s = rng.uniform(*cfg.depth_noise_scale)
     return NoiseConfig(sigma_base=0.0005 * s, sigma_quadratic=0.0015 * s, edge_dropout=float(rng.uniform(0.3, 0.9)),
                        edge_width_px=int(rng.integers(1, 3)), grazing_deg=float(rng.uniform(70, 85)),
