@@ -279,10 +279,17 @@ def test_blended_weights_lie_between_their_ends(tmp_path):
     assert not (tmp_path / "bad.safetensors").exists()
 
 
+def _trained_records(record: dict) -> list[dict]:
+    """The training records at the leaves of a weights file's lineage (a blend's two ends, each maybe a blend)."""
+    if "blend" not in record:
+        return [record]
+    return [r for end in ("start", "end") for r in _trained_records(record["blend"][end]["record"])]
+
+
 def test_shipped_weights_load():
     model, config, record = load_weights(default_weights_path())
-    trained = [record] if "blend" not in record else [record["blend"][end]["record"] for end in ("start", "end")]
-    assert all(r["steps"] > 0 and r["images"] >= 10_000 for r in trained)
+    trained = _trained_records(record)
+    assert trained and all(r["steps"] > 0 and r["images"] >= 10_000 for r in trained)
     out = model(np.zeros((8, 48, 64), np.float32))
     assert out.shape == (4, 48, 64) and np.isfinite(np.asarray(out)).all()
 
