@@ -92,6 +92,11 @@ def skirts(depth: np.ndarray, px: int, jump: float) -> np.ndarray:
     return out.astype(depth.dtype)
 
 
+def _quantised(depth: np.ndarray, step: float) -> np.ndarray:
+    """``depth`` (metres) rounded to the sensor's ``step`` (unchanged for a step of 0)."""
+    return np.round(depth / step) * step if step > 0 else depth
+
+
 def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng: np.random.Generator,
                       field_rng: np.random.Generator | None = None) -> np.ndarray:
     """A noisy copy of exact ``depth`` (H×W float32 metres, 0 = missing): drop-outs, Gaussian noise (partly
@@ -116,9 +121,7 @@ def apply_depth_noise(depth: np.ndarray, K: Intrinsics, config: NoiseConfig, rng
         rho = config.correlated_fraction
         field = correlated_field(z.shape, config.correlation_angle * K.fx, rng if field_rng is None else field_rng)
         unit = np.sqrt(1.0 - rho) * unit + np.sqrt(rho) * field
-    noisy = z + sigma * unit
-    if config.quantisation > 0:
-        noisy = np.round(noisy / config.quantisation) * config.quantisation
+    noisy = _quantised(z + sigma * unit, config.quantisation)
     return np.where(valid & ~drop & (noisy > 0), noisy, 0.0).astype(np.float32)
 
 
@@ -130,10 +133,7 @@ def apply_outline_artefacts(depth: np.ndarray, config: NoiseConfig, rng: np.rand
         return depth
     out = skirts(depth, config.skirt_px, config.edge_jump)
     out = flying_pixels(out, config.flying_px, config.flying_share, config.flying_reach, rng)
-    new = out.astype(np.float64)
-    if config.quantisation > 0:
-        new = np.round(new / config.quantisation) * config.quantisation
-    return np.where(out == depth, depth, new).astype(np.float32)
+    return np.where(out == depth, depth, _quantised(out.astype(np.float64), config.quantisation)).astype(np.float32)
 
 
 def apply_rgb_noise(rgb: np.ndarray, config: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
