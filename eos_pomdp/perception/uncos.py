@@ -11,7 +11,8 @@ After the paper's Algorithms 1–3 (Fang, Kaelbling, Lozano-Pérez, IROS 2024), 
    is *verified* by re-prompting at ``verify_points`` random pixels inside it: if an answer's IoU with the mask
    falls below ``verify_iou`` the mask is uncertain too, else it is *confident*;
 3. **hypotheses** (Alg. 2) — per region, ``num_samples`` partitions are sampled: each starts from the top-down
-   masks lying in the region (seeds), then prompts random pixels of the still unexplained area, accepting a
+   masks lying in the region (seeds), then prompts random pixels of the still unexplained area (once it is nearly
+   all explained, the innermost pixel of each piece left that could be an object of its own), accepting a
    returned mask (one granularity, drawn in proportion to its score) when at least ``min_new_fraction`` of it is
    unexplained and its new part is not flat; flat or tiny leftovers (a label, a face) then join the nearest part;
 4. **equivalence classes** (Alg. 3) — two samples are the same hypothesis when they have as many parts and the
@@ -60,12 +61,15 @@ class UncOSConfig:
     ``verify_points`` / ``verify_iou``: re-prompts per lone mask and the IoU below which it is uncertain (5, 0.7).
     ``num_samples``: sampled partitions per uncertain region; ``max_prompts``: point prompts per sample;
     ``min_new_fraction``: share of an accepted mask that must be unexplained; ``explained_fraction``: a sample stops
-    once this share of its region is explained. ``seed_iom``: a top-down mask seeds a region when this share of it
-    lies inside. ``min_thickness`` (m, 0.01) / ``min_points`` (30) / ``clear_drop`` (m): the flat-mask test; a
-    thin mask whose surroundings lie ``clear_drop`` lower than its lowest points is the top of an object (4 mm,
-    chosen on development seeds: small objects whose visible points lie near one plane, 0.7–1 cm above the table,
-    were lost at 1 cm), over at least ``clear_share`` of the ring (0.5, chosen on development seeds: the ring around
-    a box's top takes in a band of its sides, and at 0.6 the tops of boxes on the randomised views were lost).
+    prompting at random once this share of its region is explained; each unexplained piece that could still be an
+    object of its own is then prompted once, at its innermost pixel, and an answer there needs a score of at least
+    ``leftover_score`` (0.5: the segmenter rates it an object more likely than not). ``seed_iom``: a top-down mask
+    seeds a region when this share of it lies inside. ``min_thickness`` (m, 0.01) / ``min_points`` (30) /
+    ``clear_drop`` (m): the flat-mask test; a thin mask whose surroundings lie ``clear_drop`` lower than its lowest
+    points is the top of an object (4 mm, chosen on development seeds: small objects whose visible points lie near
+    one plane, 0.7–1 cm above the table, were lost at 1 cm), over at least ``clear_share`` of the ring (0.5, chosen
+    on development seeds: the ring around a box's top takes in a band of its sides, and at 0.6 the tops of boxes on
+    the randomised views were lost).
     ``duplicate_iou``: the equivalence test (0.8). ``weighting``: how a sample counts towards its class's weight:
     ``"scored"``, by the mean segmenter score of its parts, or ``"counted"``, once (the paper). One prompt's coarse
     answer explains a region that its fine answers explain only over several prompts, so counted samples favour
@@ -90,6 +94,7 @@ class UncOSConfig:
     max_prompts: int = 16
     min_new_fraction: float = 0.7
     explained_fraction: float = 0.95
+    leftover_score: float = 0.5
     seed_iom: float = 0.8
     min_thickness: float = 0.01
     min_points: int = 30
@@ -108,8 +113,8 @@ class UncOSConfig:
     def __post_init__(self):
         if self.work_max_side < 32:
             raise ConfigError(f"UncOSConfig.work_max_side must be >= 32, got {self.work_max_side}")
-        for name in ("iom_threshold", "verify_iou", "min_new_fraction", "explained_fraction", "seed_iom",
-                     "duplicate_iou"):
+        for name in ("iom_threshold", "verify_iou", "min_new_fraction", "explained_fraction", "leftover_score",
+                     "seed_iom", "duplicate_iou"):
             if not 0 < getattr(self, name) <= 1:
                 raise ConfigError(f"UncOSConfig.{name} must lie in (0, 1], got {getattr(self, name)}")
         if not 0 <= self.min_area < 0.5:
@@ -358,20 +363,31 @@ class UncOS:
                     part_scores.append(1.0)
                     explained |= new
         total = area.sum()
+        tried = np.zeros(trace.shape, bool)
         for _ in range(cfg.max_prompts):
             unexplained = area & ~explained
             left = unexplained.sum()
-            if left < max(min_px, (1 - cfg.explained_fraction) * total):
+            if left < min_px:
                 break
-            v, u = np.nonzero(unexplained)
-            k = rng.integers(len(v))
-            masks, scores = self.segmenter.predict_point((u[k], v[k]))
+            leftover = left < (1 - cfg.explained_fraction) * total
+            if leftover:
+                piece = self._leftover_piece(trace, unexplained & ~tried, flat_filter)
+                if piece is None:
+                    break
+                tried |= piece
+                v, u = np.unravel_index(int(np.argmax(distance_transform_edt(piece))), piece.shape)
+                xy = (u, v)
+            else:
+                v, u = np.nonzero(unexplained)
+                k = rng.integers(len(v))
+                xy = (u[k], v[k])
+            masks, scores = self.segmenter.predict_point(xy)
             cands = []
             for m, s in zip(masks, scores):
                 m = m & area
                 new = m & unexplained
                 n_new = new.sum()
-                if n_new < min_px or n_new < cfg.min_new_fraction * m.sum():
+                if n_new < min_px or n_new < cfg.min_new_fraction * m.sum() or leftover and s < cfg.leftover_score:
                     continue
                 if flat_filter and self._flat(new, trace.depth, trace.K, trace.table):
                     continue
@@ -387,6 +403,21 @@ class UncOS:
         if parts and flat_filter:
             parts = self._absorb_flat_leftovers(trace, area, parts)
         return parts, float(np.mean(part_scores)) if part_scores else 0.0
+
+    def _leftover_piece(self, trace, untried, flat_filter) -> np.ndarray | None:
+        """What an explained region leaves to ask about: the largest piece of ``untried`` (its unexplained pixels
+        not prompted yet) that could be an object of its own (at least ``min_area``, not flat), else ``None``. A
+        small object beside a large one is less than ``1 - explained_fraction`` of their region, and is lost
+        unless it is asked about."""
+        _, comp, stats, _ = cv2.connectedComponentsWithStats(untried.astype(np.uint8), connectivity=8)
+        for c in 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable"):
+            piece = comp == c
+            if stats[c, cv2.CC_STAT_AREA] < self._min_px(trace.shape):
+                break
+            if flat_filter and self._flat(piece, trace.depth, trace.K, trace.table):
+                continue
+            return piece
+        return None
 
     def _absorb_flat_leftovers(self, trace, area, parts) -> list[np.ndarray]:
         """Unexplained pieces of the region that cannot be objects (flat or tiny: a label, a face) join the part

@@ -13,6 +13,7 @@ from eos_pomdp.errors import (ConfigError, DepthUnitsError, EmptyDepthError, Emp
 from eos_pomdp.perception import SegmentationHypotheses, UncOS, UncOSConfig
 from eos_pomdp.perception.masks import is_flat, smallest_extent
 from eos_pomdp.perception.table import TablePlane
+from eos_pomdp.perception.uncos import UncOSTrace
 
 
 def test_two_separate_boxes_are_two_confident_objects(uncos, separate_boxes):
@@ -247,3 +248,45 @@ def test_part_doubt_voices_a_seam_without_changing_the_answer():
         segmentation_metrics(plain.most_likely(), obs.label).F_n)
     with pytest.raises(ConfigError):
         UncOSConfig(part_doubt=0.6)
+
+
+class _BigAndSmall:
+    """A promptable segmenter over a large square and a small one beside it: a prompt on the small one answers it
+    and, scored higher, their union; a prompt on the large one answers the large one."""
+
+    def __init__(self, big, small):
+        self.big, self.small = big, small
+
+    def set_image(self, rgb, depth, K, *, table=None):
+        pass
+
+    def generate(self):
+        return np.stack([self.big, self.big | self.small]), np.array([1.0, 0.95])
+
+    def predict_point(self, xy):
+        u, v = xy
+        if self.small[v, u]:
+            return np.stack([self.small, self.big | self.small]), np.array([0.9, 0.95])
+        if self.big[v, u]:
+            return self.big[None], np.array([1.0])
+        return np.zeros((0, *self.big.shape), bool), np.zeros(0)
+
+
+def test_a_small_object_beside_a_large_one_is_asked_about_once_the_region_is_nearly_explained():
+    """The small square is 25 of the region's 1,625 pixels, under 1 - explained_fraction of it: a sample that stops
+    prompting at random there must still ask about it, or every sample agrees on the large square alone and the
+    small object is lost."""
+    H, W = 120, 160
+    big, small = np.zeros((H, W), bool), np.zeros((H, W), bool)
+    big[40:80, 40:80] = True
+    small[55:60, 80:85] = True
+    seg = _BigAndSmall(big, small)
+    table = TablePlane(np.array([0.0, 0.0, -1.0]), 1.0, np.eye(4), np.zeros((0, 2)))
+    dense, scores = seg.generate()
+    fg = big | small
+    trace = UncOSTrace(table, np.ones((H, W), np.float32), Intrinsics(100.0, 100.0, W / 2, H / 2, W, H), fg, fg, dense,
+                       scores, np.zeros(2, bool), big[None], np.ones(1))
+    res = UncOS(UncOSConfig(flat_filter=False), segmenter=seg, topdown=None).hypotheses(trace, seed=0)
+    assert res.num_regions == 0
+    found = sorted(int(m.sum()) for m in res.confident)
+    assert found == [25, 1600]
