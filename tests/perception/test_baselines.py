@@ -111,7 +111,11 @@ def test_segment_command_writes_overlay_and_summary(tmp_path):
 def test_overlay_shows_each_region_alternative():
     boxes = [synth.box(-0.04, 0.0, 0.08, 0.1, 0.1), synth.box(0.0405, 0.0, 0.08, 0.1, 0.1)]
     rgb, depth, _, K = synth.render(boxes, 320, 240, noise=0.001)
-    res = UncOS()(rgb, depth, K)
+    from eos_pomdp.perception.net import NetSegmenter, NetSegmenterConfig
+
+    seg = NetSegmenter(NetSegmenterConfig(quality=None))  # unfitted scores leave the flush pair in doubt
+    res = UncOS(segmenter=seg, topdown=seg.paired_detector())(rgb, depth, K)
+    assert res.num_regions >= 1
     img = hypotheses_panel(rgb, res, panel_width=160)
     n_hyp = max(len(r.hypotheses[:3]) for r in res.regions)
     assert img.dtype == np.uint8 and img.shape[1] == 160 * max(1, n_hyp)

@@ -52,6 +52,37 @@ def test_features_tell_an_object_from_its_half_and_from_a_merge():
                             (0.01, 0.02)).shape == (0, len(FEATURES))
 
 
+def test_seam_features_tell_two_touching_objects_from_one_whose_votes_run_on():
+    """Two boxes with a one-pixel hair-line between them, each voting for its own centre, and one box whose votes
+    fall short (each pixel votes 1 mm from itself, so the field runs on across the middle), each cut in two fine
+    clusters and united by a coarse one."""
+    H, W = 60, 80
+    depth = np.full((H, W), 0.8)
+    points = np.dstack([np.tile(np.arange(W) / 500.0, (H, 1)), np.tile(np.arange(H)[:, None] / 500.0, (1, W)),
+                        depth])
+    left, right = np.zeros((H, W), bool), np.zeros((H, W), bool)
+    left[20:40, 20:39] = True
+    right[20:40, 40:60] = True
+    union = left | right
+    union[20:40, 39] = True
+    depth[union] = 0.76
+    points[..., 2] = depth
+    touching = points.copy()
+    touching[left], touching[right] = points[left].mean(0), points[right].mean(0)
+    running_on = points + 0.001
+    masks, level_of, persistence = np.stack([left, right, union]), np.array([0, 0, 1]), np.array([1, 1, 1])
+    seam = [FEATURES.index("seam_continuous"), FEATURES.index("seam_step")]
+    for votes, continuous in ((touching, 0.0), (running_on, 1.0)):
+        x = cluster_features(masks, level_of, persistence, np.where(union, 0.98, 0.02), depth, votes, points,
+                             union, (0.01, 0.02))
+        assert x[2, seam].tolist() == [continuous, 0.0]  # one surface: no depth step across the seam
+        assert x[:2, seam].tolist() == [[1.0, 0.0], [1.0, 0.0]]  # a fine cluster holds no seam
+    depth[right] = 0.75  # the right box 1 cm nearer: two surfaces
+    x = cluster_features(masks, level_of, persistence, np.where(union, 0.98, 0.02), depth, touching, points, union,
+                         (0.01, 0.02))
+    assert x[2, seam].tolist() == [0.0, 1.0]
+
+
 def test_the_fit_ranks_by_what_predicts_a_whole_object_and_is_deterministic():
     rng = np.random.default_rng(0)
     x = rng.normal(size=(400, len(FEATURES)))
@@ -115,11 +146,11 @@ def test_fit_mask_quality_writes_a_file_the_segmenter_reads(tmp_path, capsys):
     from eos_pomdp.bench.sim_dataset import write_sim_dataset
 
     data = tmp_path / "data"
-    write_sim_dataset(data, 4, 1_600_000, width=160, height=120, progress=False)
+    write_sim_dataset(data, 6, 1_600_000, width=160, height=120, progress=False)
     out = tmp_path / "q.json"
     assert main(["fit", "mask-quality", "--data", str(data), "--out", str(out), "--quiet"]) == 0
     content = json.loads(out.read_text())
-    assert content["fit"]["data"] == [{"name": "data", "seeds": [1_600_000, 1_600_003]}]
+    assert content["fit"]["data"] == [{"name": "data", "seeds": [1_600_000, 1_600_005]}]
     seg = NetSegmenter(NetSegmenterConfig(quality=str(out)))
     from eos_pomdp.eval.datasets import open_dataset
     from eos_pomdp.perception.table import fit_table

@@ -52,7 +52,7 @@ def test_flush_boxes_of_one_colour_are_uncertain_with_both_readings(flush_boxes)
 
 
 def test_with_fitted_cluster_scores_flush_boxes_are_two_confident_objects(uncos, flush_boxes):
-    # the fitted quality rates each box 0.98 and their union 0.32 (persistence × foreground: 0.67 and 0.33), so
+    # the fitted quality rates each box 0.97-0.99 and their union 0.15 (persistence × foreground: 0.67 and 0.33), so
     # UncOS's 12 samples never take the union: the 2 mm seam reads as two objects, without doubt
     obs = flush_boxes
     res = uncos(obs.rgb, obs.depth, obs.K, seed=0)
@@ -137,13 +137,16 @@ def test_flat_mask_test_can_be_switched_off(labelled_box):
     assert counts[True] == 1 and counts[False] > 1
 
 
-def test_synthetic_flush_boxes_with_seam_are_ambiguous():
+def test_synthetic_flush_boxes_with_seam_are_ambiguous_by_unfitted_scores_and_two_by_fitted_ones():
+    # a 0.5 mm seam: the union's vote field jumps across it, which the fitted score reads as two objects
     boxes = [synth.box(-0.04, 0.0, 0.08, 0.1, 0.1), synth.box(0.0405, 0.0, 0.08, 0.1, 0.1)]
     rgb, depth, label, K = synth.render(boxes, 320, 240, noise=0.001)
-    res = UncOS()(rgb, depth, K, seed=0)
+    res = _unfitted_uncos()(rgb, depth, K, seed=0)
     assert res.num_regions == 1
     weight = {k: sum(h.weight for h in res.regions[0].hypotheses if h.num_objects == k) for k in (1, 2)}
     assert weight[1] > 0 and weight[2] > 0 and weight[1] + weight[2] > 0.9, res.regions[0].weights
+    fitted = UncOS()(rgb, depth, K, seed=0).most_likely()
+    assert sorted(best_iou(fitted == k, label)[0] for k in range(1, fitted.max() + 1)) == [1, 2]
 
 
 def test_same_seed_same_result(uncos, flush_boxes):

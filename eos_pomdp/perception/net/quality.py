@@ -26,14 +26,17 @@ from eos_pomdp.errors import CheckpointError, ConfigError
 from eos_pomdp.perception.masks import areas, intersections
 
 FEATURES = ("level", "persistence", "fg_mean", "fg_low", "log_area", "vote_spread", "extent", "cut", "edge",
-            "unites", "solidity")
+            "unites", "solidity", "seam_continuous", "seam_step")
 """Per cluster: its bandwidth's index over the coarsest's (0 fine … 1 coarse); the share of bandwidths that find
 it; the mean and 10th percentile of its foreground probability; log10 of its area as a fraction of the image; the
 RMS distance of its votes from their mean over its bandwidth; the largest spread of its points (m, 2·RMS along
 the principal axis); of the pixel pairs across its outline, the share whose outer pixel is voting foreground
 within ``CONTINUOUS_DEPTH`` of the inner one (a cut through a surface) and the share whose outer pixel lies more
 than ``EDGE_DEPTH`` behind (an occluding edge); the number of finest clusters with more than half their area in
-it, minus one; its area over its convex hull's."""
+it, minus one; its area over its convex hull's; and, of the pixel pairs across the seams between the finest
+clusters it unites, the share whose votes lie within ``SEAM_JUMP`` of each other (one object's vote field running
+on across a seam where its votes fell short) and the share whose depths differ by more than ``CONTINUOUS_DEPTH``
+(two surfaces: two objects side by side or one on another); 1 and 0 where it unites none."""
 
 QUALITY_IOU = 0.7
 """A cluster counts as an object when its IoU with its best-matching object reaches this: a merge of two objects
@@ -42,6 +45,7 @@ to the IoU, UncOS's scored weighting picked merges and lost 8.4 and 5.3 points o
 
 CONTINUOUS_DEPTH = 0.006  # m: neighbours this close in depth lie on one surface (sensor noise is ~2 mm at 0.7 m)
 EDGE_DEPTH = 0.015  # m: an outer neighbour this far behind is what the object occludes
+SEAM_JUMP = 0.005  # m: neighbours' votes this close run on across a seam (the network segmenter's join_distance)
 
 
 def cluster_features(masks: np.ndarray, level_of: np.ndarray, persistence: np.ndarray, fg: np.ndarray,
@@ -77,6 +81,7 @@ def cluster_features(masks: np.ndarray, level_of: np.ndarray, persistence: np.nd
     else:
         area, in_finest = np.diag(overlaps), overlaps[:, finest]
     unites = np.maximum((in_finest > 0.5 * area[finest][None, :]).sum(1) - 1, 0)
+    seam_continuous, seam_step = _seams(masks, masks[finest], votes, depth)
     for i, m in enumerate(masks):
         f = fg[m]
         v = votes[m]
@@ -87,8 +92,36 @@ def cluster_features(masks: np.ndarray, level_of: np.ndarray, persistence: np.nd
         out[i] = (level_of[i] / max(n_levels - 1, 1), persistence[i] / n_levels, f.mean(), np.percentile(f, 10),
                   np.log10(area[i] / (H * W)), np.sqrt(((v - v.mean(0)) ** 2).sum(1).mean()) / bandwidths[level_of[i]],
                   spread, cut[i] / max(total[i], 1), edge[i] / max(total[i], 1), unites[i],
-                  min(area[i] / max(hull, 1.0), 1.0))
+                  min(area[i] / max(hull, 1.0), 1.0), seam_continuous[i], seam_step[i])
     return out
+
+
+def _seams(masks: np.ndarray, finest: np.ndarray, votes: np.ndarray, depth: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Per mask, over the pixel pairs inside it one or two pixels apart along a row or a column that lie in two
+    different ``finest`` clusters (its inner seams; two pixels apart bridge a hair-line seam whose pixels neither
+    cluster took): the share whose ``votes`` lie within :data:`SEAM_JUMP` and the share whose ``depth`` differs by
+    more than :data:`CONTINUOUS_DEPTH`; 1 and 0 for a mask without inner seams."""
+    M, H, W = masks.shape
+    label = np.zeros(H * W, np.int32)
+    for k, m in enumerate(finest, start=1):
+        label[m.reshape(-1)] = k
+    flat, field, z = masks.reshape(M, -1), votes.reshape(-1, 3), depth.reshape(-1)
+    inner, close, step = [], [], []
+    for gap, shift in ((1, 1), (2, 2), (1, W), (2, 2 * W)):  # one and two pixels right and down
+        p = np.arange(H * W - shift)
+        if shift < W:
+            p = p[p % W < W - gap]
+        q = p + shift
+        seam = (label[p] > 0) & (label[q] > 0) & (label[p] != label[q])
+        p, q = p[seam], q[seam]
+        inner.append(flat[:, p] & flat[:, q])
+        close.append(np.linalg.norm(field[p] - field[q], axis=1) < SEAM_JUMP)
+        step.append(np.abs(z[p] - z[q]) > CONTINUOUS_DEPTH)
+    inner, close, step = np.concatenate(inner, 1), np.concatenate(close), np.concatenate(step)
+    n = inner.sum(1)
+    return (np.where(n > 0, (inner & close).sum(1) / np.maximum(n, 1), 1.0),
+            np.where(n > 0, (inner & step).sum(1) / np.maximum(n, 1), 0.0))
 
 
 def default_quality_path() -> Path:
