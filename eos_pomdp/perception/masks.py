@@ -1,10 +1,12 @@
 """Operations on stacks of binary masks: overlaps, non-maximum suppression, the flat (degenerate) mask test,
-label images and resizing. Masks are M×H×W bool arrays; overlaps are computed as one matrix product."""
+label images, pixel pairs, a mask's innermost pixel and resizing. Masks are M×H×W bool arrays; overlaps are
+computed as one matrix product."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
 from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.perception.table import TableConfig, TablePlane, fit_table
@@ -130,6 +132,28 @@ def label_image(masks, shape: tuple[int, int], order=None) -> np.ndarray:
     return label
 
 
+def pixel_pairs(shape: tuple[int, int], gaps: tuple[int, ...] = (1,)) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Flat indices ``(p, q)`` of the pixel pairs of an H×W image ``gap`` pixels apart along a row (``q`` right of
+    ``p``) and along a column (``q`` below ``p``), one pair of arrays per gap and direction, rows first."""
+    H, W = shape
+    out = []
+    for gap in gaps:
+        p = np.arange(H * W - gap)
+        p = p[p % W < W - gap]
+        out.append((p, p + gap))
+    for gap in gaps:
+        p = np.arange(H * W - gap * W)
+        out.append((p, p + gap * W))
+    return out
+
+
+def innermost_pixel(mask: np.ndarray) -> tuple[int, int]:
+    """``(u, v)``: the pixel of ``mask`` (H×W bool, not empty) farthest from its boundary (the first in row-major
+    order among equals)."""
+    v, u = np.unravel_index(int(np.argmax(distance_transform_edt(mask))), mask.shape)
+    return int(u), int(v)
+
+
 def resize_masks(masks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Nearest-neighbour resize of an M×h×w bool stack to M×H×W (``shape`` = (H, W))."""
     masks = np.asarray(masks, bool)
@@ -164,4 +188,5 @@ def working_frame(rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, max_side: i
 
 
 __all__ = ["intersections", "label_intersections", "iou_from_intersections", "iou_matrix", "iom_matrix", "nms",
-           "smallest_extent", "stands_clear", "is_flat", "label_image", "resize_masks", "resize_rgbd", "working_frame"]
+           "smallest_extent", "stands_clear", "is_flat", "label_image", "pixel_pairs", "innermost_pixel",
+           "resize_masks", "resize_rgbd", "working_frame"]

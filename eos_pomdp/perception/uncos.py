@@ -42,7 +42,8 @@ from eos_pomdp.errors import ConfigError, EmptySceneError
 from eos_pomdp.perception.base import DEFAULT_SEGMENTER, make_detector, make_segmenter
 import eos_pomdp.perception.embedded  # noqa: F401  (registers the "embedded" segmenter and detector)
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
-from eos_pomdp.perception.masks import areas, iom_matrix, iou_matrix, is_flat, resize_masks, working_frame
+from eos_pomdp.perception.masks import (areas, innermost_pixel, iom_matrix, iou_matrix, is_flat, resize_masks,
+                                        working_frame)
 from eos_pomdp.perception.table import TableConfig, TablePlane, object_mask
 from eos_pomdp.validate import seed as check_seed
 
@@ -276,9 +277,7 @@ class UncOS:
         cfg = self.config
         kept, regions = [], []
         for mask in confident:
-            inner = distance_transform_edt(mask)
-            v, u = np.unravel_index(int(np.argmax(inner)), mask.shape)
-            answers, _ = self.segmenter.predict_point((u, v))
+            answers, _ = self.segmenter.predict_point(innermost_pixel(mask))
             split = None
             n = mask.sum()
             for a in answers & trace.foreground[None]:
@@ -375,8 +374,7 @@ class UncOS:
                 if piece is None:
                     break
                 tried |= piece
-                v, u = np.unravel_index(int(np.argmax(distance_transform_edt(piece))), piece.shape)
-                xy = (u, v)
+                xy = innermost_pixel(piece)
             else:
                 v, u = np.nonzero(unexplained)
                 k = rng.integers(len(v))

@@ -18,6 +18,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from eos_pomdp.perception.masks import pixel_pairs
+
 
 def mean_shift(votes: np.ndarray, bandwidth: float, *, max_points: int = 2500, max_seeds: int = 300,
                iterations: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -92,14 +94,10 @@ def join_continuous(labels: np.ndarray, votes: np.ndarray, distance: float, shar
     H, W = labels.shape
     flat, field = labels.reshape(-1), votes.reshape(-1, 3)
     pairs = []
-    for step in (1, W):  # right and down neighbours
-        p = np.arange(H * W - step)
-        if step == 1:
-            p = p[p % W < W - 1]
-        a, b = flat[p], flat[p + step]
+    for p, q in pixel_pairs((H, W)):  # right and down neighbours
+        a, b = flat[p], flat[q]
         border = (a > 0) & (b > 0) & (a != b)
-        p = p[border]
-        close = np.linalg.norm(field[p] - field[p + step], axis=1) < distance
+        close = np.linalg.norm(field[p[border]] - field[q[border]], axis=1) < distance
         pairs.append((np.minimum(a, b)[border], np.maximum(a, b)[border], close))
     lo, hi, close = (np.concatenate(x) for x in zip(*pairs))
     n = int(flat.max()) + 1

@@ -23,7 +23,7 @@ import scipy.optimize
 import scipy.special
 
 from eos_pomdp.errors import CheckpointError, ConfigError
-from eos_pomdp.perception.masks import areas, intersections
+from eos_pomdp.perception.masks import areas, intersections, label_image, pixel_pairs
 
 FEATURES = ("level", "persistence", "fg_mean", "fg_low", "log_area", "vote_spread", "extent", "cut", "edge",
             "unites", "solidity", "seam_continuous", "seam_step")
@@ -103,16 +103,10 @@ def _seams(masks: np.ndarray, finest: np.ndarray, votes: np.ndarray, depth: np.n
     cluster took): the share whose ``votes`` lie within :data:`SEAM_JUMP` and the share whose ``depth`` differs by
     more than :data:`CONTINUOUS_DEPTH`; 1 and 0 for a mask without inner seams."""
     M, H, W = masks.shape
-    label = np.zeros(H * W, np.int32)
-    for k, m in enumerate(finest, start=1):
-        label[m.reshape(-1)] = k
+    label = label_image(finest, (H, W)).reshape(-1)
     flat, field, z = masks.reshape(M, -1), votes.reshape(-1, 3), depth.reshape(-1)
     inner, close, step = [], [], []
-    for gap, shift in ((1, 1), (2, 2), (1, W), (2, 2 * W)):  # one and two pixels right and down
-        p = np.arange(H * W - shift)
-        if shift < W:
-            p = p[p % W < W - gap]
-        q = p + shift
+    for p, q in pixel_pairs((H, W), gaps=(1, 2)):
         seam = (label[p] > 0) & (label[q] > 0) & (label[p] != label[q])
         p, q = p[seam], q[seam]
         inner.append(flat[:, p] & flat[:, q])
