@@ -49,11 +49,15 @@ def mean_shift(votes: np.ndarray, bandwidth: float, *, max_points: int = 2500, m
         w = kernel(seeds)
         seeds = (w @ pts) / np.maximum(w.sum(1, keepdims=True), 1e-300)
     density = kernel(seeds).sum(1)
-    modes: list[np.ndarray] = []
-    for i in np.argsort(-density, kind="stable"):
-        if all(np.linalg.norm(seeds[i] - m) >= bandwidth for m in modes):
-            modes.append(seeds[i])
-    modes_arr = np.asarray(modes)
+    ranked = seeds[np.argsort(-density, kind="stable")]
+    near = np.linalg.norm(ranked[:, None] - ranked[None], axis=2) < bandwidth
+    taken = np.zeros(len(ranked), bool)  # within a bandwidth of a denser mode kept
+    keep = []
+    for i in range(len(ranked)):
+        if not taken[i]:
+            keep.append(i)
+            taken |= near[i]
+    modes_arr = ranked[keep]
     d2 = np.full(n, np.inf)
     assign = np.zeros(n, int)
     for k, m in enumerate(modes_arr):  # chunked nearest mode: M passes over N votes, no N×M matrix
