@@ -180,12 +180,20 @@ def _ransac_plane(points: np.ndarray, threshold: float, iterations: int, rng: np
     ok = length > 1e-12
     normals = np.where(ok[:, None], normals / np.maximum(length, 1e-12)[:, None], 0.0)
     offsets = -np.einsum("ij,ij->i", normals, p0)
-    counts = np.concatenate([(np.abs(points @ normals[i:i + chunk].T + offsets[i:i + chunk]) < threshold).sum(0)
+    counts = np.concatenate([_within(points @ normals[i:i + chunk].T, offsets[i:i + chunk], threshold)
                              for i in range(0, iterations, chunk)])
     counts[~ok] = -1
     best = int(np.argmax(counts))
     n, d = normals[best], float(offsets[best])
     return n, d, np.flatnonzero(np.abs(points @ n + d) < threshold)
+
+
+def _within(distances: np.ndarray, offsets: np.ndarray, threshold: float) -> np.ndarray:
+    """Per column of ``distances`` (N×P, the points' ``n·p`` for P planes; overwritten), the number of points
+    within ``threshold`` of its plane once ``offsets`` (P,) are added: in place, one N×P array in all."""
+    distances += offsets
+    np.abs(distances, out=distances)
+    return np.count_nonzero(distances < threshold, axis=0)
 
 
 def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfig()) -> TablePlane:
