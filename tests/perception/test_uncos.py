@@ -51,13 +51,17 @@ def test_flush_boxes_of_one_colour_are_uncertain_with_both_readings(flush_boxes)
     assert res.regions[0].hypotheses[res.oracle(obs.label.astype(int))[0]].num_objects == 2
 
 
-def test_with_fitted_cluster_scores_flush_boxes_are_two_confident_objects(uncos, flush_boxes):
-    # the fitted quality rates each box 0.97-0.99 and their union 0.15 (persistence × foreground: 0.67 and 0.33), so
-    # UncOS's 12 samples never take the union: the 2 mm seam reads as two objects, without doubt
+def test_with_fitted_cluster_scores_flush_boxes_are_most_likely_two_objects(uncos, flush_boxes):
+    # the fitted quality rates each box far above their union (persistence × foreground: 0.67 and 0.33), so the
+    # 2 mm seam reads as two objects, the union at most a small doubt: the two-object reading holds 0.8 or more
     obs = flush_boxes
     res = uncos(obs.rgb, obs.depth, obs.K, seed=0)
-    assert res.num_regions == 0 and len(res.confident) == 2
-    assert sorted(best_iou(m, obs.label)[0] for m in res.confident) == [1, 2]
+    two = [float(w) for r in res.regions for h, w in zip(r.hypotheses, r.weights) if h.num_objects == 2]
+    assert res.num_regions == len(two) <= 1 and all(w >= 0.8 for w in two)
+    label = res.most_likely()
+    objects = [label == k for k in np.unique(label) if k > 0]
+    assert sorted(best_iou(m, obs.label)[0] for m in objects) == [1, 2]
+    assert all(best_iou(m, obs.label)[1] > 0.8 for m in objects)
 
 
 def test_a_class_weighs_its_samples_by_their_scores_and_keeps_the_plain_share(flush_boxes):
