@@ -242,13 +242,13 @@ def fit_table(depth: np.ndarray, K: Intrinsics, config: TableConfig = TableConfi
     if config.refit:
         # Least squares on the inliers, re-selected from the whole cloud until the set is stable.
         pts_all = np.asarray(cloud.points)
+        sel = np.abs(pts_all @ n + d) < config.distance_threshold
         for _ in range(5):
-            sel = np.abs(pts_all @ n + d) < config.distance_threshold
-            n_new, d_new = _least_squares_plane(pts_all[sel], n)
-            if np.array_equal(sel, np.abs(pts_all @ n_new + d_new) < config.distance_threshold):
-                n, d, inl = n_new, d_new, pts_all[sel]
+            n, d, inl = *_least_squares_plane(pts_all[sel], n), pts_all[sel]
+            moved = np.abs(pts_all @ n + d) < config.distance_threshold
+            if np.array_equal(sel, moved):
                 break
-            n, d, inl = n_new, d_new, pts_all[sel]
+            sel = moved
     table_distance(d)
     T = _table_frame(n, d, inl)
     xy = (inl @ T[:3, :3].T + T[:3, 3])[:, :2]
