@@ -9,7 +9,8 @@ segmenter's hierarchy is built once per image:
 - ``per_pixel_ml``: every pixel takes the highest-scoring dense mask covering it;
 - ``topdown``: the top-down detector's masks only;
 - ``net``: the segmentation network alone, single shot (the "UCN" row): its vote clusters at the middle
-  bandwidth (:meth:`~eos_pomdp.perception.net.NetSegmenter.label_image`), whatever UncOS's segmenter is;
+  bandwidth (:meth:`~eos_pomdp.perception.net.NetSegmenter.single_shot`), whatever UncOS's segmenter is, run and
+  timed on its own from the frame (table, foreground, network, one bandwidth), as a single-shot network runs;
 - ``uncos_no_bootstrap``: UncOS choosing in each region the hypothesis of highest mean segmenter score;
 - ``uncos_no_topdown``: UncOS without top-down seeds;
 - ``uncos_no_topdown_no_depth``: UncOS without top-down seeds and without the flat-mask filter;
@@ -35,74 +36,82 @@ METHODS = ("dense", "cluster", "per_pixel_ml", "topdown", "net", "uncos_no_boots
 """Method names, in the order of the paper's Table I."""
 
 
-def _full_label(trace: UncOSTrace, label_work: np.ndarray) -> np.ndarray:
-    """A working-resolution label image at full resolution (nearest), trimmed to the full-resolution foreground."""
-    H, W = trace.full_shape
+def _full_label(foreground_full: np.ndarray, label_work: np.ndarray) -> np.ndarray:
+    """A working-resolution label image at full resolution (nearest), trimmed to the full-resolution foreground
+    (H×W bool)."""
+    H, W = foreground_full.shape
     h, w = label_work.shape
     rows = np.minimum((np.arange(H) + 0.5) * h / H, h - 1).astype(int)
     cols = np.minimum((np.arange(W) + 0.5) * w / W, w - 1).astype(int)
-    return np.where(trace.foreground_full, label_work[rows[:, None], cols[None, :]], 0).astype(np.int32)
+    return np.where(foreground_full, label_work[rows[:, None], cols[None, :]], 0).astype(np.int32)
 
 
 def dense_label(trace: UncOSTrace) -> np.ndarray:
     masks = trace.dense
     if len(masks) == 0:
-        return _full_label(trace, np.zeros(trace.shape, np.int32))
+        return _full_label(trace.foreground_full, np.zeros(trace.shape, np.int32))
     label = np.zeros(trace.shape, np.int32)
     for k, i in enumerate(np.argsort(-areas(masks), kind="stable"), start=1):
         label[masks[i]] = k  # later (smaller) masks overwrite
-    return _full_label(trace, label)
+    return _full_label(trace.foreground_full, label)
 
 
 def cluster_label(trace: UncOSTrace, iom_threshold: float) -> np.ndarray:
     masks = trace.dense
     if len(masks) == 0:
-        return _full_label(trace, np.zeros(trace.shape, np.int32))
+        return _full_label(trace.foreground_full, np.zeros(trace.shape, np.int32))
     n, comp = connected_components(iom_matrix(masks, masks) > iom_threshold, directed=False)
     unions = np.stack([masks[comp == c].any(0) for c in range(n)])
     best = np.array([trace.dense_scores[comp == c].max() for c in range(n)])
-    return _full_label(trace, label_image(unions, trace.shape, np.argsort(-best, kind="stable")))
+    return _full_label(trace.foreground_full, label_image(unions, trace.shape, np.argsort(-best, kind="stable")))
 
 
 def per_pixel_label(trace: UncOSTrace) -> np.ndarray:
     masks = trace.dense
     if len(masks) == 0:
-        return _full_label(trace, np.zeros(trace.shape, np.int32))
+        return _full_label(trace.foreground_full, np.zeros(trace.shape, np.int32))
     score = np.where(masks, trace.dense_scores[:, None, None] + 1e-6, 0.0)
     best = score.argmax(0)
     label = np.where(score.max(0) > 0, best + 1, 0).astype(np.int32)
-    return _full_label(trace, label)
+    return _full_label(trace.foreground_full, label)
 
 
 def topdown_label(trace: UncOSTrace) -> np.ndarray:
     order = np.argsort(-trace.topdown_scores, kind="stable")
-    return _full_label(trace, label_image(trace.topdown, trace.shape, order))
+    return _full_label(trace.foreground_full, label_image(trace.topdown, trace.shape, order))
 
 
-def net_label(uncos: UncOS, trace: UncOSTrace, rgb, depth, K) -> np.ndarray:
-    """The network's single-shot segmentation at the working resolution of ``trace``, at full resolution."""
+def net_label(uncos: UncOS, rgb, depth, K) -> np.ndarray:
+    """The network's single-shot segmentation of the frame, at full resolution, computed alone as a single-shot
+    network runs: UncOS's working frame, table and foreground, then the network's clusters at the middle bandwidth
+    (:meth:`~eos_pomdp.perception.net.NetSegmenter.single_shot`), none of UncOS's other work."""
     from eos_pomdp.perception.net import NetSegmenter
 
     seg = uncos.segmenter if isinstance(uncos.segmenter, NetSegmenter) else NetSegmenter()  # the network loads once
-    rgb_w, depth_w, K_w = resize_rgbd(rgb, depth, K, uncos.config.work_max_side)
-    seg.set_image(rgb_w, depth_w, K_w, table=trace.table)
-    return _full_label(trace, np.where(trace.foreground, seg.label_image(), 0))
+    rgb_w, depth_w, K_w, table, fg, fg_full = uncos.frame(rgb, depth, K)
+    return _full_label(fg_full, np.where(fg, seg.single_shot(rgb_w, depth_w, K_w, table=table), 0))
 
 
 def run_methods(uncos: UncOS, rgb, depth, K, *, methods=METHODS, seed: int = 0,
                 gt_label: np.ndarray | None = None) -> dict[str, tuple[np.ndarray, float]]:
     """Run the named methods on one image. Returns ``{name: (label H×W int32, seconds)}``; the seconds of each
-    method include the shared stage it needs (table, embedding, dense and top-down masks) plus its own.
+    method include the shared stage it needs (table, embedding, dense and top-down masks) plus its own; ``net``'s
+    are its own run from the frame (table, foreground, network, one bandwidth).
     ``gt_label`` (H×W) is needed by ``oracle_uncos`` only."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise ConfigError(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
     if "oracle_uncos" in methods and gt_label is None:
         raise InputError("oracle_uncos needs the ground-truth label image (gt_label)")
+    out: dict[str, tuple[np.ndarray, float]] = {}
+    if "net" in methods:  # alone, from the frame: a single-shot network shares none of UncOS's stage
+        t = time.perf_counter()
+        out["net"] = (net_label(uncos, rgb, depth, K), time.perf_counter() - t)
+    if not set(methods) - {"net"}:
+        return out
     t0 = time.perf_counter()
     trace = uncos.observe(rgb, depth, K)
     shared = time.perf_counter() - t0
-    out: dict[str, tuple[np.ndarray, float]] = {}
 
     def timed(name, fn):
         t = time.perf_counter()
@@ -112,8 +121,7 @@ def run_methods(uncos: UncOS, rgb, depth, K, *, methods=METHODS, seed: int = 0,
     simple = {"dense": lambda: dense_label(trace),
               "cluster": lambda: cluster_label(trace, uncos.config.iom_threshold),
               "per_pixel_ml": lambda: per_pixel_label(trace),
-              "topdown": lambda: topdown_label(trace),
-              "net": lambda: net_label(uncos, trace, rgb, depth, K)}
+              "topdown": lambda: topdown_label(trace)}
     for name in methods:
         if name in simple:
             out[name] = timed(name, simple[name])

@@ -195,12 +195,8 @@ class UncOS:
         """Fit the table, embed the image, collect dense and top-down masks. Raises :class:`NoTablePlaneError`
         (no plane), :class:`EmptySceneError` (nothing on the table, with ``raise_on_empty``), input errors."""
         cfg = self.config
-        rgb, depth, K = validate_rgbd(rgb, depth, K)
-        rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.work_max_side, config=cfg.table)
+        rgb_w, depth_w, K_w, table, fg, fg_full = self.frame(rgb, depth, K)
         min_px = self._min_px(depth_w.shape)
-        fg = object_mask(depth_w, K_w, table, cfg.table, min_px)
-        fg_full = object_mask(depth, K, table, cfg.table) if depth.shape != depth_w.shape else fg.copy()
-        fg_full &= resize_masks(fg[None], depth.shape)[0]
         h, w = depth_w.shape
         empty = np.zeros((0, h, w), bool)
         if fg.sum() < min_px:
@@ -224,6 +220,17 @@ class UncOS:
         else:
             td, td_scores = empty, np.zeros(0)
         return UncOSTrace(table, depth_w, K_w, fg, fg_full, dense, scores, flat, td, td_scores)
+
+    def frame(self, rgb, depth, K):
+        """The frame at the working resolution, its table and what stands on it: ``(rgb_w, depth_w, K_w, table,
+        foreground h×w, foreground_full H×W)``. Raises :class:`NoTablePlaneError` (no plane), input errors."""
+        cfg = self.config
+        rgb, depth, K = validate_rgbd(rgb, depth, K)
+        rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.work_max_side, config=cfg.table)
+        fg = object_mask(depth_w, K_w, table, cfg.table, self._min_px(depth_w.shape))
+        fg_full = object_mask(depth, K, table, cfg.table) if depth.shape != depth_w.shape else fg.copy()
+        fg_full &= resize_masks(fg[None], depth.shape)[0]
+        return rgb_w, depth_w, K_w, table, fg, fg_full
 
     def _min_px(self, shape) -> int:
         return max(1, int(self.config.min_area * shape[0] * shape[1]))

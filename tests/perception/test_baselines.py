@@ -31,6 +31,16 @@ def test_every_method_gives_a_label_image():
         assert all(best_iou(pred == k, label)[1] > 0.8 for k in (1, 2)), name
 
 
+def test_the_network_alone_reads_as_within_the_full_run():
+    """``net`` runs alone from the frame (its own table, foreground and one bandwidth) and gives the label image it
+    gives beside every other method."""
+    rgb, depth, label, K = synth.render(BOXES, 320, 240, noise=0.001)
+    alone = run_methods(UncOS(), rgb, depth, K, methods=["net"])
+    assert tuple(alone) == ("net",) and alone["net"][0].max() >= 1
+    beside = run_methods(UncOS(), rgb, depth, K, methods=["uncos", "net"])
+    assert np.array_equal(alone["net"][0], beside["net"][0]) and tuple(beside) == ("uncos", "net")
+
+
 def test_methods_are_checked():
     rgb, depth, label, K = synth.render(BOXES, 160, 120)
     with pytest.raises(ConfigError):

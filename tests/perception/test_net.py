@@ -365,6 +365,9 @@ def test_backend_interface(tmp_path):
     assert len(nested) >= 1 and all(m[y, x] for m in nested)
     assert np.all(np.diff(nested.reshape(len(nested), -1).sum(1)) >= 0)  # smallest first
     assert seg.label_image().shape == (120, 160)
+    alone = seg.single_shot(view.rgb, view.depth, view.K, table=seg.table)  # the middle bandwidth, computed alone
+    assert alone.max() >= 1 and np.array_equal(alone, seg.label_image())
+    assert np.array_equal(seg.generate()[0], masks)  # the image that prompts answer on is kept
     detector = seg.paired_detector()
     td, td_scores = detector.detect(view.rgb, view.depth, view.K, table=seg.table)
     assert td.shape[1:] == (120, 160) and (td.sum(0) <= 1).all()  # disjoint

@@ -164,6 +164,39 @@ class NetSegmenter:
         if self._image is not None and self._image["key"] == key:
             return
         cfg = self.config
+        read = self._votes(rgb, depth, K, table)
+        table, fg, xyz, offset, voting_mask = (read[k] for k in ("table", "fg", "xyz", "offset", "voting"))
+        H, W = depth.shape
+        levels = [self._level(read, i) for i in range(len(cfg.bandwidths))]
+        masks = np.array([lab == k for lab in levels for k in range(1, lab.max() + 1)], bool).reshape(-1, H, W)
+        level_of = np.array([i for i, lab in enumerate(levels) for _ in range(lab.max())], int)
+        inter = label_intersections(levels)
+        # clusters that are one answer, computed once
+        alike = iou_from_intersections(inter, np.diag(inter), np.diag(inter)) >= cfg.duplicate_iou
+        persistence = self._persistence(alike, level_of)
+        fg_mean = np.array([fg[m].mean() for m in masks]).reshape(-1)
+        self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
+                           level_of=level_of, overlaps=inter, alike=alike, persistence=persistence,
+                           fg_mean=fg_mean, depth=depth, xyz=xyz, offset=offset, voting=voting_mask)
+        self._image["scores"] = (fg_mean * persistence / len(cfg.bandwidths) if self.quality is None
+                                 else self.quality(self.cluster_features()))
+        # the floor applies to the fitted probability only (the unfitted score is another scale)
+        floor = None if self.quality is None else cfg.min_quality
+        self._image["offered"] = np.ones(len(masks), bool) if floor is None else self._image["scores"] >= floor
+
+    def single_shot(self, rgb, depth, K, *, table: TablePlane | None = None) -> np.ndarray:
+        """H×W int32: the single-shot segmentation of one frame (the middle bandwidth's clusters), computed alone,
+        as a single-shot network runs: the same label image as :meth:`set_image` then :meth:`label_image`, without
+        the other bandwidths and the clusters' scores, and without changing the image that prompts answer on."""
+        rgb, depth, K = validate_rgbd(rgb, depth, K)
+        return self._level(self._votes(rgb, depth, K, table), len(self.config.bandwidths) // 2)
+
+    def _votes(self, rgb, depth, K, table: TablePlane | None) -> dict:
+        """The network's reading of a validated frame at the frame's resolution: ``fg`` H×W foreground
+        probability, ``offset`` H×W×3 centre offsets (m), ``xyz`` the pixels' points, ``voting`` H×W bool (the
+        pixels that vote: foreground over the table's hull), ``field`` every pixel's vote (H×W×3) and ``votes``
+        the voting pixels' (N×3, at the flat ``indices``), with the ``table`` and ``depth`` they were read on."""
+        cfg = self.config
         rgb_w, depth_w, K_w, table = working_frame(rgb, depth, K, cfg.max_side, table, cfg.table, upsample=True)
         fg_w, offset_w = self.network(rgb_w, depth_w, K_w, table)
         if cfg.short_votes is not None:
@@ -180,28 +213,20 @@ class NetSegmenter:
         on_table = over_table_mask(depth, K, table, cfg.table, points=xyz)
         voting_mask = (fg > cfg.fg_threshold) & on_table
         voting = np.flatnonzero(voting_mask)
-        field = xyz + offset  # every pixel's vote (only the voting pixels' are read)
-        votes = field.reshape(-1, 3)[voting]
-        min_px = max(1, int(cfg.min_area * H * W))
-        levels = [cluster_labels(votes, voting, (H, W), b, min_px) for b in cfg.bandwidths]
-        if cfg.join_distance is not None:
-            levels = [join_continuous(lab, field, d, cfg.join_share)
-                      for lab, d in zip(levels, cfg.join_distances)]
-        masks = np.array([lab == k for lab in levels for k in range(1, lab.max() + 1)], bool).reshape(-1, H, W)
-        level_of = np.array([i for i, lab in enumerate(levels) for _ in range(lab.max())], int)
-        inter = label_intersections(levels)
-        # clusters that are one answer, computed once
-        alike = iou_from_intersections(inter, np.diag(inter), np.diag(inter)) >= cfg.duplicate_iou
-        persistence = self._persistence(alike, level_of)
-        fg_mean = np.array([fg[m].mean() for m in masks]).reshape(-1)
-        self._image = dict(key=key, table=table, levels=levels, fg=fg, shape=(H, W), masks=masks,
-                           level_of=level_of, overlaps=inter, alike=alike, persistence=persistence,
-                           fg_mean=fg_mean, depth=depth, xyz=xyz, offset=offset, voting=voting_mask)
-        self._image["scores"] = (fg_mean * persistence / len(cfg.bandwidths) if self.quality is None
-                                 else self.quality(self.cluster_features()))
-        # the floor applies to the fitted probability only (the unfitted score is another scale)
-        floor = None if self.quality is None else cfg.min_quality
-        self._image["offered"] = np.ones(len(masks), bool) if floor is None else self._image["scores"] >= floor
+        field = xyz + offset
+        return dict(table=table, fg=fg, offset=offset, xyz=xyz, voting=voting_mask, field=field, depth=depth,
+                    votes=field.reshape(-1, 3)[voting], indices=voting)
+
+    def _level(self, read: dict, i: int) -> np.ndarray:
+        """H×W int32: the clusters of ``read``'s votes (:meth:`_votes`) at bandwidth ``i``, joined where their vote
+        field runs on across a border (``join_distance``)."""
+        cfg = self.config
+        H, W = read["depth"].shape
+        label = cluster_labels(read["votes"], read["indices"], (H, W), cfg.bandwidths[i],
+                               max(1, int(cfg.min_area * H * W)))
+        if cfg.join_distance is None:
+            return label
+        return join_continuous(label, read["field"], cfg.join_distances[i], cfg.join_share)
 
     @property
     def cluster_masks(self) -> np.ndarray:
