@@ -28,7 +28,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from eos_pomdp.errors import ConfigError, InputError
-from eos_pomdp.perception.masks import areas, iom_matrix, label_image, resize_rgbd
+from eos_pomdp.perception.masks import areas, iom_matrix, label_image
 from eos_pomdp.perception.uncos import UncOS, UncOSTrace
 
 METHODS = ("dense", "cluster", "per_pixel_ml", "topdown", "net", "uncos_no_bootstrap", "uncos_no_topdown",
