@@ -99,13 +99,17 @@ class ObjectModel:
         return np.concatenate(self.parts) + self.position
 
 
+MIN_HULL_THICKNESS = 1e-4
+"""m: a convex part thinner than this along its thinnest axis is a plane, not a solid (:func:`hull_vertices`)."""
+
+
 def hull_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
     """Vertices (V, 3) of the convex hull of ``points`` (N×3), at most ``max_vertices`` of them.
 
     Larger hulls keep a farthest-point subset of their vertices (starting from the one farthest from the centroid),
     which keeps the extreme corners and so loses the least volume; when those corners lie in one plane (a thin
     object seen mostly from its base), the last gives way to the vertex farthest from that plane. Raises
-    :class:`InputError` when degenerate.
+    :class:`InputError` when degenerate: fewer than four points, or a hull thinner than :data:`MIN_HULL_THICKNESS`.
     """
     try:
         hull = ConvexHull(points)
@@ -113,7 +117,7 @@ def hull_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
         raise InputError("points are degenerate (coplanar or too few) and have no convex hull") from None
     v = points[hull.vertices]
     if len(v) <= max_vertices:
-        return v
+        return _solid(v)
     chosen = [int(np.argmax(np.linalg.norm(v - v.mean(0), axis=1)))]
     dist = np.linalg.norm(v - v[chosen[0]], axis=1)
     for _ in range(max_vertices - 1):
@@ -121,16 +125,29 @@ def hull_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
         dist = np.minimum(dist, np.linalg.norm(v - v[chosen[-1]], axis=1))
     v = v[chosen]
     try:
-        return v[ConvexHull(v).vertices]
-    except QhullError:  # the extreme corners lie in one plane: trade the last for the vertex farthest from it
+        return _solid(v[ConvexHull(v).vertices])
+    except (QhullError, InputError):  # the extreme corners lie in one plane: trade the last for the vertex
+        # farthest from it
         centre = v.mean(0)
         normal = np.linalg.svd(v - centre)[2][-1]
         all_v = points[hull.vertices]
         v = np.vstack([v[:-1], all_v[np.argmax(np.abs((all_v - centre) @ normal))]])
     try:
-        return v[ConvexHull(v).vertices]
+        return _solid(v[ConvexHull(v).vertices])
     except QhullError:
         raise InputError("points are nearly coplanar: no hull of at most max_vertices vertices") from None
+
+
+def _solid(vertices: np.ndarray) -> np.ndarray:
+    """``vertices`` if their hull has a thickness of at least :data:`MIN_HULL_THICKNESS` along its thinnest axis,
+    else :class:`InputError`: qhull in double precision accepts points that lie in one plane but for rounding,
+    and MuJoCo's compiler then rejects the mesh as coplanar."""
+    centred = vertices - vertices.mean(0)
+    axis = np.linalg.svd(centred, full_matrices=False)[2][-1]
+    proj = centred @ axis
+    if proj.max() - proj.min() < MIN_HULL_THICKNESS:
+        raise InputError(f"points lie in one plane (a hull {proj.max() - proj.min():.1e} m thick)")
+    return vertices
 
 
 def hull_planes(vertices: np.ndarray, tol: float = 1e-6) -> np.ndarray:
@@ -243,7 +260,8 @@ def reconstruct_object(points_table: np.ndarray, observation: DepthView | None =
     space are removed and hulls that hide observed points are split into convex parts. ``supports``: objects
     it may rest on (e.g. the lower box of a stack); its points drop onto them (:func:`support_floor`) rather
     than through them to the table.
-    Raises :class:`InputError` for fewer than 4 points or a degenerate (collinear) cloud.
+    Points that lie in one plane (a vertical face, whose completion down to the table lies in that plane) become a plate
+    ``min_thickness`` thick. Raises :class:`InputError` for fewer than 4 points or points on one line.
     """
     pts = np.asarray(points_table, np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 4 or not np.isfinite(pts).all():
@@ -254,7 +272,22 @@ def reconstruct_object(points_table: np.ndarray, observation: DepthView | None =
         free = _in_free_space(completed[n:], observation, config.free_space_margin)
         completed = np.concatenate([completed[:n], completed[n:][~free]])
     rng = np.random.default_rng(config.seed)
-    return object_from_parts(_parts(completed, observation, config, config.max_parts, rng), config.density)
+    try:
+        parts = _parts(completed, observation, config, config.max_parts, rng)
+    except InputError:  # one plane (a vertical face: its completion down to the table lies in it): a plate
+        parts = _parts(_thickened(completed, config.min_thickness), observation, config, config.max_parts, rng)
+    return object_from_parts(parts, config.density)
+
+
+def _thickened(points: np.ndarray, thickness: float) -> np.ndarray:
+    """``points`` and their copies moved by ``thickness`` along the normal of the plane they lie in: a plate.
+    Raises :class:`InputError` for points on one line (no plane to thicken)."""
+    centred = points - points.mean(0)
+    s, axes = np.linalg.svd(centred, full_matrices=False)[1:]
+    if s[1] < MIN_HULL_THICKNESS * np.sqrt(len(points)):
+        raise InputError("object points lie on one line: no solid can be built from them")
+    normal = axes[-1] * (1.0 if axes[-1][2] <= 0 else -1.0)  # downward where the plane is not vertical
+    return np.concatenate([points, points + thickness * normal])
 
 
 def object_from_parts(parts_table: list[np.ndarray], density: float) -> ObjectModel:

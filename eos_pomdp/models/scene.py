@@ -33,6 +33,15 @@ PARK_SPACING_M = 1.0
 PARK_ORIGIN = np.array([20.0, 0.0, 10.0])
 
 
+def _compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """The compiled model, or :class:`InputError` naming what MuJoCo's compiler rejected (a reconstructed shape it
+    cannot hull, say), so that a benchmark records the scene as failed instead of stopping."""
+    try:
+        return spec.compile()
+    except ValueError as e:
+        raise InputError(f"the world models do not compile in MuJoCo: {e}") from None
+
+
 @dataclasses.dataclass(frozen=True)
 class PhysicsConfig:
     """Physics and push-execution settings of the world models (SI units); the simulated "real world" of the
@@ -164,7 +173,7 @@ class BatchedScene:
                 if together[i, j] == 0:
                     spec.add_exclude(bodyname1=f"object{i}", bodyname2=f"object{j}")
         self.spec = spec
-        self.mj_model = spec.compile()
+        self.mj_model = _compile(spec)
         m = self.mj_model
         self.object_body = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"object{i}")
                                      for i in range(len(objects))])
@@ -194,7 +203,7 @@ class BatchedScene:
         for a, b in pairs:
             self.spec.add_exclude(bodyname1=f"object{a}", bodyname2=f"object{b}")
         if pairs:
-            self.mj_model = self.spec.compile()
+            self.mj_model = _compile(self.spec)
         return pairs
 
     @property

@@ -90,3 +90,32 @@ def test_hull_vertex_budget_and_bad_input():
     plate = np.r_[np.c_[grid, np.zeros(len(grid))], [[0.03, 0.02, 0.004]]]
     v = hull_vertices(plate, 4)
     assert len(v) == 4 and v[:, 2].max() == pytest.approx(0.004)
+
+
+def test_points_in_one_plane_but_for_rounding_are_no_solid_and_a_vertical_face_becomes_a_plate():
+    from eos_pomdp.models.scene import BatchedScene
+
+    rng = np.random.default_rng(1)
+    # a face in one plane but for rounding: qhull in double precision would accept it, MuJoCo's compiler would not
+    flat = np.c_[rng.uniform(-0.03, 0.03, (40, 2)), np.full(40, 0.02) + rng.normal(scale=1e-15, size=40)]
+    with pytest.raises(InputError, match="one plane"):
+        hull_vertices(flat, 16)
+    # a box's front face seen head-on: its points and their completion down to the table lie in one vertical plane
+    xz = np.stack(np.meshgrid(np.linspace(0.0, 0.05, 11), np.linspace(0.005, 0.04, 8)), -1).reshape(-1, 2)
+    face = np.c_[xz[:, 0], np.zeros(len(xz)), xz[:, 1]]
+    model = reconstruct_object(face)
+    thickness = ReconstructionConfig().min_thickness
+    assert model.volume == pytest.approx(0.05 * 0.04 * thickness, rel=0.05)  # down to the table: 4 cm tall
+    BatchedScene([model], np.ones((1, 1), bool))  # compiles: the part is a solid
+    with pytest.raises(InputError, match="one line"):  # a vertical line: its completion stays on it
+        reconstruct_object(np.c_[np.zeros(20), np.zeros(20), np.linspace(0.01, 0.05, 20)])
+
+
+def test_a_shape_mujoco_cannot_hull_is_a_typed_error():
+    from eos_pomdp.models.reconstruction import ObjectModel
+    from eos_pomdp.models.scene import BatchedScene
+
+    square = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.02, 0.02, 0.0], [0.0, 0.02, 0.0]])
+    flat = ObjectModel(np.array([0.0, 0.0, 0.01]), (square,), (np.zeros((1, 4)),), 0.0, 0.0)
+    with pytest.raises(InputError, match="do not compile"):
+        BatchedScene([flat], np.ones((1, 1), bool))
