@@ -128,25 +128,34 @@ def hull_vertices(points: np.ndarray, max_vertices: int) -> np.ndarray:
         return _solid(v[ConvexHull(v).vertices])
     except (QhullError, InputError):  # the extreme corners lie in one plane: trade the last for the vertex
         # farthest from it
-        centre = v.mean(0)
-        normal = np.linalg.svd(v - centre)[2][-1]
+        normal = _least_axes(v)[1][-1]
         all_v = points[hull.vertices]
-        v = np.vstack([v[:-1], all_v[np.argmax(np.abs((all_v - centre) @ normal))]])
+        v = np.vstack([v[:-1], all_v[np.argmax(np.abs((all_v - v.mean(0)) @ normal))]])
     try:
         return _solid(v[ConvexHull(v).vertices])
     except QhullError:
         raise InputError("points are nearly coplanar: no hull of at most max_vertices vertices") from None
 
 
+def _least_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(singular values (3,), principal axes 3×3)`` of the centred points, the thinnest axis last."""
+    _, s, axes = np.linalg.svd(points - points.mean(0), full_matrices=False)
+    return s, axes
+
+
+def _thickness(points: np.ndarray) -> float:
+    """The extent (m) of ``points`` along their thinnest principal axis."""
+    proj = points @ _least_axes(points)[1][-1]
+    return float(proj.max() - proj.min())
+
+
 def _solid(vertices: np.ndarray) -> np.ndarray:
     """``vertices`` if their hull has a thickness of at least :data:`MIN_HULL_THICKNESS` along its thinnest axis,
     else :class:`InputError`: qhull in double precision accepts points that lie in one plane but for rounding,
     and MuJoCo's compiler then rejects the mesh as coplanar."""
-    centred = vertices - vertices.mean(0)
-    axis = np.linalg.svd(centred, full_matrices=False)[2][-1]
-    proj = centred @ axis
-    if proj.max() - proj.min() < MIN_HULL_THICKNESS:
-        raise InputError(f"points lie in one plane (a hull {proj.max() - proj.min():.1e} m thick)")
+    thickness = _thickness(vertices)
+    if thickness < MIN_HULL_THICKNESS:
+        raise InputError(f"points lie in one plane (a hull {thickness:.1e} m thick)")
     return vertices
 
 
@@ -272,18 +281,17 @@ def reconstruct_object(points_table: np.ndarray, observation: DepthView | None =
         free = _in_free_space(completed[n:], observation, config.free_space_margin)
         completed = np.concatenate([completed[:n], completed[n:][~free]])
     rng = np.random.default_rng(config.seed)
-    try:
-        parts = _parts(completed, observation, config, config.max_parts, rng)
-    except InputError:  # one plane (a vertical face: its completion down to the table lies in it): a plate
-        parts = _parts(_thickened(completed, config.min_thickness), observation, config, config.max_parts, rng)
-    return object_from_parts(parts, config.density)
+    return object_from_parts(_parts(_plate_if_flat(completed, config.min_thickness), observation, config,
+                                    config.max_parts, rng), config.density)
 
 
-def _thickened(points: np.ndarray, thickness: float) -> np.ndarray:
-    """``points`` and their copies moved by ``thickness`` along the normal of the plane they lie in: a plate.
+def _plate_if_flat(points: np.ndarray, thickness: float) -> np.ndarray:
+    """``points`` as they are if they span a solid; if they lie in one plane (a vertical face: its completion down
+    to the table lies in it), with their copies moved by ``thickness`` along that plane's normal: a plate.
     Raises :class:`InputError` for points on one line (no plane to thicken)."""
-    centred = points - points.mean(0)
-    s, axes = np.linalg.svd(centred, full_matrices=False)[1:]
+    if _thickness(points) >= MIN_HULL_THICKNESS:
+        return points
+    s, axes = _least_axes(points)
     if s[1] < MIN_HULL_THICKNESS * np.sqrt(len(points)):
         raise InputError("object points lie on one line: no solid can be built from them")
     normal = axes[-1] * (1.0 if axes[-1][2] <= 0 else -1.0)  # downward where the plane is not vertical

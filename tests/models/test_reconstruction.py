@@ -8,8 +8,9 @@ import pytest
 
 from eos_pomdp.camera import Intrinsics, backproject
 from eos_pomdp.errors import ConfigError, InputError
-from eos_pomdp.models import (DepthView, PartGeometry, ReconstructionConfig, box_object, camera_arrays, hull_vertices,
-                              look_at, reconstruct_object, render_depth, support_floor, table_depth, tile_size)
+from eos_pomdp.models import (BatchedScene, DepthView, ObjectModel, PartGeometry, ReconstructionConfig, box_object,
+                              camera_arrays, hull_vertices, look_at, reconstruct_object, render_depth, support_floor,
+                              table_depth, tile_size)
 
 render = jax.jit(render_depth, static_argnames=("width", "height", "tile"))
 
@@ -93,8 +94,6 @@ def test_hull_vertex_budget_and_bad_input():
 
 
 def test_points_in_one_plane_but_for_rounding_are_no_solid_and_a_vertical_face_becomes_a_plate():
-    from eos_pomdp.models.scene import BatchedScene
-
     rng = np.random.default_rng(1)
     # a face in one plane but for rounding: qhull in double precision would accept it, MuJoCo's compiler would not
     flat = np.c_[rng.uniform(-0.03, 0.03, (40, 2)), np.full(40, 0.02) + rng.normal(scale=1e-15, size=40)]
@@ -112,9 +111,6 @@ def test_points_in_one_plane_but_for_rounding_are_no_solid_and_a_vertical_face_b
 
 
 def test_a_shape_mujoco_cannot_hull_is_a_typed_error():
-    from eos_pomdp.models.reconstruction import ObjectModel
-    from eos_pomdp.models.scene import BatchedScene
-
     square = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.02, 0.02, 0.0], [0.0, 0.02, 0.0]])
     flat = ObjectModel(np.array([0.0, 0.0, 0.01]), (square,), (np.zeros((1, 4)),), 0.0, 0.0)
     with pytest.raises(InputError, match="do not compile"):
