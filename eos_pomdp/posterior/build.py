@@ -51,7 +51,7 @@ def make_update(config: UpdateConfig = UpdateConfig(), *, segment: Callable[...,
         _step("coverage", evidence.coverage, c.coverage),
         _step("forget", resegment.forget, c.forget),
         _step("reveal", resegment.reveal, c.reveal),
-        _step("rebase", rebase.rebase, c.rebase),
+        _step("rebase", rebase.rebase, c.rebase, coherence=c.coherence, comotion=c.comotion, **shared),
     )
 
 

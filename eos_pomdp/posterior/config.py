@@ -289,16 +289,22 @@ class RebaseConfig:
     log L(h) = ``gain``·Σ_o a_o·log q(p_o), p_o the tracked belief's probability that o's tracked object is one
     object, q(p) = ``floor`` + (1 − ``floor``)·p. The default ``gain`` lets the tracked belief only break near-ties
     between the look's readings: with the network, stronger gains lost in replays of development episodes
-    (docs/tuning.md#rebase)."""
+    (docs/tuning.md#rebase). The push's motion is evidence the look at t has not seen: a fresh reading also gains
+    ``motion`` times the ``coherence`` step's log-likelihood of it (0: none), each fresh object moved as the moved
+    tracked object it overlaps best (IoU) among those covering ``cover`` or more of its pixels."""
 
     iou: float = 0.7
     gain: float = 0.001
     floor: float = 0.1
+    motion: float = 1.0
+    cover: float = 0.5
 
     def __post_init__(self):
         _within("RebaseConfig", "iou", self.iou, 0.5, 1, open_low=True)
         _positive("RebaseConfig", ("gain", self.gain))
         _within("RebaseConfig", "floor", self.floor, 0, 1, open_low=True)
+        _non_negative("RebaseConfig", ("motion", self.motion))
+        _within("RebaseConfig", "cover", self.cover, 0, 1, open_low=True)
 
 
 @dataclasses.dataclass(frozen=True)

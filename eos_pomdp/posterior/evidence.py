@@ -112,39 +112,50 @@ def fuse(ctx: UpdateContext, config: FuseConfig, *, seed: int) -> tuple[UpdateCo
     return ctx.replace(belief=b), FuseInfo(tuple(fused), tuple(replaced))
 
 
-def coherence_log_likelihoods(ctx: UpdateContext, config: CoherenceConfig, *,
-                              register: RegisterConfig = RegisterConfig(),
-                              comotion: CoMotionConfig = CoMotionConfig()) -> np.ndarray:
-    """(R, Hmax) log-likelihood of the observed motion under each hypothesis (the module docstring)."""
-    b = ctx.belief
-    R, Hm = np.asarray(b.hyp_valid).shape
+def motion_log_likelihoods(belief: B.FactoredBelief, config: CoherenceConfig, comotion: CoMotionConfig,
+                           scores: np.ndarray, weights: np.ndarray, gap, as_one) -> np.ndarray:
+    """(R, Hmax) log-likelihood of an observed motion under each reading of ``belief`` (the module docstring):
+    ``scores`` and ``weights`` (O,) each object's step score and displacement (0: unmoved), ``gap(a, c)`` the
+    distance between where two objects' motions put their points (:func:`motion_gap`) and ``as_one(a, c, gap)``
+    whether one rigid motion moved both (:func:`moved_as_one`)."""
+    R, Hm = np.asarray(belief.hyp_valid).shape
     table = np.zeros((R, Hm))
-    masks = np.asarray(b.masks)
-    moved = ctx.weights > 0
+    masks = np.asarray(belief.masks)
+    moved = weights > 0
     size = np.maximum(areas(masks), 1).astype(np.float64)
-    for r in np.flatnonzero(np.asarray(b.region_valid)):
-        for j, objs in b.hypothesis_slots(int(r)):
+    for r in np.flatnonzero(np.asarray(belief.region_valid)):
+        for j, objs in belief.hypothesis_slots(int(r)):
             objs = np.asarray(objs, np.int64)
             if not moved[objs].any():
                 continue
             share = _pixel_shares(size, objs)
-            log_s = np.log(np.clip(ctx.scores[objs], 1e-3, 1.0))
+            log_s = np.log(np.clip(scores[objs], 1e-3, 1.0))
             ll = config.rigid_gain * float(np.sum(np.where(moved[objs], share * log_s, 0.0)))
-            far = ctx.weights[objs] >= comotion.min_move
+            far = weights[objs] >= comotion.min_move
             apart = 0.0  # the lowest moved step score of the best touching pair that moved apart
             pairs = zip(*np.nonzero(np.triu(touching(masks[objs]), 1))) if far.any() else ()
             for a, c in pairs:
                 pair = objs[[a, c]]
                 if not far[[a, c]].any():
                     continue
-                gap = motion_gap(ctx, int(pair[0]), int(pair[1]))
-                if far[[a, c]].all() and moved_as_one(ctx, comotion, register, int(pair[0]), int(pair[1]), gap):
+                g = gap(int(pair[0]), int(pair[1]))
+                if far[[a, c]].all() and as_one(int(pair[0]), int(pair[1]), g):
                     ll -= config.comotion_cost
-                elif gap >= max(config.separation_gap, config.separation_share * ctx.weights[pair].max()):
-                    apart = max(apart, min(ctx.scores[o] for o in pair if moved[o]))
+                elif g >= max(config.separation_gap, config.separation_share * weights[pair].max()):
+                    apart = max(apart, min(scores[o] for o in pair if moved[o]))
             ll += config.separation_gain * apart
             table[r, j] = ll
     return table
+
+
+def coherence_log_likelihoods(ctx: UpdateContext, config: CoherenceConfig, *,
+                              register: RegisterConfig = RegisterConfig(),
+                              comotion: CoMotionConfig = CoMotionConfig()) -> np.ndarray:
+    """(R, Hmax) log-likelihood of the observed motion under each hypothesis of the tracked belief
+    (:func:`motion_log_likelihoods` with the tracked objects' motions)."""
+    return motion_log_likelihoods(ctx.belief, config, comotion, ctx.scores, ctx.weights,
+                                  gap=lambda a, c: motion_gap(ctx, a, c),
+                                  as_one=lambda a, c, g: moved_as_one(ctx, comotion, register, a, c, g))
 
 
 def coherence(ctx: UpdateContext, config: CoherenceConfig, *, register: RegisterConfig = RegisterConfig(),
@@ -289,7 +300,8 @@ def coverage(ctx: UpdateContext, config: CoverageConfig) -> tuple[UpdateContext,
     return _reweighted(ctx, coverage_log_likelihoods(ctx, config))
 
 
-__all__ = ["FuseInfo", "EvidenceInfo", "WorldEvidence", "fuse", "coherence_log_likelihoods", "coherence",
+__all__ = ["FuseInfo", "EvidenceInfo", "WorldEvidence", "fuse", "motion_log_likelihoods", "coherence_log_likelihoods",
+           "coherence",
            "world_evidence", "likelihood",
            "fresh_object_probabilities", "fresh_log_likelihoods", "fresh", "coverage_log_likelihoods", "coverage",
            "per_object_log_likelihoods"]

@@ -6,7 +6,9 @@ has the masks of now. ``rebase`` takes the look at t as the belief's structure �
 regions' readings — and carries the evidence over mask by mask: a fresh mask that matches a tracked object (IoU
 ``iou`` or more) takes over that object's fused points and rigidity record, and each reading of a fresh region is
 weighted by how far the tracked belief holds its masks as objects (``gain``·Σ_o a_o·log q(p_o), as the ``fresh``
-step weighs the tracked readings by the look at t). It runs last, so the steps before it correct the tracked
+step weighs the tracked readings by the look at t) and by what the push showed of it, which the look at t has not
+seen: the ``coherence`` step's log-likelihood of the reading, each fresh object moved as the moved tracked object
+under it (two pieces of one tracked object moved as one; ``motion`` times it). It runs last, so the steps before it correct the tracked
 belief whose evidence it carries; the next update tracks the rebased objects.
 """
 
@@ -19,11 +21,11 @@ import numpy as np
 
 from eos_pomdp import belief as B
 from eos_pomdp.errors import CapacityError
-from eos_pomdp.perception.masks import iou_matrix
 from eos_pomdp.perception.table import TablePlane
-from eos_pomdp.posterior.config import RebaseConfig
-from eos_pomdp.posterior.context import UpdateContext
-from eos_pomdp.posterior.evidence import per_object_log_likelihoods
+from eos_pomdp.perception.masks import areas, intersections, iou_matrix
+from eos_pomdp.posterior.config import CoherenceConfig, CoMotionConfig, RebaseConfig, RegisterConfig
+from eos_pomdp.posterior.context import UpdateContext, motion_gap, moved_as_one
+from eos_pomdp.posterior.evidence import motion_log_likelihoods, per_object_log_likelihoods
 
 #: Per-object fields a fresh object takes over from the tracked object it matches.
 CARRIED = ("points", "point_valid", "wholeness", "score_sum", "weight_sum", "score_history", "weight_history")
@@ -32,10 +34,11 @@ CARRIED = ("points", "point_valid", "wholeness", "score_sum", "weight_sum", "sco
 @dataclasses.dataclass(frozen=True)
 class RebaseInfo:
     """What ``rebase`` did: ``matched`` (fresh object, tracked object) pairs whose evidence was carried over;
-    ``kept``: why the tracked belief was kept instead (the look at t holds no object, or does not fit the belief's
-    capacity)."""
+    ``motion`` (R, Hmax): the push's log-likelihoods it gave the fresh readings (None: none read); ``kept``: why the
+    tracked belief was kept instead (the look at t holds no object, or does not fit the belief's capacity)."""
 
     matched: tuple[tuple[int, int], ...] = ()
+    motion: np.ndarray | None = None
     kept: str | None = None
 
 
@@ -75,10 +78,52 @@ def _carried(fresh: B.FactoredBelief, tracked: B.FactoredBelief, match: np.ndarr
     return fresh.replace(**changes, step=tracked.step)
 
 
-def rebase(ctx: UpdateContext, config: RebaseConfig) -> tuple[UpdateContext, RebaseInfo]:
+def movers(fresh: B.FactoredBelief, ctx: UpdateContext, cover: float) -> np.ndarray:
+    """(O_fresh,) the moved tracked object each fresh object moved as: of the tracked objects that moved
+    (``ctx.weights`` > 0) and cover ``cover`` or more of its pixels, the one of highest IoU (−1: none)."""
+    tracked = ctx.belief
+    moved = np.zeros(tracked.capacity.objects, bool)
+    moved[:len(ctx.weights)] = ctx.weights > 0
+    theirs = np.flatnonzero(moved & np.asarray(tracked.object_valid))
+    mine = np.flatnonzero(np.asarray(fresh.object_valid))
+    src = np.full(fresh.capacity.objects, -1)
+    if len(mine) and len(theirs):
+        masks, on = np.asarray(fresh.masks)[mine], np.asarray(tracked.masks)[theirs]
+        covered = intersections(masks, on) / np.maximum(areas(masks), 1)[:, None]
+        overlap = np.where(covered >= cover, iou_matrix(masks, on), -1.0)
+        best = overlap.argmax(axis=1)
+        ok = overlap[np.arange(len(mine)), best] > 0
+        src[mine[ok]] = theirs[best[ok]]
+    return src
+
+
+def motion_evidence(fresh: B.FactoredBelief, ctx: UpdateContext, config: RebaseConfig, coherence: CoherenceConfig,
+                    comotion: CoMotionConfig, register: RegisterConfig) -> np.ndarray:
+    """(R, Hmax) ``motion`` times the log-likelihood of the push's motion under each reading of ``fresh``
+    (:func:`~eos_pomdp.posterior.evidence.motion_log_likelihoods`), each fresh object moved as its tracked mover
+    (:func:`movers`): two fresh objects on one mover moved as one; on two, as the tracked belief judges them."""
+    src = movers(fresh, ctx, config.cover)
+    has = src >= 0
+    weights = np.where(has, np.pad(ctx.weights, (0, ctx.belief.capacity.objects - len(ctx.weights)))[src], 0.0)
+    scores = np.where(has, np.pad(ctx.scores, (0, ctx.belief.capacity.objects - len(ctx.scores)))[src], 0.0)
+
+    def gap(a, c):
+        return 0.0 if src[a] == src[c] else motion_gap(ctx, int(src[a]), int(src[c]))
+
+    def as_one(a, c, g):
+        return bool(src[a] == src[c]) or moved_as_one(ctx, comotion, register, int(src[a]), int(src[c]), g)
+
+    return config.motion * motion_log_likelihoods(fresh, coherence, comotion, scores, weights, gap, as_one)
+
+
+def rebase(ctx: UpdateContext, config: RebaseConfig, *, coherence: CoherenceConfig | None = CoherenceConfig(),
+           comotion: CoMotionConfig = CoMotionConfig(), register: RegisterConfig = RegisterConfig()
+           ) -> tuple[UpdateContext, RebaseInfo]:
     """The belief rebuilt on ``ctx.fresh`` in the tracked belief's table frame, with each matched object's
     evidence carried over and each fresh reading reweighted by :func:`rebase_log_likelihoods`; the tracked belief
-    when the look finds nothing (a look that misses every object is not evidence that they left) or does not fit."""
+    when the look finds nothing (a look that misses every object is not evidence that they left) or does not fit.
+    ``coherence``, ``comotion``, ``register``: how the push's motion is read (:func:`motion_evidence`; ``coherence``
+    None: not read)."""
     tracked, seg = ctx.belief, ctx.fresh
     if not (len(seg.confident) or seg.regions):
         return ctx, RebaseInfo(kept="the look at t holds no object")
@@ -94,10 +139,15 @@ def rebase(ctx: UpdateContext, config: RebaseConfig) -> tuple[UpdateContext, Reb
     match = _matches(fresh, tracked, config.iou)
     # the look at t counted as every object's ``perceived`` (the ``fresh`` step's reference at t+1)
     fresh = _carried(fresh, tracked, match).replace(perceived=B.whole_and_alone(fresh))
+    motion = None
     if fresh.num_regions:
-        fresh, _ = B.reweight(fresh, rebase_log_likelihoods(fresh, tracked, match, config))
+        table = rebase_log_likelihoods(fresh, tracked, match, config)
+        if coherence is not None and config.motion and ctx.weights is not None and (ctx.weights > 0).any():
+            motion = motion_evidence(fresh, ctx, config, coherence, comotion, register)
+            table = table + motion
+        fresh, _ = B.reweight(fresh, table)
     pairs = tuple((int(i), int(match[i])) for i in np.flatnonzero(match >= 0))
-    return ctx.replace(belief=fresh), RebaseInfo(matched=pairs)
+    return ctx.replace(belief=fresh), RebaseInfo(matched=pairs, motion=motion)
 
 
-__all__ = ["CARRIED", "RebaseInfo", "rebase", "rebase_log_likelihoods"]
+__all__ = ["CARRIED", "RebaseInfo", "movers", "motion_evidence", "rebase", "rebase_log_likelihoods"]

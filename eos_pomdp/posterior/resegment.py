@@ -199,7 +199,11 @@ def forget(ctx: UpdateContext, config: ForgetConfig) -> tuple[UpdateContext, For
     objects = tuple(o for o in lost if confident[o])
     members = np.asarray(b.members)
     regions = tuple(int(r) for r in np.flatnonzero(np.asarray(b.region_valid)) if np.isin(lost, members[r]).any())
-    return ctx.replace(belief=B.remove(b, objects=objects, regions=regions)), ForgetInfo(objects, regions)
+    kept = B.remove(b, objects=objects, regions=regions)
+    freed = (np.asarray(b.object_valid) & ~np.asarray(kept.object_valid))[:len(ctx.weights)]
+    weights, scores = ctx.weights.copy(), ctx.scores.copy()  # a later step may fill the freed slots anew
+    weights[freed], scores[freed] = 0.0, 0.0
+    return ctx.replace(belief=kept, weights=weights, scores=scores), ForgetInfo(objects, regions)
 
 
 # -- reveal -----------------------------------------------------------------------------------------------------

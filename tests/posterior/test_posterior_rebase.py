@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from posterior_helpers import still_context
+from posterior_helpers import moved, still_context
 from toy_beliefs import toy_belief
 
 from eos_pomdp import belief as B
 from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypotheses
-from eos_pomdp.posterior import RebaseConfig, RebaseInfo, UpdateConfig, make_update, rebase, rebase_log_likelihoods
+from eos_pomdp.posterior import (CoherenceConfig, RebaseConfig, RebaseInfo, UpdateConfig, make_update, rebase,
+                                 rebase_log_likelihoods)
 
 SHAPE = (12, 16)
 
@@ -110,3 +111,32 @@ def test_rebase_is_on_by_default_and_last_in_the_chain():
     assert RebaseInfo() == RebaseInfo((), None)
     with pytest.raises(Exception, match="RebaseConfig.iou"):
         RebaseConfig(iou=0.4)
+
+
+def _pushed(tracked, seg, scores=(1.0,), shifts=(0.03,)):
+    """The context of a push that moved tracked object i by ``shifts[i]`` (m) with step score ``scores[i]`` (by
+    default the whole, object 0, 3 cm as one rigid body, and nothing else); UncOS at t is ``seg``."""
+    ctx = moved(tracked, list(scores), list(shifts))
+    depth = np.where(np.asarray(tracked.masks).any(axis=0), 0.5, 0.0).astype(np.float32)
+    return ctx.replace(depth=depth, prev_depth=depth, fresh=seg)
+
+
+def test_the_push_that_moved_the_whole_as_one_counts_against_the_look_of_two_halves():
+    """The look at t prefers the halves (0.7) of an object the push moved as one rigid body: the two halves lie on
+    one mover, which costs their reading ``comotion_cost``, so the whole wins. With ``motion`` 0 or no ``coherence``
+    the look's halves stay, and they win when the push tore the whole (step score 0.5) and moved its halves apart."""
+    tracked = _tracked(0.5)
+    masks = np.asarray(tracked.masks)[:4]
+    seg = _look(masks)
+    out, info = rebase(_pushed(tracked, seg), RebaseConfig())
+    table = info.motion[0][np.asarray(out.belief.hyp_valid)[0]]
+    assert sorted(table.tolist()) == pytest.approx([-CoherenceConfig().comotion_cost, 0.0])
+    assert np.asarray(B.most_likely_world(out.belief).active).sum() == 2  # the whole and the confident object
+    off, info_off = rebase(_pushed(tracked, seg), RebaseConfig(motion=0.0))
+    assert info_off.motion is None and np.asarray(B.most_likely_world(off.belief).active).sum() == 3
+    unread, info_unread = rebase(_pushed(tracked, seg), RebaseConfig(), coherence=None)
+    assert info_unread.motion is None and np.asarray(B.most_likely_world(unread.belief).active).sum() == 3
+    torn, info_torn = rebase(_pushed(tracked, seg, scores=(0.5, 1.0, 1.0), shifts=(0.03, 0.03, 0.01)), RebaseConfig())
+    assert np.asarray(B.most_likely_world(torn.belief).active).sum() == 3
+    assert sorted(info_torn.motion[0][np.asarray(torn.belief.hyp_valid)[0]].tolist()) == pytest.approx(
+        [8 * np.log(0.5), CoherenceConfig().separation_gain])

@@ -112,9 +112,11 @@ def test_a_lost_object_is_forgotten_and_segmented_afresh(single):
     lost = ctx.replace(scores=np.zeros_like(ctx.scores), refreshed=())  # as if it had not registered, nor matched
     out, info = forget(lost, TRACKED.forget)
     assert info == ForgetInfo((0,), ()) and out.belief.num_objects == 0
+    assert out.weights[0] == 0  # the freed slot's motion goes with it: ``reveal`` may put a new object there
     out, info = reveal(out, TRACKED.reveal)
     gt = single[1].label == 1
     assert out.belief.num_objects == 1 and iou(np.asarray(out.belief.masks[info.revealed[0]]), gt) > 0.85
+    assert info.revealed[0] == 0 and out.weights[0] == 0
     # a mask that tracking left on bare table holds no object, however well the object registered
     # (``forget.foreground``): it is forgotten, and with the rule off it stays — once the colour rule is off too
     # (the table's colour is not the box's)
