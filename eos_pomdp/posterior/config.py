@@ -291,19 +291,22 @@ class RebaseConfig:
     between the look's readings: with the network, stronger gains lost in replays of development episodes
     (docs/tuning.md#rebase). The push's motion is evidence the look at t has not seen: a fresh reading also gains
     ``motion`` times the ``coherence`` step's log-likelihood of it (0: none), each fresh object moved as the moved
-    tracked object it overlaps best (IoU) among those covering ``cover`` or more of its pixels."""
+    tracked object it overlaps best (IoU) among those covering ``cover`` or more of its pixels. Where the push
+    moved nothing (no moved tracked object covers ``cover`` of a fresh object), the look at t is another look at
+    what the tracked belief has seen, and its opinion counts at ``still_gain`` instead of ``gain``."""
 
     iou: float = 0.7
     gain: float = 0.001
     floor: float = 0.1
     motion: float = 1.0
     cover: float = 0.5
+    still_gain: float = 1.0
 
     def __post_init__(self):
         _within("RebaseConfig", "iou", self.iou, 0.5, 1, open_low=True)
         _positive("RebaseConfig", ("gain", self.gain))
         _within("RebaseConfig", "floor", self.floor, 0, 1, open_low=True)
-        _non_negative("RebaseConfig", ("motion", self.motion))
+        _non_negative("RebaseConfig", ("motion", self.motion), ("still_gain", self.still_gain))
         _within("RebaseConfig", "cover", self.cover, 0, 1, open_low=True)
 
 

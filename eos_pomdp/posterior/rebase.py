@@ -43,14 +43,16 @@ class RebaseInfo:
 
 
 def rebase_log_likelihoods(fresh: B.FactoredBelief, tracked: B.FactoredBelief, match: np.ndarray,
-                           config: RebaseConfig) -> np.ndarray:
-    """(R, Hmax) log-likelihood of each reading of ``fresh`` under the ``tracked`` belief: ``gain``·Σ_o a_o·log
-    q(p_o), a_o the object's share of the reading's pixels, p_o the tracked belief's probability that the tracked
-    object matching o (``match`` (O_fresh,), −1 = none) is one object (:func:`~eos_pomdp.belief.whole_and_alone`;
-    0 without a match)."""
+                           config: RebaseConfig, still: np.ndarray | None = None) -> np.ndarray:
+    """(R, Hmax) log-likelihood of each reading of ``fresh`` under the ``tracked`` belief: Σ_o g_o·a_o·log q(p_o),
+    a_o the object's share of the reading's pixels, p_o the tracked belief's probability that the tracked object
+    matching o (``match`` (O_fresh,), −1 = none) is one object (:func:`~eos_pomdp.belief.whole_and_alone`; 0
+    without a match), g_o = ``still_gain`` where ``still`` (O_fresh,) bool (default none) says the push moved
+    nothing under o, ``gain`` elsewhere."""
     p_tracked = np.asarray(B.whole_and_alone(tracked), np.float64)
     p = np.where(match >= 0, p_tracked[np.maximum(match, 0)], 0.0)
-    return per_object_log_likelihoods(fresh, np.log(config.floor + (1.0 - config.floor) * p), config.gain)
+    g = np.where(still if still is not None else False, config.still_gain, config.gain)
+    return per_object_log_likelihoods(fresh, g * np.log(config.floor + (1.0 - config.floor) * p), 1.0)
 
 
 def _matches(fresh: B.FactoredBelief, tracked: B.FactoredBelief, iou: float) -> np.ndarray:
@@ -141,8 +143,10 @@ def rebase(ctx: UpdateContext, config: RebaseConfig, *, coherence: CoherenceConf
     fresh = _carried(fresh, tracked, match).replace(perceived=B.whole_and_alone(fresh))
     motion = None
     if fresh.num_regions:
-        table = rebase_log_likelihoods(fresh, tracked, match, config)
-        if coherence is not None and config.motion and ctx.weights is not None and (ctx.weights > 0).any():
+        pushed = ctx.weights is not None and (ctx.weights > 0).any()
+        still = movers(fresh, ctx, config.cover) < 0 if pushed else np.ones(fresh.capacity.objects, bool)
+        table = rebase_log_likelihoods(fresh, tracked, match, config, still)
+        if coherence is not None and config.motion and pushed:
             motion = motion_evidence(fresh, ctx, config, coherence, comotion, register)
             table = table + motion
         fresh, _ = B.reweight(fresh, table)
