@@ -293,7 +293,8 @@ class RebaseConfig:
     ``motion`` times the ``coherence`` step's log-likelihood of it (0: none), each fresh object moved as the moved
     tracked object it overlaps best (IoU) among those covering ``cover`` or more of its pixels. Where the push
     moved nothing (no moved tracked object covers ``cover`` of a fresh object), the look at t is another look at
-    what the tracked belief has seen, and its opinion counts at ``still_gain`` instead of ``gain``."""
+    what the tracked belief has seen, and its opinion counts at ``still_gain`` instead of ``gain``. Both were
+    chosen in closed loop on development shards (docs/tuning.md#rebase)."""
 
     iou: float = 0.7
     gain: float = 0.001

@@ -8,8 +8,11 @@ regions' readings — and carries the evidence over mask by mask: a fresh mask t
 weighted by how far the tracked belief holds its masks as objects (``gain``·Σ_o a_o·log q(p_o), as the ``fresh``
 step weighs the tracked readings by the look at t) and by what the push showed of it, which the look at t has not
 seen: the ``coherence`` step's log-likelihood of the reading, each fresh object moved as the moved tracked object
-under it (two pieces of one tracked object moved as one; ``motion`` times it). It runs last, so the steps before it correct the tracked
-belief whose evidence it carries; the next update tracks the rebased objects.
+under it (two pieces of one tracked object moved as one; ``motion`` times it). Where the push moved nothing, the
+look at t is only another look at what the tracked belief has seen, and the tracked belief's opinion counts at
+``still_gain`` (a re-read of an unmoved region would otherwise replace what every earlier look said). It runs last,
+so the steps before it correct the tracked belief whose evidence it carries; the next update tracks the rebased
+objects.
 """
 
 from __future__ import annotations

@@ -40,6 +40,14 @@ def _context(tracked, seg):
     return still_context(tracked, depth=depth, fresh=seg)
 
 
+def _pushed(tracked, seg, scores=(1.0,), shifts=(0.03,)):
+    """The context of a push that moved tracked object i by ``shifts[i]`` (m) with step score ``scores[i]`` (by
+    default the whole, object 0, 3 cm as one rigid body, and nothing else); UncOS at t is ``seg``."""
+    ctx = moved(tracked, list(scores), list(shifts))
+    depth = np.where(np.asarray(tracked.masks).any(axis=0), 0.5, 0.0).astype(np.float32)
+    return ctx.replace(depth=depth, prev_depth=depth, fresh=seg)
+
+
 def test_a_reading_the_pushes_settled_outweighs_the_new_look_at_a_full_gain():
     """The pushes left the whole at 0.9; the look at t prefers the halves (0.7): at gain 1 the rebased belief holds
     the look's masks, its most likely world is the whole, and the whole took over object 0's points and rigidity
@@ -61,18 +69,34 @@ def test_a_reading_the_pushes_settled_outweighs_the_new_look_at_a_full_gain():
     assert int(b.step) == 2 and b.capacity == tracked.capacity
 
 
-def test_at_the_default_gain_the_tracked_belief_only_breaks_near_ties():
-    """The same pushes and look at the default gain: the look's preference (the halves) stands, the whole's weight
-    moves toward the tracked belief by a hair, and a look that weighs both readings alike goes the pushes' way."""
+def test_where_the_push_moved_the_region_the_tracked_belief_only_breaks_near_ties():
+    """The same look after a push that moved the region (its motion not read here, ``motion`` 0): at the default
+    gain the look's preference (the halves) stands, the whole's weight moves toward the tracked belief by a hair,
+    and a look that weighs both readings alike goes the pushes' way."""
     tracked = _tracked(0.9)
     masks = np.asarray(tracked.masks)[:4]
-    look = _look(masks)
-    out, _ = rebase(_context(tracked, look), RebaseConfig())
+    config = RebaseConfig(motion=0.0)
+    out, _ = rebase(_pushed(tracked, _look(masks)), config)
     assert np.asarray(B.most_likely_world(out.belief).active).sum() == 3  # the two halves and the confident object
     w = np.exp(np.asarray(out.belief.log_weight)[0, :2])
     assert 0.3 < w.min() / w.sum() < 0.31  # the whole: 0.3 in the look
-    tied, _ = rebase(_context(tracked, _look(masks, weights=(0.5, 0.5))), RebaseConfig())
+    tied, _ = rebase(_pushed(tracked, _look(masks, weights=(0.5, 0.5))), config)
     assert np.asarray(B.most_likely_world(tied.belief).active).sum() == 2  # the whole and the confident object
+
+
+def test_where_the_push_moved_nothing_the_tracked_belief_counts_at_the_still_gain():
+    """The look at t of a region no push moved is another look at what the tracked belief has seen: its opinion (the
+    whole at 0.9) counts at ``still_gain`` 1 and outweighs the look's halves (0.7); at ``still_gain`` 0.001, as
+    where things moved, the look's halves stand."""
+    tracked = _tracked(0.9)
+    masks = np.asarray(tracked.masks)[:4]
+    out, info = rebase(_context(tracked, _look(masks)), RebaseConfig())
+    assert info.motion is None and np.asarray(B.most_likely_world(out.belief).active).sum() == 2
+    w = np.exp(np.asarray(out.belief.log_weight)[0, :2])
+    q = lambda p: 0.1 + 0.9 * p  # noqa: E731  (q(p) at the default floor; each half held alone at 0.1)
+    assert w.max() / w.sum() == pytest.approx(0.3 * q(0.9) / (0.3 * q(0.9) + 0.7 * q(0.1)), rel=1e-3)
+    faint, _ = rebase(_context(tracked, _look(masks)), RebaseConfig(still_gain=0.001))
+    assert np.asarray(B.most_likely_world(faint.belief).active).sum() == 3
 
 
 def test_without_evidence_from_the_pushes_the_new_look_decides():
@@ -111,14 +135,6 @@ def test_rebase_is_on_by_default_and_last_in_the_chain():
     assert RebaseInfo() == RebaseInfo((), None)
     with pytest.raises(Exception, match="RebaseConfig.iou"):
         RebaseConfig(iou=0.4)
-
-
-def _pushed(tracked, seg, scores=(1.0,), shifts=(0.03,)):
-    """The context of a push that moved tracked object i by ``shifts[i]`` (m) with step score ``scores[i]`` (by
-    default the whole, object 0, 3 cm as one rigid body, and nothing else); UncOS at t is ``seg``."""
-    ctx = moved(tracked, list(scores), list(shifts))
-    depth = np.where(np.asarray(tracked.masks).any(axis=0), 0.5, 0.0).astype(np.float32)
-    return ctx.replace(depth=depth, prev_depth=depth, fresh=seg)
 
 
 def test_the_push_that_moved_the_whole_as_one_counts_against_the_look_of_two_halves():
