@@ -83,13 +83,17 @@ def _carried(fresh: B.FactoredBelief, tracked: B.FactoredBelief, match: np.ndarr
     return fresh.replace(**changes, step=tracked.step)
 
 
+def _per_tracked(ctx: UpdateContext, values: np.ndarray) -> np.ndarray:
+    """``values`` (one per object when the motion was registered) padded with 0 to the tracked belief's capacity,
+    which later steps may have grown."""
+    return np.pad(values, (0, ctx.belief.capacity.objects - len(values)))
+
+
 def movers(fresh: B.FactoredBelief, ctx: UpdateContext, cover: float) -> np.ndarray:
     """(O_fresh,) the moved tracked object each fresh object moved as: of the tracked objects that moved
     (``ctx.weights`` > 0) and cover ``cover`` or more of its pixels, the one of highest IoU (−1: none)."""
     tracked = ctx.belief
-    moved = np.zeros(tracked.capacity.objects, bool)
-    moved[:len(ctx.weights)] = ctx.weights > 0
-    theirs = np.flatnonzero(moved & np.asarray(tracked.object_valid))
+    theirs = np.flatnonzero((_per_tracked(ctx, ctx.weights) > 0) & np.asarray(tracked.object_valid))
     mine = np.flatnonzero(np.asarray(fresh.object_valid))
     src = np.full(fresh.capacity.objects, -1)
     if len(mine) and len(theirs):
@@ -102,15 +106,15 @@ def movers(fresh: B.FactoredBelief, ctx: UpdateContext, cover: float) -> np.ndar
     return src
 
 
-def motion_evidence(fresh: B.FactoredBelief, ctx: UpdateContext, config: RebaseConfig, coherence: CoherenceConfig,
-                    comotion: CoMotionConfig, register: RegisterConfig) -> np.ndarray:
+def motion_evidence(fresh: B.FactoredBelief, ctx: UpdateContext, src: np.ndarray, config: RebaseConfig,
+                    coherence: CoherenceConfig, comotion: CoMotionConfig, register: RegisterConfig) -> np.ndarray:
     """(R, Hmax) ``motion`` times the log-likelihood of the push's motion under each reading of ``fresh``
     (:func:`~eos_pomdp.posterior.evidence.motion_log_likelihoods`), each fresh object moved as its tracked mover
-    (:func:`movers`): two fresh objects on one mover moved as one; on two, as the tracked belief judges them."""
-    src = movers(fresh, ctx, config.cover)
+    ``src`` (:func:`movers`): two fresh objects on one mover moved as one; on two, as the tracked belief judges
+    them."""
     has = src >= 0
-    weights = np.where(has, np.pad(ctx.weights, (0, ctx.belief.capacity.objects - len(ctx.weights)))[src], 0.0)
-    scores = np.where(has, np.pad(ctx.scores, (0, ctx.belief.capacity.objects - len(ctx.scores)))[src], 0.0)
+    weights = np.where(has, _per_tracked(ctx, ctx.weights)[src], 0.0)
+    scores = np.where(has, _per_tracked(ctx, ctx.scores)[src], 0.0)
 
     def gap(a, c):
         return 0.0 if src[a] == src[c] else motion_gap(ctx, int(src[a]), int(src[c]))
@@ -147,10 +151,10 @@ def rebase(ctx: UpdateContext, config: RebaseConfig, *, coherence: CoherenceConf
     motion = None
     if fresh.num_regions:
         pushed = ctx.weights is not None and (ctx.weights > 0).any()
-        still = movers(fresh, ctx, config.cover) < 0 if pushed else np.ones(fresh.capacity.objects, bool)
-        table = rebase_log_likelihoods(fresh, tracked, match, config, still)
+        src = movers(fresh, ctx, config.cover) if pushed else np.full(fresh.capacity.objects, -1)
+        table = rebase_log_likelihoods(fresh, tracked, match, config, still=src < 0)
         if coherence is not None and config.motion and pushed:
-            motion = motion_evidence(fresh, ctx, config, coherence, comotion, register)
+            motion = motion_evidence(fresh, ctx, src, config, coherence, comotion, register)
             table = table + motion
         fresh, _ = B.reweight(fresh, table)
     pairs = tuple((int(i), int(match[i])) for i in np.flatnonzero(match >= 0))
