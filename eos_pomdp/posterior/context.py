@@ -210,13 +210,13 @@ def touching(masks: np.ndarray, px: int = 2) -> np.ndarray:
     return near
 
 
-def motion_gap(ctx: UpdateContext, a: int, c: int) -> float:
+def motion_gap(ctx: UpdateContext, a: int, c: int | None) -> float:
     """Mean distance (m) between where the motions of objects ``a`` and ``c`` put their points (at t, camera frame):
-    0 when one rigid motion moved both."""
-    pts = np.concatenate([camera_points(ctx.belief, a), camera_points(ctx.belief, c)])
+    0 when one rigid motion moved both. ``c`` None: an object that stood still, against ``a``'s points alone."""
+    pts = np.concatenate([camera_points(ctx.belief, o) for o in (a, c) if o is not None])
     if not len(pts):
         return np.inf
-    relative = ctx.transforms[a] @ np.linalg.inv(ctx.transforms[c])
+    relative = ctx.transforms[a] @ (np.eye(4) if c is None else np.linalg.inv(ctx.transforms[c]))
     return float(np.linalg.norm(apply_transform(relative, pts) - pts, axis=1).mean())
 
 

@@ -116,8 +116,11 @@ def motion_evidence(fresh: B.FactoredBelief, ctx: UpdateContext, src: np.ndarray
     weights = np.where(has, _per_tracked(ctx, ctx.weights)[src], 0.0)
     scores = np.where(has, _per_tracked(ctx, ctx.scores)[src], 0.0)
 
-    def gap(a, c):
-        return 0.0 if src[a] == src[c] else motion_gap(ctx, int(src[a]), int(src[c]))
+    def gap(a, c):  # a fresh object without a mover stood still
+        if src[a] == src[c]:
+            return 0.0
+        mover, other = (a, c) if has[a] else (c, a)
+        return motion_gap(ctx, int(src[mover]), int(src[other]) if has[other] else None)
 
     def as_one(a, c, g):
         return bool(src[a] == src[c]) or moved_as_one(ctx, comotion, register, int(src[a]), int(src[c]), g)

@@ -15,7 +15,7 @@ from eos_pomdp.perception.hypotheses import Hypothesis, Region, SegmentationHypo
 from eos_pomdp.posterior import (EvidenceInfo, FuseInfo, chain, coherence, coherence_log_likelihoods, coverage,
                                  fresh, fresh_log_likelihoods, fresh_object_probabilities, fuse, likelihood,
                                  make_update)
-from eos_pomdp.posterior.context import camera_points, to_table
+from eos_pomdp.posterior.context import camera_points, motion_gap, to_table
 from eos_pomdp.tracking import seen_agreement
 
 SHARED = {"register": TRACKED.register, "comotion": TRACKED.comotion}
@@ -69,6 +69,22 @@ def test_coherence_reads_boxes_pushed_apart_and_a_box_cut_in_two(flush, single):
     assert (cut.weights[:3] >= TRACKED.comotion.min_move).all()  # the whole and both halves moved
     assert info["coherence"].table[0, 0] > info["coherence"].table[0, 1] + 0.5
     assert float(cut.belief.log_weight[0, 0]) > np.log(0.5) + 0.2
+
+
+def test_the_gap_to_an_object_that_stood_still_is_how_far_the_other_moved():
+    """``motion_gap(ctx, a, None)``: ``a``'s points moved by its own motion against standing still. It reads no other
+    slot, so a belief whose last slot holds an object that moved the other way gives the same gap."""
+    b = toy_belief()
+    ctx = moved(b, [1.0], [0.03])
+    assert motion_gap(ctx, 0, None) == pytest.approx(0.03)
+    last = b.capacity.objects - 1
+    full = moved(b.replace(object_valid=b.object_valid.at[last].set(True), points=b.points.at[last].set(b.points[3]),
+                           point_valid=b.point_valid.at[last].set(b.point_valid[3])), [1.0], [0.03])
+    T = full.transforms.copy()
+    T[last, 0, 3] = -0.05
+    full = full.replace(transforms=T)
+    assert motion_gap(full, 0, None) == pytest.approx(0.03)
+    assert motion_gap(full, 0, last) > 0.05
 
 
 def test_a_half_registered_off_still_moved_as_one_when_the_other_half_s_motion_explains_it(single):
