@@ -58,16 +58,25 @@ def rebase_log_likelihoods(fresh: B.FactoredBelief, tracked: B.FactoredBelief, m
     return per_object_log_likelihoods(fresh, g * np.log(config.floor + (1.0 - config.floor) * p), 1.0)
 
 
+def _best_tracked(fresh: B.FactoredBelief, tracked: B.FactoredBelief, theirs: np.ndarray, allowed) -> np.ndarray:
+    """(O_fresh,) for each valid fresh object, the one of the tracked objects ``theirs`` whose mask it overlaps at
+    the highest IoU among those ``allowed(masks, on, iou)`` admits ((n_fresh, n_theirs) bool; −1: none)."""
+    mine = np.flatnonzero(np.asarray(fresh.object_valid))
+    out = np.full(fresh.capacity.objects, -1)
+    if len(mine) and len(theirs):
+        masks, on = np.asarray(fresh.masks)[mine], np.asarray(tracked.masks)[theirs]
+        iou = iou_matrix(masks, on)
+        overlap = np.where(allowed(masks, on, iou), iou, -np.inf)
+        best = overlap.argmax(axis=1)
+        ok = np.isfinite(overlap[np.arange(len(mine)), best])
+        out[mine[ok]] = theirs[best[ok]]
+    return out
+
+
 def _matches(fresh: B.FactoredBelief, tracked: B.FactoredBelief, iou: float) -> np.ndarray:
     """(O_fresh,) the tracked object whose mask each fresh object's matches best at IoU ``iou`` or more (−1: none)."""
-    mine, theirs = np.flatnonzero(np.asarray(fresh.object_valid)), np.flatnonzero(np.asarray(tracked.object_valid))
-    match = np.full(fresh.capacity.objects, -1)
-    if len(mine) and len(theirs):
-        overlap = iou_matrix(np.asarray(fresh.masks)[mine], np.asarray(tracked.masks)[theirs])
-        best = overlap.argmax(axis=1)
-        ok = overlap[np.arange(len(mine)), best] >= iou
-        match[mine[ok]] = theirs[best[ok]]
-    return match
+    return _best_tracked(fresh, tracked, np.flatnonzero(np.asarray(tracked.object_valid)),
+                         lambda masks, on, overlap: overlap >= iou)
 
 
 def _carried(fresh: B.FactoredBelief, tracked: B.FactoredBelief, match: np.ndarray) -> B.FactoredBelief:
@@ -94,16 +103,11 @@ def movers(fresh: B.FactoredBelief, ctx: UpdateContext, cover: float) -> np.ndar
     (``ctx.weights`` > 0) and cover ``cover`` or more of its pixels, the one of highest IoU (−1: none)."""
     tracked = ctx.belief
     theirs = np.flatnonzero((_per_tracked(ctx, ctx.weights) > 0) & np.asarray(tracked.object_valid))
-    mine = np.flatnonzero(np.asarray(fresh.object_valid))
-    src = np.full(fresh.capacity.objects, -1)
-    if len(mine) and len(theirs):
-        masks, on = np.asarray(fresh.masks)[mine], np.asarray(tracked.masks)[theirs]
-        covered = intersections(masks, on) / np.maximum(areas(masks), 1)[:, None]
-        overlap = np.where(covered >= cover, iou_matrix(masks, on), -1.0)
-        best = overlap.argmax(axis=1)
-        ok = overlap[np.arange(len(mine)), best] > 0
-        src[mine[ok]] = theirs[best[ok]]
-    return src
+
+    def covering(masks, on, iou):
+        return (intersections(masks, on) / np.maximum(areas(masks), 1)[:, None] >= cover) & (iou > 0)
+
+    return _best_tracked(fresh, tracked, theirs, covering)
 
 
 def motion_evidence(fresh: B.FactoredBelief, ctx: UpdateContext, src: np.ndarray, config: RebaseConfig,
@@ -155,11 +159,11 @@ def rebase(ctx: UpdateContext, config: RebaseConfig, *, coherence: CoherenceConf
     if fresh.num_regions:
         pushed = ctx.weights is not None and (ctx.weights > 0).any()
         src = movers(fresh, ctx, config.cover) if pushed else np.full(fresh.capacity.objects, -1)
-        table = rebase_log_likelihoods(fresh, tracked, match, config, still=src < 0)
+        log_lik = rebase_log_likelihoods(fresh, tracked, match, config, still=src < 0)
         if coherence is not None and config.motion and pushed:
             motion = motion_evidence(fresh, ctx, src, config, coherence, comotion, register)
-            table = table + motion
-        fresh, _ = B.reweight(fresh, table)
+            log_lik = log_lik + motion
+        fresh, _ = B.reweight(fresh, log_lik)
     pairs = tuple((int(i), int(match[i])) for i in np.flatnonzero(match >= 0))
     return ctx.replace(belief=fresh), RebaseInfo(matched=pairs, motion=motion)
 
