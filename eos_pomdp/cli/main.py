@@ -126,7 +126,7 @@ def _train(args) -> None:
     from eos_pomdp.perception.net.model import NetConfig
     from eos_pomdp.perception.net.train import TrainConfig, train
 
-    given = {k: getattr(args, k) for k in ("steps", "batch", "lr", "snapshot_every") if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in ("steps", "batch", "lr", "snapshot_every", "seam_weight") if getattr(args, k) is not None}
     config = TrainConfig(seed=args.seed, **given)
     limit = None if args.minutes is None else 60.0 * args.minutes
     from pathlib import Path
@@ -155,6 +155,9 @@ def _add_train(p: argparse.ArgumentParser) -> None:
                         "development data")
     p.add_argument("--init", default=None, metavar="WEIGHTS",
                    help="start from these weights (.safetensors: fine-tuning) instead of a random initialisation")
+    p.add_argument("--seam-weight", type=float, default=None, metavar="W",
+                   help="extra weight in the centre loss of an object's pixels beside another object's "
+                        "(default: TrainConfig's, 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -12,7 +12,7 @@ from eos_pomdp.bench.sim_dataset import write_training_data
 from eos_pomdp.errors import CheckpointError, ConfigError, InputError
 from eos_pomdp.perception.net.cluster import cluster_labels, join_continuous, mean_shift
 from eos_pomdp.perception.net.model import NetConfig, SegNet
-from eos_pomdp.perception.net.train import TrainConfig, centre_targets, loss_fn, train, ShardPool
+from eos_pomdp.perception.net.train import TrainConfig, ShardPool, centre_targets, loss_fn, seam_pixels, train
 from eos_pomdp.perception.net.weights import default_weights_path, load_weights, save_weights
 from eos_pomdp.sim.randomize import TrainingDataConfig, training_views
 
@@ -185,6 +185,20 @@ def test_centre_targets_point_at_the_centroid():
     target = xyz[1:3, 1:3].reshape(-1, 3).mean(0)
     assert np.allclose((xyz + offset)[label == 1], target, atol=1e-6)
     assert np.allclose(weight[label == 1], 0.25) and np.all(weight[label == 0] == 0)
+
+
+def test_seam_weight_raises_only_the_pixels_beside_another_object():
+    depth = np.full((6, 8), 1.0, np.float32)
+    label = np.zeros((6, 8), np.uint8)
+    label[1:5, 0:4], label[1:5, 4:8] = 1, 2  # two touching objects, their seam between columns 3 and 4
+    K = np.array([10.0, 10.0, 3.5, 2.5], np.float32)
+    seam = np.asarray(seam_pixels(label, 1))
+    assert seam[1:5, 3:5].all() and not seam[1:5, [1, 2, 5, 6]].any()
+    assert not seam[label == 0].any()  # rows 1 and 4 border the background, which is no seam
+    _, plain = centre_targets(depth, label, K)
+    _, weighted = centre_targets(depth, label, K, seam_weight=3.0, seam_px=1)
+    plain, weighted = np.asarray(plain), np.asarray(weighted)
+    assert np.allclose(weighted[seam], 4.0 * plain[seam]) and np.allclose(weighted[~seam], plain[~seam])
 
 
 def test_tiny_training_run_learns_and_resumes_exactly(shards, tmp_path):

@@ -46,8 +46,10 @@ class TrainConfig:
     """``steps`` in total (a resumed run continues to this count), ``batch`` images a step, AdamW with a linear
     warm-up over ``warmup`` steps then cosine decay from ``lr``; ``centre_weight`` weighs the centre loss
     (``huber_delta`` metres) against the foreground loss; ``scale_range``: the global metric scale;
-    ``colour_dropout``: probability that an image's colour is blanked; ``snapshot_every``: also write the weights
-    every so many steps (``segnet_step{N}.safetensors``, 0 = never), for choosing a step on development data."""
+    ``colour_dropout``: probability that an image's colour is blanked; ``seam_weight``: the extra weight, in the
+    centre loss, of an object's pixels within ``seam_px`` pixels of another object's (where touching neighbours'
+    votes must part; 0 = every pixel of an object alike); ``snapshot_every``: also write the weights every so many
+    steps (``segnet_step{N}.safetensors``, 0 = never), for choosing a step on development data."""
 
     steps: int = 20000
     batch: int = 16
@@ -58,6 +60,8 @@ class TrainConfig:
     huber_delta: float = 0.01
     scale_range: tuple[float, float] = (0.8, 1.8)
     colour_dropout: float = 0.15
+    seam_weight: float = 0.0
+    seam_px: int = 2
     seed: int = 0
     checkpoint_every: int = 500
     refresh_every: int = 200
@@ -65,8 +69,10 @@ class TrainConfig:
     snapshot_every: int = 0
 
     def __post_init__(self):
-        if self.steps < 1 or self.batch < 1 or self.warmup < 0 or self.snapshot_every < 0:
-            raise ConfigError("TrainConfig.steps and batch must be >= 1, warmup and snapshot_every >= 0")
+        if self.steps < 1 or self.batch < 1 or self.warmup < 0 or self.snapshot_every < 0 or self.seam_px < 1:
+            raise ConfigError("TrainConfig.steps, batch and seam_px must be >= 1, warmup and snapshot_every >= 0")
+        if not (math.isfinite(self.seam_weight) and self.seam_weight >= 0):
+            raise ConfigError(f"TrainConfig.seam_weight must be finite and >= 0, got {self.seam_weight}")
         finite = all(math.isfinite(v) for v in (self.lr, self.weight_decay, self.huber_delta, *self.scale_range))
         if not finite or self.lr <= 0 or self.huber_delta <= 0 or not 0 < self.scale_range[0] <= self.scale_range[1]:
             raise ConfigError("TrainConfig.lr, huber_delta and scale_range must be finite and positive, got "
@@ -118,9 +124,20 @@ class ShardPool:
 
 # --- targets, augmentation, loss ------------------------------------------------------------------------------
 
-def centre_targets(depth, label, K):
+def seam_pixels(label, px: int):
+    """Whether each pixel of an object lies within ``px`` pixels (a square window) of another object's pixel."""
+    lab = label.astype(jnp.int32)
+    window, strides = (2 * px + 1, 2 * px + 1), (1, 1)
+    high = jax.lax.reduce_window(lab, jnp.iinfo(jnp.int32).min, jax.lax.max, window, strides, "SAME")
+    low = jax.lax.reduce_window(jnp.where(lab > 0, lab, jnp.iinfo(jnp.int32).max), jnp.iinfo(jnp.int32).max,
+                                jax.lax.min, window, strides, "SAME")
+    return (lab > 0) & ((high != lab) | (low != lab))
+
+
+def centre_targets(depth, label, K, seam_weight: float = 0.0, seam_px: int = 2):
     """Per pixel, the offset (m) from its point to the centroid of its object's points with depth; and each
-    pixel's weight in the centre loss (1 / pixel count of its object, 0 on background or without depth)."""
+    pixel's weight in the centre loss (1 / pixel count of its object, 0 on background or without depth; times
+    ``1 + seam_weight`` within ``seam_px`` pixels of another object)."""
     xyz = backproject(depth, K).reshape(-1, 3)
     lab = jnp.clip(label.reshape(-1).astype(jnp.int32), 0, MAX_LABELS - 1)
     valid = (depth.reshape(-1) > 0) & (lab > 0)
@@ -129,6 +146,8 @@ def centre_targets(depth, label, K):
     centroids = sums / jnp.maximum(counts, 1.0)[:, None]
     offset = (centroids[lab] - xyz) * valid[:, None]
     weight = valid / jnp.maximum(counts[lab], 1.0)
+    if seam_weight:
+        weight = weight * (1.0 + seam_weight * seam_pixels(label, seam_px).reshape(-1))
     h, w = depth.shape
     return offset.reshape(h, w, 3), weight.reshape(h, w)
 
@@ -167,7 +186,8 @@ def loss_fn(model: SegNet, batch: dict, key, config: TrainConfig, net: NetConfig
     out = jax.vmap(model)(x)
     fg_true = (label > 0).astype(jnp.float32)
     fg_loss = optax.sigmoid_binary_cross_entropy(out[:, 0], fg_true).mean()
-    offset, weight = jax.vmap(centre_targets)(depth, label, K)
+    offset, weight = jax.vmap(lambda d, l, k: centre_targets(d, l, k, config.seam_weight, config.seam_px))(
+        depth, label, K)
     pred = jnp.moveaxis(out[:, 1:4], 1, -1) * net.offset_scale
     huber = optax.huber_loss(pred, offset, delta=config.huber_delta).sum(-1) / config.huber_delta
     objects = jnp.maximum(jax.vmap(lambda l: jnp.unique(l, size=MAX_LABELS, fill_value=0).astype(bool).sum())(label),
@@ -283,4 +303,5 @@ def train(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()
             "seconds": round(time.perf_counter() - start, 1), **{k: float(v) for k, v in metrics.items()}}
 
 
-__all__ = ["TrainConfig", "ShardPool", "train", "make_train_step", "centre_targets", "augment", "loss_fn"]
+__all__ = ["TrainConfig", "ShardPool", "train", "make_train_step", "centre_targets", "seam_pixels", "augment",
+           "loss_fn"]
