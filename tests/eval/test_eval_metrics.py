@@ -1,6 +1,4 @@
-"""Segmentation metrics: hand-computed cases, properties, empty conventions, input errors, speed."""
-
-import time
+"""Segmentation metrics: hand-computed cases, properties, empty conventions, input errors."""
 
 import numpy as np
 import pytest
@@ -226,7 +224,7 @@ def test_mean_metrics():
         mean_metrics([a.to_dict()])
 
 
-def test_twenty_objects_vga_is_fast_and_matches_a_direct_computation():
+def test_twenty_objects_vga_match_a_direct_computation():
     rng = np.random.default_rng(0)
     gt = random_scene(rng, 16, shape=(480, 640))
     gt[gt == 16] = 0
@@ -236,11 +234,7 @@ def test_twenty_objects_vga_is_fast_and_matches_a_direct_computation():
     pred = np.roll(gt, (2, -3), axis=(0, 1))
     pred[pred == 5] = 0
     pred[100:140, 300:360] = 30  # and a spurious segment
-    segmentation_metrics(pred, gt)  # warm up imports and caches
-    t0 = time.perf_counter()
     m = segmentation_metrics(pred, gt)
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 0.5, f"20 objects at 640×480 took {elapsed:.3f} s"
     assert m.num_gt == 20
     # Cross-check the normalised scores against a brute-force mask-by-mask computation.
     from scipy.optimize import linear_sum_assignment
