@@ -22,7 +22,8 @@ What a robot script needs, by stage of the loop (observe → plan → act → up
 - batch: ``stack_beliefs`` / ``unstack_beliefs`` (B beliefs as one pytree with a leading axis B, for
   ``jax.vmap`` of the belief operations and of ``eos_pomdp.planner.plan_inputs``; ``plan`` itself takes one);
 - grasp and resume: ``object_confidence`` (per most likely object, the probability that it is whole and alone),
-  ``reading_confidence`` (per uncertain region, the calibrated probability that its top reading is right),
+  ``reading_confidence`` (per uncertain region, the calibrated probability that its top reading is right;
+  ``shipped_calibration(segmenter)``: the map for beliefs on another segmenter's readings than the network's),
   ``save_belief`` / ``load_belief`` (atomic ``.npz``; ``BeliefFileError``);
 - act and update: ``Push`` (start, direction, distance, height, frame), ``update`` (belief, push, new frame →
   posterior belief; pure);
@@ -84,6 +85,7 @@ _LAZY = {
     "Extrinsics": ("eos_pomdp.frames", "Extrinsics"),
     "object_confidence": ("eos_pomdp.belief", "object_confidence"),
     "reading_confidence": ("eos_pomdp.belief.reading_confidence", "reading_confidence"),
+    "shipped_calibration": ("eos_pomdp.belief.reading_confidence", "shipped"),
     "save_belief": ("eos_pomdp.belief.io", "save_belief"),
     "load_belief": ("eos_pomdp.belief.io", "load_belief"),
     "BeliefFileError": ("eos_pomdp.belief.io", "BeliefFileError"),

@@ -28,9 +28,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp import belief as B
+from eos_pomdp.belief.reading_confidence import reading_confidence, shipped
 from eos_pomdp.camera import pixel_grid_points, validate_rgbd
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.perception import DEFAULT_SEGMENTER, UncOS, UncOSConfig
+from eos_pomdp.perception.base import backend_label
 from eos_pomdp.planner import PlannerConfig, PlanResult, Task, plan, random_push
 from eos_pomdp.posterior import UpdateChain, UpdateConfig, UpdateContext, UpdateInfo, make_update
 from eos_pomdp.push import Push
@@ -71,6 +73,7 @@ class EOS:
         update = dataclasses.replace(update, seed=self.seed)
         self.belief_config, self.planner_config, self.update_config = belief, planner, update
         self.uncos = UncOS(uncos, segmenter=segmenter, topdown=topdown)
+        self._segmenter_name = backend_label(segmenter)
         self.chain = make_update(update, segment=self.uncos, tracker=tracker or FlowTracker(), world=planner.rollout)
         self._belief: B.FactoredBelief | None = None
         self.last_plan: PlanResult | None = None
@@ -118,6 +121,12 @@ class EOS:
         ctx, info = update_context(self.belief, push, rgb, depth, self.chain)
         self._belief, self.last_update, self.last_info = ctx.belief, ctx, info
         return ctx, info
+
+    def confidence(self) -> np.ndarray:
+        """[R] float32: per uncertain region, the probability that its most likely reading is right (NaN for a
+        region slot that is not uncertain): :func:`~eos_pomdp.belief.reading_confidence.reading_confidence` through
+        the shipped calibration of this EOS's segmenter. Raises :class:`InputError` for a segmenter without one."""
+        return np.asarray(reading_confidence(self.belief, shipped(self._segmenter_name)))
 
     def most_likely(self) -> np.ndarray:
         """H×W int32 labels of the most likely segmentation (label i+1 = object i of the belief, 0 = background)."""

@@ -35,6 +35,8 @@ def test_robot_script_through_the_public_api():
         loop.update(result.push_camera, frame.rgb, frame.depth)
         labels1 = loop.most_likely()
     assert labels0.shape == labels1.shape == (240, 320) and labels1.dtype == np.int32
+    confidence = loop.confidence()  # through the network's shipped map, the default segmenter's
+    np.testing.assert_array_equal(confidence, np.asarray(eos.reading_confidence(loop.belief)))
     assert labels1.max() >= 1
 
 

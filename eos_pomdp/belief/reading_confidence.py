@@ -5,8 +5,9 @@ not probabilities of being right as they stand (``bench embodied`` measures them
 posteriors). The probability that a region's most likely reading (highest weight) is the one closest to the truth is
 modelled as a logistic function of the logit of that weight, p' = σ(a·logit(p) + b) (Platt scaling), with (a, b)
 fitted by a proper scoring rule, the Brier score (or the log score), on the (p, hit) pairs of ``bench embodied`` runs
-on fitting seeds (``eos-pomdp fit calibration``; :data:`FITTED` is the shipped fit, :func:`shipped` reads it). The
-map is monotone: it changes no answer, only how sure the answer says it is.
+on fitting seeds (``eos-pomdp fit calibration``). A segmenter's weights are sure in their own way, so each
+segmenter with a shipped fit has its own (:data:`FITTED_BY_SEGMENTER`; :func:`shipped` reads them). The map is
+monotone: it changes no answer, only how sure the answer says it is.
 """
 
 from __future__ import annotations
@@ -21,11 +22,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from eos_pomdp.belief.state import FactoredBelief
-from eos_pomdp.errors import CheckpointError
+from eos_pomdp.errors import CheckpointError, InputError
 from eos_pomdp.io import read_fitted
 
-#: The shipped fit (``eos-pomdp fit calibration``, fitting seeds; the file names them).
+#: The shipped fit for the network's readings (``eos-pomdp fit calibration``, fitting seeds; the file names them).
 FITTED = Path(__file__).with_name("reading_calibration.json")
+#: The shipped fits by the segmenter whose readings the belief holds (UncOS's ``segmenter``), each fitted on runs of
+#: ``bench embodied`` with that segmenter and its own top-down detector.
+FITTED_BY_SEGMENTER = {"net": FITTED, "embedded": FITTED.with_name("reading_calibration_embedded.json")}
 #: The format of a fit file.
 CALIBRATION_FORMAT_VERSION = 1
 #: Weights are clipped to [EPS, 1 − EPS] before the logit.
@@ -71,7 +75,6 @@ def fit_reading_calibration(p, hit, score: str = "brier") -> tuple[ReadingCalibr
     of the fit)."""
     from scipy.optimize import minimize
 
-    from eos_pomdp.errors import InputError
     from eos_pomdp.eval.calibration import check_pairs
 
     if score not in SCORES:
@@ -103,15 +106,22 @@ def top_reading_weight(belief: FactoredBelief) -> jax.Array:
 
 def reading_confidence(belief: FactoredBelief, calibration: ReadingCalibration | None = None) -> jax.Array:
     """[R] float32: the probability that each uncertain region's highest-weight reading is the one closest to the
-    truth, its weight through ``calibration`` (default: the shipped fit, :func:`shipped`); NaN for a region that
-    is not uncertain. Traceable (``jax.vmap`` over stacked beliefs)."""
+    truth, its weight through ``calibration`` (default: the network's shipped fit, :func:`shipped`; a belief built
+    on another segmenter's readings takes that segmenter's, ``shipped(name)``, as :meth:`eos_pomdp.EOS.confidence`
+    does); NaN for a region that is not uncertain. Traceable (``jax.vmap`` over stacked beliefs)."""
     return (calibration or shipped())(top_reading_weight(belief))
 
 
 @functools.cache
-def shipped() -> ReadingCalibration:
-    """The shipped fit (:data:`FITTED`), read on first use: ``fit calibration`` runs where there is none yet."""
-    return ReadingCalibration.read()
+def shipped(segmenter: str = "net") -> ReadingCalibration:
+    """The shipped fit for beliefs built on ``segmenter``'s readings (a key of :data:`FITTED_BY_SEGMENTER`), read on
+    first use. Raises :class:`InputError` for a segmenter with no shipped fit: fit one on its runs (``eos-pomdp fit
+    calibration``) and pass ``ReadingCalibration.read(FILE)``."""
+    if segmenter not in FITTED_BY_SEGMENTER:
+        raise InputError(f"no reading calibration is shipped for the segmenter {segmenter!r} (only for "
+                         f"{', '.join(FITTED_BY_SEGMENTER)}); fit one on bench embodied runs with it (eos-pomdp fit "
+                         f"calibration --runs ...) and pass ReadingCalibration.read(FILE)")
+    return ReadingCalibration.read(FITTED_BY_SEGMENTER[segmenter])
 
-__all__ = ["FITTED", "CALIBRATION_FORMAT_VERSION", "SCORES", "ReadingCalibration", "fit_reading_calibration",
-           "shipped", "top_reading_weight", "reading_confidence"]
+__all__ = ["FITTED", "FITTED_BY_SEGMENTER", "CALIBRATION_FORMAT_VERSION", "SCORES", "ReadingCalibration",
+           "fit_reading_calibration", "shipped", "top_reading_weight", "reading_confidence"]

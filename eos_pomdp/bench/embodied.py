@@ -24,7 +24,7 @@ import numpy as np
 from eos_pomdp.belief import BeliefConfig
 from eos_pomdp.bench.compiles import CompileCounter
 from eos_pomdp.bench.distributed import map_scenes
-from eos_pomdp.belief.reading_confidence import shipped
+from eos_pomdp.belief.reading_confidence import FITTED_BY_SEGMENTER, shipped
 from eos_pomdp.bench.results import SceneLog, failed, read_rows, report, succeeded
 from eos_pomdp.bench.target import pick_target, target_f, target_task
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
@@ -88,31 +88,36 @@ def posterior_calibration(episode) -> dict:
     return out
 
 
-def _calibration_summary(rows: list[dict]) -> dict:
+def _calibration_summary(rows: list[dict], segmenter: str = DEFAULT_SEGMENTER) -> dict:
     """ECE (10 bins), Brier score, the number of (region, step) pairs and the reliability diagram, pooled over the
     steps and scenes of ``rows``, of the weights and (``*_calibrated``) of the weights through the shipped
-    :class:`~eos_pomdp.belief.reading_confidence.ReadingCalibration`, which the belief reports (None where a method has
-    no belief answer or no uncertain region)."""
+    :class:`~eos_pomdp.belief.reading_confidence.ReadingCalibration` of the run's ``segmenter`` (its run-line label),
+    which the belief reports (None where a method has no belief answer or no uncertain region; ``*_calibrated`` None
+    where no map is shipped for the segmenter)."""
     p = [v for r in rows if "calibration" in r for v in r["calibration"]["p"]]
     hit = [v for r in rows if "calibration" in r for v in r["calibration"]["hit"]]
+    none = {k: None for k in ("ece", "brier", "reliability")}
     if not p:
-        none = {k: None for k in ("ece", "brier", "reliability")}
         return {"calibration_pairs": 0, **none, **{f"{k}_calibrated": v for k, v in none.items()}}
-    return calibrated_figures(p, hit, shipped())
+    if segmenter not in FITTED_BY_SEGMENTER:
+        return calibrated_figures(p, hit, lambda q: q) | {f"{k}_calibrated": v for k, v in none.items()}
+    return calibrated_figures(p, hit, shipped(segmenter))
 
 
 def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
-    """(p, hit, method, scenes): the region posteriors' (p, hit) pairs of ``methods`` in the per-scene files
-    ``paths`` of ``bench embodied`` runs (every step, every scene that ran), each pair's method (N,) str, and the
-    scenes they come from, ``[run seed, scene]`` (the scene of a merged file of shards is ``[seed, scene]`` already).
-    Raises :class:`InputError` for a file that is not a ``bench embodied`` run's, or where no pair is found."""
-    p, hit, method, scenes = [], [], [], []
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list, str]:
+    """(p, hit, method, scenes, segmenter): the region posteriors' (p, hit) pairs of ``methods`` in the per-scene
+    files ``paths`` of ``bench embodied`` runs (every step, every scene that ran), each pair's method (N,) str, the
+    scenes they come from, ``[run seed, scene]`` (the scene of a merged file of shards is ``[seed, scene]`` already),
+    and the segmenter of the runs (their run lines' label). Raises :class:`InputError` for a file that is not a
+    ``bench embodied`` run's, for runs of different segmenters, or where no pair is found."""
+    p, hit, method, scenes, segmenters = [], [], [], [], set()
     for path in paths:
         run, rows, _ = read_rows(path)
         if run.get("benchmark") != "embodied" or not all(isinstance(r.get("methods"), dict) for r in succeeded(rows)):
             raise InputError(f"{path} is not the per-scene file of a bench embodied run (benchmark "
                              f"{run.get('benchmark')!r}, or rows without their methods)")
+        segmenters.add(run.get("segmenter", DEFAULT_SEGMENTER))
         for row in succeeded(rows):
             for m in methods:
                 pairs = row["methods"].get(m, {}).get("calibration")
@@ -121,9 +126,12 @@ def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")
                     hit += pairs["hit"]
                     method += [m] * len(pairs["p"])
             scenes.append(row["scene"] if isinstance(row["scene"], list) else [run.get("seed"), row["scene"]])
+    if len(segmenters) > 1:
+        raise InputError(f"{', '.join(map(str, paths))} are runs of different segmenters "
+                         f"({', '.join(sorted(segmenters))}); a calibration is fitted for one")
     if not p:
         raise InputError(f"no calibration pairs of {', '.join(methods)} in {', '.join(map(str, paths))}")
-    return np.asarray(p, np.float64), np.asarray(hit, np.float64), np.asarray(method, str), scenes
+    return np.asarray(p, np.float64), np.asarray(hit, np.float64), np.asarray(method, str), scenes, segmenters.pop()
 
 
 def _shown(value, spec: str) -> str:
@@ -393,7 +401,8 @@ def embodied_result(run: dict, rows: list[dict]) -> dict:
     steps = run["steps"]
     result = {"scenes": len(ok), "steps": steps, "observation": run["observation"], "image": run["image"],
               "failed": failed(rows),
-              "methods": {m: _summary(r, steps) | _calibration_summary(r) for m, r in by_method.items() if r}}
+              "methods": {m: _summary(r, steps) | _calibration_summary(r, run.get("segmenter", DEFAULT_SEGMENTER))
+                          for m, r in by_method.items() if r}}
     result["compilations"] = compilations_summary(ok)
     return result
 

@@ -220,7 +220,7 @@ def _fit_calibration(args) -> dict:
 
     if not args.run_files or args.episodes:
         raise InputError("fit calibration takes --runs FILE.jsonl ... (bench embodied rows), not --episodes")
-    p, hit, _, scenes = calibration_pairs(args.run_files, args.methods)
+    p, hit, _, scenes, segmenter = calibration_pairs(args.run_files, args.methods)
     calibration, fitted = fit_reading_calibration(p, hit, args.score)
 
     def figures(p, hit) -> dict:
@@ -231,10 +231,10 @@ def _fit_calibration(args) -> dict:
     content = {"version": CALIBRATION_FORMAT_VERSION,
                "calibration": {"slope": calibration.slope, "offset": calibration.offset},
                "score": fitted["score"], "before": fitted["before"], "after": fitted["after"],
-               "fitted_on": {"runs": [Path(r).name for r in args.run_files], "methods": list(args.methods),
-                             "scenes": scenes} | figures(p, hit)}
+               "fitted_on": {"runs": [Path(r).name for r in args.run_files], "segmenter": segmenter,
+                             "methods": list(args.methods), "scenes": scenes} | figures(p, hit)}
     if args.check:
-        p_check, hit_check, method, _ = calibration_pairs(args.check, args.methods)
+        p_check, hit_check, method, *_ = calibration_pairs(args.check, args.methods)
         # null for a method without pairs in these runs (final_frame keeps no belief)
         by_method = {m: figures(p_check[method == m], hit_check[method == m]) if (method == m).any() else None
                      for m in args.methods}

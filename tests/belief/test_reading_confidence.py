@@ -71,8 +71,8 @@ def test_a_missing_or_bad_calibration_file_names_the_path(tmp_path):
             ReadingCalibration.read(tmp_path / name)
 
 
-def _rows(path, pairs):
-    run = {"run": {"benchmark": "embodied", "seed": 1400000}}
+def _rows(path, pairs, **run_line):
+    run = {"run": {"benchmark": "embodied", "seed": 1400000} | run_line}
     rows = [{"scene": i, "methods": {"eos": {"F_n": [0.5], "calibration": {"step": [0] * len(p), "p": p,
                                                                              "hit": h}}}}
             for i, (p, h) in enumerate(pairs)]
@@ -94,6 +94,7 @@ def test_fit_calibration_writes_a_file_the_belief_reads(tmp_path, capsys):
     content = json.loads(out.read_text())
     assert content["fitted_on"]["pairs"] == 600 and content["fitted_on"]["scenes"] == [[1400000, i] for i in range(30)]
     assert content["score"] == "brier" and content["after"] <= content["before"]
+    assert content["fitted_on"]["segmenter"] == "net"  # the run line names none: the default's
     held_out = content["held_out"]
     assert held_out["pairs"] == 600 and held_out["by_method"]["eos"]["pairs"] == 600
     assert held_out["by_method"]["random"] is None  # these runs hold eos's pairs only
@@ -101,3 +102,24 @@ def test_fit_calibration_writes_a_file_the_belief_reads(tmp_path, capsys):
     assert main(["fit", "calibration", "--episodes", str(tmp_path), "--out", str(tmp_path / "x.json")]) != 0
     assert not (tmp_path / "x.json").exists()
     assert jnp.isfinite(shipped()(0.5))
+
+
+def test_each_segmenter_has_its_own_shipped_map_and_another_gets_a_typed_error():
+    from eos_pomdp.belief.reading_confidence import FITTED_BY_SEGMENTER
+
+    maps = {name: shipped(name) for name in FITTED_BY_SEGMENTER}
+    assert maps["net"] == shipped() and maps["embedded"] != maps["net"]
+    for name, path in FITTED_BY_SEGMENTER.items():
+        assert json.loads(path.read_text())["fitted_on"]["segmenter"] == name
+    with pytest.raises(InputError, match="'sam'"):
+        shipped("sam")
+
+
+def test_a_calibration_is_fitted_on_runs_of_one_segmenter(tmp_path):
+    pairs = [([0.9, 0.6], [True, False])] * 3
+    net, embedded = _rows(tmp_path / "a.jsonl", pairs), _rows(tmp_path / "b.jsonl", pairs, segmenter="embedded")
+    out = tmp_path / "cal.json"
+    assert main(["fit", "calibration", "--runs", str(net), str(embedded), "--out", str(out)]) != 0
+    assert not out.exists()
+    assert main(["fit", "calibration", "--runs", str(embedded), "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["fitted_on"]["segmenter"] == "embedded"

@@ -134,3 +134,18 @@ def test_the_calibrated_figures_are_those_of_the_shipped_map():
     assert summary["brier_calibrated"] == pytest.approx(brier_score(q, hit))
     assert sum(summary["reliability_calibrated"]["count"]) == 5
     assert _calibration_summary([{"F_n": [1.0]}])["ece_calibrated"] is None
+
+
+def test_a_run_is_calibrated_through_its_segmenters_map_and_through_none_without_one():
+    from eos_pomdp.belief.reading_confidence import shipped
+    from eos_pomdp.bench.embodied import _calibration_summary
+
+    p, hit = [0.95, 0.9, 0.6, 0.55, 0.99], [1, 0, 1, 0, 1]
+    rows = [{"calibration": {"step": [0] * 5, "p": p, "hit": hit}}]
+    embedded = _calibration_summary(rows, "embedded")
+    q = np.asarray(shipped("embedded")(np.asarray(p)), np.float64)
+    assert embedded["brier_calibrated"] == pytest.approx(brier_score(q, hit))
+    assert embedded["brier_calibrated"] != pytest.approx(_calibration_summary(rows, "net")["brier_calibrated"])
+    other = _calibration_summary(rows, "SamSegmenter(weights=sam.pt)")  # no map is shipped for it
+    assert other["ece"] == pytest.approx(expected_calibration_error(p, hit))
+    assert other["ece_calibrated"] is None and other["brier_calibrated"] is None
