@@ -96,12 +96,10 @@ def _calibration_summary(rows: list[dict], segmenter: str = DEFAULT_SEGMENTER) -
     where no map is shipped for the segmenter)."""
     p = [v for r in rows if "calibration" in r for v in r["calibration"]["p"]]
     hit = [v for r in rows if "calibration" in r for v in r["calibration"]["hit"]]
-    none = {k: None for k in ("ece", "brier", "reliability")}
     if not p:
+        none = {k: None for k in ("ece", "brier", "reliability")}
         return {"calibration_pairs": 0, **none, **{f"{k}_calibrated": v for k, v in none.items()}}
-    if segmenter not in FITTED_BY_SEGMENTER:
-        return calibrated_figures(p, hit, lambda q: q) | {f"{k}_calibrated": v for k, v in none.items()}
-    return calibrated_figures(p, hit, shipped(segmenter))
+    return calibrated_figures(p, hit, shipped(segmenter) if segmenter in FITTED_BY_SEGMENTER else None)
 
 
 def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")
@@ -117,7 +115,7 @@ def calibration_pairs(paths, methods: tuple[str, ...] = ("eos", "random")
         if run.get("benchmark") != "embodied" or not all(isinstance(r.get("methods"), dict) for r in succeeded(rows)):
             raise InputError(f"{path} is not the per-scene file of a bench embodied run (benchmark "
                              f"{run.get('benchmark')!r}, or rows without their methods)")
-        segmenters.add(run.get("segmenter", DEFAULT_SEGMENTER))
+        segmenters.add(run_segmenter(run))
         for row in succeeded(rows):
             for m in methods:
                 pairs = row["methods"].get(m, {}).get("calibration")
@@ -248,6 +246,11 @@ def replay_episodes(frames_dir: str | Path, *, update: UpdateConfig | None = Non
               "scene_ids": [f.stem for f in files], "F_n_per_scene": Fn.round(2).tolist()}
     return report(result, f"replay of {len(rows)} episodes: F_n {' '.join(f'{v:.1f}' for v in result['F_n'])}, "
                   f"ΔF_n {result['dF_n_mean']:+.1f}±{result['dF_n_se']:.1f}", json_out)
+
+
+def run_segmenter(run: dict) -> str:
+    """The segmenter label a run line names (:func:`perception_run_line`), the default's where it names none."""
+    return run.get("segmenter", DEFAULT_SEGMENTER)
 
 
 def perception_run_line(segmenter, topdown) -> dict:
@@ -401,7 +404,7 @@ def embodied_result(run: dict, rows: list[dict]) -> dict:
     steps = run["steps"]
     result = {"scenes": len(ok), "steps": steps, "observation": run["observation"], "image": run["image"],
               "failed": failed(rows),
-              "methods": {m: _summary(r, steps) | _calibration_summary(r, run.get("segmenter", DEFAULT_SEGMENTER))
+              "methods": {m: _summary(r, steps) | _calibration_summary(r, run_segmenter(run))
                           for m, r in by_method.items() if r}}
     result["compilations"] = compilations_summary(ok)
     return result
@@ -424,4 +427,5 @@ def compilations_summary(rows: list[dict]) -> dict:
 
 
 __all__ = ["AMBIGUOUS", "ambiguous_scenes", "calibration_pairs", "compilations_summary", "embodied_result",
-           "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "save_episode"]
+           "format_table", "posterior_calibration", "replay_episodes", "run_bench_embodied", "run_segmenter",
+           "save_episode"]

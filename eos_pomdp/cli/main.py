@@ -126,7 +126,8 @@ def _train(args) -> None:
     from eos_pomdp.perception.net.model import NetConfig
     from eos_pomdp.perception.net.train import TrainConfig, train
 
-    given = {k: getattr(args, k) for k in ("steps", "batch", "lr", "snapshot_every", "seam_weight") if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in ("steps", "batch", "lr", "snapshot_every", "seam_weight")
+             if getattr(args, k) is not None}
     config = TrainConfig(seed=args.seed, **given)
     limit = None if args.minutes is None else 60.0 * args.minutes
     from pathlib import Path

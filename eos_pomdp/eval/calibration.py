@@ -101,10 +101,13 @@ def calibration_figures(p, hit, bins: int = DEFAULT_BINS) -> dict:
 def calibrated_figures(p, hit, calibration, bins: int = DEFAULT_BINS) -> dict:
     """``calibration_pairs`` and :func:`calibration_figures` of the (p, hit) pairs, of the weights and
     (``*_calibrated``) of the weights through ``calibration`` (a callable on an array of weights), what the belief
-    reports."""
-    q = np.asarray(calibration(np.asarray(p)), np.float64)
+    reports; the ``*_calibrated`` figures are None where ``calibration`` is None (no map for these weights)."""
+    if calibration is None:
+        calibrated = dict.fromkeys(("ece", "brier", "reliability"))
+    else:
+        calibrated = calibration_figures(np.asarray(calibration(np.asarray(p)), np.float64), hit, bins)
     return {"calibration_pairs": len(p), **calibration_figures(p, hit, bins),
-            **{f"{k}_calibrated": v for k, v in calibration_figures(q, hit, bins).items()}}
+            **{f"{k}_calibrated": v for k, v in calibrated.items()}}
 
 
 def closest_hypothesis(hypotheses, gt_label: np.ndarray, area: np.ndarray) -> tuple[int, np.ndarray]:
