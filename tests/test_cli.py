@@ -218,3 +218,19 @@ def test_bench_embodied_takes_update_settings_over_the_observation(monkeypatch):
     with pytest.raises(SystemExit):  # argparse's usage error, before anything runs
         main(["bench", "embodied", "--scenes", "1", "--set", "nosuchstep=1", "--quiet"])
     assert len(seen) == 2
+
+
+def test_segment_and_bench_segment_take_the_weighting_of_the_readings(monkeypatch, capsys):
+    import eos_pomdp.bench.segment as segment
+    import eos_pomdp.bench.segment_image as segment_image
+
+    seen = []
+    monkeypatch.setattr(segment, "run_bench_segment", lambda *a, **kw: seen.append(kw["config"]) or {})
+    monkeypatch.setattr(segment_image, "run_segment", lambda *a, **kw: seen.append(kw["config"]) or {})
+    assert main(["bench", "segment", "--data", "d", "--weighting", "product", "--quiet"]) == 0
+    assert main(["bench", "segment", "--data", "d", "--quiet"]) == 0
+    assert main(["segment", "--rgb", "a", "--depth", "b", "--camera", "c", "--weighting", "counted"]) == 0
+    assert [c.weighting for c in seen] == ["product", "scored", "counted"] and seen[2].raise_on_empty
+    with pytest.raises(SystemExit):
+        main(["bench", "segment", "--data", "d", "--weighting", "votes"])
+    assert "invalid choice" in capsys.readouterr().err

@@ -36,4 +36,14 @@ def add_ray_options(p: argparse.ArgumentParser, tasks: str = "the scenes", when:
                         f"its CPUs are the workers unless --workers says how many{note}")
 
 
-__all__ = ["MAX_IMAGE_SIDE", "MIN_IMAGE_SIDE", "add_ray_options", "whole"]
+def add_weighting_option(p: argparse.ArgumentParser) -> None:
+    """``--weighting W``: how UncOS weighs a region's readings (:class:`~eos_pomdp.perception.uncos.UncOSConfig`)."""
+    from eos_pomdp.perception.uncos import WEIGHTINGS
+
+    p.add_argument("--weighting", choices=WEIGHTINGS, default="scored",
+                   help="how UncOS weighs a region's readings: a sample counts by the mean of its parts' scores "
+                        "(scored, the default), by their product (product: fewer pieces, docs/segmenter.md) or "
+                        "once (counted, the paper)")
+
+
+__all__ = ["MAX_IMAGE_SIDE", "MIN_IMAGE_SIDE", "add_ray_options", "add_weighting_option", "whole"]

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from eos_pomdp.cli.arguments import MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, add_ray_options, whole
+from eos_pomdp.cli.arguments import MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, add_ray_options, add_weighting_option, whole
 
 
 def _report(result: dict, path: str | None, title: str | None = None) -> None:
@@ -31,10 +31,11 @@ def _perception(args) -> dict:
 
 def _bench_segment(args) -> None:
     from eos_pomdp.bench.segment import run_bench_segment
+    from eos_pomdp.perception.uncos import UncOSConfig
 
     run_bench_segment(args.data, limit=args.limit, methods=args.methods, json_out=args.json, seed=args.seed,
-                      progress=not args.quiet, resume=args.resume, workers=args.workers, address=args.address,
-                      **_perception(args))
+                      config=UncOSConfig(weighting=args.weighting), progress=not args.quiet, resume=args.resume,
+                      workers=args.workers, address=args.address, **_perception(args))
 
 
 def _add_bench_segment(p: argparse.ArgumentParser) -> None:
@@ -46,6 +47,7 @@ def _add_bench_segment(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", type=_csv(METHODS), default=None,
                    help=f"comma-separated methods (default all: {','.join(METHODS)})")
     p.add_argument("--seed", type=whole(0), default=0, help="UncOS seed (default 0)")
+    add_weighting_option(p)
     _add_results(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_backend_arguments(p)

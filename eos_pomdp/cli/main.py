@@ -15,7 +15,7 @@ import logging
 import sys
 
 from eos_pomdp import __version__
-from eos_pomdp.cli.arguments import MIN_IMAGE_SIDE, add_ray_options, whole
+from eos_pomdp.cli.arguments import MIN_IMAGE_SIDE, add_ray_options, add_weighting_option, whole
 from eos_pomdp.cli.bench import add_bench, run_bench
 from eos_pomdp.errors import INTERRUPTED, ConfigError, EOSError, exit_code
 from eos_pomdp.io import check_output_file, check_output_folder
@@ -285,11 +285,12 @@ def _add_fit(p: argparse.ArgumentParser) -> None:
 
 def _segment(args) -> None:
     from eos_pomdp.perception.learned import perception_from_args
+    from eos_pomdp.perception.uncos import UncOSConfig
     from eos_pomdp.bench.segment_image import run_segment
 
     segmenter, topdown = perception_from_args(args)
     summary = run_segment(args.rgb, args.depth, args.camera, args.out, segmenter=segmenter, topdown=topdown,
-                          seed=args.seed)
+                          seed=args.seed, config=UncOSConfig(raise_on_empty=True, weighting=args.weighting))
     print(json.dumps(summary, indent=1, default=str))
 
 
@@ -301,6 +302,7 @@ def _add_segment(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera", required=True, help="camera JSON: fx, fy, cx, cy, width, height, depth_scale")
     p.add_argument("--out", default=".", help="output folder for the overlay PNG and the JSON summary (default .)")
     p.add_argument("--seed", type=whole(0), default=0, help="UncOS seed (default 0)")
+    add_weighting_option(p)
     add_backend_arguments(p)
 
 

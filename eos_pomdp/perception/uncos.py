@@ -17,8 +17,9 @@ After the paper's Algorithms 1–3 (Fang, Kaelbling, Lozano-Pérez, IROS 2024), 
    unexplained and its new part is not flat; flat or tiny leftovers (a label, a face) then join the nearest part;
 4. **equivalence classes** (Alg. 3) — two samples are the same hypothesis when they have as many parts and the
    mean IoU of their Hungarian-matched parts exceeds ``duplicate_iou``; a class's bootstrap weight is its share of
-   the samples, each sample counted by the mean segmenter score of its parts (``weighting="scored"``; the paper
-   counts each sample once, ``"counted"``). A region whose samples all agree becomes confident.
+   the samples, each sample counted by the mean segmenter score of its parts (``weighting="scored"``; by their
+   product, ``"product"``; the paper counts each sample once, ``"counted"``). A region whose samples all agree
+   becomes confident.
 
 Everything runs at a working resolution (longer side ``work_max_side``); the result is upsampled to the input's
 resolution and trimmed to the full-resolution foreground. Randomness comes from one ``numpy`` Generator seeded by
@@ -49,7 +50,7 @@ from eos_pomdp.validate import seed as check_seed
 
 log = logging.getLogger(__name__)
 
-WEIGHTINGS = ("scored", "counted")
+WEIGHTINGS = ("scored", "product", "counted")
 """How a sample counts towards its equivalence class's weight (``UncOSConfig.weighting``)."""
 
 
@@ -72,9 +73,12 @@ class UncOSConfig:
     on development seeds: the ring around a box's top takes in a band of its sides, and at 0.6 the tops of boxes on
     the randomised views were lost).
     ``duplicate_iou``: the equivalence test (0.8). ``weighting``: how a sample counts towards its class's weight:
-    ``"scored"``, by the mean segmenter score of its parts, or ``"counted"``, once (the paper). One prompt's coarse
-    answer explains a region that its fine answers explain only over several prompts, so counted samples favour
-    merged readings; scoring them was chosen on development seeds (``docs/segmenter.md``).
+    ``"scored"``, by the mean segmenter score of its parts, ``"product"``, by their product (the probability that
+    every part is one whole object, were the scores such probabilities), or ``"counted"``, once (the paper). One
+    prompt's coarse answer explains a region that its fine answers explain only over several prompts, so counted
+    samples favour merged readings; scoring them was chosen on development seeds (``docs/segmenter.md``). The
+    product favours fewer pieces: it reads the real images better and the development sets worse
+    (``docs/segmenter.md#how-a-regions-readings-are-weighted``), so it is a choice, not the default.
     ``sample_granularity``: draw a prompt's answer in proportion to its score raised to ``granularity_power``
     (True) or take the best (False). ``raise_on_empty``: raise :class:`EmptySceneError`
     when nothing stands on the table, instead of returning an empty result (logged).
@@ -269,7 +273,7 @@ class UncOS:
             hyps = []
             for members, weight in zip(classes, self._class_weights(classes)):
                 masks = np.stack(members[0][0]) if members[0][0] else np.zeros((0, *trace.shape), bool)
-                hyps.append(Hypothesis(trace.upsample(masks), weight, float(np.mean([m[1] for m in members])),
+                hyps.append(Hypothesis(trace.upsample(masks), weight, float(np.mean([_mean(m[1]) for m in members])),
                                        len(members) / len(samples)))
             regions.append(Region(trace.upsample(area[None])[0], tuple(hyps)))
         if self.config.part_doubt is not None:
@@ -354,8 +358,8 @@ class UncOS:
                 out.append((float(iou_matrix(a[None], mask[None])[0, 0]), a))
         return out
 
-    def _sample(self, trace, area, seeds, rng, flat_filter) -> tuple[list[np.ndarray], float]:
-        """Alg. 2: one partition of ``area`` (list of disjoint masks) and its mean segmenter score."""
+    def _sample(self, trace, area, seeds, rng, flat_filter) -> tuple[list[np.ndarray], tuple[float, ...]]:
+        """Alg. 2: one partition of ``area`` (list of disjoint masks) and the segmenter scores of its parts."""
         cfg = self.config
         min_px = self._min_px(trace.shape)
         parts, part_scores = [], []
@@ -407,7 +411,7 @@ class UncOS:
             explained |= new
         if parts and flat_filter:
             parts = self._absorb_flat_leftovers(trace, area, parts)
-        return parts, float(np.mean(part_scores)) if part_scores else 0.0
+        return parts, tuple(part_scores)
 
     def _leftover_piece(self, trace, untried, flat_filter) -> np.ndarray | None:
         """What an explained region leaves to ask about: the largest piece of ``untried`` (its unexplained pixels
@@ -445,11 +449,13 @@ class UncOS:
         return parts
 
     def _class_weights(self, classes) -> np.ndarray:
-        """Each class's weight: its samples' share, a sample counted by its mean score (``"scored"``; counted once
-        where every score is 0) or once (``"counted"``)."""
+        """Each class's weight: its samples' share, a sample counted by the mean of its parts' scores
+        (``"scored"``), by their product (``"product"``; either counted once where every sample's is 0) or once
+        (``"counted"``)."""
         counts = np.array([len(c) for c in classes], float)
-        scored = np.array([sum(s for _, s in c) for c in classes])
-        w = scored if self.config.weighting == "scored" and scored.sum() > 0 else counts
+        count = {"scored": _mean, "product": _product}.get(self.config.weighting)
+        scored = None if count is None else np.array([sum(count(s) for _, s in c) for c in classes])
+        w = scored if scored is not None and scored.sum() > 0 else counts
         return w / w.sum()
 
     def _classes(self, samples) -> list[list[tuple[list[np.ndarray], float]]]:
@@ -463,6 +469,14 @@ class UncOS:
             else:
                 classes.append([smp])
         return sorted(classes, key=lambda c: -len(c))
+
+
+def _mean(scores: tuple[float, ...]) -> float:
+    return float(np.mean(scores)) if scores else 0.0
+
+
+def _product(scores: tuple[float, ...]) -> float:
+    return float(np.prod(scores)) if scores else 0.0
 
 
 def _same(a: list[np.ndarray], b: list[np.ndarray], threshold: float) -> bool:

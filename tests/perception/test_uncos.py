@@ -79,6 +79,20 @@ def test_a_class_weighs_its_samples_by_their_scores_and_keeps_the_plain_share(fl
     assert np.allclose([h.weight for h in scored], by_score / by_score.sum())
 
 
+def test_the_product_of_part_scores_weighs_a_reading_of_fewer_pieces_up(flush_boxes):
+    obs = flush_boxes
+    scored = _unfitted_uncos(UncOSConfig(num_samples=8))(obs.rgb, obs.depth, obs.K, seed=0).regions[0]
+    product = _unfitted_uncos(UncOSConfig(num_samples=8, weighting="product"))(obs.rgb, obs.depth, obs.K, seed=0)
+    product = product.regions[0]
+    parts = lambda region: {h.num_objects: h for h in region.hypotheses}  # noqa: E731
+    assert sorted(parts(scored)) == sorted(parts(product)) and min(parts(scored)) == 1  # the same readings
+    assert np.isclose(product.weights.sum(), 1.0)
+    one, many = parts(scored)[1], parts(scored)[max(parts(scored))]
+    assert parts(product)[1].share == one.share  # the same samples
+    # a part's score is at most 1, so a product is at most the mean: the one-piece reading gains
+    assert parts(product)[1].weight > one.weight and parts(product)[max(parts(scored))].weight < many.weight
+
+
 def test_flat_label_on_a_box_is_not_an_object(uncos, labelled_box):
     obs = labelled_box
     res = uncos(obs.rgb, obs.depth, obs.K, seed=0)
