@@ -25,8 +25,8 @@ from eos_pomdp.validate import input_file
 @dataclasses.dataclass(frozen=True)
 class Hypothesis:
     """One reading of a region. ``masks``: k×H×W bool, pairwise disjoint, one object each.
-    ``weight``: its probability: the share of the region's samples in this equivalence class, each sample counted by
-    its mean segmenter score (:class:`~eos_pomdp.perception.uncos.UncOSConfig`'s ``weighting``).
+    ``weight``: its probability: the share of the region's samples in this equivalence class, each sample counted as
+    :class:`~eos_pomdp.perception.uncos.UncOSConfig`'s ``weighting`` says (by default, by its mean segmenter score).
     ``score``: mean segmenter score of its masks (used by the no-bootstrap ablation).
     ``share``: the paper's bootstrap weight, the plain fraction of samples in the class (``None``: ``weight``)."""
 
