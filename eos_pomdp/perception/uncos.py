@@ -53,6 +53,10 @@ log = logging.getLogger(__name__)
 WEIGHTINGS = ("scored", "product", "counted")
 """How a sample counts towards its equivalence class's weight (``UncOSConfig.weighting``)."""
 
+#: A sample's count from its parts' scores, by weighting ("counted": once); a sample of no parts counts 0.
+SAMPLE_COUNT = {"scored": lambda scores: float(np.mean(scores)) if scores else 0.0,
+                "product": lambda scores: float(np.prod(scores)) if scores else 0.0}
+
 
 @dataclasses.dataclass(frozen=True)
 class UncOSConfig:
@@ -273,8 +277,8 @@ class UncOS:
             hyps = []
             for members, weight in zip(classes, self._class_weights(classes)):
                 masks = np.stack(members[0][0]) if members[0][0] else np.zeros((0, *trace.shape), bool)
-                hyps.append(Hypothesis(trace.upsample(masks), weight, float(np.mean([_mean(m[1]) for m in members])),
-                                       len(members) / len(samples)))
+                score = float(np.mean([SAMPLE_COUNT["scored"](part_scores) for _, part_scores in members]))
+                hyps.append(Hypothesis(trace.upsample(masks), weight, score, len(members) / len(samples)))
             regions.append(Region(trace.upsample(area[None])[0], tuple(hyps)))
         if self.config.part_doubt is not None:
             confident, doubted = self._doubt_parts(trace, confident, flat_filter)
@@ -453,7 +457,7 @@ class UncOS:
         (``"scored"``), by their product (``"product"``; either counted once where every sample's is 0) or once
         (``"counted"``)."""
         counts = np.array([len(c) for c in classes], float)
-        count = {"scored": _mean, "product": _product}.get(self.config.weighting)
+        count = SAMPLE_COUNT.get(self.config.weighting)
         scored = None if count is None else np.array([sum(count(s) for _, s in c) for c in classes])
         w = scored if scored is not None and scored.sum() > 0 else counts
         return w / w.sum()
@@ -469,14 +473,6 @@ class UncOS:
             else:
                 classes.append([smp])
         return sorted(classes, key=lambda c: -len(c))
-
-
-def _mean(scores: tuple[float, ...]) -> float:
-    return float(np.mean(scores)) if scores else 0.0
-
-
-def _product(scores: tuple[float, ...]) -> float:
-    return float(np.prod(scores)) if scores else 0.0
 
 
 def _same(a: list[np.ndarray], b: list[np.ndarray], threshold: float) -> bool:
