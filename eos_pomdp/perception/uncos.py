@@ -50,12 +50,12 @@ from eos_pomdp.validate import seed as check_seed
 
 log = logging.getLogger(__name__)
 
-WEIGHTINGS = ("scored", "product", "counted")
-"""How a sample counts towards its equivalence class's weight (``UncOSConfig.weighting``)."""
-
-#: A sample's count from its parts' scores, by weighting ("counted": once); a sample of no parts counts 0.
+#: How a sample counts towards its equivalence class's weight (``UncOSConfig.weighting``), from its parts' scores:
+#: their mean, their product (either 0 for a sample of no parts) or once.
 SAMPLE_COUNT = {"scored": lambda scores: float(np.mean(scores)) if scores else 0.0,
-                "product": lambda scores: float(np.prod(scores)) if scores else 0.0}
+                "product": lambda scores: float(np.prod(scores)) if scores else 0.0,
+                "counted": lambda scores: 1.0}
+WEIGHTINGS = tuple(SAMPLE_COUNT)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,7 +81,7 @@ class UncOSConfig:
     every part is one whole object, were the scores such probabilities), or ``"counted"``, once (the paper). One
     prompt's coarse answer explains a region that its fine answers explain only over several prompts, so counted
     samples favour merged readings; scoring them was chosen on development seeds (``docs/segmenter.md``). The
-    product favours fewer pieces: it reads the real images better and the development sets worse
+    product favours fewer pieces: it reads the real images better and two of three development sets worse
     (``docs/segmenter.md#how-a-regions-readings-are-weighted``), so it is a choice, not the default.
     ``sample_granularity``: draw a prompt's answer in proportion to its score raised to ``granularity_power``
     (True) or take the best (False). ``raise_on_empty``: raise :class:`EmptySceneError`
@@ -456,13 +456,12 @@ class UncOS:
         """Each class's weight: its samples' share, a sample counted by the mean of its parts' scores
         (``"scored"``), by their product (``"product"``; either counted once where every sample's is 0) or once
         (``"counted"``)."""
-        counts = np.array([len(c) for c in classes], float)
-        count = SAMPLE_COUNT.get(self.config.weighting)
-        scored = None if count is None else np.array([sum(count(s) for _, s in c) for c in classes])
-        w = scored if scored is not None and scored.sum() > 0 else counts
+        count = SAMPLE_COUNT[self.config.weighting]
+        w = np.array([sum(count(s) for _, s in c) for c in classes], float)
+        w = w if w.sum() > 0 else np.array([len(c) for c in classes], float)
         return w / w.sum()
 
-    def _classes(self, samples) -> list[list[tuple[list[np.ndarray], float]]]:
+    def _classes(self, samples) -> list[list[tuple[list[np.ndarray], tuple[float, ...]]]]:
         """Alg. 3: group samples into equivalence classes, largest first (ties: first seen)."""
         classes: list[list] = []
         for smp in samples:

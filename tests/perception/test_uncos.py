@@ -91,6 +91,22 @@ def test_the_product_of_part_scores_weighs_a_reading_of_fewer_pieces_up(flush_bo
     assert parts(product)[1].share == one.share  # the same samples
     # a part's score is at most 1, so a product is at most the mean: the one-piece reading gains
     assert parts(product)[1].weight > one.weight and parts(product)[max(parts(scored))].weight < many.weight
+    # a reading's score stays the mean of its samples' mean scores, whatever weighs it
+    assert all(np.isclose(parts(product)[k].score, parts(scored)[k].score) for k in parts(scored))
+
+
+@pytest.mark.parametrize("weighting, expected", [
+    ("scored", [0.9 + 0.6, 0.65]),  # means: 0.9 and 0.6 for the first class's samples, (0.8 + 0.5) / 2
+    ("product", [0.9 + 0.6, 0.4]),  # products: 0.8 × 0.5
+    ("counted", [2, 1]),
+])
+def test_a_class_weight_sums_its_samples_counts(weighting, expected):
+    m = np.zeros((4, 4), bool)
+    classes = [[([m], (0.9,)), ([m], (0.6,))], [([m, m], (0.8, 0.5))]]
+    w = UncOS(UncOSConfig(weighting=weighting))._class_weights(classes)
+    assert np.allclose(w, np.array(expected) / sum(expected))
+    nothing = [[([m], (0.0,))], [([m], (0.0,)), ([m], (0.0,))]]  # every sample counts 0: each counts once
+    assert np.allclose(UncOS(UncOSConfig(weighting=weighting))._class_weights(nothing), [1 / 3, 2 / 3])
 
 
 def test_flat_label_on_a_box_is_not_an_object(uncos, labelled_box):
