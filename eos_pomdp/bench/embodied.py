@@ -28,7 +28,7 @@ from eos_pomdp.belief.reading_confidence import FITTED_BY_SEGMENTER, shipped
 from eos_pomdp.bench.results import SceneLog, failed, read_rows, report, succeeded
 from eos_pomdp.bench.target import pick_target, target_f, target_task
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
-from eos_pomdp.eval.calibration import calibrated_figures, region_posterior_pairs
+from eos_pomdp.eval.calibration import FIGURES, calibrated_figures, region_posterior_pairs
 from eos_pomdp.eval.metrics import segmentation_metrics
 from eos_pomdp.io import atomic_path
 from eos_pomdp.loop import EOS, get_policy, run_episode
@@ -97,7 +97,7 @@ def _calibration_summary(rows: list[dict], segmenter: str = DEFAULT_SEGMENTER) -
     p = [v for r in rows if "calibration" in r for v in r["calibration"]["p"]]
     hit = [v for r in rows if "calibration" in r for v in r["calibration"]["hit"]]
     if not p:
-        none = {k: None for k in ("ece", "brier", "reliability")}
+        none = dict.fromkeys(FIGURES)
         return {"calibration_pairs": 0, **none, **{f"{k}_calibrated": v for k, v in none.items()}}
     return calibrated_figures(p, hit, shipped(segmenter) if segmenter in FITTED_BY_SEGMENTER else None)
 

@@ -92,6 +92,10 @@ def brier_score(p, hit) -> float:
     return float(np.mean((p - hit) ** 2))
 
 
+#: The keys of :func:`calibration_figures`.
+FIGURES = ("ece", "brier", "reliability")
+
+
 def calibration_figures(p, hit, bins: int = DEFAULT_BINS) -> dict:
     """``{"ece", "brier", "reliability"}`` of ``p`` against ``hit`` (the diagram as :meth:`Reliability.to_dict`)."""
     rel = reliability(p, hit, bins)
@@ -103,7 +107,7 @@ def calibrated_figures(p, hit, calibration, bins: int = DEFAULT_BINS) -> dict:
     (``*_calibrated``) of the weights through ``calibration`` (a callable on an array of weights), what the belief
     reports; the ``*_calibrated`` figures are None where ``calibration`` is None (no map for these weights)."""
     if calibration is None:
-        calibrated = dict.fromkeys(("ece", "brier", "reliability"))
+        calibrated = dict.fromkeys(FIGURES)
     else:
         calibrated = calibration_figures(np.asarray(calibration(np.asarray(p)), np.float64), hit, bins)
     return {"calibration_pairs": len(p), **calibration_figures(p, hit, bins),
@@ -138,5 +142,5 @@ def region_posterior_pairs(belief, gt_label: np.ndarray) -> list[tuple[float, bo
     return out
 
 
-__all__ = ["DEFAULT_BINS", "Reliability", "brier_score", "calibrated_figures", "calibration_figures", "check_pairs",
-           "closest_hypothesis", "expected_calibration_error", "region_posterior_pairs", "reliability"]
+__all__ = ["DEFAULT_BINS", "FIGURES", "Reliability", "brier_score", "calibrated_figures", "calibration_figures",
+           "check_pairs", "closest_hypothesis", "expected_calibration_error", "region_posterior_pairs", "reliability"]
