@@ -1,5 +1,6 @@
 """eos_pomdp: segment unknown tabletop objects with explicit uncertainty, and push to resolve it.
 
+    import jax
     import eos_pomdp as eos
 
     loop = eos.EOS(seed=0)                          # UncOS + belief + planner + update; no download needed

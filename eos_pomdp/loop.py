@@ -1,19 +1,23 @@
-"""The embodied loop: observe → update → plan → execute, for a robot script or the simulator.
+"""The embodied loop: observe → plan → act → update, for a robot script or the simulator.
 
 :class:`EOS` holds the belief and the last frame; a robot script calls::
 
-    eos = EOS(seed=0)
-    eos.observe(rgb, depth, K)                    # first frame: UncOS → belief
+    import jax
+    import eos_pomdp as eos
+
+    loop = eos.EOS(seed=0)
+    loop.observe(rgb, depth, K)                   # first frame: UncOS → belief
     for t in range(3):
-        result = eos.plan(jax.random.key(t))      # result.push_camera: the push in the camera frame
+        result = loop.plan(jax.random.key(t))     # result.push_camera: the push in the camera frame
         rgb, depth = robot.execute(result.push_camera)
-        eos.update(result.push_camera, rgb, depth)
-    labels = eos.most_likely()                    # H×W int32 instance labels
+        loop.update(result.push_camera, rgb, depth)
+    labels = loop.most_likely()                   # H×W int32 instance labels
 
 :func:`run_episode` runs that loop against the simulator with a policy from :data:`POLICIES`: ``eos`` (the planner),
 ``eos_ig`` (the planner ranking by information gain), ``eos_h2`` (that, looking two pushes ahead), ``eos_task``
-(the planner valuing only the information about the episode's task, a target pixel), ``random`` (the same belief and updates, a random feasible push on a random object of the belief) and
-``final_frame`` (random pushes; the answer is UncOS's most likely hypothesis on the latest image alone).
+(the planner valuing only the information about the episode's task, a target pixel), ``random`` (the same belief
+and updates, a random feasible push on a random object of the belief) and ``final_frame`` (random pushes; the
+answer is UncOS's most likely hypothesis on the latest image alone).
 """
 
 from __future__ import annotations
