@@ -47,7 +47,8 @@ from eos_pomdp.validate import seed as check_seed
 #: UncOS as the embodied loop runs it: with ``part_doubt``, so that pushes can test seams the prompts never voiced
 #: (embodied benchmark, 40 scenes of seed 0, measured with the weight-free segmenter and an earlier update: eos ΔF_n
 #: +2.6 without, +4.5 with). With the network it changes no row (80 scenes of development shards 112000 and 114000,
-#: docs/segmenter.md); why was not examined.
+#: docs/segmenter.md): a confident mask is one that every bandwidth finds whole, so no prompt answer cuts it (finer
+#: clusters as the answer were measured and not kept: docs/history.md).
 EMBODIED_UNCOS = UncOSConfig(part_doubt=0.2)
 
 
