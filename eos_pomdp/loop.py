@@ -15,7 +15,8 @@
 
 :func:`run_episode` runs that loop against the simulator with a policy from :data:`POLICIES`: ``eos`` (the planner),
 ``eos_ig`` (the planner ranking by information gain), ``eos_h2`` (that, looking two pushes ahead), ``eos_task``
-(the planner valuing only the information about the episode's task, a target pixel), ``random`` (the same belief
+(the planner valuing only the information about the episode's task, a target pixel, and making no push that its
+plan says is not worth making: ``Policy.stops``), ``random`` (the same belief
 and updates, a random feasible push on a random object of the belief) and ``final_frame`` (random pushes; the
 answer is UncOS's most likely hypothesis on the latest image alone).
 """
@@ -204,18 +205,21 @@ class Policy:
     """How an episode chooses pushes (``push``: "plan" or "random") and what it answers (``answer``: "belief" —
     the belief's most likely segmentation — or "final_frame" — UncOS's most likely on the latest image alone).
     A planning policy may set ``planner`` fields of the loop's :class:`~eos_pomdp.planner.PlannerConfig`
-    (``(name, value)`` pairs, e.g. ``(("horizon", 2),)``) and plan for the episode's task (``task``)."""
+    (``(name, value)`` pairs, e.g. ``(("horizon", 2),)``), plan for the episode's task (``task``) and stop
+    (``stops``): a planned push that its plan says is not worth making (``PlanResult.worth_pushing`` false) is not
+    made, and the belief stays as it was (the robot stood still; the step is scored on the same scene)."""
 
     name: str
     push: str
     answer: str
     planner: tuple[tuple[str, object], ...] = ()
     task: bool = False
+    stops: bool = False
 
     @property
     def chooser(self) -> tuple:
         """What decides the pushes (policies alike here push alike, whatever they answer)."""
-        return self.push, self.planner, self.task
+        return self.push, self.planner, self.task, self.stops
 
 
 #: The policies of the embodied benchmark, by name. The lookahead and the task value information
@@ -225,7 +229,7 @@ POLICIES: dict[str, Policy] = {
     "eos": Policy("eos", "plan", "belief"),
     "eos_ig": Policy("eos_ig", "plan", "belief", planner=(("objective", "info_gain"),)),
     "eos_h2": Policy("eos_h2", "plan", "belief", planner=(("objective", "info_gain"), ("horizon", 2))),
-    "eos_task": Policy("eos_task", "plan", "belief", planner=(("objective", "info_gain"),), task=True),
+    "eos_task": Policy("eos_task", "plan", "belief", planner=(("objective", "info_gain"),), task=True, stops=True),
     "random": Policy("random", "random", "belief"),
     "final_frame": Policy("final_frame", "random", "final_frame"),
 }
@@ -322,12 +326,16 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
         eos.last_plan = None
         push = _choose(eos, policy, step_keys(seed, t), tasks[-1] if tasks else None) if pushes is None else pushes[t]
         t_plan = time.perf_counter() - t0
-        obs = env.push(push) if push is not None else env.observe()
-        t1 = time.perf_counter()
-        eos.update(push, obs.rgb, obs.depth)
-        seconds.append(t_plan + time.perf_counter() - t1)
-        if on_step is not None:
-            on_step(t, eos, obs)
+        if policy.stops and pushes is None and eos.last_plan is not None and not eos.last_plan.worth_pushing:
+            push, obs = None, env.observe()  # stopped: nothing pushed, nothing to update
+            seconds.append(t_plan)
+        else:
+            obs = env.push(push) if push is not None else env.observe()
+            t1 = time.perf_counter()
+            eos.update(push, obs.rgb, obs.depth)
+            seconds.append(t_plan + time.perf_counter() - t1)
+            if on_step is not None:
+                on_step(t, eos, obs)
         made.append(push)
         for a in kinds:
             labels[a].append(_answer(eos, dataclasses.replace(policy, answer=a)))

@@ -3,6 +3,8 @@ tested in tests/posterior, the world models' predictions in tests/models/test_ro
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -68,3 +70,53 @@ def test_policies_plan_with_their_horizon_and_task():
     assert seen == [("discrepancy", 1, None), ("info_gain", 1, None), ("info_gain", 2, None), ("info_gain", 1, task)]
     with pytest.raises(ConfigError, match="task="):
         run_episode(None, "eos_task")
+
+
+def test_a_stopping_policy_makes_no_push_its_plan_says_is_not_worth_making():
+    """With ``stops``, a plan that is not ``worth_pushing`` is not carried out: the environment is only looked at,
+    the belief is not updated, and the step's answer is the belief's as it was; a plan worth making is pushed."""
+    from types import SimpleNamespace
+
+    import eos_pomdp.loop as loop
+    from eos_pomdp.planner import PlannerConfig, Task
+
+    frame = SimpleNamespace(rgb=np.zeros((4, 4, 3), np.uint8), depth=np.ones((4, 4), np.float32), K=None,
+                            label=np.zeros((4, 4), np.int32))
+
+    class Env:
+        pushes = 0
+
+        def observe(self):
+            return frame
+
+        def push(self, push):
+            self.pushes += 1
+            return frame
+
+    class Loop:
+        planner_config, last_plan, belief, updates = PlannerConfig(), None, SimpleNamespace(capacity=(1,)), 0
+
+        def __init__(self, worth):
+            self.worth = worth
+
+        def observe(self, rgb, depth, K):
+            pass
+
+        def plan(self, key, *, task=None, config=None):
+            self.last_plan = SimpleNamespace(worth_pushing=self.worth, push_camera="push", buckets=())
+            return self.last_plan
+
+        def update(self, push, rgb, depth):
+            self.updates += 1
+
+        def most_likely(self):
+            return np.full((4, 4), self.updates, np.int32)
+
+    policy = loop.get_policy("eos_task")
+    assert policy.stops and not loop.get_policy("eos").stops
+    for worth, pushed in ((False, 0), (True, 2)):
+        env, eos = Env(), Loop(worth)
+        episode = run_episode(env, policy, steps=2, eos=eos, task=lambda obs: Task((1, 1)))
+        assert env.pushes == eos.updates == pushed
+        assert episode.pushes == ((None, None) if not worth else ("push", "push"))
+        assert [int(l[0, 0]) for l in episode.labels] == ([0, 0, 0] if not worth else [0, 1, 2])
