@@ -16,9 +16,9 @@
 :func:`run_episode` runs that loop against the simulator with a policy from :data:`POLICIES`: ``eos`` (the planner),
 ``eos_ig`` (the planner ranking by information gain), ``eos_h2`` (that, looking two pushes ahead), ``eos_task``
 (the planner valuing only the information about the episode's task, a target pixel, and making no push that its
-plan says is not worth making: ``Policy.stops``), ``random`` (the same belief
-and updates, a random feasible push on a random object of the belief) and ``final_frame`` (random pushes; the
-answer is UncOS's most likely hypothesis on the latest image alone).
+plan says is not worth making: ``Policy.stops``), ``random`` (the same belief and updates, a random feasible push
+on a random object of the belief) and ``final_frame`` (random pushes; the answer is UncOS's most likely hypothesis
+on the latest image alone).
 """
 
 from __future__ import annotations
@@ -308,7 +308,8 @@ def run_episode(env, policy: str | Policy, steps: int = 3, seed: int = 0, *, eos
     ``task(frame) -> Task | None`` (a pixel the environment's user points at; a policy with ``task`` plans for it,
     and every episode records it). One step's ``seconds`` times choosing the push and updating the belief.
     ``on_step(t, eos, obs)``: called after push t's update, with the loop (its ``last_plan``, ``last_update``) and
-    the frame after the push, e.g. for a benchmark that judges each push; it must not change ``eos``.
+    the frame after the push, e.g. for a benchmark that judges each push (not where a stopping policy made none);
+    it must not change ``eos``.
     """
     policy = get_policy(policy)
     if policy.task and task is None:
