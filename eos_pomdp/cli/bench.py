@@ -345,8 +345,9 @@ def _add_bench_embodied(p: argparse.ArgumentParser) -> None:
                         "needs --task)")
     p.add_argument("--task", choices=("target",), default=None,
                    help="target: a target object per scene (the ground-truth object most inside the first look's "
-                        "uncertain regions), pointed at by one pixel in every frame; eos_task plans for it (and makes no "
-                        "push its plan says is not worth making), and every method reports target_F, the F of the predicted object under the pixel")
+                        "uncertain regions), pointed at by one pixel in every frame; eos_task plans for it (and "
+                        "makes no push its plan says is not worth making), and every method reports target_F, the F "
+                        "of the predicted object under the pixel")
     p.add_argument("--observation", choices=tuple(OBSERVATIONS), default="rigidity",
                    help="what the update reads after a push: rigidity scores (default), the depth likelihood, "
                         "or both")
