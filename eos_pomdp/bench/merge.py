@@ -65,9 +65,10 @@ def _same_figures(kept: dict, row: dict, path) -> None:
 
 def _benchmark(name: str):
     """``(result, format)`` of the benchmark ``name``: its summary from its run line and rows, and its table."""
-    from eos_pomdp.bench import embodied, oracle, predict, segment
+    from eos_pomdp.bench import embodied, headroom, oracle, predict, segment
 
     known = {"embodied": (embodied.embodied_result, embodied.format_table),
+             "headroom": (headroom.headroom_result, headroom.format_headroom),
              "segment": (segment.segment_result, segment.format_table),
              "oracle": (oracle.oracle_result, embodied.format_table),
              "pushes": (oracle.pushes_result, oracle.format_pushes),

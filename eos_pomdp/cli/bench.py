@@ -317,6 +317,14 @@ def _add_bench_oracle(p: argparse.ArgumentParser) -> None:
                    help="random pushes executed beside the planner's candidates at each push (default 0)")
 
 
+def _bench_headroom(args) -> None:
+    from eos_pomdp.bench.headroom import run_bench_headroom
+
+    run_bench_headroom(scenes=args.scenes, seed=args.seed, json_out=args.json, progress=not args.quiet,
+                       width=args.width, height=args.height, resume=args.resume, workers=args.workers,
+                       address=args.address, **_perception(args))
+
+
 def _bench_predict(args) -> None:
     from eos_pomdp.bench.predict import run_bench_predict
 
@@ -434,6 +442,8 @@ BENCHES = {
                _add_bench_pushes, _bench_pushes),
     "oracle": ("a reference, not a policy: at each push the candidate whose executed outcome scores best is kept",
                _add_bench_oracle, _bench_oracle),
+    "headroom": ("the most that pushes could gain: the first looks' F_n against that of the scenes read whole",
+                 _add_embodied_scenes, _bench_headroom),
     "predict": ("world-model fidelity: every simulated world's predicted depth and motion after each executed push "
                 "against the observed ones, and identification of the world closest to the ground truth",
                 _add_bench_predict, _bench_predict),
