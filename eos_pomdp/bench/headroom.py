@@ -7,11 +7,10 @@ the first frame as the loop does (UncOS with the loop's perception), scores its 
 oracle (the best reading of every region), and counts how each ground-truth object comes out. The mean F_n of the
 scenes whose every object the look reads whole is the *ceiling*: what a scene scores once every object is whole. The
 *headroom* is the mean over all scenes of how far each scene with an object read wrong lies below the ceiling (0 for
-a scene read whole, or above the ceiling): the largest
-ΔF_n that the benchmark's scenes leave to any policy, eos or random, if every push fixed what the first look got
-wrong and spoiled nothing. ``headroom_in_regions`` is the part of it that the oracle reaches (the readings already
-hold the right answer; a push must pick it), the rest lies outside every reading (confident mistakes: no push is
-aimed at them). The same for the task's target (``bench embodied --task target``): the target's F where its object is
+a scene read whole, or above the ceiling): the largest ΔF_n that the benchmark's scenes leave to any policy, eos or
+random, if every push fixed what the first look got wrong and spoiled nothing. ``headroom_in_regions`` is the part
+of it that the oracle reaches (the readings already hold the right answer; a push must pick it); the rest lies
+outside every reading (confident mistakes: no push is aimed at them). The same for the task's target (``bench embodied --task target``): the target's F where its object is
 read whole, and how far the targets read wrong lie below it. Ground truth only scores.
 """
 
