@@ -3,8 +3,6 @@ tested in tests/posterior, the world models' predictions in tests/models/test_ro
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 

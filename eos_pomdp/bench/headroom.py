@@ -10,8 +10,9 @@ scenes whose every object the look reads whole is the *ceiling*: what a scene sc
 a scene read whole, or above the ceiling): the largest ΔF_n that the benchmark's scenes leave to any policy, eos or
 random, if every push fixed what the first look got wrong and spoiled nothing. ``headroom_in_regions`` is the part
 of it that the oracle reaches (the readings already hold the right answer; a push must pick it); the rest lies
-outside every reading (confident mistakes: no push is aimed at them). The same for the task's target (``bench embodied --task target``): the target's F where its object is
-read whole, and how far the targets read wrong lie below it. Ground truth only scores.
+outside every reading (confident mistakes: no push is aimed at them). The same for the task's target (``bench
+embodied --task target``): the target's F where its object is read whole, and how far the targets read wrong lie
+below it. Ground truth only scores.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from eos_pomdp import belief as B
-from eos_pomdp.bench.results import failed, report, succeeded
+from eos_pomdp.bench.results import failed, ran, report
 from eos_pomdp.bench.scenes import scene_rows, simulator
 from eos_pomdp.bench.target import pick_target, target_f, target_task
 from eos_pomdp.errors import ConfigError, EmptySceneError
@@ -45,12 +46,14 @@ def _scene(spec, seed: int, camera, *, perception: dict) -> dict:
     gt = obs.label.astype(np.int32)
     look = B.most_likely_labels(belief)
     out = {"regions": len(seg.regions)}
+    outcomes = {}
     for name, labels in (("", look), ("_oracle", seg.label_image(seg.oracle(gt)))):
+        outcomes[name] = object_outcomes(labels, gt)
         out["F_n" + name] = segmentation_metrics(labels, gt).F_n
-        out["outcomes" + name] = dict(Counter(object_outcomes(labels, gt).values()))
+        out["outcomes" + name] = dict(Counter(outcomes[name].values()))
     target = pick_target(belief, gt)
     out["target_F"] = None if target is None else target_f(look, gt, target_task(gt, target), target)
-    out["target_whole"] = target is not None and object_outcomes(look, gt)[target] == "whole"
+    out["target_whole"] = target is not None and outcomes[""][target] == "whole"
     return out
 
 
@@ -58,15 +61,19 @@ def _whole(outcomes: dict) -> bool:
     return sum(outcomes.values()) == outcomes.get("whole", 0)
 
 
+def _shortfall(values: np.ndarray, read_whole: np.ndarray, ceiling: float) -> float:
+    """The mean over all entries of how far each one not ``read_whole`` lies below ``ceiling`` (0 for the others,
+    and for one above it)."""
+    return float(np.where(read_whole, 0.0, np.maximum(ceiling - values, 0.0)).mean())
+
+
 def headroom_result(run: dict, rows: list[dict]) -> dict:
     """The result of :func:`run_bench_headroom` from its run line and scene rows, in scene order (the module
     docstring): ``scenes``, ``image``, ``failed``, ``F_n`` and ``F_n_oracle`` (%, means), ``scenes_read_whole``,
-    ``ceiling`` (%), ``headroom`` and ``headroom_in_regions`` (F_n points), and ``outcomes`` / ``outcomes_oracle``
-    (objects by :data:`~eos_pomdp.eval.sizes.OUTCOMES`). Raises :class:`EmptySceneError` when no scene ran, or none
-    was read whole (no ceiling to measure)."""
-    ok = succeeded(rows)
-    if not ok:
-        raise EmptySceneError(f"every scene failed: {failed(rows)}")
+    ``ceiling`` (%), ``headroom`` and ``headroom_in_regions`` (F_n points), ``outcomes`` / ``outcomes_oracle``
+    (objects by :data:`~eos_pomdp.eval.sizes.OUTCOMES`), and the target's (:func:`_target_headroom`). Raises
+    :class:`EmptySceneError` when no scene ran, or none was read whole (no ceiling to measure)."""
+    ok = ran(rows)
     Fn = np.array([r["F_n"] for r in ok]) * 100
     Fn_oracle = np.array([r["F_n_oracle"] for r in ok]) * 100
     whole = np.array([_whole(r["outcomes"]) for r in ok])
@@ -74,16 +81,14 @@ def headroom_result(run: dict, rows: list[dict]) -> dict:
     if not whole.any():
         raise EmptySceneError(f"no scene of {len(ok)} has every object read whole: the ceiling is not measured")
     ceiling = float(Fn[whole].mean())
-
-    def below(x, read_whole):
-        return float(np.where(read_whole, 0.0, np.maximum(ceiling - x, 0.0)).mean())
+    headroom = _shortfall(Fn, whole, ceiling)
 
     def totals(key):
         return {o: int(sum(r[key].get(o, 0) for r in ok)) for o in OUTCOMES}
 
     result = {"scenes": len(ok), "image": run["image"], "failed": failed(rows), "F_n": float(Fn.mean()),
               "F_n_oracle": float(Fn_oracle.mean()), "scenes_read_whole": int(whole.sum()), "ceiling": ceiling,
-              "headroom": below(Fn, whole), "headroom_in_regions": below(Fn, whole) - below(Fn_oracle, whole_oracle),
+              "headroom": headroom, "headroom_in_regions": headroom - _shortfall(Fn_oracle, whole_oracle, ceiling),
               "outcomes": totals("outcomes"), "outcomes_oracle": totals("outcomes_oracle")}
     return result | _target_headroom([r for r in ok if r["target_F"] is not None])
 
@@ -97,9 +102,8 @@ def _target_headroom(rows: list[dict]) -> dict:
     F = np.array([r["target_F"] for r in rows]) * 100
     whole = np.array([r["target_whole"] for r in rows])
     ceiling = float(F[whole].mean()) if whole.any() else None
-    gap = None if ceiling is None else float(np.where(whole, 0.0, np.maximum(ceiling - F, 0.0)).mean())
     return {"target_scenes": len(rows), "target_F": float(F.mean()), "target_ceiling": ceiling,
-            "target_headroom": gap}
+            "target_headroom": None if ceiling is None else _shortfall(F, whole, ceiling)}
 
 
 def format_headroom(result: dict) -> str:

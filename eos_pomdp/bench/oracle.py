@@ -25,7 +25,7 @@ import numpy as np
 
 from eos_pomdp import belief as B
 from eos_pomdp.bench.embodied import _summary, format_table
-from eos_pomdp.bench.results import failed, report, succeeded
+from eos_pomdp.bench.results import failed, ran, report
 from eos_pomdp.bench.scenes import scene_rows, simulator
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.metrics import SegmentationMetrics, segmentation_metrics
@@ -129,16 +129,9 @@ def format_pushes(result: dict) -> str:
         "  by objective rank  " + " ".join(f"{v:+.1f}" for v in s["by_rank"])])
 
 
-def _ran(rows: list[dict]) -> list[dict]:
-    """The rows of the scenes that ran to the end; raises :class:`EmptySceneError` when none did."""
-    if not succeeded(rows):
-        raise EmptySceneError(f"every scene failed: {failed(rows)}")
-    return succeeded(rows)
-
-
 def pushes_result(run: dict, rows: list[dict]) -> dict:
     """The result of :func:`run_bench_pushes` from its run line and scene rows, in scene order."""
-    ok = _ran(rows)
+    ok = ran(rows)
     return {"scenes": len(ok), "step": run["step"], "image": run["image"], "failed": failed(rows),
             "summary": summarize_pushes(ok), "rows": ok}
 
@@ -213,7 +206,7 @@ def run_bench_oracle(scenes: int = 40, seed: int = 0, steps: int = 3, randoms: i
 
 def oracle_result(run: dict, rows: list[dict]) -> dict:
     """The result of :func:`run_bench_oracle` from its run line and scene rows, in scene order."""
-    ok = _ran(rows)
+    ok = ran(rows)
     return {"scenes": len(ok), "steps": run["steps"], "observation": UpdateConfig().observation,
             "image": run["image"], "randoms": run["randoms"], "failed": failed(rows),
             "methods": {"oracle": _summary(ok, run["steps"])}}

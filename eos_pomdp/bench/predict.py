@@ -39,7 +39,7 @@ import numpy as np
 from eos_pomdp import belief as B
 from eos_pomdp.bench.embodied import AMBIGUOUS
 from eos_pomdp.bench.scenes import scene_rows, simulator
-from eos_pomdp.bench.results import failed, report, succeeded
+from eos_pomdp.bench.results import failed, ran, report
 from eos_pomdp.errors import ConfigError, EmptySceneError, InputError
 from eos_pomdp.eval.calibration import closest_hypothesis
 from eos_pomdp.eval.fidelity import TIE, depth_errors, first_place_credit, motion_errors, pooled_mask
@@ -337,9 +337,7 @@ def predict_result(run: dict, rows: list[dict]) -> dict:
     """The result of :func:`run_bench_predict` from its run line and scene rows, in scene order: ``{"scenes",
     "steps", "image", "failed"}`` with :func:`summarize_predict`'s figures and ``"rows"`` (per scene: "scene",
     "tags", "pushes" — the episode's, camera frame — and "steps", the raw figures of each push)."""
-    ok = succeeded(rows)
-    if not ok:
-        raise EmptySceneError(f"every scene failed: {failed(rows)}")
+    ok = ran(rows)
     result = {"scenes": len(ok), "steps": run["steps"], "image": run["image"], "failed": failed(rows)}
     return result | summarize_predict(ok) | {"rows": ok}
 

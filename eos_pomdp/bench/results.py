@@ -17,7 +17,7 @@ import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from eos_pomdp.errors import ConfigError, EOSError, InputError
+from eos_pomdp.errors import ConfigError, EmptySceneError, EOSError, InputError
 from eos_pomdp.io import atomic_write_json, atomic_write_text
 
 
@@ -137,6 +137,15 @@ def failed(rows: list[dict]) -> list[dict]:
     return [{"scene": r["scene"], "error": r["error"]} for r in rows if "error" in r]
 
 
+def ran(rows: list[dict]) -> list[dict]:
+    """:func:`succeeded`'s rows; raises :class:`EmptySceneError` when no scene ran to the end (nothing to
+    summarize)."""
+    ok = succeeded(rows)
+    if not ok:
+        raise EmptySceneError(f"every scene failed: {failed(rows)}")
+    return ok
+
+
 def write_json(path: str | Path, result: dict) -> None:
     """Write a benchmark's summary to ``path``, atomically (folders made as needed)."""
     atomic_write_json(path, result, indent=2)
@@ -174,5 +183,5 @@ def _shown(value) -> str:
     return "-" if value is None else str(value)
 
 
-__all__ = ["SceneLog", "failed", "format_figures", "jsonl_path", "read_rows", "report", "scene_row", "succeeded",
-           "write_json"]
+__all__ = ["SceneLog", "failed", "format_figures", "jsonl_path", "ran", "read_rows", "report", "scene_row",
+           "succeeded", "write_json"]
